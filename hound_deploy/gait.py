@@ -1,0 +1,204 @@
+"""The gait clock of the paper (section III-B), vectorised over a batch of environments.
+
+Per leg i (LEG_NAMES order RH, LH, RF, LF):
+
+- gait cycle function  g_i(t) = sin(2π(t/T + φ_i));
+- contact constraint   f_i = g_i if the foot is in contact else −g_i  (f_i ∈ [−1, 1]);
+  the barrier asks f_i ≥ d (d = ``gait_bound`` < 0): stance where g_i ≥ −d, swing where g_i ≤ d;
+- foot clearance       l_i = p_i − (max H_sample,i + p_des) where swing is enforced (g_i ≤ d),
+  else 0; the barrier asks l_i ≥ ``clearance_bound``;
+- stand mode (‖command‖ < 0.2): cyclic inputs zero, every foot asked to be in contact;
+- rotary gallop above 1.75 m/s: T_st = L / v_x, T = T_st + T_sw, φ = [0, 0.4 T_st/T,
+  0.5 + 0.4 T_st/T, 0.5] (continuous with the preset at 1.75 m/s);
+- tripod: for the lifted leg f = −1 in contact, +1 in the air, and l always the first case;
+- biped: the gait and clearance constraints apply to the two stance legs only (``active`` mask).
+
+The clock integrates a phase p ∈ [0, 1) (p += dt / T) so that a period that changes with the
+command stays continuous; with a constant period p = t/T mod 1 exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from hound_deploy.robot import LEG_NAMES
+
+STAND_COMMAND_NORM = 0.2
+"""Commands with ‖(v_x, v_y, ω_z)‖ below this put the clock in stand mode (paper)."""
+
+
+@dataclass(frozen=True)
+class GaitSpec:
+    """One gait: period [s], phase offsets per leg (RH, LH, RF, LF), constraint bounds."""
+
+    name: str
+    period: float
+    offsets: tuple[float, float, float, float]
+    gait_bound: float = -0.6
+    clearance_bound: float = -0.08
+    foot_height_target: float = 0.15
+    """p_des [m]: desired swing-foot height above the highest terrain sample around the foot."""
+    lifted_leg: str | None = None
+    """Tripod: the leg kept in the air."""
+    stance_legs: tuple[str, ...] | None = None
+    """Biped: the two legs whose gait/clearance constraints apply (others unconstrained)."""
+    stand_mode: bool = True
+    """Whether small commands switch to stand mode (disabled for biped, as in the paper)."""
+    gallop_speed_threshold: float | None = None
+    """Rotary gallop: above this forward command [m/s] the stance-time heuristic sets T, φ."""
+    stride_length: float = 0.63
+    swing_time: float = 0.36
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.period) and self.period > 0):
+            raise ValueError(f"gait {self.name!r}: period must be a positive number of seconds, got {self.period}")
+        if len(self.offsets) != len(LEG_NAMES) or not all(math.isfinite(o) for o in self.offsets):
+            raise ValueError(f"gait {self.name!r}: offsets must be 4 finite numbers (RH, LH, RF, LF)")
+        if not -1.0 < self.gait_bound <= 0.0:
+            raise ValueError(f"gait {self.name!r}: gait_bound must be in (-1, 0], got {self.gait_bound}")
+        for leg in ((self.lifted_leg,) if self.lifted_leg else ()) + (self.stance_legs or ()):
+            if leg not in LEG_NAMES:
+                raise ValueError(f"gait {self.name!r}: unknown leg {leg!r}; legs are {LEG_NAMES}")
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d["offsets"] = list(self.offsets)
+        d["stance_legs"] = list(self.stance_legs) if self.stance_legs else None
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "GaitSpec":
+        d = dict(d)
+        d["offsets"] = tuple(d["offsets"])
+        if d.get("stance_legs") is not None:
+            d["stance_legs"] = tuple(d["stance_legs"])
+        unknown = set(d) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"unknown gait fields {sorted(unknown)}")
+        return cls(**d)
+
+
+TROT = GaitSpec("trot", 0.72, (0.0, 0.5, 0.0, 0.5))
+PRESETS: dict[str, GaitSpec] = {
+    "trot": TROT,
+    "transverse_gallop": GaitSpec("transverse_gallop", 0.82, (0.0, 0.2, 0.5, 0.7)),
+    "rotary_gallop": GaitSpec("rotary_gallop", 0.72, (0.0, 0.2, 0.7, 0.5), gait_bound=-0.3,
+                              gallop_speed_threshold=1.75),
+    "tripod": replace(TROT, name="tripod", lifted_leg="RF"),
+    "biped": replace(TROT, name="biped", stance_legs=("RH", "LH"), stand_mode=False),
+}
+
+
+def gait_cycle(phase: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """g_i = sin(2π(p + φ_i)); phase (n,), offsets (n, 4) or (4,) -> (n, 4)."""
+    return np.sin(2.0 * np.pi * (np.asarray(phase)[..., None] + offsets))
+
+
+def stance_time_range(period: float, bound: float) -> tuple[float, float]:
+    """Desirable stance-time range [s] for f_i ≥ bound (bound ≤ 0) with period T.
+
+    Stance is forced where g ≥ −d and swing where g ≤ d, so with a = asin(−d)/(2π) the stance
+    time may range over [(1/2 − 2a)T, (1/2 + 2a)T].
+    """
+    if not -1.0 < bound <= 0.0:
+        raise ValueError(f"bound must be in (-1, 0], got {bound}")
+    a = math.asin(-bound) / (2.0 * math.pi)
+    return (0.5 - 2.0 * a) * period, (0.5 + 2.0 * a) * period
+
+
+def percent_of_range(stance_time: float | np.ndarray, time_range: tuple[float, float]) -> float | np.ndarray:
+    """Where a measured stance time falls in a desirable range, in percent (0 = lower bound)."""
+    lo, hi = time_range
+    return 100.0 * (np.asarray(stance_time) - lo) / (hi - lo)
+
+
+@dataclass
+class GaitState:
+    """The clock's outputs for a batch of n environments at one instant."""
+
+    phase: np.ndarray  # (n,) in [0, 1)
+    g: np.ndarray  # (n, 4) gait cycle values
+    stand: np.ndarray  # (n,) bool, stand mode
+    period: np.ndarray  # (n,) [s]
+    offsets: np.ndarray  # (n, 4)
+
+    @property
+    def cyclic(self) -> np.ndarray:
+        """Observation inputs (n, 2): sin, cos of 2π·phase, zero in stand mode."""
+        out = np.stack([np.sin(2 * np.pi * self.phase), np.cos(2 * np.pi * self.phase)], axis=-1)
+        out[self.stand] = 0.0
+        return out
+
+
+@dataclass
+class GaitClock:
+    """Batched gait clock: ``step(dt, command)`` advances it, ``constraints(...)`` scores feet."""
+
+    spec: GaitSpec
+    num_envs: int = 1
+    phase: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.phase = np.zeros(self.num_envs)
+        self._lifted = np.array([leg == self.spec.lifted_leg for leg in LEG_NAMES])
+        stance = self.spec.stance_legs
+        self.active = np.array([stance is None or leg in stance for leg in LEG_NAMES])
+        """(4,) bool: legs whose gait/clearance constraints apply."""
+
+    def reset(self, env_ids: np.ndarray | slice = slice(None), phase: float | np.ndarray = 0.0) -> None:
+        self.phase[env_ids] = phase
+
+    def timing(self, command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Period (n,) [s] and offsets (n, 4) for commands (n, 3) = (v_x, v_y, ω_z)."""
+        n = len(command)
+        spec = self.spec
+        period = np.full(n, spec.period)
+        offsets = np.broadcast_to(np.asarray(spec.offsets), (n, 4)).copy()
+        if spec.gallop_speed_threshold is not None:
+            fast = command[:, 0] > spec.gallop_speed_threshold
+            if fast.any():
+                t_st = spec.stride_length / command[fast, 0]
+                t = t_st + spec.swing_time
+                r = 0.4 * t_st / t
+                period[fast] = t
+                offsets[fast] = np.stack([np.zeros_like(r), r, 0.5 + r, np.full_like(r, 0.5)], axis=-1)
+        return period, offsets
+
+    def state(self, command: np.ndarray) -> GaitState:
+        """The clock's outputs at the current phase for commands (n, 3)."""
+        command = np.asarray(command, dtype=float).reshape(self.num_envs, 3)
+        period, offsets = self.timing(command)
+        stand = np.zeros(self.num_envs, dtype=bool)
+        if self.spec.stand_mode:
+            stand = np.linalg.norm(command, axis=-1) < STAND_COMMAND_NORM
+        return GaitState(self.phase.copy(), gait_cycle(self.phase, offsets), stand, period, offsets)
+
+    def step(self, dt: float, command: np.ndarray) -> GaitState:
+        """Advance the phase by dt [s] at the command's period; return the new state."""
+        period, _ = self.timing(np.asarray(command, dtype=float).reshape(self.num_envs, 3))
+        self.phase = np.mod(self.phase + dt / period, 1.0)
+        return self.state(command)
+
+    def constraints(self, state: GaitState, contact: np.ndarray, foot_height: np.ndarray,
+                    terrain_max: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Gait constraint f (n, 4) and foot clearance l (n, 4) [m] (paper eqs. 3, 4).
+
+        contact (n, 4) bool; foot_height (n, 4) [m] world z of the foot's lowest point;
+        terrain_max: highest terrain sample within 5 cm of each foot (n, 4) or scalar [m].
+        Inactive legs (biped) get f = 1, l = 0 (never penalised); use ``active`` to mask them.
+        """
+        spec = self.spec
+        contact = np.asarray(contact, dtype=bool)
+        g = state.g
+        stand = state.stand[:, None]
+        g_eff = np.where(stand, 1.0, g)  # stand mode: every foot asked to be in contact
+        f = np.where(contact, g_eff, -g_eff)
+        swing = (g_eff <= spec.gait_bound) | self._lifted  # the tripod's leg stays up, stand or not
+        l = np.where(swing, foot_height - (terrain_max + spec.foot_height_target), 0.0)
+        f = np.where(self._lifted, np.where(contact, -1.0, 1.0), f)
+        f = np.where(self.active, f, 1.0)
+        l = np.where(self.active, l, 0.0)
+        return f, l

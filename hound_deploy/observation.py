@@ -1,0 +1,176 @@
+"""The observation builder: one implementation for the trainer's batch and the robot's one env.
+
+An observation is the concatenation of named terms, in manifest order. Each term has a per-frame
+``size``, a ``scale`` and an optional symmetric ``clip`` (applied after scaling), and a
+``history`` length H: the term then contributes H frames, **newest first**
+([x_t, x_{t-1}, ..., x_{t-H+1}]). After ``reset`` the first ``build`` fills the whole history
+with the current frame.
+
+Terms of the paper (section III-D), with their raw inputs:
+
+==========================  ====  ===========================================================
+name                        size  raw input (units, frame)
+==========================  ====  ===========================================================
+gravity_body                3     gravity direction in the body frame (orientation), unitless
+base_ang_vel                3     body angular velocity [rad/s], body frame (IMU gyro)
+joint_pos                   12    joint angle minus nominal pose [rad], JOINT_NAMES order
+joint_vel                   12    joint rates [rad/s]
+joint_pos_error_history     12    previous joint target minus joint angle [rad], history H
+joint_vel_history           12    joint rates [rad/s], history H
+foot_pos_body               12    foot positions relative to the trunk [m], body frame, RH..LF
+prev_action                 12    the policy's previous action (unitless)
+command                     3     (v_x, v_y, ω_z) command [m/s, m/s, rad/s], body frame
+gait_phase                  2     sin, cos of 2π·phase (zero in stand mode)
+stand_flag                  1     1 in stand mode else 0
+==========================  ====  ===========================================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+TERM_SIZES: dict[str, int] = {
+    "gravity_body": 3, "base_ang_vel": 3, "joint_pos": 12, "joint_vel": 12,
+    "joint_pos_error_history": 12, "joint_vel_history": 12, "foot_pos_body": 12,
+    "prev_action": 12, "command": 3, "gait_phase": 2, "stand_flag": 1,
+}
+"""Every term the builder knows, with its per-frame size."""
+
+
+@dataclass(frozen=True)
+class ObsTerm:
+    """One observation term: per-frame size, scale, symmetric clip (after scale), history."""
+
+    name: str
+    size: int
+    scale: float = 1.0
+    clip: float | None = None
+    history: int = 1
+
+    def __post_init__(self) -> None:
+        if self.name not in TERM_SIZES:
+            raise ValueError(f"unknown observation term {self.name!r}; known: {sorted(TERM_SIZES)}")
+        if self.size != TERM_SIZES[self.name]:
+            raise ValueError(f"observation term {self.name!r} has size {TERM_SIZES[self.name]}, not {self.size}")
+        if not (isinstance(self.history, int) and self.history >= 1):
+            raise ValueError(f"observation term {self.name!r}: history must be an integer >= 1")
+        if not math.isfinite(self.scale) or (self.clip is not None and not (math.isfinite(self.clip) and self.clip > 0)):
+            raise ValueError(f"observation term {self.name!r}: scale must be finite and clip positive")
+
+    @property
+    def width(self) -> int:
+        """Columns this term takes in the observation vector."""
+        return self.size * self.history
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "history_order": "newest_first"}
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> "ObsTerm":
+        d = dict(d)
+        order = d.pop("history_order", "newest_first")
+        if order != "newest_first":
+            raise ValueError(f"observation term {d.get('name')!r}: unsupported history_order {order!r}")
+        return cls(**d)
+
+
+DEFAULT_TERMS: tuple[ObsTerm, ...] = (
+    ObsTerm("gravity_body", 3),
+    ObsTerm("base_ang_vel", 3, scale=0.25),
+    ObsTerm("joint_pos", 12),
+    ObsTerm("joint_vel", 12, scale=0.05),
+    ObsTerm("joint_pos_error_history", 12, history=3),
+    ObsTerm("joint_vel_history", 12, scale=0.05, history=3),
+    ObsTerm("foot_pos_body", 12),
+    ObsTerm("prev_action", 12),
+    ObsTerm("command", 3, scale=1.0, clip=5.0),
+    ObsTerm("gait_phase", 2),
+    ObsTerm("stand_flag", 1),
+)
+
+
+def gravity_in_body(quat_wxyz: np.ndarray) -> np.ndarray:
+    """World gravity direction (0, 0, −1) expressed in the body frame; quat (n, 4) wxyz -> (n, 3)."""
+    w, x, y, z = np.moveaxis(np.asarray(quat_wxyz, dtype=float), -1, 0)
+    # third row of R(q) (body->world) is the world z axis in body coordinates; negate it.
+    return -np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1)
+
+
+def raw_inputs(*, quat_wxyz, gyro, q, dq, q_target_prev, foot_pos_body, prev_action, command,
+               cyclic, stand, nominal_pose) -> dict[str, np.ndarray]:
+    """Raw (unscaled) term inputs from robot state, batched: every array has a leading n axis.
+
+    quat_wxyz (n,4); gyro (n,3) [rad/s] body; q, dq, q_target_prev (n,12) JOINT_NAMES order;
+    foot_pos_body (n,4,3) [m]; prev_action (n,12); command (n,3); cyclic (n,2) (GaitState.cyclic);
+    stand (n,) bool; nominal_pose (12,) [rad].
+    """
+    q = np.asarray(q, dtype=float)
+    return {
+        "gravity_body": gravity_in_body(quat_wxyz),
+        "base_ang_vel": np.asarray(gyro, dtype=float),
+        "joint_pos": q - nominal_pose,
+        "joint_vel": np.asarray(dq, dtype=float),
+        "joint_pos_error_history": np.asarray(q_target_prev, dtype=float) - q,
+        "joint_vel_history": np.asarray(dq, dtype=float),
+        "foot_pos_body": np.asarray(foot_pos_body, dtype=float).reshape(len(q), 12),
+        "prev_action": np.asarray(prev_action, dtype=float),
+        "command": np.asarray(command, dtype=float),
+        "gait_phase": np.asarray(cyclic, dtype=float),
+        "stand_flag": np.asarray(stand, dtype=float).reshape(len(q), 1),
+    }
+
+
+class ObservationBuilder:
+    """Builds (n, size) float32 observations from raw inputs, keeping per-term histories."""
+
+    def __init__(self, terms: Sequence[ObsTerm], num_envs: int = 1) -> None:
+        names = [t.name for t in terms]
+        if len(set(names)) != len(names):
+            raise ValueError(f"observation terms repeat: {names}")
+        self.terms = tuple(terms)
+        self.num_envs = num_envs
+        self.slices: dict[str, slice] = {}
+        start = 0
+        for t in self.terms:
+            self.slices[t.name] = slice(start, start + t.width)
+            start += t.width
+        self.size = start
+        self._hist = {t.name: np.zeros((num_envs, t.history, t.size)) for t in self.terms if t.history > 1}
+        self._fresh = np.ones(num_envs, dtype=bool)
+        self._out = np.zeros((num_envs, self.size), dtype=np.float32)
+
+    def reset(self, env_ids: np.ndarray | slice = slice(None)) -> None:
+        """Forget the history of these envs; their next build fills it with the current frame."""
+        self._fresh[env_ids] = True
+
+    def build(self, inputs: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Observation (n, size) float32 from raw inputs {term: (n, size)}; a view reused per call."""
+        out = self._out
+        for t in self.terms:
+            try:
+                x = np.asarray(inputs[t.name], dtype=float).reshape(self.num_envs, t.size)
+            except KeyError:
+                raise KeyError(f"observation input {t.name!r} missing") from None
+            if t.history > 1:
+                h = self._hist[t.name]
+                h[:, 1:] = h[:, :-1].copy()
+                h[:, 0] = x
+                fresh = self._fresh
+                if fresh.any():
+                    h[fresh] = x[fresh, None, :]
+                x = h.reshape(self.num_envs, t.width)
+            x = x * t.scale
+            if t.clip is not None:
+                x = np.clip(x, -t.clip, t.clip)
+            out[:, self.slices[t.name]] = x
+        self._fresh[:] = False
+        return out
+
+    def split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        """Inverse view: {term: (n, history, size)} scaled values, for checks and logs."""
+        obs = np.asarray(obs)
+        return {t.name: obs[:, self.slices[t.name]].reshape(len(obs), t.history, t.size) for t in self.terms}

@@ -1,0 +1,110 @@
+"""The HOUND robot description: one MJCF file, loaded by MuJoCo and by Pinocchio.
+
+Everything here is read from ``hound.xml`` (written by ``scripts/gen_hound_xml.py``); the
+constants below are the project's naming contract and the loaders check the file against them.
+Legs are in the paper's order RH, LH, RF, LF; joints per leg roll, hip, knee. Units: rad, N·m, kg.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+MODEL_PATH = Path(__file__).with_name("hound.xml")
+"""The robot alone (trunk with a free joint, four legs, IMU site, motors, sensors)."""
+SCENE_PATH = Path(__file__).with_name("scene.xml")
+"""The robot on flat ground with a light: what simulations load by default."""
+
+LEG_NAMES: tuple[str, ...] = ("RH", "LH", "RF", "LF")
+JOINT_KINDS: tuple[str, ...] = ("roll", "hip", "knee")
+JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{kind}" for leg in LEG_NAMES for kind in JOINT_KINDS)
+FOOT_SITES: tuple[str, ...] = tuple(f"{leg}_foot" for leg in LEG_NAMES)
+ROLL_BODIES: tuple[str, ...] = tuple(f"{leg}_roll_link" for leg in LEG_NAMES)
+IMU_SITE = "imu"
+TRUNK_BODY = "trunk"
+FOOT_RADIUS = 0.039
+"""Foot sphere radius [m]; foot sites sit at the sphere centres."""
+
+
+class RobotModelError(RuntimeError):
+    """The robot file does not match the project's naming contract."""
+
+
+def load_mujoco(scene: bool = True) -> mujoco.MjModel:
+    """Load the MuJoCo model (with floor when ``scene``) and check joints, sites and actuators."""
+    model = mujoco.MjModel.from_xml_path(str(SCENE_PATH if scene else MODEL_PATH))
+    _check_names(model)
+    return model
+
+
+def _check_names(model: mujoco.MjModel) -> None:
+    hinge = [model.joint(i).name for i in range(model.njnt) if model.jnt_type[i] == mujoco.mjtJoint.mjJNT_HINGE]
+    if tuple(hinge) != JOINT_NAMES:
+        raise RobotModelError(f"robot file joints {hinge} differ from JOINT_NAMES {list(JOINT_NAMES)}")
+    actuators = tuple(model.actuator(i).name for i in range(model.nu))
+    if actuators != JOINT_NAMES:
+        raise RobotModelError(f"robot file actuators {list(actuators)} differ from JOINT_NAMES")
+    for site in (*FOOT_SITES, IMU_SITE):
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site) < 0:
+            raise RobotModelError(f"robot file has no site {site!r}")
+
+
+def load_pinocchio():
+    """Load the same MJCF into Pinocchio (free-flyer base from the file's free joint)."""
+    import pinocchio as pin  # imported lazily: the CAN side of the project does not need it
+
+    model = pin.buildModelFromMJCF(str(MODEL_PATH))
+    names = [model.names[i] for i in range(2, model.njoints)]
+    if tuple(names) != JOINT_NAMES or model.joints[1].shortname() != "JointModelFreeFlyer":
+        raise RobotModelError(f"Pinocchio read joints {names} (base {model.joints[1].shortname()})")
+    return model
+
+
+def qpos_indices(model: mujoco.MjModel, names: tuple[str, ...] = JOINT_NAMES) -> np.ndarray:
+    """MuJoCo ``qpos`` addresses of the named hinge joints, in the given order."""
+    return np.array([model.jnt_qposadr[model.joint(n).id] for n in names], dtype=np.intp)
+
+
+def dof_indices(model: mujoco.MjModel, names: tuple[str, ...] = JOINT_NAMES) -> np.ndarray:
+    """MuJoCo ``qvel``/``qfrc`` addresses of the named hinge joints, in the given order."""
+    return np.array([model.jnt_dofadr[model.joint(n).id] for n in names], dtype=np.intp)
+
+
+def actuator_indices(model: mujoco.MjModel, names: tuple[str, ...] = JOINT_NAMES) -> np.ndarray:
+    """MuJoCo actuator ids of the motors named like the joints, in the given order."""
+    return np.array([model.actuator(n).id for n in names], dtype=np.intp)
+
+
+@lru_cache(maxsize=1)
+def _figures() -> dict[str, np.ndarray]:
+    model = load_mujoco(scene=False)
+    jid = [model.joint(n).id for n in JOINT_NAMES]
+    key = model.key("nominal")
+    return {
+        "nominal": key.qpos[qpos_indices(model)].copy(),
+        "nominal_qpos": key.qpos.copy(),
+        "lower": model.jnt_range[jid, 0].copy(),
+        "upper": model.jnt_range[jid, 1].copy(),
+        "effort": model.actuator_ctrlrange[actuator_indices(model), 1].copy(),
+        "mass": np.array(float(np.sum(model.body_mass))),
+    }
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = a.copy()
+    a.setflags(write=False)
+    return a
+
+
+NOMINAL_POSE: np.ndarray = _frozen(_figures()["nominal"])
+"""Nominal quadruped joint pose (12,) [rad], JOINT_NAMES order (the file's ``nominal`` key)."""
+NOMINAL_QPOS: np.ndarray = _frozen(_figures()["nominal_qpos"])
+"""Full MuJoCo qpos (19,) of the nominal standing key: base xyz, quaternion wxyz, joints."""
+JOINT_LOWER: np.ndarray = _frozen(_figures()["lower"])
+JOINT_UPPER: np.ndarray = _frozen(_figures()["upper"])
+EFFORT_LIMIT: np.ndarray = _frozen(_figures()["effort"])
+"""Joint torque limits [N·m] (assumed values, see README); the motor region refines them."""
+TOTAL_MASS: float = float(_figures()["mass"])
