@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 import zipfile
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,6 +41,14 @@ from hound_deploy.observation import ObsTerm
 SCHEMA = "hound-policy-bundle"
 SCHEMA_VERSION = 1
 MANIFEST_FILE = "manifest.json"
+
+
+@contextmanager
+def _quiet_jit():
+    """TorchScript is the bundle format by design (DESIGN.md); silence its deprecation notice."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r".*torch\.jit.*deprecated", category=DeprecationWarning)
+        yield
 
 
 class BundleError(ValueError):
@@ -170,11 +180,13 @@ def save(module, manifest: Manifest, path: str | Path) -> Path:
     """Script (if needed) and write ``module`` with ``manifest`` as a bundle; check it loads."""
     import torch
 
-    scripted = module if isinstance(module, torch.jit.ScriptModule) else torch.jit.script(module)
+    with _quiet_jit():
+        scripted = module if isinstance(module, torch.jit.ScriptModule) else torch.jit.script(module)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     extra = {MANIFEST_FILE: json.dumps(manifest.to_dict(), indent=2)}
-    torch.jit.save(scripted, str(path), _extra_files=extra)
+    with _quiet_jit():
+        torch.jit.save(scripted, str(path), _extra_files=extra)
     load(path)
     return path
 
@@ -217,7 +229,8 @@ def load(path: str | Path) -> Bundle:
     path = Path(path)
     manifest = read_manifest(path)
     try:
-        module = torch.jit.load(str(path), map_location="cpu")
+        with _quiet_jit():
+            module = torch.jit.load(str(path), map_location="cpu")
     except Exception as e:  # TorchScript raises RuntimeError/ValueError variants for bad archives
         raise BundleError(f"{path}: TorchScript could not load the module ({str(e).splitlines()[0]})") from None
     module.eval()

@@ -1,0 +1,116 @@
+"""The gait clock against the paper's section III-B and its reported figures."""
+
+import numpy as np
+import pytest
+
+from hound_deploy.gait import PRESETS, GaitClock, GaitSpec, gait_cycle, percent_of_range, stance_time_range
+
+
+def test_presets_match_the_paper():
+    assert PRESETS["trot"].period == 0.72 and PRESETS["trot"].offsets == (0, 0.5, 0, 0.5)
+    assert PRESETS["transverse_gallop"].period == 0.82
+    assert PRESETS["transverse_gallop"].offsets == (0, 0.2, 0.5, 0.7)
+    assert PRESETS["rotary_gallop"].period == 0.72 and PRESETS["rotary_gallop"].offsets == (0, 0.2, 0.7, 0.5)
+
+
+def test_gait_cycle_is_the_sine_of_the_paper():
+    t = np.linspace(0, 2, 201)
+    T, phi = 0.72, np.array([0, 0.5, 0, 0.5])
+    g = gait_cycle(np.mod(t / T, 1.0), phi)
+    np.testing.assert_allclose(g, np.sin(2 * np.pi * (t[:, None] / T + phi)), atol=1e-12)
+
+
+def test_clock_phase_integrates_to_t_over_T():
+    clock = GaitClock(PRESETS["trot"], num_envs=3)
+    cmd = np.tile([1.0, 0, 0], (3, 1))
+    for _ in range(137):
+        s = clock.step(0.01, cmd)
+    np.testing.assert_allclose(s.phase, np.mod(1.37 / 0.72, 1.0), atol=1e-9)
+
+
+def test_stance_time_range_figures():
+    lo, hi = stance_time_range(0.72, -0.3)
+    assert (round(lo, 2), round(hi, 2)) == (0.29, 0.43)
+    assert round(float(percent_of_range(0.40, (lo, hi)))) == 79  # paper: 0.40 s at 1.26 m/s = 79 %
+    lo, hi = stance_time_range(0.72, -0.6)
+    assert lo == pytest.approx(0.22, abs=0.01) and hi == pytest.approx(0.50, abs=0.01)
+    # The paper quotes the tripod stance against its rounded range [0.22, 0.50] s: 86 %.
+    assert round(float(percent_of_range(0.46, (0.22, 0.50)))) == 86
+    assert round(float(percent_of_range(0.11, (0.10, 0.19)))) == 11  # gallop at 4.67 m/s
+    lo, hi = stance_time_range(1.0, -0.6)
+    assert round(lo, 2) == 0.30 and round(hi, 2) == 0.70  # 30 %–70 % of T
+    assert stance_time_range(0.72, 0.0) == pytest.approx((0.36, 0.36))
+    with pytest.raises(ValueError):
+        stance_time_range(0.72, 0.3)
+
+
+def test_stance_time_range_agrees_with_the_constraint():
+    """Sweep stance durations: exactly those in the range can satisfy f >= d everywhere."""
+    T, d = 0.72, -0.6
+    lo, hi = stance_time_range(T, d)
+    t = np.linspace(0, T, 72001, endpoint=False)
+    g = np.sin(2 * np.pi * t / T)
+    for stance in np.linspace(0.05, 0.7, 66):
+        # stance centred on g's peak (t = T/4): contact for |t - T/4| < stance/2 (mod T)
+        contact = np.abs(np.mod(t - T / 4 + T / 2, T) - T / 2) < stance / 2
+        f = np.where(contact, g, -g)
+        assert (f.min() >= d - 1e-3) == (lo - 1e-3 <= stance <= hi + 1e-3), stance
+
+
+def test_contact_constraint_and_clearance():
+    clock = GaitClock(PRESETS["trot"], num_envs=1)
+    cmd = np.array([[1.0, 0, 0]])
+    clock.reset(phase=0.75)  # RH, RF: g = sin(1.5π) = -1 (swing enforced); LH, LF: g = +1
+    s = clock.state(cmd)
+    np.testing.assert_allclose(s.g, [[-1, 1, -1, 1]], atol=1e-12)
+    contact = np.array([[True, True, False, True]])
+    f, l = clock.constraints(s, contact, foot_height=np.array([[0.0, 0.0, 0.10, 0.0]]), terrain_max=0.02)
+    np.testing.assert_allclose(f, [[-1, 1, 1, 1]], atol=1e-12)  # RH in contact where swing is enforced
+    np.testing.assert_allclose(l, [[0.0 - 0.17, 0.0, 0.10 - 0.17, 0.0]], atol=1e-12)
+
+
+def test_stand_mode():
+    clock = GaitClock(PRESETS["trot"], num_envs=2)
+    clock.reset(phase=0.75)
+    s = clock.state(np.array([[0.1, 0.05, 0.0], [0.5, 0, 0]]))
+    assert s.stand.tolist() == [True, False]
+    np.testing.assert_array_equal(s.cyclic[0], [0, 0])
+    assert np.abs(s.cyclic[1]).sum() > 0.5
+    f, l = clock.constraints(s, np.zeros((2, 4), bool), np.zeros((2, 4)))
+    np.testing.assert_array_equal(f[0], [-1, -1, -1, -1])  # stand: every lifted foot violates
+    np.testing.assert_array_equal(l[0], 0)
+    assert not GaitClock(PRESETS["biped"]).state(np.zeros((1, 3))).stand[0]  # biped: no stand mode
+
+
+def test_rotary_gallop_heuristic():
+    clock = GaitClock(PRESETS["rotary_gallop"], num_envs=3)
+    period, offsets = clock.timing(np.array([[1.0, 0, 0], [1.75, 0, 0], [4.67, 0, 0]]))
+    assert period[0] == pytest.approx(0.72) and period[1] == pytest.approx(0.72)  # continuous at 1.75 m/s
+    np.testing.assert_allclose(offsets[1], [0, 0.2, 0.7, 0.5], atol=1e-12)
+    t_st = 0.63 / 4.67
+    assert period[2] == pytest.approx(t_st + 0.36)
+    r = 0.4 * t_st / period[2]
+    np.testing.assert_allclose(offsets[2], [0, r, 0.5 + r, 0.5])
+
+
+def test_tripod_and_biped():
+    tri = GaitClock(PRESETS["tripod"], num_envs=1)  # RF lifted
+    s = tri.state(np.array([[0.5, 0, 0]]))
+    f, l = tri.constraints(s, np.array([[1, 1, 1, 1]], bool), np.array([[0, 0, 0.3, 0]]))
+    assert f[0, 2] == -1.0 and l[0, 2] == pytest.approx(0.3 - 0.15)
+    f, _ = tri.constraints(s, np.array([[1, 1, 0, 1]], bool), np.zeros((1, 4)))
+    assert f[0, 2] == 1.0
+    bi = GaitClock(PRESETS["biped"], num_envs=1)
+    assert bi.active.tolist() == [True, True, False, False]
+    f, l = bi.constraints(bi.state(np.array([[0.5, 0, 0]])), np.zeros((1, 4), bool), np.zeros((1, 4)))
+    assert f[0, 2:].tolist() == [1.0, 1.0] and l[0, 2:].tolist() == [0.0, 0.0]
+
+
+def test_bad_specs():
+    with pytest.raises(ValueError, match="period"):
+        GaitSpec("x", 0.0, (0, 0, 0, 0))
+    with pytest.raises(ValueError, match="leg"):
+        GaitSpec("x", 0.7, (0, 0, 0, 0), lifted_leg="XX")
+    with pytest.raises(ValueError, match="offsets"):
+        GaitSpec("x", 0.7, (0, 0, 0))
+    assert GaitSpec.from_dict(PRESETS["biped"].to_dict()) == PRESETS["biped"]
