@@ -1,0 +1,64 @@
+"""``CanRobot``: the ``RobotInterface`` over the motor bus, the IMU frames and the transmission."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import can
+
+from hound_deploy.interface import JointCommand, RobotInterface, RobotState
+from hw.bus import MotorBus, MotorReadings
+from hw.config import HardwareConfig, load_config
+from hw.transmission import Transmission
+
+
+class CanRobot(RobotInterface):
+    """HOUND over CAN: joint-space commands in, joint-space state out (JOINT_NAMES order)."""
+
+    def __init__(self, config: HardwareConfig | None = None, buses: dict[str, can.BusABC] | None = None,
+                 damping_kd: float = 2.0) -> None:
+        self.config = config or load_config()
+        self.transmission = Transmission(self.config.transmission)
+        self.bus = MotorBus(self.config, buses)
+        self.damping_kd = damping_kd
+        self._readings: MotorReadings | None = None
+        self._started = False
+
+    def start(self) -> None:
+        self._readings = self.bus.start()
+        self._started = True
+
+    def read(self) -> RobotState:
+        r = self._readings
+        if r is None:
+            raise RuntimeError("CanRobot.read() before start()")
+        tr = self.transmission
+        imu = r.imu
+        imu_fresh = imu is not None and r.imu_age <= self.config.imu.stale_after
+        return RobotState(
+            stamp=r.stamp,
+            q=tr.to_joint_position(r.position), dq=tr.to_joint_velocity(r.velocity),
+            tau=tr.to_joint_torque(r.torque),
+            quat_wxyz=imu.quat_wxyz if imu is not None else np.array([np.nan] * 4),
+            gyro=imu.gyro if imu is not None else np.full(3, np.nan),
+            accel=imu.accel if imu is not None else np.full(3, np.nan),
+            motor_fresh=r.fresh, motor_error=r.error, motor_temperature=r.temperature,
+            imu_fresh=bool(imu_fresh), faults=list(r.faults),
+        )
+
+    def write(self, command: JointCommand) -> None:
+        tr = self.transmission
+        self._readings = self.bus.exchange(
+            tr.to_motor_position(command.q), tr.to_motor_velocity(command.dq),
+            tr.gains_to_motor(command.kp), tr.gains_to_motor(command.kd), tr.to_motor_torque(command.tau))
+
+    def stop(self) -> None:
+        """Damping for 0.1 s, then exit motor mode; closes the buses it opened."""
+        if self._started:
+            self._started = False
+            self.bus.shutdown(kd=self.transmission.gains_to_motor(np.full(12, self.damping_kd)))
+        else:
+            self.bus.close()
+
+    def health(self) -> dict:
+        return self.bus.report()

@@ -1,0 +1,260 @@
+"""A simulated HOUND that answers on a CAN bus like the real one.
+
+MuJoCo physics of the project's robot file behind twelve emulated MIT-style motor drivers and
+an IMU, speaking the frames of ``hw.protocol`` / ``hw.imu_frames`` on python-can buses. As the
+public firmware does, each driver
+
+- starts disabled and answers enter / exit motor mode and set-zero (then stays silent ~1 s);
+- answers every frame on the master id with its state packed *before* the command is applied
+  (6 or 8 bytes: temperature and error code);
+- runs τ_m = kp (p* − θ_m) + kd (v* − ω_m) + t_ff in motor space at the physics rate (1 kHz),
+  clamped to its torque range; joint torques are Mᵀ τ_m through the configured transmission;
+- goes limp (kp = kd = t = 0) when no command arrived for ``watchdog`` (25 ms).
+
+The IMU sends orientation (wxyz), gyro and specific force from the model's IMU site sensors at
+``imu_rate``. Faults (``SimFaults``) switch at run time: dropped, delayed and corrupted replies,
+silent motors, driver error codes, a stale IMU, and bus-off.
+"""
+
+from __future__ import annotations
+
+import heapq
+import threading
+import time
+from dataclasses import dataclass, field
+
+import can
+import mujoco
+import numpy as np
+
+from hound_deploy import robot
+from hw import protocol
+from hw.config import HardwareConfig
+from hw.imu_frames import STATUS_VALID, ImuSample, encode_imu
+from hw.transmission import Transmission
+
+WATCHDOG_S = 0.025
+SET_ZERO_SILENCE_S = 1.0
+
+
+def load_sim_model(fixed_base: bool = False, base_height: float = 1.0) -> mujoco.MjModel:
+    """The robot on flat ground; ``fixed_base`` welds the trunk in the air (a test stand)."""
+    if not fixed_base:
+        return robot.load_mujoco()
+    spec = mujoco.MjSpec.from_file(str(robot.SCENE_PATH))
+    spec.delete(spec.joint("root"))
+    spec.body(robot.TRUNK_BODY).pos = [0.0, 0.0, base_height]
+    for key in list(spec.keys):
+        spec.delete(key)
+    return spec.compile()
+
+
+@dataclass
+class SimFaults:
+    """Faults to inject; assign fields at run time (joint names, not ids)."""
+
+    drop_rate: float = 0.0  # probability that a reply is not sent
+    delay: float = 0.0  # s added before every reply
+    corrupt_rate: float = 0.0  # probability that a reply is truncated to 3 bytes (malformed)
+    silent: set[str] = field(default_factory=set)  # joints whose driver never answers
+    error_codes: dict[str, int] = field(default_factory=dict)  # joint -> code in reply byte 7
+    imu_stale: bool = False  # the IMU stops sending
+    bus_off: bool = False  # nothing answers (and an error frame per command on virtual buses)
+
+
+class SimulatedHound:
+    """Physics thread (real time) plus one driver thread per bus; ``start()`` / ``stop()``."""
+
+    def __init__(self, config: HardwareConfig, buses: dict[str, can.BusABC] | None = None, *,
+                 interface: str | None = None, fixed_base: bool = False, reply_bytes: int = 8,
+                 imu_rate: float = 500.0, seed: int = 0) -> None:
+        self.config = config
+        self.model = load_sim_model(fixed_base)
+        self.data = mujoco.MjData(self.model)
+        if not fixed_base:
+            mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("nominal").id)
+        else:
+            self.data.qpos[robot.qpos_indices(self.model)] = robot.NOMINAL_POSE
+        mujoco.mj_forward(self.model, self.data)
+        self.fixed_base = fixed_base
+        self.faults = SimFaults()
+        self.transmission = Transmission(config.transmission)
+        self.ranges = protocol.RangeTable(config.ranges)
+        self.ids = config.motor_ids
+        self.index_of_id = {int(i): k for k, i in enumerate(self.ids)}
+        self.reply_bytes = reply_bytes
+        self.imu_period = 1.0 / imu_rate
+        self._iq = robot.qpos_indices(self.model)
+        self._iv = robot.dof_indices(self.model)
+        self._ia = robot.actuator_indices(self.model)
+        self._sensor = {n: slice(self.model.sensor_adr[self.model.sensor(n).id],
+                                 self.model.sensor_adr[self.model.sensor(n).id] + self.model.sensor_dim[self.model.sensor(n).id])
+                        for n in ("imu_quat", "imu_gyro", "imu_acc")}
+        n = len(self.ids)
+        self.setpoint = np.zeros((n, 5))  # p, v, kp, kd, t per motor (motor space)
+        self.enabled = np.zeros(n, dtype=bool)
+        self.last_command = np.full(n, -np.inf)  # sim time of the last command
+        self.silent_until = np.full(n, -np.inf)
+        self.motor_pos = np.zeros(n)
+        self.motor_vel = np.zeros(n)
+        self.motor_tau = np.zeros(n)
+        self.temperature = np.full(n, 35.0)
+        self._update_motor_state()
+        self.commands_received = 0
+        self._rng = np.random.default_rng(seed)
+        self._lock = threading.Lock()
+        self._owned = buses is None
+        channels = list(dict.fromkeys(b.channel for b in config.buses))
+        self.buses = buses if buses is not None else {
+            ch: can.Bus(interface=interface or config.interface, channel=ch) for ch in channels}
+        self._imu_bus = self.buses[config.imu.channel]
+        self._threads: list[threading.Thread] = []
+        self._running = False
+        self.sim_time = 0.0
+
+    # --- physics ---------------------------------------------------------------------------
+    def _update_motor_state(self) -> None:
+        q = self.data.qpos[self._iq]
+        dq = self.data.qvel[self._iv]
+        self.motor_pos = self.transmission.to_motor_position(q)
+        self.motor_vel = self.transmission.to_motor_velocity(dq)
+
+    def physics_step(self) -> None:
+        """One physics step: driver law in motor space, watchdog, MuJoCo step."""
+        with self._lock:
+            sp = self.setpoint
+            alive = self.enabled & (self.sim_time - self.last_command <= WATCHDOG_S)
+            tau_m = sp[:, 2] * (sp[:, 0] - self.motor_pos) + sp[:, 3] * (sp[:, 1] - self.motor_vel) + sp[:, 4]
+            tau_m = np.clip(np.where(alive, tau_m, 0.0), self.ranges.t_min, self.ranges.t_max)
+            self.motor_tau = tau_m
+        self.data.ctrl[self._ia] = self.transmission.to_joint_torque(tau_m)
+        mujoco.mj_step(self.model, self.data)
+        self.sim_time += self.model.opt.timestep
+        with self._lock:
+            self._update_motor_state()
+
+    def imu_sample(self, seq: int) -> ImuSample:
+        d = self.data.sensordata
+        return ImuSample(quat_wxyz=d[self._sensor["imu_quat"]].copy(), gyro=d[self._sensor["imu_gyro"]].copy(),
+                         accel=d[self._sensor["imu_acc"]].copy(), seq=seq % 256, status=STATUS_VALID)
+
+    def _physics_loop(self) -> None:
+        dt = self.model.opt.timestep
+        next_t = time.monotonic()
+        next_imu, seq = next_t, 0
+        while self._running:
+            self.physics_step()
+            now = time.monotonic()
+            if now >= next_imu:
+                next_imu += self.imu_period
+                if not self.faults.imu_stale and not self.faults.bus_off:
+                    for aid, data in encode_imu(self.imu_sample(seq), self.config.imu.base_id):
+                        self._send(self._imu_bus, can.Message(arbitration_id=aid, data=data, is_extended_id=False))
+                    seq += 1
+            next_t += dt
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.05:  # fell far behind (e.g. a debugger): do not try to catch up
+                next_t = time.monotonic()
+
+    # --- drivers ---------------------------------------------------------------------------
+    def _send(self, bus: can.BusABC, msg: can.Message) -> None:
+        try:
+            bus.send(msg, timeout=0.001)
+        except (can.CanError, OSError):
+            pass  # a full or closed bus: the host sees a missing frame, as on a real bus
+
+    def handle_frame(self, msg: can.Message) -> can.Message | None:
+        """Driver side of one received frame: update the driver, return its reply (or None)."""
+        f = self.faults
+        if msg.is_error_frame or msg.is_extended_id or msg.arbitration_id not in self.index_of_id:
+            return None
+        if f.bus_off:
+            return can.Message(is_error_frame=True, arbitration_id=0x4, is_extended_id=False) \
+                if isinstance(self._imu_bus, can.interfaces.virtual.VirtualBus) else None
+        i = self.index_of_id[msg.arbitration_id]
+        joint = robot.JOINT_NAMES[i]
+        if joint in f.silent or self.sim_time < self.silent_until[i] or len(msg.data) != 8:
+            return None
+        data = bytes(msg.data)
+        with self._lock:
+            reply_state = (self.motor_pos[i], self.motor_vel[i], self.motor_tau[i])  # packed before parsing
+            if data == protocol.ENTER_MOTOR_MODE:
+                self.enabled[i] = True
+                self.setpoint[i] = 0.0
+            elif data == protocol.EXIT_MOTOR_MODE:
+                self.enabled[i] = False
+            elif data == protocol.SET_ZERO:
+                self.transmission.offset[i] -= self.motor_pos[i]  # this position reads as zero from now on
+                self.silent_until[i] = self.sim_time + SET_ZERO_SILENCE_S
+                return None
+            else:
+                self.setpoint[i] = protocol.decode_command(data, self.ranges[i])
+            self.last_command[i] = self.sim_time
+            self.commands_received += 1
+        if self._rng.random() < f.drop_rate:
+            return None
+        extra = {"temperature": self.temperature[i], "error": f.error_codes.get(joint, 0)} if self.reply_bytes == 8 else {}
+        reply = protocol.encode_reply(int(self.ids[i]), *reply_state, self.ranges[i], **extra)
+        if self._rng.random() < f.corrupt_rate:
+            reply = reply[:3]
+        return can.Message(arbitration_id=self.config.master_id, data=reply, is_extended_id=False)
+
+    def _driver_loop(self, bus: can.BusABC) -> None:
+        pending: list[tuple[float, int, can.Message]] = []  # delayed replies
+        counter = 0
+        while self._running:
+            timeout = 0.01 if not pending else max(0.0, pending[0][0] - time.monotonic())
+            try:
+                msg = bus.recv(timeout=timeout)
+            except (can.CanError, OSError, ValueError):
+                break
+            now = time.monotonic()
+            while pending and pending[0][0] <= now:
+                self._send(bus, heapq.heappop(pending)[2])
+            if msg is None:
+                continue
+            reply = self.handle_frame(msg)
+            if reply is None:
+                continue
+            if self.faults.delay > 0:
+                counter += 1
+                heapq.heappush(pending, (now + self.faults.delay, counter, reply))
+            else:
+                self._send(bus, reply)
+
+    # --- lifecycle -------------------------------------------------------------------------
+    def start(self) -> "SimulatedHound":
+        self._running = True
+        self._threads = [threading.Thread(target=self._physics_loop, daemon=True, name="sim-physics")]
+        self._threads += [threading.Thread(target=self._driver_loop, args=(b,), daemon=True, name=f"sim-driver-{c}")
+                          for c, b in self.buses.items()]
+        for t in self._threads:
+            t.start()
+        return self
+
+    def stop(self) -> None:
+        self._running = False
+        for t in self._threads:
+            t.join(timeout=1.0)
+        self._threads = []
+        if self._owned:
+            for b in self.buses.values():
+                b.shutdown()
+            self._owned = False
+
+    def __enter__(self) -> "SimulatedHound":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # --- truth, for tests and reports ------------------------------------------------------
+    def joint_positions(self) -> np.ndarray:
+        """True joint angles (12,) [rad], JOINT_NAMES order."""
+        return self.data.qpos[self._iq].copy()
+
+    def roll_joint_heights(self) -> np.ndarray:
+        """World z (4,) [m] of the roll joints (Table I's body heights), RH, LH, RF, LF."""
+        return np.array([self.data.xpos[self.model.body(b).id, 2] for b in robot.ROLL_BODIES])
