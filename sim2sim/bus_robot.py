@@ -61,6 +61,41 @@ class SimFaults:
     imu_stale: bool = False  # the IMU stops sending
     bus_off: bool = False  # nothing answers (and an error frame per command on virtual buses)
 
+    def apply(self, spec: str) -> None:
+        """Switch one fault on from text: ``drop=0.2``, ``delay=0.004`` (s), ``corrupt=0.1``,
+        ``silent=RH_knee``, ``error=RH_knee:7``, ``imu-stale``, ``bus-off``, or ``clear``."""
+        name, _, value = spec.strip().partition("=")
+        try:
+            if name in ("drop", "corrupt", "delay"):
+                x = float(value)
+                if not (0.0 <= x <= (1.0 if name != "delay" else 1.0)):
+                    raise ValueError
+                setattr(self, {"drop": "drop_rate", "corrupt": "corrupt_rate", "delay": "delay"}[name], x)
+            elif name == "silent":
+                self.silent.add(_joint(value))
+            elif name == "error":
+                joint, _, code = value.partition(":")
+                c = int(code)
+                if not 1 <= c <= 255:
+                    raise ValueError
+                self.error_codes[_joint(joint)] = c
+            elif name in ("imu-stale", "bus-off") and not value:
+                setattr(self, name.replace("-", "_"), True)
+            elif name == "clear" and not value:
+                self.__init__()
+            else:
+                raise ValueError
+        except ValueError as e:
+            detail = f": {e}" if str(e) else ""
+            raise ValueError(f"bad fault {spec!r}{detail}; use drop=P, delay=S, corrupt=P, silent=JOINT, "
+                             "error=JOINT:CODE, imu-stale, bus-off or clear") from None
+
+
+def _joint(name: str) -> str:
+    if name not in robot.JOINT_NAMES:
+        raise ValueError(f"unknown joint {name!r}")
+    return name
+
 
 class SimulatedHound:
     """Physics thread (real time) plus one driver thread per bus; ``start()`` / ``stop()``."""

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
+import signal
+import sys
+import threading
+import time
+
 from hound_deploy.cli_util import not_built, run_not_built
 
 
@@ -9,5 +15,67 @@ def main(argv: list[str] | None = None) -> int:
     return run_not_built(not_built("hound-eval", "Sim-to-sim evaluations: treadmill, push, steps, scorecard", 6), argv)
 
 
+def _timed_fault(text: str) -> tuple[float, str]:
+    spec, _, at = text.partition("@")
+    try:
+        return (float(at) if at else 0.0), spec
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"bad fault time in {text!r}: use SPEC@SECONDS") from None
+
+
+def sim_robot_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="hound-sim-robot",
+        description="A simulated HOUND (MuJoCo) behind twelve emulated motor drivers and an IMU, answering "
+                    "on a CAN bus exactly like the robot. Stop with Ctrl-C.")
+    p.add_argument("--can", required=True, metavar="CHANNEL[,CHANNEL...]",
+                   help="CAN channel(s): one for all motors (e.g. vcan0) or one per bus of the config")
+    p.add_argument("--interface", default="socketcan", help="python-can interface (default %(default)s)")
+    p.add_argument("--config", help="hardware TOML (default: the shipped hw/config/hound.toml)")
+    p.add_argument("--fixed-base", action="store_true", help="trunk welded 1 m above the ground (a test stand)")
+    p.add_argument("--reply-bytes", type=int, choices=(6, 8), default=8,
+                   help="reply length: 6 (classic) or 8 (with temperature and error code)")
+    p.add_argument("--fault", action="append", default=[], type=_timed_fault, metavar="SPEC[@T]",
+                   help="inject a fault at T seconds (default 0): drop=P, delay=S, corrupt=P, silent=JOINT, "
+                        "error=JOINT:CODE, imu-stale, bus-off; repeatable")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until "
+                                                                  "interrupted)")
+    return p
+
+
 def sim_robot_main(argv: list[str] | None = None) -> int:
-    return run_not_built(not_built("hound-sim-robot", "A simulated HOUND answering on a CAN bus", 3), argv)
+    args = sim_robot_parser().parse_args(argv)
+    from hw.config import ConfigError, load_config
+    from sim2sim.bus_robot import SimFaults, SimulatedHound
+
+    try:
+        config = load_config(args.config).with_channels(args.can.split(","), args.interface)
+        for _, spec in args.fault:
+            SimFaults().apply(spec)  # validate every fault before anything starts
+    except (ConfigError, ValueError) as e:
+        print(f"hound-sim-robot: {e}", file=sys.stderr)
+        return 2
+    try:
+        sim = SimulatedHound(config, fixed_base=args.fixed_base, reply_bytes=args.reply_bytes)
+    except Exception as e:  # python-can raises many types for a missing channel or interface
+        print(f"hound-sim-robot: cannot open {args.can!r} on {args.interface!r}: {e}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    pending = sorted(args.fault)
+    with sim:
+        print(f"hound-sim-robot: serving {len(sim.ids)} motors and the IMU on {args.can} ({args.interface})",
+              flush=True)
+        t0 = time.monotonic()
+        while not stop.is_set():
+            elapsed = time.monotonic() - t0
+            while pending and pending[0][0] <= elapsed:
+                sim.faults.apply(pending.pop(0)[1])
+                print(f"hound-sim-robot: fault on at {elapsed:.2f} s: {sim.faults}", flush=True)
+            if args.duration is not None and elapsed >= args.duration:
+                break
+            stop.wait(0.01)
+    print(f"hound-sim-robot: stopped after {time.monotonic() - t0:.1f} s, "
+          f"{sim.commands_received} commands received", flush=True)
+    return 0

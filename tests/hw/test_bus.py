@@ -1,0 +1,185 @@
+"""hw.CanRobot and hw.MotorBus against the simulated HOUND, on every available interface."""
+
+import dataclasses
+import time
+
+import can
+import numpy as np
+import pytest
+
+from hound_deploy import robot
+from hound_deploy.interface import JointCommand
+from hw import protocol
+from hw.bus import MotorBusError
+from hw.can_robot import CanRobot
+from hw.config import load_config
+from sim2sim.bus_robot import SimulatedHound
+
+KP = np.tile([300.0, 300.0, 400.0], 4)
+KD = np.tile([6.0, 6.0, 8.0], 4)
+
+
+def _config(can_channel, **overrides):
+    interface, channel = can_channel
+    cfg = load_config().with_channels([channel], interface)
+    return dataclasses.replace(cfg, **({"reply_timeout": 0.005} | overrides))
+
+
+def _run(r: CanRobot, command: JointCommand, ticks: int, period: float = 0.01):
+    t0 = time.monotonic()
+    for k in range(ticks):
+        r.write(command)
+        time.sleep(max(0.0, t0 + (k + 1) * period - time.monotonic()))
+    return r.read()
+
+
+@pytest.fixture
+def rig(can_channel):
+    """A started CanRobot talking to a simulated HOUND on a test stand (fixed base)."""
+    cfg = _config(can_channel)
+    with SimulatedHound(cfg, fixed_base=True) as sim:
+        r = CanRobot(cfg)
+        r.start()
+        yield r, sim
+        r.stop()
+
+
+def test_moves_all_twelve_joints_to_targets(rig):
+    r, sim = rig
+    target = robot.NOMINAL_POSE + np.tile([0.25, -0.35, 0.45], 4) * np.repeat([1, -1, 1, -1], 3)
+    s = _run(r, JointCommand(q=target, kp=KP, kd=KD), 150)
+    np.testing.assert_allclose(s.q, target, atol=0.03)  # gravity sag on the stand
+    # what came back through the frames and the transmission is the simulator's truth,
+    # to the replies' quantisation (16-bit position over 25 rad, times the coupling)
+    np.testing.assert_allclose(s.q, sim.joint_positions(), atol=3e-3)
+    assert s.motor_fresh.all() and s.imu_fresh and not s.faults
+    np.testing.assert_allclose(s.quat_wxyz, [1, 0, 0, 0], atol=1e-3)
+    np.testing.assert_allclose(s.accel, [0, 0, 9.81], atol=0.05)  # the stand holds the trunk
+    h = r.health()
+    assert sum(m["misses"] for m in h["motors"].values()) <= 3
+    assert h["latency_ms"]["p50"] is not None
+
+
+def test_startup_names_silent_motors(can_channel):
+    cfg = _config(can_channel)
+    with SimulatedHound(cfg, fixed_base=True) as sim:
+        sim.faults.silent = {"LF_knee", "RH_roll"}
+        r = CanRobot(cfg)
+        with pytest.raises(MotorBusError, match=r"RH_roll \(id 1\), LF_knee \(id 12\)"):
+            r.start()
+        r.stop()
+        assert not sim.enabled.any()  # start-up failure leaves motor mode off
+
+
+@pytest.mark.parametrize("fault, check", [
+    ("drop=0.3", lambda h, s: 120 <= sum(m["misses"] for m in h["motors"].values()) <= 240
+     and all(m["misses"] >= 3 for m in h["motors"].values())),
+    ("corrupt=0.3", lambda h, s: all(m["malformed"] >= 5 for m in h["motors"].values())),
+    ("delay=0.008", lambda h, s: all(m["misses"] >= 40 and m["late"] >= 30 for m in h["motors"].values())),
+    ("silent=RH_hip", lambda h, s: h["motors"]["RH_hip"]["misses"] == 50 and h["motors"]["RH_knee"]["misses"] <= 3
+     and any("RH_hip (id 2): no reply" in f for f in s.faults) and not s.motor_fresh[1]),
+    ("error=RF_roll:7", lambda h, s: h["motors"]["RF_roll"]["driver_errors"] >= 45
+     and any("RF_roll (id 7): driver error code 7" in f for f in s.faults) and s.motor_error[6] == 7),
+    ("imu-stale", lambda h, s: not s.imu_fresh and any(f.startswith("imu: no complete sample") for f in s.faults)),
+    ("bus-off", lambda h, s: all(m["misses"] >= 48 for m in h["motors"].values()) and not s.motor_fresh.any()),
+])
+def test_each_fault_is_detected_per_motor(rig, fault, check):
+    r, sim = rig
+    hold = JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD)
+    _run(r, hold, 20)
+    r.bus.stats = {k: np.zeros_like(v) for k, v in r.bus.stats.items()}  # count from here
+    sim.faults.apply(fault)
+    s = _run(r, hold, 50)  # no exception escapes a tick
+    h = r.health()
+    assert check(h, s), (h["motors"], s.faults)
+    sim.faults.apply("clear")
+    time.sleep(0.02)
+    s = _run(r, hold, 10)
+    assert s.motor_fresh.all()  # recovers when the fault clears
+
+
+def test_bus_off_error_frames_on_virtual(can_channel):
+    if can_channel[0] != "virtual":
+        pytest.skip("error frames cannot be sent from user space on SocketCAN")
+    cfg = _config(can_channel)
+    with SimulatedHound(cfg, fixed_base=True) as sim:
+        r = CanRobot(cfg)
+        r.start()
+        sim.faults.bus_off = True
+        s = _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 10)
+        assert r.health()["bus"]["error_frames"][cfg.buses[0].channel] >= 100
+        assert any("error frame" in f for f in s.faults)
+        sim.faults.bus_off = False
+        r.stop()
+
+
+def test_malformed_and_foreign_frames_are_counted(rig, can_channel):
+    r, sim = rig
+    interface, channel = can_channel
+    with can.Bus(interface=interface, channel=channel) as intruder:
+        frames = [
+            can.Message(arbitration_id=0, data=b"\x03\x01\x02", is_extended_id=False),  # short reply from id 3
+            can.Message(arbitration_id=0, data=b"\x63" + bytes(7), is_extended_id=False),  # unknown motor id 99
+            can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False),  # foreign id
+            can.Message(arbitration_id=0x701, data=bytes(8), is_extended_id=False),  # IMU frame B without A
+            can.Message(arbitration_id=0x18FF0000, data=bytes(8), is_extended_id=True),  # extended id
+        ]
+        for _ in range(3):
+            for m in frames:
+                intruder.send(m)
+            s = _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 5)
+    h = r.health()
+    assert h["motors"]["RH_knee"]["malformed"] == 3
+    assert h["bus"]["foreign_frames"] == 9
+    assert h["bus"]["imu_malformed"] >= 3
+    assert s.motor_fresh.all()
+
+
+def test_shutdown_damps_then_exits_motor_mode(can_channel):
+    cfg = _config(can_channel)
+    with SimulatedHound(cfg, fixed_base=True) as sim:
+        r = CanRobot(cfg, damping_kd=3.0)
+        r.start()
+        _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 10)
+        r.stop()
+        assert not sim.enabled.any()
+        sp = sim.setpoint  # the last command each driver parsed before exit: damping
+        np.testing.assert_array_equal(sp[:, 2], 0.0)
+        np.testing.assert_allclose(sp[:, 3], r.transmission.gains_to_motor(np.full(12, 3.0)), atol=0.01)
+
+
+def test_watchdog_goes_limp_without_commands(rig):
+    r, sim = rig
+    _run(r, JointCommand(q=robot.NOMINAL_POSE + 0.3, kp=KP, kd=KD), 20)
+    assert np.abs(sim.motor_tau).max() > 1.0
+    time.sleep(0.1)  # > 25 ms without a command
+    np.testing.assert_array_equal(sim.motor_tau, 0.0)
+
+
+def test_six_byte_replies(can_channel):
+    cfg = _config(can_channel)
+    with SimulatedHound(cfg, fixed_base=True, reply_bytes=6):
+        r = CanRobot(cfg)
+        r.start()
+        s = _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 10)
+        assert s.motor_fresh.all() and np.all(s.motor_error == -1) and np.all(np.isnan(s.motor_temperature))
+        r.stop()
+
+
+def test_non_finite_command_is_refused_before_the_bus(rig):
+    r, sim = rig
+    before = sim.commands_received
+    q = robot.NOMINAL_POSE.copy()
+    q[4] = np.nan
+    with pytest.raises(protocol.ProtocolError, match="non-finite"):
+        r.write(JointCommand(q=q, kp=KP, kd=KD))
+    assert sim.commands_received == before
+
+
+def test_unknown_channel_or_interface():
+    cfg = load_config().with_channels(["nonexistent0"], "socketcan")
+    with pytest.raises(MotorBusError, match="cannot open CAN channel 'nonexistent0'"):
+        CanRobot(cfg)
+    cfg = load_config().with_channels(["x"], "no-such-interface")
+    with pytest.raises(MotorBusError, match="no-such-interface"):
+        CanRobot(cfg)
