@@ -47,6 +47,7 @@ class RobotState:
     gyro: np.ndarray  # (3,) rad/s
     accel: np.ndarray  # (3,) m/s², specific force
     motor_fresh: np.ndarray  # (12,) bool: this joint's motor answered the last exchange
+    motor_stale: np.ndarray  # (12,) bool: no answer for the interface's miss budget in a row
     motor_error: np.ndarray  # (12,) int: driver error code (0 ok, -1 unknown)
     motor_temperature: np.ndarray  # (12,) °C (NaN unknown)
     imu_fresh: bool  # a complete IMU sample arrived within its stale limit

@@ -257,16 +257,19 @@ class MotorBus:
         frames = protocol.encode_commands(p, v, kp, kd, t, self.ranges, clamps=self.clamps)
         return self.exchange_frames(frames, timeout=timeout)
 
-    def special(self, frame: bytes, timeout: float = 0.01) -> MotorReadings:
-        """Send a special frame (enter/exit motor mode, set zero) to every motor."""
-        frames = np.tile(np.frombuffer(frame, dtype=np.uint8), (len(self.ids), 1))
-        return self.exchange_frames(frames, timeout=timeout)
+    def special(self, frame: bytes, motors: np.ndarray | None = None, timeout: float = 0.01) -> MotorReadings:
+        """Send a special frame (enter/exit motor mode, set zero) to the given motors (default all)."""
+        motors = np.arange(len(self.ids)) if motors is None else np.asarray(motors)
+        frames = np.tile(np.frombuffer(frame, dtype=np.uint8), (len(motors), 1))
+        return self.exchange_frames(frames, motors, timeout=timeout)
 
-    def start(self, attempts: int = 3, timeout: float = 0.02) -> MotorReadings:
-        """Enter motor mode and confirm every motor answers; MotorBusError names the silent ones."""
+    def start(self, attempts: int = 5, timeout: float = 0.05) -> MotorReadings:
+        """Enter motor mode and confirm every motor answers; MotorBusError names the silent ones.
+
+        Motors that did not answer are asked again, up to ``attempts`` times."""
         answered = np.zeros(len(self.ids), dtype=bool)
         for _ in range(attempts):
-            r = self.special(protocol.ENTER_MOTOR_MODE, timeout=timeout)
+            r = self.special(protocol.ENTER_MOTOR_MODE, np.flatnonzero(~answered), timeout=timeout)
             answered |= r.fresh
             if answered.all():
                 self.consecutive_misses[:] = 0

@@ -42,7 +42,7 @@ class CanRobot(RobotInterface):
             quat_wxyz=imu.quat_wxyz if imu is not None else np.array([np.nan] * 4),
             gyro=imu.gyro if imu is not None else np.full(3, np.nan),
             accel=imu.accel if imu is not None else np.full(3, np.nan),
-            motor_fresh=r.fresh, motor_error=r.error, motor_temperature=r.temperature,
+            motor_fresh=r.fresh, motor_stale=r.stale, motor_error=r.error, motor_temperature=r.temperature,
             imu_fresh=bool(imu_fresh), faults=list(r.faults),
         )
 

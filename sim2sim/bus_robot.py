@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import can
 import mujoco
+from can.interfaces.virtual import VirtualBus
 import numpy as np
 
 from hound_deploy import robot
@@ -206,8 +207,9 @@ class SimulatedHound:
         if msg.is_error_frame or msg.is_extended_id or msg.arbitration_id not in self.index_of_id:
             return None
         if f.bus_off:
+            # user space cannot send error frames on SocketCAN; on virtual buses the host sees one
             return can.Message(is_error_frame=True, arbitration_id=0x4, is_extended_id=False) \
-                if isinstance(self._imu_bus, can.interfaces.virtual.VirtualBus) else None
+                if isinstance(self._imu_bus, VirtualBus) else None
         i = self.index_of_id[msg.arbitration_id]
         joint = robot.JOINT_NAMES[i]
         if joint in f.silent or self.sim_time < self.silent_until[i] or len(msg.data) != 8:

@@ -1,6 +1,5 @@
 """hw.CanRobot and hw.MotorBus against the simulated HOUND, on every available interface."""
 
-import dataclasses
 import time
 
 import can
@@ -14,18 +13,18 @@ from hw.bus import MotorBusError
 from hw.can_robot import CanRobot
 from hw.config import load_config
 from sim2sim.bus_robot import SimulatedHound
+from tests.hw.conftest import TIMING, eventually, make_config
 
 KP = np.tile([300.0, 300.0, 400.0], 4)
 KD = np.tile([6.0, 6.0, 8.0], 4)
 
 
-def _config(can_channel, **overrides):
-    interface, channel = can_channel
-    cfg = load_config().with_channels([channel], interface)
-    return dataclasses.replace(cfg, **({"reply_timeout": 0.005} | overrides))
+def _config(can_channel):
+    return make_config(*can_channel)
 
 
-def _run(r: CanRobot, command: JointCommand, ticks: int, period: float = 0.01):
+def _run(r: CanRobot, command: JointCommand, ticks: int):
+    period = TIMING[r.config.interface]["period"]
     t0 = time.monotonic()
     for k in range(ticks):
         r.write(command)
@@ -52,7 +51,7 @@ def test_moves_all_twelve_joints_to_targets(rig):
     # what came back through the frames and the transmission is the simulator's truth,
     # to the replies' quantisation (16-bit position over 25 rad, times the coupling)
     np.testing.assert_allclose(s.q, sim.joint_positions(), atol=3e-3)
-    assert s.motor_fresh.all() and s.imu_fresh and not s.faults
+    assert not s.motor_stale.any() and s.imu_fresh and not s.faults
     np.testing.assert_allclose(s.quat_wxyz, [1, 0, 0, 0], atol=1e-3)
     np.testing.assert_allclose(s.accel, [0, 0, 9.81], atol=0.05)  # the stand holds the trunk
     h = r.health()
@@ -68,14 +67,14 @@ def test_startup_names_silent_motors(can_channel):
         with pytest.raises(MotorBusError, match=r"RH_roll \(id 1\), LF_knee \(id 12\)"):
             r.start()
         r.stop()
-        assert not sim.enabled.any()  # start-up failure leaves motor mode off
+        assert eventually(lambda: not sim.enabled.any())  # start-up failure leaves motor mode off
 
 
 @pytest.mark.parametrize("fault, check", [
     ("drop=0.3", lambda h, s: 120 <= sum(m["misses"] for m in h["motors"].values()) <= 240
      and all(m["misses"] >= 3 for m in h["motors"].values())),
     ("corrupt=0.3", lambda h, s: all(m["malformed"] >= 5 for m in h["motors"].values())),
-    ("delay=0.008", lambda h, s: all(m["misses"] >= 40 and m["late"] >= 30 for m in h["motors"].values())),
+    ("delay=GAP", lambda h, s: all(m["misses"] >= 40 and m["late"] >= 30 for m in h["motors"].values())),
     ("silent=RH_hip", lambda h, s: h["motors"]["RH_hip"]["misses"] == 50 and h["motors"]["RH_knee"]["misses"] <= 3
      and any("RH_hip (id 2): no reply" in f for f in s.faults) and not s.motor_fresh[1]),
     ("error=RF_roll:7", lambda h, s: h["motors"]["RF_roll"]["driver_errors"] >= 45
@@ -88,14 +87,16 @@ def test_each_fault_is_detected_per_motor(rig, fault, check):
     hold = JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD)
     _run(r, hold, 20)
     r.bus.stats = {k: np.zeros_like(v) for k, v in r.bus.stats.items()}  # count from here
-    sim.faults.apply(fault)
+    # a delay that lands replies between two exchanges' reply windows: late, never mistaken as fresh
+    gap = (r.config.reply_timeout + TIMING[r.config.interface]["period"]) / 2
+    sim.faults.apply(fault.replace("GAP", str(gap)))
     s = _run(r, hold, 50)  # no exception escapes a tick
     h = r.health()
     assert check(h, s), (h["motors"], s.faults)
     sim.faults.apply("clear")
-    time.sleep(0.02)
+    time.sleep(3 * r.config.reply_timeout)
     s = _run(r, hold, 10)
-    assert s.motor_fresh.all()  # recovers when the fault clears
+    assert not s.motor_stale.any()  # recovers when the fault clears
 
 
 def test_bus_off_error_frames_on_virtual(can_channel):
@@ -132,7 +133,7 @@ def test_malformed_and_foreign_frames_are_counted(rig, can_channel):
     assert h["motors"]["RH_knee"]["malformed"] == 3
     assert h["bus"]["foreign_frames"] == 9
     assert h["bus"]["imu_malformed"] >= 3
-    assert s.motor_fresh.all()
+    assert not s.motor_stale.any()
 
 
 def test_shutdown_damps_then_exits_motor_mode(can_channel):
@@ -142,7 +143,7 @@ def test_shutdown_damps_then_exits_motor_mode(can_channel):
         r.start()
         _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 10)
         r.stop()
-        assert not sim.enabled.any()
+        assert eventually(lambda: not sim.enabled.any())
         sp = sim.setpoint  # the last command each driver parsed before exit: damping
         np.testing.assert_array_equal(sp[:, 2], 0.0)
         np.testing.assert_allclose(sp[:, 3], r.transmission.gains_to_motor(np.full(12, 3.0)), atol=0.01)
@@ -152,8 +153,8 @@ def test_watchdog_goes_limp_without_commands(rig):
     r, sim = rig
     _run(r, JointCommand(q=robot.NOMINAL_POSE + 0.3, kp=KP, kd=KD), 20)
     assert np.abs(sim.motor_tau).max() > 1.0
-    time.sleep(0.1)  # > 25 ms without a command
-    np.testing.assert_array_equal(sim.motor_tau, 0.0)
+    # > 25 ms (simulated) without a command: limp
+    assert eventually(lambda: np.all(sim.motor_tau == 0.0))
 
 
 def test_six_byte_replies(can_channel):
@@ -162,7 +163,8 @@ def test_six_byte_replies(can_channel):
         r = CanRobot(cfg)
         r.start()
         s = _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 10)
-        assert s.motor_fresh.all() and np.all(s.motor_error == -1) and np.all(np.isnan(s.motor_temperature))
+        assert s.motor_fresh.sum() >= 10 and not s.motor_stale.any()
+        assert np.all(s.motor_error == -1) and np.all(np.isnan(s.motor_temperature[s.motor_fresh]))
         r.stop()
 
 

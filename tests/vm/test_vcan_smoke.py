@@ -25,13 +25,13 @@ import pytest
 
 IFACE = os.environ.get("HOUND_VCAN", "").strip()
 
-pytestmark = pytest.mark.skipif(
+pytestmark = [pytest.mark.socketcan, pytest.mark.skipif(
     not IFACE or not Path("/sys/class/net", IFACE).exists(),
     reason=(
         f"HOUND_VCAN={IFACE!r} does not name an existing network interface "
         "(run via .ci/vcan_vm.sh to get a real vcan0)"
     ),
-)
+)]
 
 can = pytest.importorskip("can")
 
