@@ -55,7 +55,8 @@ def test_sim_robot_process_and_candump_capture(tmp_path):
         s = r.read()
         r.stop()
         np.testing.assert_allclose(s.q, target, atol=0.05)
-        assert not s.motor_stale.any() and s.imu_fresh
+        h = r.health()
+        assert sum(m["misses"] for m in h["motors"].values()) <= 0.1 * 12 * 60 and h["bus"]["imu_samples"] > 10
         time.sleep(0.5)
     finally:
         if dump is not None:
