@@ -1,10 +1,223 @@
-"""``hound-deploy``: run a policy bundle on HOUND (or the simulated HOUND) at 100 Hz."""
+"""``hound-deploy``: run a policy bundle on HOUND over CAN (or on the simulated HOUND) at 100 Hz.
+
+    hound-deploy --hw sim                                  # simulated robot, stand bundle
+    hound-deploy --hw can0 --policy gallop.pt              # the robot (one bus; or can0,can1,can2,can3)
+
+Exit status: 0 clean run; 2 bad input (nothing was started on the bus); 3 the run ended on a
+fault (the report and log say which).
+"""
 
 from __future__ import annotations
 
-from hound_deploy.cli_util import not_built, run_not_built
+import argparse
+import json
+import math
+import signal
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_POLICY = Path(__file__).resolve().parents[1] / "policies" / "stand.pt"
+SIM_CHANNEL = "hound-sim"
+
+
+def deploy_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="hound-deploy", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Run a policy bundle on HOUND at its control rate: CAN motor drivers + IMU, state estimator, "
+                    "safety supervisor (DISABLED → DAMPING → STAND_UP → POLICY → DAMPING).",
+        epilog="Exit status: 0 clean, 2 bad input (nothing started), 3 ended on a fault.")
+    p.add_argument("--hw", required=True, metavar="sim|CHANNEL[,CHANNEL...]",
+                   help="'sim': the simulated HOUND on an in-process virtual CAN bus; otherwise CAN channel(s), "
+                        "one for all motors (e.g. vcan0) or one per bus of the config (can0,can1,can2,can3)")
+    p.add_argument("--interface", default=None,
+                   help="python-can interface for the channels (default socketcan; 'sim' always uses virtual)")
+    p.add_argument("--config", help="hardware TOML (default: the shipped hw/config/hound.toml)")
+    p.add_argument("--policy", default=str(DEFAULT_POLICY), help="policy bundle (default: policies/stand.pt)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--command", default="0,0,0", metavar="VX,VY,WZ",
+                   help="constant velocity command [m/s, m/s, rad/s] (default %(default)s)")
+    g.add_argument("--command-file", metavar="CSV", help="timed schedule: CSV with header t,vx,vy,wz")
+    p.add_argument("--duration", type=float, default=None, help="stop cleanly after S seconds (default: until Ctrl-C)")
+    p.add_argument("--report", metavar="PATH", help="write a JSON summary (ticks, timing, faults, transitions)")
+    p.add_argument("--log", metavar="PATH.mcap", help="telemetry as MCAP; raw CAN as PATH.can.log (candump format)")
+    p.add_argument("--sim-fault", action="append", default=[], metavar="SPEC@T",
+                   help="with --hw sim: inject a fault at T s, e.g. silent=RH_knee@5, drop=0.5@3, error=LF_hip:3@4, "
+                        "imu-stale@6, bus-off@2, tilt=70@5 (repeatable)")
+    p.add_argument("--stand-up-time", type=float, default=2.0, help="seconds to interpolate to the default pose")
+    p.add_argument("--rt", action="store_true", help="SCHED_FIFO 80 + mlockall for the loop (warns if not permitted)")
+    p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
+    p.add_argument("--no-dashboard", action="store_true", help="do not start the browser dashboard")
+    p.add_argument("--dashboard-port", type=int, default=8080, help="dashboard port (default %(default)s)")
+    p.add_argument("--dashboard-host", default="127.0.0.1", help="dashboard bind address (default %(default)s)")
+    return p
+
+
+def _fail(msg: str) -> int:
+    print(f"hound-deploy: {msg}", file=sys.stderr)
+    return 2
 
 
 def deploy_main(argv: list[str] | None = None) -> int:
-    parser = not_built("hound-deploy", "Run a policy bundle on HOUND over CAN, or on the simulated robot", 4)
-    return run_not_built(parser, argv)
+    args = deploy_parser().parse_args(argv)
+    from hound_deploy import bundle as bundle_mod
+    from hound_deploy.commands import CommandError, CommandSchedule, parse_command
+
+    # --- validate everything before touching a bus --------------------------------------------
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        return _fail(f"--duration must be a positive number of seconds, got {args.duration}")
+    try:
+        schedule = CommandSchedule.from_file(args.command_file) if args.command_file \
+            else CommandSchedule.constant(parse_command(args.command))
+    except CommandError as e:
+        return _fail(str(e))
+    try:
+        policy = bundle_mod.load(args.policy)
+    except bundle_mod.BundleError as e:
+        return _fail(str(e))
+    from hw.bus import MotorBusError
+    from hw.config import ConfigError, load_config
+
+    sim_faults = []
+    if args.sim_fault and args.hw != "sim":
+        return _fail("--sim-fault needs --hw sim")
+    from sim2sim.bus_robot import validate_fault
+
+    for text in args.sim_fault:
+        spec, _, at = text.rpartition("@") if "@" in text else (text, "", "0")
+        try:
+            validate_fault(spec)
+            sim_faults.append((float(at), spec))
+        except ValueError as e:
+            return _fail(f"--sim-fault {text!r}: {e}")
+    try:
+        base = load_config(args.config)
+        if args.hw == "sim":
+            config = base.with_channels([SIM_CHANNEL], "virtual")
+        else:
+            config = base.with_channels(args.hw.split(","), args.interface or "socketcan")
+    except ConfigError as e:
+        return _fail(str(e))
+    return _run(args, policy, schedule, config, sim_faults, MotorBusError)
+
+
+def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
+    from hound_deploy.clock import WallClock
+    from hound_deploy.controller import Controller, timing_summary
+    from hound_deploy.realtime import configure
+    from hound_deploy.supervisor import SupervisorConfig
+    from hound_deploy.telemetry import TelemetryRing
+    from hw.can_robot import CanRobot
+
+    sim = None
+    if args.hw == "sim":
+        from sim2sim.bus_robot import SimulatedHound
+
+        sim = SimulatedHound(config).start()
+    ring = TelemetryRing()
+    log = None
+    try:
+        if args.log:
+            from hound_deploy.runlog import RunLog
+
+            log = RunLog(args.log, ring)
+        try:
+            robot_if = CanRobot(config, can_log=str(log.can_log_path) if log else None)
+        except MotorBusError as e:
+            return _fail(str(e))
+        estimator = _make_estimator()
+        controller = Controller(robot_if, policy, WallClock(), estimator=estimator,
+                                supervisor_config=SupervisorConfig(stand_up_time=args.stand_up_time),
+                                telemetry=ring, truth=sim.truth if sim else None)
+        stop: dict[str, str] = {}
+
+        def on_signal(signum, _frame):
+            name = signal.Signals(signum).name
+            stop.setdefault("reason", name)
+            controller.request_stop(name)
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, on_signal)
+        for w in configure(80 if args.rt else None, args.rt, args.cpu):
+            print(f"hound-deploy: warning: {w}", file=sys.stderr)
+        dashboard = None
+        if not args.no_dashboard:
+            dashboard = _start_dashboard(args, controller, ring, config)
+        timers = [threading.Timer(at, sim.apply_fault, args=(spec,)) for at, spec in sim_faults] if sim else []
+        for t in timers:
+            t.daemon = True
+            t.start()
+        if log:
+            log.start()
+        print(f"hound-deploy: {policy.path.name} on {args.hw} ({config.interface}), "
+              f"{1 / policy.manifest.control_period:.0f} Hz" + (f" for {args.duration} s" if args.duration else ""),
+              flush=True)
+        try:
+            result = controller.run(args.duration if args.duration else math.inf, schedule,
+                                    should_stop=lambda: stop.get("reason"))
+        except MotorBusError as e:
+            if log:
+                log.close({"error": str(e)})
+                log = None
+            return _fail(str(e))
+        finally:
+            for t in timers:
+                t.cancel()
+            if dashboard is not None:
+                dashboard.stop()
+        report = {
+            "policy": str(policy.path), "hw": args.hw, "interface": config.interface,
+            "control_period_s": policy.manifest.control_period, "ticks": result.ticks,
+            "overruns": result.overruns, "final_state": result.final_mode, "stopped_by": result.stopped_by,
+            "faults": result.faults, "transitions": result.transitions, "timing_ms": timing_summary(result),
+            "supervisor": {"clamped_target_ticks": controller.supervisor.clamped_targets,
+                           "rate_limited_ticks": controller.supervisor.rate_limited},
+            "bus": robot_if.health(),
+        }
+        if controller.truth_stats:
+            report["sim_truth_in_policy"] = controller.truth_stats
+        if args.report:
+            Path(args.report).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.report).write_text(json.dumps(report, indent=2))
+        for e in result.transitions:
+            if log:
+                log.event("transition", e)
+        for f in result.faults:
+            if log:
+                log.event("fault", f)
+        if log:
+            log.close(report)
+            log = None
+        tm = report["timing_ms"]
+        print(f"hound-deploy: {result.ticks} ticks, {result.overruns} overruns, compute p99 "
+              f"{tm['compute'].get('p99', float('nan')):.3f} ms, period error p99 "
+              f"{tm['period_error'].get('p99', float('nan')):.3f} ms, final {result.final_mode}, "
+              f"{len(result.faults)} faults" + "".join(f"\n  fault at tick {f['tick']}: {f['reason']}"
+                                                        for f in result.faults), flush=True)
+        return 3 if result.faults else 0
+    finally:
+        if log:
+            log.close()
+        if sim is not None:
+            sim.stop()
+
+
+def _make_estimator():
+    """The proprioceptive estimator when it is available (hound_deploy.estimation)."""
+    try:
+        from hound_deploy.estimation import default_estimator
+    except ImportError:
+        return None
+    return default_estimator()
+
+
+def _start_dashboard(args, controller, ring, config):
+    try:
+        from dashboards.live import start_live_dashboard
+    except ImportError:
+        print("hound-deploy: dashboard not available in this build; use --no-dashboard to silence this",
+              file=sys.stderr)
+        return None
+    return start_live_dashboard(controller, ring, host=args.dashboard_host, port=args.dashboard_port)

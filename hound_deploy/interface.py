@@ -51,6 +51,7 @@ class RobotState:
     motor_error: np.ndarray  # (12,) int: driver error code (0 ok, -1 unknown)
     motor_temperature: np.ndarray  # (12,) °C (NaN unknown)
     imu_fresh: bool  # a complete IMU sample arrived within its stale limit
+    bus_error: bool = False  # error frames, receive or send failures in the last exchange
     faults: list[str] = field(default_factory=list)  # human-readable problems seen this reading
 
 

@@ -13,6 +13,7 @@ The protocol code (``hw.protocol``) never sees a bus; this module never sees joi
 from __future__ import annotations
 
 import queue
+from collections import deque
 import threading
 import time
 from dataclasses import dataclass, field
@@ -48,14 +49,35 @@ class MotorReadings:
     imu_age: float  # s since the last complete IMU sample (inf if none)
     stamp: float  # time.monotonic() at the end of the exchange
     faults: list[str] = field(default_factory=list)
+    bus_error: bool = False  # error frames, receive or send failures during this exchange
+
+
+class FrameLog:
+    """Thread-safe raw-frame recorder (e.g. ``can.CanutilsLogWriter`` for a candump .log)."""
+
+    def __init__(self, writer: can.Listener) -> None:
+        self.writer = writer
+        self._lock = threading.Lock()
+
+    def __call__(self, msg: can.Message, channel: str) -> None:
+        if msg.channel is None:
+            msg.channel = channel
+        with self._lock:
+            self.writer.on_message_received(msg)
+
+    def close(self) -> None:
+        with self._lock:
+            self.writer.stop()
 
 
 class _Reader(threading.Thread):
     """Moves received frames of one bus into the shared queue with a monotonic receive time."""
 
-    def __init__(self, index: int, bus: can.BusABC, out: queue.SimpleQueue) -> None:
+    def __init__(self, index: int, bus: can.BusABC, out: queue.SimpleQueue, channel: str,
+                 frame_log: FrameLog | None) -> None:
         super().__init__(daemon=True, name=f"can-reader-{index}")
         self.index, self.bus, self.out = index, bus, out
+        self.channel, self.frame_log = channel, frame_log
         self.running = True
 
     def run(self) -> None:
@@ -68,13 +90,17 @@ class _Reader(threading.Thread):
                 continue
             if msg is not None:
                 self.out.put((self.index, time.monotonic(), msg))
+                if self.frame_log is not None:
+                    self.frame_log(msg, self.channel)
 
 
 class MotorBus:
     """Exchanges commands and replies with the 12 drivers; reads the IMU frames."""
 
-    def __init__(self, config: HardwareConfig, buses: dict[str, can.BusABC] | None = None) -> None:
+    def __init__(self, config: HardwareConfig, buses: dict[str, can.BusABC] | None = None,
+                 frame_log: FrameLog | None = None) -> None:
         self.config = config
+        self.frame_log = frame_log
         self.ids = config.motor_ids
         self.ranges = protocol.RangeTable(config.ranges)
         self.ranges_by_id = {int(i): r for i, r in zip(self.ids, config.ranges)}
@@ -99,9 +125,9 @@ class MotorBus:
         self.bus_stats = {"foreign_frames": 0, "imu_malformed": 0, "imu_samples": 0,
                           "error_frames": np.zeros(len(self.channels), dtype=np.int64)}
         self.consecutive_misses = np.zeros(len(self.ids), dtype=np.int64)
-        self.latencies: list[float] = []  # s, worst motor per exchange
+        self.latencies: deque[float] = deque(maxlen=360_000)  # s, worst motor per exchange (1 h at 100 Hz)
         self._rx: queue.SimpleQueue = queue.SimpleQueue()
-        self._readers = [_Reader(i, b, self._rx) for i, b in enumerate(self._bus_list)]
+        self._readers = [_Reader(i, b, self._rx, self.channels[i], frame_log) for i, b in enumerate(self._bus_list)]
         for r in self._readers:
             r.start()
         self._last = None
@@ -124,10 +150,13 @@ class MotorBus:
         """Send frames[k] to motor motors[k]; returns the send time per motor (NaN if failed)."""
         sent_at = np.full(len(self.ids), np.nan)
         for k, i in enumerate(motors):
-            msg = can.Message(arbitration_id=int(self.ids[i]), data=bytes(frames[k]), is_extended_id=False)
+            msg = can.Message(arbitration_id=int(self.ids[i]), data=bytes(frames[k]), is_extended_id=False,
+                              timestamp=time.time())
             try:
                 self._bus_list[self.bus_of_motor[i]].send(msg, timeout=0.001)
                 sent_at[i] = time.monotonic()
+                if self.frame_log is not None:
+                    self.frame_log(msg, self.channels[self.bus_of_motor[i]])
             except (can.CanError, OSError) as e:
                 self.stats["send_failures"][i] += 1
                 self._send_error = f"{self.channels[self.bus_of_motor[i]]}: {e}"
@@ -248,7 +277,9 @@ class MotorBus:
         imu_age = now - self.imu_stamp
         if imu_age > self.config.imu.stale_after:
             faults.append(f"imu: no complete sample for {imu_age:.3f} s")
-        self._last = MotorReadings(pos, vel, tau, temp, err, fresh, stale, latency, self.imu, imu_age, now, faults)
+        bus_error = any(f.startswith("bus ") for f in faults)
+        self._last = MotorReadings(pos, vel, tau, temp, err, fresh, stale, latency, self.imu, imu_age, now, faults,
+                                   bus_error)
         return self._last
 
     # --- commands ----------------------------------------------------------------------------
@@ -304,6 +335,8 @@ class MotorBus:
         if self._owned:
             for b in self.buses.values():
                 b.shutdown()
+        if self.frame_log is not None:
+            self.frame_log.close()
 
     def report(self) -> dict:
         """Per-motor counters by joint name, bus counters and reply latency percentiles [ms]."""

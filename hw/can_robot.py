@@ -7,7 +7,7 @@ import numpy as np
 import can
 
 from hound_deploy.interface import JointCommand, RobotInterface, RobotState
-from hw.bus import MotorBus, MotorReadings
+from hw.bus import FrameLog, MotorBus, MotorReadings
 from hw.config import HardwareConfig, load_config
 from hw.transmission import Transmission
 
@@ -16,10 +16,12 @@ class CanRobot(RobotInterface):
     """HOUND over CAN: joint-space commands in, joint-space state out (JOINT_NAMES order)."""
 
     def __init__(self, config: HardwareConfig | None = None, buses: dict[str, can.BusABC] | None = None,
-                 damping_kd: float = 2.0) -> None:
+                 damping_kd: float = 2.0, can_log: str | None = None) -> None:
+        """``can_log``: path of a candump-format .log that records every frame sent and received."""
         self.config = config or load_config()
         self.transmission = Transmission(self.config.transmission)
-        self.bus = MotorBus(self.config, buses)
+        frame_log = FrameLog(can.CanutilsLogWriter(can_log)) if can_log else None
+        self.bus = MotorBus(self.config, buses, frame_log)
         self.damping_kd = damping_kd
         self._readings: MotorReadings | None = None
         self._started = False
@@ -43,7 +45,7 @@ class CanRobot(RobotInterface):
             gyro=imu.gyro if imu is not None else np.full(3, np.nan),
             accel=imu.accel if imu is not None else np.full(3, np.nan),
             motor_fresh=r.fresh, motor_stale=r.stale, motor_error=r.error, motor_temperature=r.temperature,
-            imu_fresh=bool(imu_fresh), faults=list(r.faults),
+            imu_fresh=bool(imu_fresh), bus_error=r.bus_error, faults=list(r.faults),
         )
 
     def write(self, command: JointCommand) -> None:

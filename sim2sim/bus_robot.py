@@ -19,12 +19,12 @@ silent motors, driver error codes, a stale IMU, and bus-off.
 from __future__ import annotations
 
 import heapq
+import math
 import threading
 import time
 from dataclasses import dataclass, field
 
 import can
-import mujoco
 from can.interfaces.virtual import VirtualBus
 import numpy as np
 
@@ -32,22 +32,9 @@ from hound_deploy import robot
 from hw import protocol
 from hw.config import HardwareConfig
 from hw.imu_frames import STATUS_VALID, ImuSample, encode_imu
-from hw.transmission import Transmission
+from sim2sim.physics import HoundPhysics
 
-WATCHDOG_S = 0.025
 SET_ZERO_SILENCE_S = 1.0
-
-
-def load_sim_model(fixed_base: bool = False, base_height: float = 1.0) -> mujoco.MjModel:
-    """The robot on flat ground; ``fixed_base`` welds the trunk in the air (a test stand)."""
-    if not fixed_base:
-        return robot.load_mujoco()
-    spec = mujoco.MjSpec.from_file(str(robot.SCENE_PATH))
-    spec.delete(spec.joint("root"))
-    spec.body(robot.TRUNK_BODY).pos = [0.0, 0.0, base_height]
-    for key in list(spec.keys):
-        spec.delete(key)
-    return spec.compile()
 
 
 @dataclass
@@ -92,6 +79,18 @@ class SimFaults:
                              "error=JOINT:CODE, imu-stale, bus-off or clear") from None
 
 
+def validate_fault(spec: str) -> None:
+    """Raise ValueError (naming the problem) unless ``spec`` is a fault SimulatedHound accepts."""
+    name, _, value = spec.partition("=")
+    if name == "tilt":
+        try:
+            float(value)
+        except ValueError:
+            raise ValueError(f"bad fault {spec!r}: use tilt=DEGREES") from None
+    else:
+        SimFaults().apply(spec)
+
+
 def _joint(name: str) -> str:
     if name not in robot.JOINT_NAMES:
         raise ValueError(f"unknown joint {name!r}")
@@ -99,46 +98,21 @@ def _joint(name: str) -> str:
 
 
 class SimulatedHound:
-    """Physics thread (real time) plus one driver thread per bus; ``start()`` / ``stop()``."""
+    """``HoundPhysics`` in a real-time thread plus one driver thread per bus; ``start()``/``stop()``."""
 
     def __init__(self, config: HardwareConfig, buses: dict[str, can.BusABC] | None = None, *,
                  interface: str | None = None, fixed_base: bool = False, reply_bytes: int = 8,
                  imu_rate: float = 500.0, seed: int = 0) -> None:
         self.config = config
-        self.model = load_sim_model(fixed_base)
-        self.data = mujoco.MjData(self.model)
-        if not fixed_base:
-            mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("nominal").id)
-        else:
-            self.data.qpos[robot.qpos_indices(self.model)] = robot.NOMINAL_POSE
-        mujoco.mj_forward(self.model, self.data)
-        self.fixed_base = fixed_base
+        self.physics = HoundPhysics(config, fixed_base)
         self.faults = SimFaults()
-        self.transmission = Transmission(config.transmission)
-        self.ranges = protocol.RangeTable(config.ranges)
         self.ids = config.motor_ids
         self.index_of_id = {int(i): k for k, i in enumerate(self.ids)}
         self.reply_bytes = reply_bytes
         self.imu_period = 1.0 / imu_rate
-        self._iq = robot.qpos_indices(self.model)
-        self._iv = robot.dof_indices(self.model)
-        self._ia = robot.actuator_indices(self.model)
-        self._sensor = {n: slice(self.model.sensor_adr[self.model.sensor(n).id],
-                                 self.model.sensor_adr[self.model.sensor(n).id] + self.model.sensor_dim[self.model.sensor(n).id])
-                        for n in ("imu_quat", "imu_gyro", "imu_acc")}
-        n = len(self.ids)
-        self.setpoint = np.zeros((n, 5))  # p, v, kp, kd, t per motor (motor space)
-        self.enabled = np.zeros(n, dtype=bool)
-        self.last_command = np.full(n, -np.inf)  # sim time of the last command
-        self.silent_until = np.full(n, -np.inf)
-        self.motor_pos = np.zeros(n)
-        self.motor_vel = np.zeros(n)
-        self.motor_tau = np.zeros(n)
-        self.temperature = np.full(n, 35.0)
-        self._update_motor_state()
+        self.silent_until = np.full(len(self.ids), -np.inf)
         self.commands_received = 0
         self._rng = np.random.default_rng(seed)
-        self._lock = threading.Lock()
         self._owned = buses is None
         channels = list(dict.fromkeys(b.channel for b in config.buses))
         self.buses = buses if buses is not None else {
@@ -146,40 +120,33 @@ class SimulatedHound:
         self._imu_bus = self.buses[config.imu.channel]
         self._threads: list[threading.Thread] = []
         self._running = False
-        self.sim_time = 0.0
 
-    # --- physics ---------------------------------------------------------------------------
-    def _update_motor_state(self) -> None:
-        q = self.data.qpos[self._iq]
-        dq = self.data.qvel[self._iv]
-        self.motor_pos = self.transmission.to_motor_position(q)
-        self.motor_vel = self.transmission.to_motor_velocity(dq)
+    # the drivers' state lives in the physics (shared with the lockstep robot)
+    enabled = property(lambda self: self.physics.enabled)
+    setpoint = property(lambda self: self.physics.setpoint)
+    motor_tau = property(lambda self: self.physics.motor_tau)
 
-    def physics_step(self) -> None:
-        """One physics step: driver law in motor space, watchdog, MuJoCo step."""
-        with self._lock:
-            sp = self.setpoint
-            alive = self.enabled & (self.sim_time - self.last_command <= WATCHDOG_S)
-            tau_m = sp[:, 2] * (sp[:, 0] - self.motor_pos) + sp[:, 3] * (sp[:, 1] - self.motor_vel) + sp[:, 4]
-            tau_m = np.clip(np.where(alive, tau_m, 0.0), self.ranges.t_min, self.ranges.t_max)
-            self.motor_tau = tau_m
-        self.data.ctrl[self._ia] = self.transmission.to_joint_torque(tau_m)
-        mujoco.mj_step(self.model, self.data)
-        self.sim_time += self.model.opt.timestep
-        with self._lock:
-            self._update_motor_state()
+    def apply_fault(self, spec: str) -> None:
+        """A ``SimFaults.apply`` spec, or ``tilt=DEG``: roll the trunk by DEG degrees once."""
+        name, _, value = spec.partition("=")
+        if name == "tilt":
+            try:
+                self.physics.pending_tilt = math.radians(float(value))
+            except ValueError:
+                raise ValueError(f"bad fault {spec!r}: use tilt=DEGREES") from None
+        else:
+            self.faults.apply(spec)
 
     def imu_sample(self, seq: int) -> ImuSample:
-        d = self.data.sensordata
-        return ImuSample(quat_wxyz=d[self._sensor["imu_quat"]].copy(), gyro=d[self._sensor["imu_gyro"]].copy(),
-                         accel=d[self._sensor["imu_acc"]].copy(), seq=seq % 256, status=STATUS_VALID)
+        quat, gyro, accel = self.physics.imu()
+        return ImuSample(quat_wxyz=quat, gyro=gyro, accel=accel, seq=seq % 256, status=STATUS_VALID)
 
     def _physics_loop(self) -> None:
-        dt = self.model.opt.timestep
+        dt = self.physics.dt
         next_t = time.monotonic()
         next_imu, seq = next_t, 0
         while self._running:
-            self.physics_step()
+            self.physics.step()
             now = time.monotonic()
             if now >= next_imu:
                 next_imu += self.imu_period
@@ -212,28 +179,29 @@ class SimulatedHound:
                 if isinstance(self._imu_bus, VirtualBus) else None
         i = self.index_of_id[msg.arbitration_id]
         joint = robot.JOINT_NAMES[i]
-        if joint in f.silent or self.sim_time < self.silent_until[i] or len(msg.data) != 8:
+        if joint in f.silent or self.physics.sim_time < self.silent_until[i] or len(msg.data) != 8:
             return None
         data = bytes(msg.data)
-        with self._lock:
-            reply_state = (self.motor_pos[i], self.motor_vel[i], self.motor_tau[i])  # packed before parsing
+        ph = self.physics
+        with ph.lock:
+            reply_state = (ph.motor_pos[i], ph.motor_vel[i], ph.motor_tau[i])  # packed before parsing
             if data == protocol.ENTER_MOTOR_MODE:
-                self.enabled[i] = True
-                self.setpoint[i] = 0.0
+                ph.enabled[i] = True
+                ph.setpoint[i] = 0.0
             elif data == protocol.EXIT_MOTOR_MODE:
-                self.enabled[i] = False
+                ph.enabled[i] = False
             elif data == protocol.SET_ZERO:
-                self.transmission.offset[i] -= self.motor_pos[i]  # this position reads as zero from now on
-                self.silent_until[i] = self.sim_time + SET_ZERO_SILENCE_S
+                ph.transmission.offset[i] -= ph.motor_pos[i]  # this position reads as zero from now on
+                self.silent_until[i] = ph.sim_time + SET_ZERO_SILENCE_S
                 return None
             else:
-                self.setpoint[i] = protocol.decode_command(data, self.ranges[i])
-            self.last_command[i] = self.sim_time
+                ph.setpoint[i] = protocol.decode_command(data, ph.ranges[i])
+            ph.last_command[i] = ph.sim_time
             self.commands_received += 1
         if self._rng.random() < f.drop_rate:
             return None
-        extra = {"temperature": self.temperature[i], "error": f.error_codes.get(joint, 0)} if self.reply_bytes == 8 else {}
-        reply = protocol.encode_reply(int(self.ids[i]), *reply_state, self.ranges[i], **extra)
+        extra = {"temperature": ph.temperature[i], "error": f.error_codes.get(joint, 0)} if self.reply_bytes == 8 else {}
+        reply = protocol.encode_reply(int(self.ids[i]), *reply_state, ph.ranges[i], **extra)
         if self._rng.random() < f.corrupt_rate:
             reply = reply[:3]
         return can.Message(arbitration_id=self.config.master_id, data=reply, is_extended_id=False)
@@ -290,8 +258,10 @@ class SimulatedHound:
     # --- truth, for tests and reports ------------------------------------------------------
     def joint_positions(self) -> np.ndarray:
         """True joint angles (12,) [rad], JOINT_NAMES order."""
-        return self.data.qpos[self._iq].copy()
+        return self.physics.joint_positions()
 
     def roll_joint_heights(self) -> np.ndarray:
-        """World z (4,) [m] of the roll joints (Table I's body heights), RH, LH, RF, LF."""
-        return np.array([self.data.xpos[self.model.body(b).id, 2] for b in robot.ROLL_BODIES])
+        return self.physics.roll_joint_heights()
+
+    def truth(self) -> dict:
+        return self.physics.truth()

@@ -37,7 +37,7 @@ def sim_robot_parser() -> argparse.ArgumentParser:
                    help="reply length: 6 (classic) or 8 (with temperature and error code)")
     p.add_argument("--fault", action="append", default=[], type=_timed_fault, metavar="SPEC[@T]",
                    help="inject a fault at T seconds (default 0): drop=P, delay=S, corrupt=P, silent=JOINT, "
-                        "error=JOINT:CODE, imu-stale, bus-off; repeatable")
+                        "error=JOINT:CODE, imu-stale, bus-off, tilt=DEG; repeatable")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until "
                                                                   "interrupted)")
     return p
@@ -46,12 +46,12 @@ def sim_robot_parser() -> argparse.ArgumentParser:
 def sim_robot_main(argv: list[str] | None = None) -> int:
     args = sim_robot_parser().parse_args(argv)
     from hw.config import ConfigError, load_config
-    from sim2sim.bus_robot import SimFaults, SimulatedHound
+    from sim2sim.bus_robot import SimulatedHound, validate_fault
 
     try:
         config = load_config(args.config).with_channels(args.can.split(","), args.interface)
         for _, spec in args.fault:
-            SimFaults().apply(spec)  # validate every fault before anything starts
+            validate_fault(spec)  # every fault checked before anything starts
     except (ConfigError, ValueError) as e:
         print(f"hound-sim-robot: {e}", file=sys.stderr)
         return 2
@@ -71,7 +71,7 @@ def sim_robot_main(argv: list[str] | None = None) -> int:
         while not stop.is_set():
             elapsed = time.monotonic() - t0
             while pending and pending[0][0] <= elapsed:
-                sim.faults.apply(pending.pop(0)[1])
+                sim.apply_fault(pending.pop(0)[1])
                 print(f"hound-sim-robot: fault on at {elapsed:.2f} s: {sim.faults}", flush=True)
             if args.duration is not None and elapsed >= args.duration:
                 break

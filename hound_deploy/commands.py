@@ -1,0 +1,63 @@
+"""Velocity-command schedules: a constant command, or a timed step schedule from a CSV file.
+
+Commands are (v_x, v_y, ω_z) in the body frame [m/s, m/s, rad/s]. A schedule file has a header
+``t,vx,vy,wz`` and one row per change; each row holds from its time until the next row.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+class CommandError(ValueError):
+    """A command string or schedule file is malformed (the message names the problem)."""
+
+
+def parse_command(text: str) -> tuple[float, float, float]:
+    """``"VX,VY,WZ"`` -> floats; CommandError if not three finite numbers."""
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise CommandError(f"bad command {text!r}: expected VX,VY,WZ numbers, e.g. 0.5,0,0") from None
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise CommandError(f"bad command {text!r}: expected three finite numbers VX,VY,WZ")
+    return values  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class CommandSchedule:
+    times: np.ndarray  # (k,) s, increasing, first 0
+    values: np.ndarray  # (k, 3)
+
+    @classmethod
+    def constant(cls, command) -> "CommandSchedule":
+        return cls(np.zeros(1), np.asarray(command, float).reshape(1, 3))
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> "CommandSchedule":
+        path = Path(path)
+        try:
+            rows = list(csv.DictReader(path.read_text().splitlines()))
+        except OSError as e:
+            raise CommandError(f"{path}: cannot read command file ({e.strerror})") from None
+        if not rows or set(rows[0]) != {"t", "vx", "vy", "wz"}:
+            raise CommandError(f"{path}: expected a CSV header t,vx,vy,wz and at least one row")
+        try:
+            data = np.array([[float(r[k]) for k in ("t", "vx", "vy", "wz")] for r in rows])
+        except (TypeError, ValueError):
+            raise CommandError(f"{path}: every cell must be a number") from None
+        if not np.all(np.isfinite(data)) or np.any(np.diff(data[:, 0]) <= 0) or data[0, 0] < 0:
+            raise CommandError(f"{path}: times must be finite, start at >= 0 and increase")
+        if data[0, 0] > 0:
+            data = np.vstack([[0, 0, 0, 0], data])
+        return cls(data[:, 0], data[:, 1:])
+
+    def at(self, t: float) -> np.ndarray:
+        """Command (3,) in force at time t [s] since the start."""
+        return self.values[max(0, int(np.searchsorted(self.times, t, side="right")) - 1)]

@@ -1,0 +1,202 @@
+"""The safety supervisor: robot-side state machine, independent of the policy.
+
+    DISABLED ─start─► DAMPING ─stand─► STAND_UP ─(done)─► POLICY
+        ▲                ▲                 │                 │
+        └──── off ───────┴──── any fault ──┴─────────────────┘
+
+DAMPING commands kp = 0, kd > 0 on every joint (damped, never limp). STAND_UP interpolates the
+joint targets from the measured pose to the default pose over ``stand_up_time`` (smoothstep)
+with the policy's gains. In POLICY the policy's targets pass through a joint-limit clamp and a
+rate limit. Any fault goes to DAMPING and stays there (latched) until ``clear()``; every
+transition is recorded with its tick and reason.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hound_deploy import robot
+from hound_deploy.interface import JointCommand, RobotState
+from hound_deploy.observation import gravity_in_body
+
+
+class Mode(enum.IntEnum):
+    DISABLED = 0
+    DAMPING = 1
+    STAND_UP = 2
+    POLICY = 3
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    """Limits and budgets; angles in rad, times in s, heights in m."""
+
+    damping_kd: float = 3.0
+    stand_up_time: float = 2.0
+    max_tilt: float = math.radians(50)  # trunk z axis from vertical
+    height_range: tuple[float, float] = (0.25, 0.85)  # estimated base height
+    joint_limit_margin: float = 0.05  # measured joint within this of a limit: fault
+    target_margin: float = 0.08  # targets clamped this far inside the limits
+    max_target_rate: float = 20.0  # rad/s: per-tick target change limit in POLICY
+    action_bound: float = 100.0  # |action| beyond this (far past any clip) is a fault
+    overrun_streak: int = 5  # consecutive overrun ticks that are a fault
+    stale_motors_allowed: int = 0  # motors past their miss budget tolerated at once
+
+
+@dataclass
+class Transition:
+    tick: int
+    t: float
+    src: str
+    dst: str
+    reason: str
+
+    def to_dict(self) -> dict:
+        return self.__dict__.copy()
+
+
+@dataclass
+class SafetySupervisor:
+    kp: np.ndarray  # (12,) joint gains of the policy (manifest)
+    kd: np.ndarray
+    default_pose: np.ndarray
+    config: SupervisorConfig = field(default_factory=SupervisorConfig)
+
+    def __post_init__(self) -> None:
+        self.mode = Mode.DISABLED
+        self.transitions: list[Transition] = []
+        self.faults: list[dict] = []
+        self.latched = False
+        self._stand_from: np.ndarray | None = None
+        self._stand_t0 = 0.0
+        self._last_target: np.ndarray | None = None
+        self._overruns = 0
+        self.lo = robot.JOINT_LOWER + self.config.target_margin
+        self.hi = robot.JOINT_UPPER - self.config.target_margin
+        self.clamped_targets = 0
+        self.rate_limited = 0
+        self._seen: set[str] = set()
+        self._now = 0.0
+
+    # --- transitions ---------------------------------------------------------------------------
+    def _go(self, mode: Mode, tick: int, t: float, reason: str) -> None:
+        if mode != self.mode:
+            self.transitions.append(Transition(tick, t, self.mode.name, mode.name, reason))
+            self.mode = mode
+
+    def fault(self, tick: int, t: float, reason: str) -> None:
+        """Go to DAMPING and latch; each distinct reason is recorded once until ``clear()``."""
+        if reason in self._seen:
+            return
+        self._seen.add(reason)
+        self.faults.append({"tick": tick, "t": t, "reason": reason, "mode": self.mode.name})
+        self.latched = True
+        if self.mode != Mode.DISABLED:
+            self._go(Mode.DAMPING, tick, t, f"fault: {reason}")
+
+    def enable(self, tick: int, t: float) -> None:
+        self._go(Mode.DAMPING, tick, t, "start: motors on, damped")
+
+    def stand_up(self, tick: int, t: float, q_now: np.ndarray) -> bool:
+        if self.latched or self.mode == Mode.DISABLED:
+            return False
+        self._stand_from = np.asarray(q_now, float).copy()
+        self._stand_t0 = t
+        self._go(Mode.STAND_UP, tick, t, "stand up to the default pose")
+        return True
+
+    def damp(self, tick: int, t: float, reason: str) -> None:
+        self._go(Mode.DAMPING, tick, t, reason)
+
+    def disable(self, tick: int, t: float, reason: str) -> None:
+        self._go(Mode.DISABLED, tick, t, reason)
+
+    def clear(self) -> None:
+        self.latched = False
+        self._seen.clear()
+
+    @property
+    def stand_up_done(self) -> bool:
+        return self.mode == Mode.STAND_UP and self._stand_progress >= 1.0
+
+    # --- per tick ------------------------------------------------------------------------------
+    def check(self, tick: int, t: float, state: RobotState, overrun: bool, estimate=None) -> None:
+        """Raise faults for what the reading shows (sensors, limits, timing)."""
+        reasons = []
+        if not (np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.dq))):
+            reasons.append("non-finite joint reading")
+        stale = np.flatnonzero(state.motor_stale)
+        if len(stale) > self.config.stale_motors_allowed:
+            names = [robot.JOINT_NAMES[i] for i in stale]
+            reasons.append(f"missing motor replies past budget: {', '.join(names)}")
+        bad = np.flatnonzero(state.motor_error > 0)
+        if len(bad):
+            reasons.append("motor error code: " + ", ".join(f"{robot.JOINT_NAMES[i]}={int(state.motor_error[i])}"
+                                                            for i in bad))
+        if state.bus_error:
+            reasons.append("bus error")
+        if not state.imu_fresh or not np.all(np.isfinite(state.quat_wxyz)):
+            reasons.append("stale IMU")
+        else:
+            g = gravity_in_body(state.quat_wxyz[None])[0]
+            tilt = math.acos(float(np.clip(-g[2], -1.0, 1.0)))
+            if tilt > self.config.max_tilt:
+                reasons.append(f"tilt {math.degrees(tilt):.0f} deg beyond {math.degrees(self.config.max_tilt):.0f}")
+        if self.mode == Mode.POLICY and np.all(np.isfinite(state.q)):
+            m = self.config.joint_limit_margin
+            near = np.flatnonzero((state.q < robot.JOINT_LOWER + m) | (state.q > robot.JOINT_UPPER - m))
+            if len(near):
+                reasons.append("joint limit approach: " + ", ".join(robot.JOINT_NAMES[i] for i in near))
+        if estimate is not None and self.mode == Mode.POLICY and getattr(estimate, "valid", False):
+            lo, hi = self.config.height_range
+            if not lo <= estimate.height <= hi:
+                reasons.append(f"height {estimate.height:.2f} m outside [{lo}, {hi}]")
+        self._overruns = self._overruns + 1 if overrun else 0
+        if self._overruns >= self.config.overrun_streak:
+            reasons.append(f"loop overrun streak ({self.config.overrun_streak} ticks in a row)")
+        if self.mode != Mode.DISABLED:
+            for r in reasons:
+                self.fault(tick, t, r)
+
+    @property
+    def _stand_progress(self) -> float:
+        return 1.0 if self.config.stand_up_time <= 0 else min(1.0, (self._now - self._stand_t0) / self.config.stand_up_time)
+
+    def command(self, tick: int, t: float, state: RobotState, action: np.ndarray | None,
+                policy_targets: np.ndarray | None, dt: float) -> JointCommand:
+        """The joint command for this tick in the current mode (after ``check``)."""
+        self._now = t
+        if self.mode == Mode.POLICY and action is not None:
+            if not np.all(np.isfinite(action)):
+                self.fault(tick, t, "non-finite action from the policy")
+            elif np.abs(action).max() > self.config.action_bound:
+                self.fault(tick, t, f"action {np.abs(action).max():.1f} out of range")
+        if self.mode in (Mode.DISABLED, Mode.DAMPING):
+            self._last_target = None
+            q = state.q if np.all(np.isfinite(state.q)) else self.default_pose
+            return JointCommand.damping(self.config.damping_kd, q=q)
+        if self.mode == Mode.STAND_UP:
+            s = self._stand_progress
+            s = s * s * (3 - 2 * s)  # smoothstep
+            target = (1 - s) * self._stand_from + s * self.default_pose
+        else:
+            target = np.asarray(policy_targets, float)
+            if self._last_target is not None:
+                step = self.config.max_target_rate * dt
+                limited = np.clip(target, self._last_target - step, self._last_target + step)
+                self.rate_limited += int(np.any(limited != target))
+                target = limited
+        clamped = np.clip(target, self.lo, self.hi)
+        self.clamped_targets += int(np.any(clamped != target))
+        self._last_target = clamped
+        return JointCommand(q=clamped, kp=self.kp.copy(), kd=self.kd.copy())
+
+    def enter_policy(self, tick: int, t: float) -> bool:
+        if self.mode == Mode.STAND_UP and self.stand_up_done and not self.latched:
+            self._go(Mode.POLICY, tick, t, "stand-up done: policy in control")
+            return True
+        return False

@@ -1,0 +1,140 @@
+"""HOUND physics behind emulated motor drivers: MuJoCo + the drivers' law in motor space.
+
+Shared by the simulated robot on a CAN bus (``sim2sim.bus_robot``) and the lockstep robot
+(``sim2sim.lockstep``), so both run the same drivers: per motor
+τ_m = kp (p* − θ_m) + kd (v* − ω_m) + t_ff at the physics rate, clamped to the driver's torque
+range, zero when disabled or when the watchdog (25 ms without a command) expired; joint
+torques are Mᵀ τ_m through the configured transmission.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import mujoco
+import numpy as np
+
+from hound_deploy import robot
+from hw.config import HardwareConfig
+from hw.protocol import RangeTable
+from hw.transmission import Transmission
+
+WATCHDOG_S = 0.025
+
+
+def load_sim_model(fixed_base: bool = False, base_height: float = 1.0) -> mujoco.MjModel:
+    """The robot on flat ground; ``fixed_base`` welds the trunk in the air (a test stand)."""
+    if not fixed_base:
+        return robot.load_mujoco()
+    spec = mujoco.MjSpec.from_file(str(robot.SCENE_PATH))
+    spec.delete(spec.joint("root"))
+    spec.body(robot.TRUNK_BODY).pos = [0.0, 0.0, base_height]
+    for key in list(spec.keys):
+        spec.delete(key)
+    return spec.compile()
+
+
+class HoundPhysics:
+    """MuJoCo model + data + 12 driver states. ``lock`` guards the driver arrays."""
+
+    def __init__(self, config: HardwareConfig, fixed_base: bool = False) -> None:
+        self.config = config
+        self.model = load_sim_model(fixed_base)
+        self.data = mujoco.MjData(self.model)
+        self.fixed_base = fixed_base
+        if not fixed_base:
+            mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("nominal").id)
+        else:
+            self.data.qpos[robot.qpos_indices(self.model)] = robot.NOMINAL_POSE
+        mujoco.mj_forward(self.model, self.data)
+        self.transmission = Transmission(config.transmission)
+        self.ranges = RangeTable(config.ranges)
+        self.dt = self.model.opt.timestep
+        m = self.model
+        self._iq, self._iv, self._ia = robot.qpos_indices(m), robot.dof_indices(m), robot.actuator_indices(m)
+        self._sensor = {n: slice(m.sensor_adr[m.sensor(n).id], m.sensor_adr[m.sensor(n).id] + m.sensor_dim[m.sensor(n).id])
+                        for n in ("imu_quat", "imu_gyro", "imu_acc")}
+        self._trunk = m.body(robot.TRUNK_BODY).id
+        self._roll = np.array([m.body(b).id for b in robot.ROLL_BODIES])
+        self._feet = np.array([m.geom(f"{leg}_foot_geom").id for leg in robot.LEG_NAMES])
+        self._floor = m.geom("floor").id
+        n = len(robot.JOINT_NAMES)
+        self.setpoint = np.zeros((n, 5))  # p, v, kp, kd, t per motor (motor space)
+        self.enabled = np.zeros(n, dtype=bool)
+        self.last_command = np.full(n, -np.inf)  # sim time of each motor's last command
+        self.motor_tau = np.zeros(n)
+        self.temperature = np.full(n, 35.0)
+        self.sim_time = 0.0
+        self.pending_tilt: float | None = None  # rad, applied at the next step (thread-safe request)
+        self.lock = threading.Lock()
+        self._update_motor_state()
+
+    def _update_motor_state(self) -> None:
+        self.motor_pos = self.transmission.to_motor_position(self.data.qpos[self._iq])
+        self.motor_vel = self.transmission.to_motor_velocity(self.data.qvel[self._iv])
+
+    def step(self) -> None:
+        """One physics step: driver law in motor space, watchdog, MuJoCo step."""
+        if self.pending_tilt is not None:
+            self._tilt(self.pending_tilt)
+            self.pending_tilt = None
+        with self.lock:
+            sp = self.setpoint
+            alive = self.enabled & (self.sim_time - self.last_command <= WATCHDOG_S)
+            tau_m = sp[:, 2] * (sp[:, 0] - self.motor_pos) + sp[:, 3] * (sp[:, 1] - self.motor_vel) + sp[:, 4]
+            tau_m = np.clip(np.where(alive, tau_m, 0.0), self.ranges.t_min, self.ranges.t_max)
+            self.motor_tau = tau_m
+        self.data.ctrl[self._ia] = self.transmission.to_joint_torque(tau_m)
+        mujoco.mj_step(self.model, self.data)
+        self.sim_time += self.dt
+        with self.lock:
+            self._update_motor_state()
+
+    def set_setpoints(self, motors: np.ndarray | slice, setpoint: np.ndarray) -> None:
+        """Drivers ``motors`` parse a command (p, v, kp, kd, t) at the current sim time."""
+        with self.lock:
+            self.setpoint[motors] = setpoint
+            self.last_command[motors] = self.sim_time
+
+    # --- sensors and truth ---------------------------------------------------------------------
+    def imu(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(quat wxyz (4,), gyro (3,) rad/s body, specific force (3,) m/s² body) from the IMU site."""
+        d = self.data.sensordata
+        return d[self._sensor["imu_quat"]].copy(), d[self._sensor["imu_gyro"]].copy(), d[self._sensor["imu_acc"]].copy()
+
+    def joint_positions(self) -> np.ndarray:
+        return self.data.qpos[self._iq].copy()
+
+    def joint_velocities(self) -> np.ndarray:
+        return self.data.qvel[self._iv].copy()
+
+    def roll_joint_heights(self) -> np.ndarray:
+        """World z (4,) [m] of the roll joints (Table I's body heights), RH, LH, RF, LF."""
+        return self.data.xpos[self._roll, 2].copy()
+
+    def foot_contacts(self) -> np.ndarray:
+        """(4,) bool: foot sphere touching the floor."""
+        d = self.data
+        c = np.zeros(4, dtype=bool)
+        for i in range(d.ncon):
+            g1, g2 = d.contact[i].geom1, d.contact[i].geom2
+            other = g2 if g1 == self._floor else g1 if g2 == self._floor else -1
+            c |= self._feet == other
+        return c
+
+    def truth(self) -> dict:
+        """Ground truth for reports: body-frame base velocity, base height, foot contacts."""
+        rot = self.data.xmat[self._trunk].reshape(3, 3)
+        vel = np.zeros(3) if self.fixed_base else rot.T @ self.data.qvel[0:3]
+        return {"velocity_body": vel, "height": float(self.data.xpos[self._trunk, 2]),
+                "contact": self.foot_contacts(), "roll_heights": self.roll_joint_heights()}
+
+    def _tilt(self, roll: float) -> None:
+        """Rotate the floating base about its x axis by ``roll`` [rad] (a forced tilt)."""
+        if self.fixed_base:
+            return
+        q = np.empty(4)
+        mujoco.mju_mulQuat(q, self.data.qpos[3:7].copy(), np.array([math.cos(roll / 2), math.sin(roll / 2), 0, 0]))
+        self.data.qpos[3:7] = q
+        mujoco.mj_forward(self.model, self.data)
