@@ -10,6 +10,7 @@ fault (the report and log say which).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import signal
@@ -21,6 +22,7 @@ import numpy as np
 
 DEFAULT_POLICY = Path(__file__).resolve().parents[1] / "policies" / "stand.pt"
 SIM_CHANNEL = "hound-sim"
+SIM_REPLY_TIMEOUT = 0.004  # s
 
 
 def deploy_parser() -> argparse.ArgumentParser:
@@ -95,7 +97,9 @@ def deploy_main(argv: list[str] | None = None) -> int:
     try:
         base = load_config(args.config)
         if args.hw == "sim":
-            config = base.with_channels([SIM_CHANNEL], "virtual")
+            # the simulated drivers are Python threads in this process: allow them 4 ms to answer
+            config = dataclasses.replace(base.with_channels([SIM_CHANNEL], "virtual"),
+                                         reply_timeout=max(base.reply_timeout, SIM_REPLY_TIMEOUT))
         else:
             config = base.with_channels(args.hw.split(","), args.interface or "socketcan")
     except ConfigError as e:

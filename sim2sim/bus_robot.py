@@ -102,7 +102,12 @@ class SimulatedHound:
 
     def __init__(self, config: HardwareConfig, buses: dict[str, can.BusABC] | None = None, *,
                  interface: str | None = None, fixed_base: bool = False, reply_bytes: int = 8,
-                 imu_rate: float = 500.0, seed: int = 0) -> None:
+                 imu_rate: float = 500.0, seed: int = 0, realtime_factor: float = 1.0) -> None:
+        """``realtime_factor`` < 1 runs physics slower than real time (e.g. under CPU emulation);
+        the drivers' watchdog counts simulated time."""
+        if not realtime_factor > 0:
+            raise ValueError(f"realtime_factor must be > 0, got {realtime_factor}")
+        self.realtime_factor = realtime_factor
         self.config = config
         self.physics = HoundPhysics(config, fixed_base)
         self.faults = SimFaults()
@@ -142,7 +147,7 @@ class SimulatedHound:
         return ImuSample(quat_wxyz=quat, gyro=gyro, accel=accel, seq=seq % 256, status=STATUS_VALID)
 
     def _physics_loop(self) -> None:
-        dt = self.physics.dt
+        dt = self.physics.dt / self.realtime_factor  # wall time per physics step
         next_t = time.monotonic()
         next_imu, seq = next_t, 0
         while self._running:
@@ -218,16 +223,24 @@ class SimulatedHound:
             now = time.monotonic()
             while pending and pending[0][0] <= now:
                 self._send(bus, heapq.heappop(pending)[2])
-            if msg is None:
-                continue
-            reply = self.handle_frame(msg)
-            if reply is None:
-                continue
-            if self.faults.delay > 0:
-                counter += 1
-                heapq.heappush(pending, (now + self.faults.delay, counter, reply))
-            else:
-                self._send(bus, reply)
+            batch = []
+            while msg is not None:  # everything already queued, handled in one wake-up
+                batch.append(msg)
+                if len(batch) >= 64:
+                    break
+                try:
+                    msg = bus.recv(timeout=0.0)
+                except (can.CanError, OSError, ValueError):
+                    msg = None
+            for m in batch:
+                reply = self.handle_frame(m)
+                if reply is None:
+                    continue
+                if self.faults.delay > 0:
+                    counter += 1
+                    heapq.heappush(pending, (now + self.faults.delay, counter, reply))
+                else:
+                    self._send(bus, reply)
 
     # --- lifecycle -------------------------------------------------------------------------
     def start(self) -> "SimulatedHound":

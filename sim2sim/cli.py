@@ -38,6 +38,8 @@ def sim_robot_parser() -> argparse.ArgumentParser:
     p.add_argument("--fault", action="append", default=[], type=_timed_fault, metavar="SPEC[@T]",
                    help="inject a fault at T seconds (default 0): drop=P, delay=S, corrupt=P, silent=JOINT, "
                         "error=JOINT:CODE, imu-stale, bus-off, tilt=DEG; repeatable")
+    p.add_argument("--realtime-factor", type=float, default=1.0,
+                   help="simulated seconds per wall second (below 1 on slow machines; default %(default)s)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until "
                                                                   "interrupted)")
     return p
@@ -56,7 +58,11 @@ def sim_robot_main(argv: list[str] | None = None) -> int:
         print(f"hound-sim-robot: {e}", file=sys.stderr)
         return 2
     try:
-        sim = SimulatedHound(config, fixed_base=args.fixed_base, reply_bytes=args.reply_bytes)
+        sim = SimulatedHound(config, fixed_base=args.fixed_base, reply_bytes=args.reply_bytes,
+                             realtime_factor=args.realtime_factor)
+    except ValueError as e:
+        print(f"hound-sim-robot: {e}", file=sys.stderr)
+        return 2
     except Exception as e:  # python-can raises many types for a missing channel or interface
         print(f"hound-sim-robot: cannot open {args.can!r} on {args.interface!r}: {e}", file=sys.stderr)
         return 2

@@ -36,7 +36,7 @@ def _run(r: CanRobot, command: JointCommand, ticks: int):
 def rig(can_channel):
     """A started CanRobot talking to a simulated HOUND on a test stand (fixed base)."""
     cfg = _config(can_channel)
-    with SimulatedHound(cfg, fixed_base=True) as sim:
+    with SimulatedHound(cfg, fixed_base=True, realtime_factor=TIMING[cfg.interface]["sim_rt"]) as sim:
         r = CanRobot(cfg)
         r.start()
         yield r, sim
@@ -61,7 +61,7 @@ def test_moves_all_twelve_joints_to_targets(rig):
 
 def test_startup_names_silent_motors(can_channel):
     cfg = _config(can_channel)
-    with SimulatedHound(cfg, fixed_base=True) as sim:
+    with SimulatedHound(cfg, fixed_base=True, realtime_factor=TIMING[cfg.interface]["sim_rt"]) as sim:
         sim.faults.silent = {"LF_knee", "RH_roll"}
         r = CanRobot(cfg)
         with pytest.raises(MotorBusError, match=r"RH_roll \(id 1\), LF_knee \(id 12\)"):
@@ -103,7 +103,7 @@ def test_bus_off_error_frames_on_virtual(can_channel):
     if can_channel[0] != "virtual":
         pytest.skip("error frames cannot be sent from user space on SocketCAN")
     cfg = _config(can_channel)
-    with SimulatedHound(cfg, fixed_base=True) as sim:
+    with SimulatedHound(cfg, fixed_base=True, realtime_factor=TIMING[cfg.interface]["sim_rt"]) as sim:
         r = CanRobot(cfg)
         r.start()
         sim.faults.bus_off = True
@@ -138,7 +138,7 @@ def test_malformed_and_foreign_frames_are_counted(rig, can_channel):
 
 def test_shutdown_damps_then_exits_motor_mode(can_channel):
     cfg = _config(can_channel)
-    with SimulatedHound(cfg, fixed_base=True) as sim:
+    with SimulatedHound(cfg, fixed_base=True, realtime_factor=TIMING[cfg.interface]["sim_rt"]) as sim:
         r = CanRobot(cfg, damping_kd=3.0)
         r.start()
         _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 10)
@@ -159,7 +159,7 @@ def test_watchdog_goes_limp_without_commands(rig):
 
 def test_six_byte_replies(can_channel):
     cfg = _config(can_channel)
-    with SimulatedHound(cfg, fixed_base=True, reply_bytes=6):
+    with SimulatedHound(cfg, fixed_base=True, reply_bytes=6, realtime_factor=TIMING[cfg.interface]["sim_rt"]):
         r = CanRobot(cfg)
         r.start()
         s = _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 10)

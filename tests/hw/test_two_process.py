@@ -35,7 +35,7 @@ def _wait_line(proc, text, timeout=120.0):
 def test_sim_robot_process_and_candump_capture(tmp_path):
     exe = shutil.which("hound-sim-robot")
     assert exe, "hound-sim-robot is not installed (pip install -e .)"
-    sim = subprocess.Popen([exe, "--can", VCAN, "--fixed-base"], stdout=subprocess.PIPE,
+    sim = subprocess.Popen([exe, "--can", VCAN, "--fixed-base", "--realtime-factor", str(TIMING["socketcan"]["sim_rt"])], stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
     log = tmp_path / "capture.log"
     dump = None
