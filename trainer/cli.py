@@ -1,9 +1,85 @@
-"""``hound-train``: the paper's learning framework in MuJoCo."""
+"""``hound-train``: the paper's learning framework in MuJoCo.
+
+    hound-train --task trot [--num-envs N] [--iterations K] [--seed S] [--out DIR] [--resume CKPT] [--baseline]
+    hound-train export CKPT -o policy.pt
+"""
 
 from __future__ import annotations
 
-from hound_deploy.cli_util import not_built, run_not_built
+import argparse
+import os
+import sys
+import time
+
+
+def _train_parser() -> argparse.ArgumentParser:
+    from trainer.config import TASKS
+
+    p = argparse.ArgumentParser(prog="hound-train", description="Train HOUND policies with barrier-style rewards "
+                                "(subcommand: 'hound-train export CKPT -o policy.pt').")
+    p.add_argument("--task", default="trot", help=f"task config: {', '.join(TASKS)} (default %(default)s)")
+    p.add_argument("--num-envs", type=int, default=None, help="parallel simulations (default: the task's)")
+    p.add_argument("--iterations", type=int, default=1000, help="PPO iterations (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="run folder for TensorBoard logs and checkpoints (default runs/<task>)")
+    p.add_argument("--resume", default=None, metavar="CKPT", help="continue from a checkpoint of the same task")
+    p.add_argument("--baseline", action="store_true", help="paper's baseline: no barrier reward, air-time reward")
+    p.add_argument("--save-interval", type=int, default=50, help="iterations between checkpoints")
+    p.add_argument("--max-minutes", type=float, default=None, help="stop after this much training wall time")
+    p.add_argument("--torch-threads", type=int, default=1,
+                   help="torch threads for PPO updates (default 1: robust when the cores are shared)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _export_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hound-train export", description="Write a policy bundle from a checkpoint.")
+    p.add_argument("checkpoint")
+    p.add_argument("-o", "--output", required=True, help="bundle path, e.g. policies/trot.pt")
+    return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_not_built(not_built("hound-train", "Train HOUND policies with barrier-style rewards", 7), argv)
+    # OpenMP threads that spin-wait starve the physics threads on a shared 2-core machine
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if argv and argv[0] == "export":
+            from trainer.runner import export
+
+            args = _export_parser().parse_args(argv[1:])
+            path = export(args.checkpoint, args.output)
+            print(f"wrote {path}")
+            return 0
+        args = _train_parser().parse_args(argv)
+        import torch
+
+        from trainer.config import get_task
+        from trainer.runner import Runner
+
+        torch.set_num_threads(max(1, args.torch_threads))
+
+        if args.iterations < 1:
+            raise ValueError(f"--iterations must be >= 1, got {args.iterations}")
+        overrides = {} if args.num_envs is None else {"num_envs": args.num_envs}
+        task = get_task(args.task, baseline=args.baseline, **overrides)
+        runner = Runner(task, seed=args.seed, out=args.out or f"runs/{task.name}{'_baseline' if task.baseline else ''}")
+        if args.resume:
+            runner.resume(args.resume)
+        t0 = time.time()
+        it0 = runner.iteration
+        runner.train(args.iterations, save_interval=args.save_interval, progress=not args.no_progress,
+                     max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes)
+        wall = time.time() - t0
+        done = runner.iteration - it0
+        steps = done * task.ppo.steps_per_env * task.env.num_envs
+        print(f"trained {done} iterations ({steps} env steps) in {wall:.0f} s "
+              f"({steps / wall:.0f} env-steps/s); checkpoint {runner.out / 'model_latest.pt'}")
+        return 0
+    except ValueError as e:  # ConfigError, CheckpointError, BundleError are ValueErrors with clear messages
+        print(f"hound-train: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

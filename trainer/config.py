@@ -1,0 +1,307 @@
+"""Task configurations: barrier tables (paper Table I), standard reward, env, PPO — data, not code.
+
+A task is a :class:`TaskConfig`; ``TASKS`` maps the CLI's task names to builders and
+:func:`get_task` returns a validated copy. Every bad value raises :class:`ConfigError`
+(a ``ValueError``) naming the field.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import asdict, dataclass, field, replace
+from typing import Callable
+
+from hound_deploy.gait import PRESETS, GaitSpec
+from hound_deploy.observation import DEFAULT_TERMS, ObsTerm
+
+PI = math.pi
+
+
+class ConfigError(ValueError):
+    """A task or config value is invalid (unknown task, out-of-range number, ...)."""
+
+
+# ------------------------------------------------------------------------------------------------
+# Barrier reward table (paper Table I)
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class BarrierTerm:
+    """One row of Table I: constraint variable ``name`` with d_lower <= C <= d_upper, relaxation delta.
+
+    ``name`` selects the constraint variable the env computes (see ``trainer.rewards.CONSTRAINTS``);
+    vector variables (per leg / per joint) contribute one constraint per element, each weighted alpha.
+    """
+
+    name: str
+    lower: float | tuple[float, ...]
+    upper: float | tuple[float, ...]
+    delta: float
+    alpha: float = 0.1
+
+
+def _quadruped_table() -> tuple[BarrierTerm, ...]:
+    return (
+        BarrierTerm("gait", -0.6, 2.0, 0.1),
+        BarrierTerm("foot_clearance", -0.08, 1.0, 0.01),
+        # joint positions relative to nominal, per leg (roll, hip, knee)
+        BarrierTerm("joint_pos", (-PI / 6, -PI / 4, -2 * PI / 5), (PI / 6, PI / 4, PI / 4), 0.08),
+        BarrierTerm("body_height_front", 0.52, 0.66, 0.04),
+        BarrierTerm("body_height_hind", 0.52, 0.66, 0.04),
+        BarrierTerm("vel_error_x", -0.4, 0.4, 0.2),
+        BarrierTerm("vel_error_y", -0.4, 0.4, 0.2),
+        BarrierTerm("yaw_rate_error", -0.4, 0.4, 0.2),
+        BarrierTerm("ang_vel_x", -0.3, 0.3, 0.3),
+        BarrierTerm("ang_vel_y", -0.3, 0.3, 0.3),
+        BarrierTerm("lin_vel_z", -0.3, 0.3, 0.2),
+        BarrierTerm("joint_vel", -8.0, 8.0, 2.0),
+    )
+
+
+def _biped_table() -> tuple[BarrierTerm, ...]:
+    return (
+        BarrierTerm("gait", -0.6, 2.0, 0.1),
+        BarrierTerm("foot_clearance", -0.08, 1.0, 0.01),
+        BarrierTerm("joint_pos", (-PI / 7, -2 * PI / 5, -PI / 5), (PI / 7, 2 * PI / 5, PI / 5), 0.08),
+        BarrierTerm("body_height_front", 1.05, 1.55, 0.03),
+        BarrierTerm("body_height_hind", 0.35, 0.85, 0.03),
+        BarrierTerm("vel_error_x", -0.4, 0.4, 0.2),
+        BarrierTerm("vel_error_y", -0.4, 0.4, 0.2),
+        BarrierTerm("yaw_rate_error", -0.4, 0.4, 0.2),
+        BarrierTerm("ang_vel_x", -0.3, 0.3, 0.3),
+        BarrierTerm("ang_vel_y", -0.3, 0.3, 0.3),
+        BarrierTerm("lin_vel_z", -0.3, 0.3, 0.2),
+        BarrierTerm("joint_vel", -12.0, 12.0, 2.0),
+    )
+
+
+QUADRUPED_BARRIERS = _quadruped_table()
+BIPED_BARRIERS = _biped_table()
+
+
+# ------------------------------------------------------------------------------------------------
+# Standard reward (r_pos * exp(0.2 r_neg)), env, PPO
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StandardRewardConfig:
+    """R_standard = r_pos * exp(0.2 * r_neg); coefficients of each term (r_neg terms are penalties >= 0)."""
+
+    lin_vel_tracking: float = 1.0
+    ang_vel_tracking: float = 0.5
+    tracking_sigma: float = 0.25
+    foot_slip: float = 0.4
+    torque: float = 2e-5
+    action_smoothness: float = 0.05
+    orientation: float = 0.0
+    """Orientation penalty (biped mode); quadruped uses the front/hind height difference instead."""
+    height_difference: float = 10.0
+    foot_position: float = 1.0
+    air_time: float = 0.0
+    """Baseline only: reward per touchdown for air time up to half the gait period (Ji et al.)."""
+    termination_penalty: float = 10.0
+    exp_scale: float = 0.2
+
+
+@dataclass(frozen=True)
+class CommandConfig:
+    vx: tuple[float, float] = (-0.6, 1.2)
+    vy: tuple[float, float] = (-0.4, 0.4)
+    wz: tuple[float, float] = (-0.8, 0.8)
+    forward_fraction: float = 0.5
+    """Share of commands that are mostly forward: vx in [0, vx_max], |vy|, |wz| small."""
+    zero_fraction: float = 0.1
+    """Share of zero commands (stand mode)."""
+    resample_s: float = 5.0
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    num_envs: int = 1024
+    physics_dt: float = 0.005
+    decimation: int = 2
+    """Physics steps per control step: control period = physics_dt * decimation (0.01 s = 100 Hz)."""
+    episode_s: float = 10.0
+    nthread: int = 2
+    action_scale: float = 0.25
+    action_clip: float = 4.0
+    # randomisation
+    friction: tuple[float, float] = (0.4, 1.25)
+    added_mass: tuple[float, float] = (-2.0, 5.0)
+    gain_scale: tuple[float, float] = (0.9, 1.1)
+    latency_substeps: tuple[int, int] = (1, 2)
+    """Action delay in physics steps (inclusive range); decimation = one full control tick."""
+    push_interval_s: float = 4.0
+    push_velocity: float = 0.5
+    obs_noise: float = 1.0
+    """Scale of observation noise (0 disables)."""
+    init_noise: float = 0.1
+    terrain: str = "flat"
+    """'flat' or 'steps' (random box steps in front of the robot, height curriculum)."""
+    step_height: tuple[float, float] = (0.05, 0.3)
+    commands: CommandConfig = field(default_factory=CommandConfig)
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    steps_per_env: int = 24
+    learning_epochs: int = 4
+    num_minibatches: int = 4
+    clip: float = 0.2
+    gamma: float = 0.99
+    lam: float = 0.95
+    learning_rate: float = 1e-3
+    desired_kl: float = 0.01
+    value_loss_coef: float = 1.0
+    entropy_coef: float = 0.005
+    estimator_loss_coef: float = 1.0
+    max_grad_norm: float = 1.0
+    init_noise_std: float = 0.8
+    actor_hidden: tuple[int, ...] = (256, 128, 64)
+    critic_hidden: tuple[int, ...] = (256, 128, 64)
+    estimator_hidden: tuple[int, ...] = (256, 128)
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    name: str
+    gait: GaitSpec
+    barriers: tuple[BarrierTerm, ...]
+    mode: str = "quadruped"
+    """'quadruped' or 'biped' (biped: upright nominal orientation for the orientation term)."""
+    observation_terms: tuple[ObsTerm, ...] = DEFAULT_TERMS
+    standard: StandardRewardConfig = field(default_factory=StandardRewardConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    baseline: bool = False
+    """Paper's baseline: no barrier reward (one critic), with an air-time reward."""
+
+    @property
+    def critics(self) -> tuple[str, ...]:
+        return ("standard",) if self.baseline else ("barrier", "standard")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["gait"] = self.gait.to_dict()
+        d["observation_terms"] = [t.to_dict() for t in self.observation_terms]
+        return d
+
+    def config_hash(self) -> str:
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+    def validate(self) -> "TaskConfig":
+        validate(self)
+        return self
+
+
+def _check(cond: bool, msg: str) -> None:
+    if not cond:
+        raise ConfigError(msg)
+
+
+def _finite(*xs) -> bool:
+    flat = []
+    for x in xs:
+        flat.extend(x if isinstance(x, (tuple, list)) else [x])
+    return all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in flat)
+
+
+def validate(task: TaskConfig) -> None:
+    """Raise ConfigError naming the first bad value of ``task``."""
+    from trainer.rewards import CONSTRAINTS
+
+    e, p = task.env, task.ppo
+    _check(task.mode in ("quadruped", "biped"), f"task {task.name!r}: mode must be 'quadruped' or 'biped', got {task.mode!r}")
+    _check(isinstance(e.num_envs, int) and e.num_envs >= 1, f"num_envs must be a positive integer, got {e.num_envs!r}")
+    _check(_finite(e.physics_dt) and 0 < e.physics_dt <= 0.01, f"physics_dt must be in (0, 0.01] s, got {e.physics_dt!r}")
+    _check(isinstance(e.decimation, int) and e.decimation >= 1, f"decimation must be an integer >= 1, got {e.decimation!r}")
+    _check(abs(e.physics_dt * e.decimation - 0.01) < 1e-9,
+           f"physics_dt * decimation must be the 0.01 s control period (100 Hz), got {e.physics_dt * e.decimation:g}")
+    _check(_finite(e.episode_s) and e.episode_s > 0, f"episode_s must be positive, got {e.episode_s!r}")
+    _check(_finite(e.action_scale) and e.action_scale > 0, f"action_scale must be positive, got {e.action_scale!r}")
+    _check(_finite(e.action_clip) and e.action_clip > 0, f"action_clip must be positive, got {e.action_clip!r}")
+    for nm in ("friction", "added_mass", "gain_scale", "latency_substeps", "step_height"):
+        lo, hi = getattr(e, nm)
+        _check(_finite(lo, hi) and lo <= hi, f"env.{nm} must be a (low, high) range with low <= high, got {(lo, hi)!r}")
+    _check(e.friction[0] > 0 and e.gain_scale[0] > 0, "env.friction and env.gain_scale must be positive")
+    _check(0 <= e.latency_substeps[0] and e.latency_substeps[1] <= 2 * e.decimation,
+           f"env.latency_substeps must lie in [0, 2*decimation], got {e.latency_substeps!r}")
+    _check(e.terrain in ("flat", "steps"), f"env.terrain must be 'flat' or 'steps', got {e.terrain!r}")
+    c = e.commands
+    for nm in ("vx", "vy", "wz"):
+        lo, hi = getattr(c, nm)
+        _check(_finite(lo, hi) and lo <= hi, f"commands.{nm} must be a (low, high) range, got {(lo, hi)!r}")
+    _check(0 <= c.forward_fraction + c.zero_fraction <= 1, "commands.forward_fraction + zero_fraction must be in [0, 1]")
+    _check(_finite(c.resample_s) and c.resample_s > 0, "commands.resample_s must be positive")
+    _check(isinstance(p.steps_per_env, int) and p.steps_per_env >= 2, f"ppo.steps_per_env must be an integer >= 2, got {p.steps_per_env!r}")
+    _check(0 < p.gamma <= 1 and 0 <= p.lam <= 1, "ppo.gamma must be in (0, 1] and ppo.lam in [0, 1]")
+    _check(_finite(p.learning_rate) and p.learning_rate > 0, f"ppo.learning_rate must be positive, got {p.learning_rate!r}")
+    _check(p.clip > 0 and p.learning_epochs >= 1 and p.num_minibatches >= 1, "ppo.clip, learning_epochs, num_minibatches must be positive")
+    _check(p.num_minibatches <= e.num_envs * p.steps_per_env, "ppo.num_minibatches exceeds the batch size")
+    names = [b.name for b in task.barriers]
+    _check(len(set(names)) == len(names), f"barrier terms repeat: {names}")
+    for b in task.barriers:
+        _check(b.name in CONSTRAINTS, f"unknown barrier constraint {b.name!r}; known: {sorted(CONSTRAINTS)}")
+        _check(_finite(b.lower, b.upper), f"barrier {b.name!r}: bounds must be finite numbers")
+        lo = b.lower if isinstance(b.lower, tuple) else (b.lower,)
+        hi = b.upper if isinstance(b.upper, tuple) else (b.upper,)
+        _check(len(lo) == len(hi) and all(a < z for a, z in zip(lo, hi)), f"barrier {b.name!r}: lower must be < upper")
+        _check(_finite(b.delta) and b.delta > 0, f"barrier {b.name!r}: delta must be positive, got {b.delta!r}")
+        _check(_finite(b.alpha) and b.alpha >= 0, f"barrier {b.name!r}: alpha must be non-negative")
+    _check(not task.baseline or task.standard.air_time > 0, "baseline mode needs standard.air_time > 0")
+
+
+# ------------------------------------------------------------------------------------------------
+# Tasks
+# ------------------------------------------------------------------------------------------------
+def _trot() -> TaskConfig:
+    return TaskConfig("trot", PRESETS["trot"], QUADRUPED_BARRIERS)
+
+
+def _tripod() -> TaskConfig:
+    cmd = CommandConfig(vx=(-0.3, 0.6), vy=(-0.2, 0.2), wz=(-0.5, 0.5))
+    return TaskConfig("tripod", PRESETS["tripod"], QUADRUPED_BARRIERS, env=EnvConfig(commands=cmd))
+
+
+def _gallop() -> TaskConfig:
+    table = tuple(
+        replace(b, lower=-0.3) if b.name == "gait" else replace(b, lower=-16.0, upper=16.0) if b.name == "joint_vel" else b
+        for b in QUADRUPED_BARRIERS)
+    cmd = CommandConfig(vx=(0.0, 3.0), vy=(-0.3, 0.3), wz=(-0.5, 0.5), forward_fraction=0.7, zero_fraction=0.05)
+    return TaskConfig("gallop", PRESETS["rotary_gallop"], table, env=EnvConfig(commands=cmd))
+
+
+def _biped() -> TaskConfig:
+    cmd = CommandConfig(vx=(-0.3, 0.8), vy=(-0.2, 0.2), wz=(-0.5, 0.5), zero_fraction=0.0)
+    return TaskConfig("biped", PRESETS["biped"], BIPED_BARRIERS, mode="biped",
+                      standard=StandardRewardConfig(orientation=1.0, height_difference=0.0), env=EnvConfig(commands=cmd))
+
+
+def _steps() -> TaskConfig:
+    table = tuple(replace(b, lower=0.40, upper=0.80) if b.name.startswith("body_height") else b for b in QUADRUPED_BARRIERS)
+    cmd = CommandConfig(vx=(0.2, 1.2), vy=(-0.2, 0.2), wz=(-0.3, 0.3), forward_fraction=0.8, zero_fraction=0.0)
+    return TaskConfig("steps", PRESETS["transverse_gallop"], table, env=EnvConfig(terrain="steps", commands=cmd))
+
+
+TASKS: dict[str, Callable[[], TaskConfig]] = {
+    "trot": _trot, "tripod": _tripod, "gallop": _gallop, "biped": _biped, "steps": _steps,
+}
+
+
+class UnknownTaskError(ConfigError):
+    pass
+
+
+def get_task(name: str, *, baseline: bool = False, **env_overrides) -> TaskConfig:
+    """The validated config of task ``name``; ``env_overrides`` replace EnvConfig fields (e.g. num_envs)."""
+    if name not in TASKS:
+        raise UnknownTaskError(f"unknown task {name!r}; tasks are {sorted(TASKS)}")
+    task = TASKS[name]()
+    if env_overrides:
+        bad = set(env_overrides) - set(EnvConfig.__dataclass_fields__)
+        if bad:
+            raise ConfigError(f"unknown env config fields {sorted(bad)}")
+        task = replace(task, env=replace(task.env, **env_overrides))
+    if baseline:
+        task = replace(task, baseline=True, barriers=(), standard=replace(task.standard, air_time=1.0))
+    return task.validate()

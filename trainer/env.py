@@ -1,0 +1,408 @@
+"""Batched HOUND environment on ``mujoco.batch``: 100 Hz control, joint PD at the physics rate.
+
+Shapes (n = num_envs): actions (n, 12) unitless, joint targets q* = q_nom + action_scale · clip(a);
+observations (n, obs_size) float32 from ``hound_deploy.observation.ObservationBuilder``;
+privileged state (n, 11) = [base linear velocity, body frame (3) | foot contacts (4) |
+foot height above the highest terrain sample within 5 cm (4)], the estimator's targets.
+
+Joint PD τ = kp (q* − q) − kd q̇, clamped to the effort limits, runs inside MuJoCo at every physics
+step (the robot file's motors are turned into position servos with the manifest's gains; joint
+damping is then integrated implicitly, which keeps a 5 ms physics step stable). Latency: the newest
+action reaches the servos ``latency_substeps`` physics steps after the observation it answers
+(randomised per env; ``decimation`` = one full control tick, as the deployment loop).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from hound_deploy import robot
+from hound_deploy.gait import GaitClock
+from hound_deploy.observation import ObservationBuilder, raw_inputs
+from hound_deploy.stand import DEFAULT_KD, DEFAULT_KP
+from trainer.rewards import barrier_reward, standard_reward
+
+PRIVILEGED = (("base_lin_vel", 3), ("foot_contact", 4), ("foot_clearance", 4))
+"""Privileged state x_t: the critics' extra inputs and the estimator's outputs, in this order."""
+PRIVILEGED_SIZE = sum(s for _, s in PRIVILEGED)
+CONTACT_FORCE_N = 1.0
+"""A body touches the ground when the external (contact) force on it exceeds this [N]."""
+TERRAIN_SAMPLE_RADIUS = 0.05
+_STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
+
+
+def build_model(terrain: str = "flat", physics_dt: float = 0.005, kp=DEFAULT_KP, kd=DEFAULT_KD) -> mujoco.MjModel:
+    """The robot scene with position-servo actuators (kp, kd) and, for 'steps', one box step per env."""
+    if terrain == "steps":
+        spec = mujoco.MjSpec.from_file(str(robot.SCENE_PATH))
+        spec.worldbody.add_geom(name="step_box", type=mujoco.mjtGeom.mjGEOM_BOX, size=[1.5, 2.0, 0.1],
+                                pos=[3.0, 0.0, -0.2], contype=1, conaffinity=2, friction=[0.9, 0.02, 0.01])
+        model = spec.compile()
+        robot._check_names(model)
+    else:
+        model = robot.load_mujoco()
+    model.opt.timestep = physics_dt
+    act = robot.actuator_indices(model)
+    effort = model.actuator_ctrlrange[act, 1].copy()
+    model.actuator_gaintype[act] = mujoco.mjtGain.mjGAIN_FIXED
+    model.actuator_biastype[act] = mujoco.mjtBias.mjBIAS_AFFINE
+    model.actuator_gainprm[act, :] = 0.0
+    model.actuator_biasprm[act, :] = 0.0
+    model.actuator_gainprm[act, 0] = kp
+    model.actuator_biasprm[act, 1] = -np.asarray(kp)
+    model.actuator_biasprm[act, 2] = -np.asarray(kd)
+    model.actuator_ctrllimited[act] = 0
+    model.actuator_forcelimited[act] = 1
+    model.actuator_forcerange[act] = np.stack([-effort, effort], axis=-1)
+    return model
+
+
+def quat_to_mat(q: np.ndarray) -> np.ndarray:
+    """(n, 4) wxyz -> (n, 3, 3) body-to-world rotation."""
+    w, x, y, z = q.T
+    return np.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1).reshape(-1, 3, 3)
+
+
+def foot_positions_body(site_xpos: np.ndarray, trunk_pos: np.ndarray, trunk_rot: np.ndarray) -> np.ndarray:
+    """Foot sites (n, 4, 3) world -> trunk frame: R^T (p − p_trunk); equals Pinocchio's body-frame feet."""
+    return np.einsum("nji,nkj->nki", trunk_rot, site_xpos - trunk_pos[:, None, :])
+
+
+@dataclass
+class StepInfo:
+    """What ``step`` returns besides observations (all (n,) unless noted)."""
+
+    rewards: dict[str, np.ndarray]  # {"barrier": (n,), "standard": (n,)}
+    done: np.ndarray  # bool: episode ended (termination or timeout)
+    timeout: np.ndarray  # bool: ended by the time limit (bootstrap the value)
+    log: dict[str, float]  # scalar means for TensorBoard
+
+
+class HoundEnv:
+    """n HOUND simulations stepping together at 100 Hz (see module docstring for shapes)."""
+
+    def __init__(self, task, seed: int = 0, num_envs: int | None = None) -> None:
+        self.task = task
+        cfg = self.cfg = task.env
+        self.num_envs = n = num_envs or cfg.num_envs
+        self.rng = np.random.default_rng(seed)
+        self.dt = cfg.physics_dt * cfg.decimation
+        self.max_steps = int(round(cfg.episode_s / self.dt))
+        self.model = build_model(cfg.terrain, cfg.physics_dt)
+        m = self.model
+        self.batch = mujoco.batch.Batch(m, n, nthread=cfg.nthread, persistent=True)
+        b = self.batch
+        self.qpos, self.qvel, self.ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        self.site_xpos, self.xpos, self.cfrc = b.bind("site_xpos"), b.bind("xpos"), b.bind("cfrc_ext")
+        self.act_force = b.bind("actuator_force")
+        self.iq = robot.qpos_indices(m)
+        self.iv = robot.dof_indices(m)
+        self.iact = robot.actuator_indices(m)
+        self.foot_sites = np.array([m.site(s).id for s in robot.FOOT_SITES])
+        self.foot_bodies = np.array([m.body(f"{leg}_foot_link").id for leg in robot.LEG_NAMES])
+        self.roll_bodies = np.array([m.body(r).id for r in robot.ROLL_BODIES])
+        bad = ["trunk"] + [f"{leg}_{p}" for leg in robot.LEG_NAMES for p in ("roll_link", "thigh")]
+        self.bad_bodies = np.array([m.body(x).id for x in bad])
+        """Bodies whose contact ends the episode: trunk, roll links, thighs (calves and feet may touch)."""
+        self.trunk = m.body("trunk").id
+        self.nominal = robot.NOMINAL_POSE.copy()
+        self.kp0 = DEFAULT_KP.copy()
+        self.kd0 = DEFAULT_KD.copy()
+        self._setup_randomisation()
+        self.steps_box = m.geom("step_box").id if cfg.terrain == "steps" else None
+        self.step_height = np.zeros(n)
+        self.step_x0 = np.full(n, 1e9)
+
+        self.gait = GaitClock(task.gait, n)
+        self.obs_builder = ObservationBuilder(task.observation_terms, n)
+        self.obs_size = self.obs_builder.size
+        self.priv_size = PRIVILEGED_SIZE
+        self.num_actions = len(robot.JOINT_NAMES)
+
+        z = lambda *s: np.zeros((n, *s))
+        self.command = z(3)
+        self.actions, self.prev_actions, self.prev2_actions = z(12), z(12), z(12)
+        self.target = np.tile(self.nominal, (n, 1))
+        self.prev_target, self.prev2_target = self.target.copy(), self.target.copy()
+        self.latency = np.zeros(n, dtype=int)
+        self.episode_step = np.zeros(n, dtype=int)
+        self.cmd_timer = np.zeros(n, dtype=int)
+        self.push_timer = np.zeros(n, dtype=int)
+        self.air_time = z(4)
+        self.last_contact = np.ones((n, 4), dtype=bool)
+        self.prev_foot_world = z(4, 3)
+        self.episode_return = {c: z() for c in ("barrier", "standard")}
+        self.record: list | None = None
+        """Set to a list to record env 0's raw inputs, reset flag and observation at every step."""
+        self._nominal_feet = self._nominal_foot_positions()
+        self.reset_all()
+
+    # --- set-up ---------------------------------------------------------------------------------
+    def _setup_randomisation(self) -> None:
+        b, m, cfg, n = self.batch, self.model, self.cfg, self.num_envs
+        self.friction = b.expand("geom_friction")
+        self.foot_geoms = np.array([m.geom(f"{leg}_foot_geom").id for leg in robot.LEG_NAMES])
+        self.body_mass = b.expand("body_mass")
+        self.base_mass = float(m.body_mass[self.trunk])
+        self.gainprm = b.expand("actuator_gainprm")
+        self.biasprm = b.expand("actuator_biasprm")
+        self._randomise(np.arange(n))
+
+    def _randomise(self, ids: np.ndarray) -> None:
+        cfg, k, rng = self.cfg, len(ids), self.rng
+        self.friction[np.ix_(ids, self.foot_geoms, [0])] = rng.uniform(*cfg.friction, (k, 1, 1))
+        self.body_mass[ids, self.trunk] = self.base_mass + rng.uniform(*cfg.added_mass, k)
+        gs = rng.uniform(*cfg.gain_scale, (k, 1))
+        kp, kd = self.kp0 * gs, self.kd0 * rng.uniform(*cfg.gain_scale, (k, 1))
+        self.gainprm[np.ix_(ids, self.iact, [0])] = kp[..., None]
+        self.biasprm[np.ix_(ids, self.iact, [1])] = -kp[..., None]
+        self.biasprm[np.ix_(ids, self.iact, [2])] = -kd[..., None]
+
+    def _nominal_foot_positions(self) -> np.ndarray:
+        d = mujoco.MjData(self.model)
+        d.qpos[:] = robot.NOMINAL_QPOS
+        mujoco.mj_kinematics(self.model, d)
+        rot = d.xmat[self.trunk].reshape(1, 3, 3)
+        return foot_positions_body(d.site_xpos[self.foot_sites][None], d.xpos[self.trunk][None], rot)[0]
+
+    # --- commands, terrain ------------------------------------------------------------------------
+    def _sample_commands(self, ids: np.ndarray) -> None:
+        c, k, rng = self.cfg.commands, len(ids), self.rng
+        cmd = np.stack([rng.uniform(*c.vx, k), rng.uniform(*c.vy, k), rng.uniform(*c.wz, k)], axis=-1)
+        u = rng.uniform(size=k)
+        fwd = u < c.forward_fraction
+        cmd[fwd, 0] = rng.uniform(max(0.0, c.vx[0]), c.vx[1], fwd.sum())
+        cmd[fwd, 1:] *= 0.25
+        cmd[(u >= c.forward_fraction) & (u < c.forward_fraction + c.zero_fraction)] = 0.0
+        self.command[ids] = cmd
+        self.cmd_timer[ids] = int(round(c.resample_s / self.dt))
+
+    def terrain_height(self, xy: np.ndarray) -> np.ndarray:
+        """Terrain height [m] under world points xy (n, k, 2): flat 0, or each env's box step."""
+        if self.steps_box is None:
+            return np.zeros(xy.shape[:-1])
+        on = (xy[..., 0] >= self.step_x0[:, None]) & (xy[..., 0] <= self.step_x0[:, None] + 3.0) & (np.abs(xy[..., 1]) <= 2.0)
+        return np.where(on, self.step_height[:, None], 0.0)
+
+    def _terrain_max_around(self, feet_xy: np.ndarray) -> np.ndarray:
+        r = TERRAIN_SAMPLE_RADIUS
+        offs = np.array([[0, 0], [r, 0], [-r, 0], [0, r], [0, -r]])
+        pts = feet_xy[:, :, None, :] + offs  # (n, 4, 5, 2)
+        h = self.terrain_height(pts.reshape(len(pts), -1, 2)).reshape(len(pts), 4, 5)
+        return h.max(axis=-1)
+
+    # --- reset ----------------------------------------------------------------------------------
+    def reset_all(self) -> np.ndarray:
+        self._reset(np.arange(self.num_envs))
+        self.episode_step[:] = self.rng.integers(0, self.max_steps, self.num_envs)  # spread timeouts
+        self._update_state()
+        return self._observe(self.gait.state(self.command))
+
+    def _reset(self, ids: np.ndarray) -> None:
+        if len(ids) == 0:
+            return
+        k, rng, cfg = len(ids), self.rng, self.cfg
+        self._randomise(ids)
+        self.batch.set_const(ids)
+        if self.steps_box is not None:
+            h = rng.uniform(*cfg.step_height, k) * (rng.uniform(size=k) < 0.8)
+            self.step_height[ids] = h
+            self.step_x0[ids] = rng.uniform(0.8, 2.0, k)
+            gpos, gsize = self.batch.expand("geom_pos"), self.batch.expand("geom_size")
+            gpos[ids, self.steps_box] = np.stack([self.step_x0[ids] + 1.5, np.zeros(k), h - 0.1], axis=-1)
+            gsize[ids, self.steps_box] = np.stack([np.full(k, 1.5), np.full(k, 2.0), np.full(k, 0.1)], axis=-1)
+        qpos = np.tile(robot.NOMINAL_QPOS, (k, 1))
+        qpos[:, 2] = 0.58
+        yaw = rng.uniform(-np.pi, np.pi, k) if self.steps_box is None else rng.uniform(-0.3, 0.3, k)
+        qpos[:, 3:7] = np.stack([np.cos(yaw / 2), np.zeros(k), np.zeros(k), np.sin(yaw / 2)], axis=-1)
+        qpos[:, 7:] += rng.uniform(-1, 1, (k, 12)) * cfg.init_noise
+        qpos[:, 7:] = np.clip(qpos[:, 7:], robot.JOINT_LOWER, robot.JOINT_UPPER)
+        qvel = np.zeros((k, self.model.nv))
+        qvel[:, :6] = rng.uniform(-1, 1, (k, 6)) * cfg.init_noise * np.array([2, 2, 1, 2, 2, 2])
+        self.batch.reset(ids, stage=int(mujoco.mjtStage.mjSTAGE_NONE))
+        self.qpos[ids] = qpos
+        self.qvel[ids] = qvel
+        self.batch.forward(ids)
+        self.gait.reset(ids, 0.0)
+        self.obs_builder.reset(ids)
+        self._sample_commands(ids)
+        self.actions[ids] = self.prev_actions[ids] = self.prev2_actions[ids] = 0.0
+        self.target[ids] = self.prev_target[ids] = self.prev2_target[ids] = qpos[:, 7:]
+        self.latency[ids] = rng.integers(cfg.latency_substeps[0], cfg.latency_substeps[1] + 1, k)
+        self.episode_step[ids] = 0
+        self.push_timer[ids] = rng.integers(1, max(2, int(cfg.push_interval_s / self.dt)), k)
+        self.air_time[ids] = 0.0
+        self.last_contact[ids] = True
+        self.prev_foot_world[ids] = self.site_xpos[ids][:, self.foot_sites]
+        for v in self.episode_return.values():
+            v[ids] = 0.0
+
+    # --- state ----------------------------------------------------------------------------------
+    def _update_state(self) -> None:
+        """Read the batch into (n, ...) arrays used by observations and rewards."""
+        qpos, qvel = self.qpos, self.qvel
+        self.base_pos = qpos[:, 0:3].copy()
+        self.quat = qpos[:, 3:7].copy()
+        self.rot = quat_to_mat(self.quat)
+        self.lin_vel = np.einsum("nji,nj->ni", self.rot, qvel[:, 0:3])  # body frame
+        self.ang_vel = qvel[:, 3:6].copy()  # body frame (MuJoCo free joint)
+        self.q = qpos[:, self.iq].copy()
+        self.dq = qvel[:, self.iv].copy()
+        self.foot_world = self.site_xpos[:, self.foot_sites].copy()
+        self.feet_body = foot_positions_body(self.foot_world, self.base_pos, self.rot)
+        force = np.linalg.norm(self.cfrc[:, :, 3:6], axis=-1)
+        self.contact = force[:, self.foot_bodies] > CONTACT_FORCE_N
+        self.bad_contact = (force[:, self.bad_bodies] > CONTACT_FORCE_N).any(axis=1)
+        self.terrain_max = self._terrain_max_around(self.foot_world[..., :2])
+        self.foot_height = self.foot_world[..., 2] - robot.FOOT_RADIUS  # lowest point of the foot sphere
+        roll = self.xpos[:, self.roll_bodies]
+        ground = self.terrain_height(roll[..., :2])
+        h = roll[..., 2] - ground
+        self.height_hind, self.height_front = h[:, 0:2].mean(1), h[:, 2:4].mean(1)
+
+    def privileged(self) -> np.ndarray:
+        """x_t (n, 11): base linear velocity (body), foot contacts, foot height above terrain max."""
+        return np.concatenate([self.lin_vel, self.contact.astype(float),
+                               self.foot_height - self.terrain_max], axis=1).astype(np.float32)
+
+    def _observe(self, gstate) -> np.ndarray:
+        n, rng, s = self.num_envs, self.rng, self.cfg.obs_noise
+        quat = self.quat
+        if s:
+            quat = quat + rng.normal(0, 0.01 * s, quat.shape)
+            quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+        kw = dict(
+            quat_wxyz=quat, gyro=self.ang_vel + rng.normal(0, 0.1 * s, (n, 3)),
+            q=self.q + rng.normal(0, 0.005 * s, (n, 12)), dq=self.dq + rng.normal(0, 0.3 * s, (n, 12)),
+            q_target_prev=self.target, foot_pos_body=self.feet_body + rng.normal(0, 0.003 * s, (n, 4, 3)),
+            prev_action=self.actions, command=self.command, cyclic=gstate.cyclic, stand=gstate.stand,
+            nominal_pose=self.nominal)
+        fresh0 = bool(self.obs_builder._fresh[0])
+        obs = self.obs_builder.build(raw_inputs(**kw))
+        if self.record is not None:
+            self.record.append({"inputs": {k: np.array(v[0:1]) if isinstance(v, np.ndarray) and v.ndim and len(v) == n
+                                           else np.array(v) for k, v in kw.items()},
+                                "reset": fresh0, "obs": obs[0:1].copy()})
+        return obs
+
+    # --- step -----------------------------------------------------------------------------------
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, StepInfo]:
+        """Apply actions (n, 12); advance 10 ms; return next observations (n, obs_size) and StepInfo.
+
+        Envs that ended are reset inside; their returned observation is the new episode's first.
+        """
+        cfg, n = self.cfg, self.num_envs
+        a = np.clip(np.asarray(actions, dtype=float), -cfg.action_clip, cfg.action_clip)
+        self.prev2_actions[:] = self.prev_actions
+        self.prev_actions[:] = self.actions
+        self.actions[:] = a
+        self.prev2_target[:] = self.prev_target
+        self.prev_target[:] = self.target
+        self.target[:] = self.nominal + cfg.action_scale * a
+        self._push()
+        dec = cfg.decimation
+        for s in range(dec):
+            # the action issued k ticks ago (issue time -k*dec substeps) applies once s >= latency - k*dec
+            new = (s >= self.latency)[:, None]
+            mid = (s >= self.latency - dec)[:, None]
+            self.ctrl[:, self.iact] = np.where(new, self.target, np.where(mid, self.prev_target, self.prev2_target))
+            self.batch.step(nstep=1, stage=_STAGE_VEL if s == dec - 1 else 0)
+        self.episode_step += 1
+        gstate = self.gait.step(self.dt, self.command)
+        self._update_state()
+        rewards, terminated, log = self._rewards(gstate)
+        timeout = self.episode_step >= self.max_steps
+        done = terminated | timeout
+        for c, r in rewards.items():
+            self.episode_return[c] += r
+        log["episode_return_standard"] = float(self.episode_return["standard"][done].mean()) if done.any() else np.nan
+        log["episode_return_barrier"] = float(self.episode_return["barrier"][done].mean()) if done.any() else np.nan
+        log["termination_rate"] = float(terminated.mean())
+        self.prev_foot_world[:] = self.foot_world
+        # command resampling
+        self.cmd_timer -= 1
+        resample = np.flatnonzero(self.cmd_timer <= 0)
+        if len(resample):
+            self._sample_commands(resample)
+        ids = np.flatnonzero(done)
+        if len(ids):
+            self._reset(ids)
+            self._update_state()
+            gstate = self.gait.state(self.command)
+        obs = self._observe(gstate)
+        return obs, StepInfo(rewards, done, timeout & ~terminated, log)
+
+    def _push(self) -> None:
+        self.push_timer -= 1
+        ids = np.flatnonzero(self.push_timer <= 0)
+        if len(ids):
+            v = self.cfg.push_velocity
+            self.qvel[ids, 0:2] += self.rng.uniform(-v, v, (len(ids), 2))
+            self.push_timer[ids] = int(self.cfg.push_interval_s / self.dt)
+
+    # --- rewards --------------------------------------------------------------------------------
+    def constraint_values(self, gstate) -> dict[str, np.ndarray]:
+        """Every constraint variable of ``trainer.rewards.CONSTRAINTS`` at the current state."""
+        f, l = self.gait.constraints(gstate, self.contact, self.foot_height, self.terrain_max)
+        err = self.command - np.concatenate([self.lin_vel[:, :2], self.ang_vel[:, 2:3]], axis=1)
+        return {
+            "gait": f, "foot_clearance": l, "joint_pos": self.q - self.nominal,
+            "body_height_front": self.height_front[:, None], "body_height_hind": self.height_hind[:, None],
+            "vel_error_x": err[:, 0:1], "vel_error_y": err[:, 1:2], "yaw_rate_error": err[:, 2:3],
+            "ang_vel_x": self.ang_vel[:, 0:1], "ang_vel_y": self.ang_vel[:, 1:2], "lin_vel_z": self.lin_vel[:, 2:3],
+            "joint_vel": self.dq,
+        }
+
+    def _rewards(self, gstate):
+        task, sc = self.task, self.task.standard
+        values = self.constraint_values(gstate)
+        active = {"gait": self.gait.active[None, :], "foot_clearance": self.gait.active[None, :]}
+        r_bar, bterms, bviol = barrier_reward(values, task.barriers, active)
+
+        err = self.command - np.concatenate([self.lin_vel[:, :2], self.ang_vel[:, 2:3]], axis=1)
+        foot_vel = (self.foot_world - self.prev_foot_world) / self.dt
+        slip = (self.contact * np.sum(foot_vel[..., :2] ** 2, axis=-1)).sum(1)
+        torque_sq = np.sum(self.act_force[:, self.iact] ** 2, axis=1)
+        smooth = np.sum((self.actions - 2 * self.prev_actions + self.prev2_actions) ** 2, axis=1)
+        g = -self.rot[:, 2, :]  # gravity direction in body frame (third row of R, negated)
+        if task.mode == "biped":  # upright nominal: body x axis points up, gravity along body -x... +x
+            orient = g[:, 1] ** 2 + g[:, 2] ** 2
+        else:
+            orient = g[:, 0] ** 2 + g[:, 1] ** 2
+        hdiff = (self.height_front - self.height_hind) ** 2
+        fpos = np.sum((self.feet_body[..., :2] - self._nominal_feet[None, :, :2]) ** 2, axis=(1, 2))
+        first = self.contact & ~self.last_contact
+        self.air_time += self.dt
+        air = (first * np.minimum(self.air_time, 0.5 * gstate.period[:, None])).sum(1)
+        self.air_time[self.contact] = 0.0
+        self.last_contact[:] = self.contact
+        r_std, r_pos, r_neg = standard_reward(
+            sc, vel_err_xy_sq=np.sum(err[:, :2] ** 2, axis=1), yaw_err_sq=err[:, 2] ** 2, foot_slip=slip,
+            torque_sq=torque_sq, action_smooth_sq=smooth, orientation_sq=orient, height_diff_sq=hdiff,
+            foot_pos_sq=fpos, air_time=air if task.baseline else None)
+
+        gz = g[:, 2]
+        terminated = self.bad_contact | (gz > -0.5) | (self.base_pos[:, 2] - self.terrain_height(self.base_pos[:, None, :2])[:, 0] < 0.25)
+        terminated &= self.episode_step > 1
+        r_std = r_std - sc.termination_penalty * terminated
+        rewards = {"standard": r_std * self.dt * 100.0}
+        if not task.baseline:
+            rewards["barrier"] = r_bar
+        log = {f"barrier/{k}": float(v.mean()) for k, v in bterms.items()}
+        log.update({f"violation/{k}": float(v.mean()) for k, v in bviol.items()})
+        moving = ~gstate.stand
+        log.update({
+            "reward/barrier": float(r_bar.mean()), "reward/standard": float(r_std.mean()),
+            "reward/r_pos": float(r_pos.mean()), "reward/r_neg": float(r_neg.mean()),
+            "tracking/vx_abs_err": float(np.abs(err[:, 0]).mean()), "tracking/vy_abs_err": float(np.abs(err[:, 1]).mean()),
+            "tracking/wz_abs_err": float(np.abs(err[:, 2]).mean()),
+            "gait/contact_agreement": float(((self.contact == (gstate.g > 0))[moving]).mean()) if moving.any() else np.nan,
+        })
+        return rewards, terminated, log

@@ -1,0 +1,204 @@
+"""Training loop: rollouts on the batched env, multi-critic PPO, TensorBoard, checkpoints, export."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from trainer.actor_critic import ActorCritic, ExportedPolicy
+from trainer.config import ConfigError, TaskConfig, get_task
+from trainer.env import PRIVILEGED, HoundEnv
+from trainer.ppo import PPO
+from trainer.storage import RolloutStorage
+
+CHECKPOINT_FORMAT = "hound-trainer-checkpoint-1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is unreadable or does not fit the requested task."""
+
+
+def git_commit() -> str | None:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True,
+                              text=True, check=True, timeout=5).stdout.strip() or None
+    except Exception:
+        return None
+
+
+def make_actor_critic(task: TaskConfig, obs_size: int, priv_size: int, num_actions: int = 12) -> ActorCritic:
+    p = task.ppo
+    return ActorCritic(obs_size, priv_size, num_actions, task.critics, p.actor_hidden, p.critic_hidden,
+                       p.estimator_hidden, p.init_noise_std)
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    try:
+        ck = torch.load(str(path), map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise CheckpointError(f"{path}: not a trainer checkpoint ({str(e).splitlines()[0][:120]})") from None
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a hound-train checkpoint (format {ck.get('format') if isinstance(ck, dict) else None!r})")
+    return ck
+
+
+class Runner:
+    def __init__(self, task: TaskConfig, seed: int = 0, out: str | Path = "runs/trot", log: bool = True) -> None:
+        self.task, self.seed, self.out = task, seed, Path(out)
+        torch.manual_seed(seed)
+        np.random.seed(seed)
+        self.env = HoundEnv(task, seed=seed)
+        self.ac = make_actor_critic(task, self.env.obs_size, self.env.priv_size)
+        self.ppo = PPO(self.ac, task.ppo)
+        self.iteration = 0
+        self.total_steps = 0
+        self.writer = None
+        if log:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.out.mkdir(parents=True, exist_ok=True)
+            self.writer = SummaryWriter(str(self.out))
+            (self.out / "config.json").write_text(json.dumps(task.to_dict(), indent=1, default=str))
+        self.history: list[dict] = []
+
+    # --- checkpoints ----------------------------------------------------------------------------
+    def state(self) -> dict:
+        return {"format": CHECKPOINT_FORMAT, "task": self.task.name, "baseline": self.task.baseline,
+                "config_hash": self.task.config_hash(), "config_json": json.dumps(self.task.to_dict(), default=str),
+                "seed": self.seed, "iteration": self.iteration, "total_steps": self.total_steps,
+                "model": self.ac.state_dict(), "optimizer": self.ppo.optimizer.state_dict(), "lr": self.ppo.lr,
+                "obs_size": self.env.obs_size, "git_commit": git_commit()}
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        torch.save(self.state(), str(tmp))
+        tmp.replace(path)
+        return path
+
+    def resume(self, path: str | Path) -> None:
+        ck = load_checkpoint(path)
+        if ck["task"] != self.task.name or bool(ck["baseline"]) != self.task.baseline:
+            raise CheckpointError(f"{path}: checkpoint is for task {ck['task']!r}{' (baseline)' if ck['baseline'] else ''}, "
+                                  f"not {self.task.name!r}{' (baseline)' if self.task.baseline else ''}")
+        if ck["obs_size"] != self.env.obs_size:
+            raise CheckpointError(f"{path}: checkpoint observation size {ck['obs_size']} != task's {self.env.obs_size}")
+        self.ac.load_state_dict(ck["model"])
+        self.ppo.optimizer.load_state_dict(ck["optimizer"])
+        self.ppo.lr = float(ck["lr"])
+        self.iteration, self.total_steps = int(ck["iteration"]), int(ck["total_steps"])
+
+    # --- training -------------------------------------------------------------------------------
+    def train(self, iterations: int, save_interval: int = 50, progress: bool = True,
+              max_seconds: float | None = None) -> list[dict]:
+        """Run ``iterations`` PPO iterations (or stop after ``max_seconds`` of wall time)."""
+        from tqdm import tqdm
+
+        task, env, ac, p = self.task, self.env, self.ac, self.task.ppo
+        T, N = p.steps_per_env, env.num_envs
+        storage = RolloutStorage(T, N, env.obs_size, env.priv_size, env.num_actions, task.critics)
+        timeouts = torch.zeros(T, N)
+        obs = torch.from_numpy(env.reset_all().copy())
+        priv = torch.from_numpy(env.privileged())
+        bar = tqdm(range(iterations), disable=not progress, desc=f"hound-train {task.name}", dynamic_ncols=True)
+        t_start = time.perf_counter()
+        for _ in bar:
+            t0 = time.perf_counter()
+            if max_seconds is not None and t0 - t_start > max_seconds:
+                break
+            logs: dict[str, list[float]] = {}
+            with torch.no_grad():
+                for t in range(T):
+                    dist = ac.distribution(obs)
+                    actions = dist.sample()
+                    next_obs, info = env.step(actions.numpy())
+                    rewards = {k: torch.from_numpy(info.rewards[k]).float() for k in task.critics}
+                    storage.add(obs, priv, actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev,
+                                {k: torch.zeros(N) for k in task.critics}, rewards, torch.from_numpy(info.done).float())
+                    timeouts[t] = torch.from_numpy(info.timeout).float()
+                    for k, v in info.log.items():
+                        logs.setdefault(k, []).append(v)
+                    obs = torch.from_numpy(next_obs.copy())
+                    priv = torch.from_numpy(env.privileged())
+                t_roll = time.perf_counter() - t0
+                # normalisers follow the data; old policy outputs and values are recomputed with them
+                flat_obs, flat_priv = storage.obs.reshape(T * N, -1), storage.priv.reshape(T * N, -1)
+                ac.update_normalizers(flat_obs, flat_priv)
+                dist = ac.distribution(flat_obs)
+                storage.mu[:] = dist.mean.reshape(T, N, -1)
+                storage.sigma[:] = dist.stddev.reshape(T, N, -1)
+                storage.log_prob[:] = dist.log_prob(storage.actions.reshape(T * N, -1)).sum(-1).reshape(T, N)
+                vals = ac.values(flat_obs, flat_priv)
+                last = ac.values(obs, priv)
+                for k in task.critics:
+                    storage.values[k][:] = vals[k].reshape(T, N)
+                    storage.rewards[k] += p.gamma * storage.values[k] * timeouts  # bootstrap time-outs
+                storage.compute_returns(last, p.gamma, p.lam)
+            stats = self.ppo.update(storage)
+            t_total = time.perf_counter() - t0
+            self.iteration += 1
+            self.total_steps += T * N
+            rec = {k: float(np.nanmean(v)) if np.isfinite(v).any() else math.nan for k, v in logs.items()}
+            rec.update(stats)
+            for k in task.critics:
+                rec[f"value/{k}"] = float(storage.values[k].mean())
+                rec[f"return/{k}_step_mean"] = float(storage.rewards[k].mean())
+            rec["perf/env_steps_per_s"] = T * N / t_roll
+            rec["perf/total_steps_per_s"] = T * N / t_total
+            rec["perf/update_s"] = t_total - t_roll
+            rec["iteration"] = self.iteration
+            self.history.append(rec)
+            if self.writer is not None:
+                for k, v in rec.items():
+                    if k != "iteration" and np.isfinite(v):
+                        self.writer.add_scalar(k, v, self.iteration)
+            bar.set_postfix(ret=f"{rec.get('episode_return_standard', math.nan):.1f}",
+                            vx_err=f"{rec['tracking/vx_abs_err']:.2f}", sps=f"{rec['perf/total_steps_per_s']:.0f}")
+            if self.writer is not None and (self.iteration % save_interval == 0):
+                self.save(self.out / f"model_{self.iteration}.pt")
+                self.save(self.out / "model_latest.pt")
+        if self.writer is not None:
+            self.save(self.out / "model_latest.pt")
+            self.writer.flush()
+        return self.history
+
+
+# --- export -------------------------------------------------------------------------------------
+def export(checkpoint: str | Path, output: str | Path) -> Path:
+    """Write a policy bundle (TorchScript + manifest) from a trainer checkpoint."""
+    from hound_deploy.bundle import save
+    from hound_deploy.stand import DEFAULT_KD, DEFAULT_KP, stand_manifest
+
+    ck = load_checkpoint(checkpoint)
+    try:
+        task = get_task(ck["task"], baseline=bool(ck["baseline"]))
+    except ConfigError as e:
+        raise CheckpointError(f"{checkpoint}: {e}") from None
+    from trainer.env import PRIVILEGED_SIZE
+
+    obs_size = int(ck["obs_size"])
+    ac = make_actor_critic(task, obs_size, PRIVILEGED_SIZE)
+    ac.load_state_dict(ck["model"])
+    module = ExportedPolicy(ac, task.env.action_clip).eval()
+    manifest = stand_manifest(
+        gait=task.gait, observation_terms=task.observation_terms, action_scale=task.env.action_scale,
+        action_clip=task.env.action_clip, kp=DEFAULT_KP.copy(), kd=DEFAULT_KD.copy(), control_period=0.01,
+        normalizer="baked", estimator_outputs=tuple({"name": n, "size": s} for n, s in PRIVILEGED),
+        provenance={"tool": "hound-train", "task": task.name, "baseline": task.baseline,
+                    "git_commit": ck.get("git_commit"), "config_hash": ck["config_hash"], "seed": ck["seed"],
+                    "iteration": ck["iteration"], "env_steps": ck["total_steps"],
+                    "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")},
+    )
+    if manifest.observation_size != obs_size:
+        raise CheckpointError(f"{checkpoint}: observation size {obs_size} != manifest's {manifest.observation_size}")
+    return save(module, manifest, output)
