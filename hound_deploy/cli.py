@@ -15,7 +15,6 @@ import json
 import math
 import signal
 import sys
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -136,11 +135,20 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
                                 supervisor_config=SupervisorConfig(stand_up_time=args.stand_up_time),
                                 telemetry=ring, truth=sim.truth if sim else None)
         stop: dict[str, str] = {}
+        injected: list[dict] = []
+        pending = sorted(sim_faults)
 
         def on_signal(signum, _frame):
-            name = signal.Signals(signum).name
-            stop.setdefault("reason", name)
-            controller.request_stop(name)
+            stop.setdefault("reason", signal.Signals(signum).name)
+
+        def between_ticks() -> str | None:
+            """Called by the loop before each tick: due simulated faults, then stop requests."""
+            elapsed = controller.clock.now() - controller.t0
+            while pending and pending[0][0] <= elapsed:
+                at, spec = pending.pop(0)
+                sim.apply_fault(spec)
+                injected.append({"spec": spec, "at_s": at, "tick": controller.tick_index})
+            return stop.get("reason")
 
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, on_signal)
@@ -149,10 +157,6 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
         dashboard = None
         if not args.no_dashboard:
             dashboard = _start_dashboard(args, controller, ring, config)
-        timers = [threading.Timer(at, sim.apply_fault, args=(spec,)) for at, spec in sim_faults] if sim else []
-        for t in timers:
-            t.daemon = True
-            t.start()
         if log:
             log.start()
         print(f"hound-deploy: {policy.path.name} on {args.hw} ({config.interface}), "
@@ -160,22 +164,21 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
               flush=True)
         try:
             result = controller.run(args.duration if args.duration else math.inf, schedule,
-                                    should_stop=lambda: stop.get("reason"))
+                                    should_stop=between_ticks)
         except MotorBusError as e:
             if log:
                 log.close({"error": str(e)})
                 log = None
             return _fail(str(e))
         finally:
-            for t in timers:
-                t.cancel()
             if dashboard is not None:
                 dashboard.stop()
         report = {
             "policy": str(policy.path), "hw": args.hw, "interface": config.interface,
             "control_period_s": policy.manifest.control_period, "ticks": result.ticks,
             "overruns": result.overruns, "final_state": result.final_mode, "stopped_by": result.stopped_by,
-            "faults": result.faults, "transitions": result.transitions, "timing_ms": timing_summary(result),
+            "faults": result.faults, "transitions": result.transitions, "injected_sim_faults": injected,
+            "timing_ms": timing_summary(result),
             "supervisor": {"clamped_target_ticks": controller.supervisor.clamped_targets,
                            "rate_limited_ticks": controller.supervisor.rate_limited},
             "bus": robot_if.health(),

@@ -87,6 +87,7 @@ class Controller:
         self.prev_action = np.zeros((1, 12))
         self.prev_target = m.default_pose.copy()
         self.estop_reason: str | None = None
+        self.t0 = 0.0  # clock time of tick 0 (set by run)
         self._times = _Series(len(STAGES))
         for _ in range(20):  # warm up TorchScript's profiling executor and Pinocchio outside the loop
             bundle.act(np.zeros((1, m.observation_size), dtype=np.float32))
@@ -143,7 +144,7 @@ class Controller:
         c4 = pc()
         self.robot.write(cmd)
         c5 = pc()
-        self._overrun = self.clock.now() > t_deadline + self.period
+        self._overrun = self.clock.now() > t_deadline + self.period + 1e-9  # (lockstep ends exactly on it)
         self.overruns += self._overrun
         times = (c1 - c0, c2 - c1, c3 - c2, c4 - c3, c5 - c4, c4 - c0, c5 - c0)
         self._times.append(times)
@@ -183,7 +184,7 @@ class Controller:
         gc.collect()
         gc.freeze()
         gc.disable()
-        t0 = self.clock.now()  # after the collection above: tick 0 is on time
+        t0 = self.t0 = self.clock.now()  # after the collection above: tick 0 is on time
         sup.enable(0, t0)
         stopped_by = "duration"
         try:

@@ -80,7 +80,6 @@ class SafetySupervisor:
         self.clamped_targets = 0
         self.rate_limited = 0
         self._seen: set[str] = set()
-        self._now = 0.0
 
     # --- transitions ---------------------------------------------------------------------------
     def _go(self, mode: Mode, tick: int, t: float, reason: str) -> None:
@@ -119,9 +118,6 @@ class SafetySupervisor:
         self.latched = False
         self._seen.clear()
 
-    @property
-    def stand_up_done(self) -> bool:
-        return self.mode == Mode.STAND_UP and self._stand_progress >= 1.0
 
     # --- per tick ------------------------------------------------------------------------------
     def check(self, tick: int, t: float, state: RobotState, overrun: bool, estimate=None) -> None:
@@ -162,14 +158,14 @@ class SafetySupervisor:
             for r in reasons:
                 self.fault(tick, t, r)
 
-    @property
-    def _stand_progress(self) -> float:
-        return 1.0 if self.config.stand_up_time <= 0 else min(1.0, (self._now - self._stand_t0) / self.config.stand_up_time)
+    def _stand_progress(self, t: float) -> float:
+        """Fraction of the stand-up done at time t [s]."""
+        T = self.config.stand_up_time
+        return 1.0 if T <= 0 else min(1.0, (t - self._stand_t0) / T)
 
     def command(self, tick: int, t: float, state: RobotState, action: np.ndarray | None,
                 policy_targets: np.ndarray | None, dt: float) -> JointCommand:
         """The joint command for this tick in the current mode (after ``check``)."""
-        self._now = t
         if self.mode == Mode.POLICY and action is not None:
             if not np.all(np.isfinite(action)):
                 self.fault(tick, t, "non-finite action from the policy")
@@ -180,7 +176,7 @@ class SafetySupervisor:
             q = state.q if np.all(np.isfinite(state.q)) else self.default_pose
             return JointCommand.damping(self.config.damping_kd, q=q)
         if self.mode == Mode.STAND_UP:
-            s = self._stand_progress
+            s = self._stand_progress(t)
             s = s * s * (3 - 2 * s)  # smoothstep
             target = (1 - s) * self._stand_from + s * self.default_pose
         else:
@@ -196,7 +192,7 @@ class SafetySupervisor:
         return JointCommand(q=clamped, kp=self.kp.copy(), kd=self.kd.copy())
 
     def enter_policy(self, tick: int, t: float) -> bool:
-        if self.mode == Mode.STAND_UP and self.stand_up_done and not self.latched:
+        if self.mode == Mode.STAND_UP and self._stand_progress(t) >= 1.0 and not self.latched:
             self._go(Mode.POLICY, tick, t, "stand-up done: policy in control")
             return True
         return False

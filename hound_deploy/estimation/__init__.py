@@ -1,0 +1,28 @@
+"""Proprioceptive state estimation: base velocity, height and foot contacts from joint encoders,
+joint torques and the IMU (no foot sensors, no vision).
+
+- ``Estimator`` / ``Estimate`` (``base``): the interface every estimator implements;
+- ``LinearKalmanEstimator`` (``linear_kf``): the MIT Cheetah linear KF on filterpy;
+- ``NaiveEstimator`` (``base``): the baseline, mean of the stance legs' velocities, no filter;
+- ``ContactEstimator`` (``contact``): gait prior + joint-torque force + foot height, hysteresis;
+- ``EstimatorConfig`` (``config``): every noise value and threshold, TOML-loadable.
+
+Kinematics come from ``hound_deploy.kinematics.Kinematics`` (the one Pinocchio adapter); the
+contact prior from ``hound_deploy.gait.GaitState``. No torch here.
+"""
+
+from hound_deploy.estimation.base import (Estimate, Estimator, InputCheck, LegMeasurement, NaiveEstimator,
+                                          check_inputs, leg_measurement, quat_to_rot)
+from hound_deploy.estimation.config import (ContactConfig, EstimatorConfig, EstimatorConfigError, InputConfig,
+                                            KalmanConfig)
+from hound_deploy.estimation.contact import ContactEstimate, ContactEstimator, leg_trust
+from hound_deploy.estimation.linear_kf import STATE_LAYOUT, LinearKalmanEstimator
+
+ESTIMATORS = {LinearKalmanEstimator.name: LinearKalmanEstimator, NaiveEstimator.name: NaiveEstimator}
+"""Estimators by name (for CLIs and reports)."""
+
+__all__ = [
+    "ESTIMATORS", "STATE_LAYOUT", "ContactConfig", "ContactEstimate", "ContactEstimator", "Estimate", "Estimator",
+    "EstimatorConfig", "EstimatorConfigError", "InputCheck", "InputConfig", "KalmanConfig", "LegMeasurement",
+    "LinearKalmanEstimator", "NaiveEstimator", "check_inputs", "leg_measurement", "leg_trust", "quat_to_rot",
+]

@@ -1,0 +1,312 @@
+"""The estimator interface, its output, and the input checks and leg measurements all share.
+
+An ``Estimator`` turns one ``RobotState`` per tick into an ``Estimate``::
+
+    est = LinearKalmanEstimator()            # or NaiveEstimator(), or any other Estimator
+    est.reset(state)                         # optional: initialise from a first reading
+    e = est.update(state, dt, gait)          # gait: GaitState of the gait clock, or None
+    if not e.valid: supervisor.flag(e.reason)
+
+Frames: world is the frame of the IMU's orientation (z up); body is the trunk frame. The IMU
+quaternion is body -> world, wxyz (RobotState). ``update`` never raises on bad sensor values: a
+reading with non-finite or implausible values, a stale IMU or stale motors is not used for the
+measurement update; the estimate of that tick is marked invalid with the reason and the
+estimator recovers by itself when good readings return.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hound_deploy.gait import GaitState
+from hound_deploy.interface import RobotState
+from hound_deploy.estimation.config import EstimatorConfig, InputConfig
+
+N_LEGS = 4
+
+
+@dataclass
+class Estimate:
+    """One tick's estimate. Arrays are fresh copies (safe to keep)."""
+
+    stamp: float
+    """The reading's stamp [s]."""
+    valid: bool
+    """False: do not act on the values (they are held or predicted); ``reason`` says why."""
+    reason: str
+    """Why the estimate is invalid ('' when valid); several reasons are joined by '; '."""
+    velocity_body: np.ndarray
+    """(3,) base linear velocity [m/s] in the body frame."""
+    velocity_world: np.ndarray
+    """(3,) base linear velocity [m/s] in the world frame."""
+    position: np.ndarray
+    """(3,) base position [m], world frame (x, y drift: dead reckoning)."""
+    height: float
+    """Base height [m] above the estimated ground plane."""
+    contact_probability: np.ndarray
+    """(4,) P(foot in contact), LEG_NAMES order."""
+    contact: np.ndarray
+    """(4,) bool, contact with hysteresis."""
+    covariance: np.ndarray | None
+    """The estimator's own state covariance (the KF: (18, 18), state layout ``STATE_LAYOUT`` of
+    linear_kf), or None when it has none."""
+    velocity_covariance: np.ndarray
+    """(3, 3) covariance of ``velocity_world`` [(m/s)²]; every estimator provides it."""
+    foot_force_z: np.ndarray = field(default_factory=lambda: np.full(N_LEGS, np.nan))
+    """(4,) vertical ground reaction force [N] from joint torques (quasi-static)."""
+    trust: np.ndarray = field(default_factory=lambda: np.zeros(N_LEGS))
+    """(4,) how much each leg's kinematics was trusted this tick (0..1)."""
+    source: str = ""
+    """Name of the estimator that produced it."""
+
+    @property
+    def velocity_std(self) -> np.ndarray:
+        """(3,) standard deviation of the world velocity per axis [m/s]."""
+        return np.sqrt(np.maximum(np.diag(self.velocity_covariance), 0.0))
+
+
+class Estimator(ABC):
+    """Proprioceptive base-state estimator: ``reset`` then ``update`` once per tick."""
+
+    name: str = "estimator"
+
+    @abstractmethod
+    def reset(self, state: RobotState | None = None) -> None:
+        """Forget everything; with a usable ``state``, initialise from it (zero velocity, base
+        xy at the origin, height and feet from kinematics), else at the first usable update."""
+
+    @abstractmethod
+    def update(self, state: RobotState, dt: float, gait: GaitState | None = None) -> Estimate:
+        """Advance by ``dt`` [s] (time since the previous update) with one reading. ``gait``
+        (the gait clock's state for this tick; batch of 1) gives the contact prior."""
+
+
+# --- input checks ----------------------------------------------------------------------------
+@dataclass
+class InputCheck:
+    """What of one reading is usable."""
+
+    imu_ok: bool
+    motors_ok: bool
+    leg_fresh: np.ndarray  # (4,) every motor of the leg answered the last exchange
+    reasons: list[str]
+
+    @property
+    def ok(self) -> bool:
+        return self.imu_ok and self.motors_ok
+
+
+def _finite(a, n: int) -> bool:
+    try:
+        a = np.asarray(a, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return a.shape == (n,) and bool(np.isfinite(a).all())
+
+
+_BIG = 1e9
+
+
+def _limits(cfg: InputConfig) -> np.ndarray:
+    """Per-value bound on |x| of the packed reading [q, dq, tau, quat, gyro, accel] (46,)."""
+    return np.r_[np.full(12, _BIG), np.full(12, cfg.max_joint_velocity), np.full(12, cfg.max_joint_torque),
+                 np.full(4, _BIG), np.full(3, cfg.max_gyro), np.full(3, cfg.max_accel)]
+
+
+_LIMITS_CACHE: dict[int, tuple[InputConfig, np.ndarray]] = {}
+
+
+def check_inputs(state: RobotState, cfg: InputConfig) -> InputCheck:
+    """Validate a reading: finite, plausible, fresh. Never raises on bad values.
+
+    The common case (everything fine) takes one packed comparison; any problem falls through
+    to the detailed check that names it.
+    """
+    cached = _LIMITS_CACHE.get(id(cfg))
+    if cached is None or cached[0] is not cfg:
+        cached = _LIMITS_CACHE[id(cfg)] = (cfg, _limits(cfg))
+    try:
+        buf = np.concatenate((state.q, state.dq, state.tau, state.quat_wxyz, state.gyro, state.accel))
+        fresh, stale = state.motor_fresh, state.motor_stale
+        if bool(state.imu_fresh) and buf.shape == (46,) \
+                and len(state.q) == 12 and len(state.dq) == 12 and len(state.quat_wxyz) == 4 \
+                and bool((np.abs(buf) <= cached[1]).all()) and fresh.shape == (12,) and not stale.any():
+            qv = buf[36:40]
+            if abs(float(qv @ qv) - 1.0) <= 2.0 * cfg.max_quat_norm_error:
+                leg_fresh = fresh.reshape(N_LEGS, 3).all(axis=1)
+                if cfg.use_unfresh_motors or leg_fresh.all():
+                    return InputCheck(True, True, leg_fresh, [])
+    except (AttributeError, TypeError, ValueError):
+        pass
+    return _check_inputs_detailed(state, cfg)
+
+
+def _check_inputs_detailed(state: RobotState, cfg: InputConfig) -> InputCheck:
+    reasons: list[str] = []
+    imu_ok = True
+    if not getattr(state, "imu_fresh", False):
+        imu_ok = False
+        reasons.append("imu: no fresh sample")
+    else:
+        bad = [n for n, k in (("quat_wxyz", 4), ("gyro", 3), ("accel", 3)) if not _finite(getattr(state, n, None), k)]
+        if bad:
+            imu_ok = False
+            reasons.append(f"imu: non-finite or missing {', '.join(bad)}")
+        else:
+            qn = float(np.linalg.norm(state.quat_wxyz))
+            if abs(qn - 1.0) > cfg.max_quat_norm_error:
+                imu_ok = False
+                reasons.append(f"imu: quaternion norm {qn:.3f}")
+            if np.abs(state.gyro).max() > cfg.max_gyro or np.abs(state.accel).max() > cfg.max_accel:
+                imu_ok = False
+                reasons.append("imu: gyro or accel beyond its range")
+    motors_ok = True
+    bad = [n for n in ("q", "dq", "tau") if not _finite(getattr(state, n, None), 12)]
+    if bad:
+        motors_ok = False
+        reasons.append(f"motors: non-finite or missing {', '.join(bad)}")
+    else:
+        if np.abs(state.dq).max() > cfg.max_joint_velocity or np.abs(state.tau).max() > cfg.max_joint_torque:
+            motors_ok = False
+            reasons.append("motors: joint velocity or torque beyond its range")
+    try:
+        stale = np.asarray(getattr(state, "motor_stale", np.zeros(12, bool)), dtype=bool).reshape(-1)
+        fresh = np.asarray(getattr(state, "motor_fresh", np.ones(12, bool)), dtype=bool).reshape(-1)
+    except (TypeError, ValueError):
+        stale = fresh = np.zeros(0, bool)
+    if stale.shape != (12,) or fresh.shape != (12,):
+        motors_ok = False
+        reasons.append("motors: motor_fresh / motor_stale not (12,)")
+        fresh = np.zeros(12, bool)
+    elif stale.any():
+        motors_ok = False
+        reasons.append(f"motors: {int(stale.sum())} stale")
+    leg_fresh = fresh.reshape(N_LEGS, 3).all(axis=1)
+    if not cfg.use_unfresh_motors and not leg_fresh.all():
+        motors_ok = False
+        reasons.append("motors: missed replies")
+    return InputCheck(imu_ok, motors_ok, leg_fresh, reasons)
+
+
+# --- shared geometry -------------------------------------------------------------------------
+def quat_to_rot(q_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3), body -> world, of a unit quaternion wxyz (normalised here)."""
+    w, x, y, z = np.asarray(q_wxyz, dtype=float).tolist()
+    n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w * n, x * n, y * n, z * n
+    return np.array([
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ]).reshape(3, 3)
+
+
+def skew(w: np.ndarray) -> np.ndarray:
+    """S(w) with S(w) r = w × r."""
+    a, b, c = np.asarray(w, dtype=float).tolist()
+    return np.array([0.0, -c, b, c, 0.0, -a, -b, a, 0.0]).reshape(3, 3)
+
+
+@dataclass
+class LegMeasurement:
+    """Leg kinematics of one reading (feet in LEG_NAMES order)."""
+
+    rot: np.ndarray  # (3, 3) body -> world (IMU)
+    foot_body: np.ndarray  # (4, 3) foot centres relative to the trunk, body frame
+    foot_rel_world: np.ndarray  # (4, 3) R · foot_body (foot − base, world axes)
+    jacobians: np.ndarray  # (4, 3, 12) body frame
+    velocity_world: np.ndarray  # (4, 3) base velocity implied by each leg if its foot is still
+    foot_height: np.ndarray  # (4,) foot height above the lowest foot [m] (world z)
+
+
+def leg_measurement(kinematics, state: RobotState) -> LegMeasurement:
+    """Kinematics (one Pinocchio pass) rotated by the IMU: per-leg base velocity
+    v = −R (J q̇ + ω × r), the stance-foot velocity constraint with the base rotating at ω."""
+    pos, jdq, jac = kinematics.foot_kinematics_body(state.q, state.dq)
+    rot = quat_to_rot(state.quat_wxyz)
+    omega = np.asarray(state.gyro, dtype=float)
+    v_body = -(jdq + pos @ skew(omega).T)  # ω × r for each foot
+    rel = pos @ rot.T
+    z = rel[:, 2]
+    return LegMeasurement(rot, pos, rel, jac, v_body @ rot.T, z - z.min())
+
+
+# --- the baseline ----------------------------------------------------------------------------
+class NaiveEstimator(Estimator):
+    """The baseline: the mean of the stance legs' velocities −R(J q̇ + ω × r), no filter.
+
+    Same inputs, contact estimator and input checks as the KF. Height: mean over stance feet of
+    the base height above each foot (plus the foot radius); position: the velocity integrated.
+    No stance leg (flight, all feet lifted): the last velocity is held and the estimate is invalid.
+    """
+
+    name = "naive"
+
+    def __init__(self, config: EstimatorConfig | None = None, kinematics=None) -> None:
+        from hound_deploy.estimation.contact import ContactEstimator
+        from hound_deploy.kinematics import Kinematics
+
+        self.config = config or EstimatorConfig()
+        self.kin = kinematics or Kinematics()
+        self.contact = ContactEstimator(self.config.contact, self.config.kalman.default_stance_time)
+        self.reset()
+
+    def reset(self, state: RobotState | None = None) -> None:
+        self.contact.reset()
+        self.velocity = np.zeros(3)
+        self.position = np.zeros(3)
+        self.height = float("nan")
+        self.vcov = np.eye(3) * self.config.kalman.initial_velocity_var
+        self._rot = np.eye(3)
+        self._stance = np.zeros(N_LEGS)
+
+    def update(self, state: RobotState, dt: float, gait: GaitState | None = None) -> Estimate:
+        from hound_deploy.estimation.contact import leg_trust
+
+        cfg = self.config
+        chk = check_inputs(state, cfg.input)
+        reasons = list(chk.reasons)
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            dt = float("nan")
+        dt_ok = bool(np.isfinite(dt) and dt > 0)
+        if not dt_ok:
+            reasons.append(f"bad dt {dt!r}: nothing done")
+        elif dt > cfg.input.max_dt:
+            reasons.append(f"tick of {dt * 1e3:.0f} ms exceeds {cfg.input.max_dt * 1e3:.0f} ms")
+        if chk.ok and dt_ok:
+            m = leg_measurement(self.kin, state)
+            self._rot = m.rot
+            c = self.contact.update(m.jacobians, state.tau, m.rot, m.foot_height, gait, dt)
+            stance = c.contact & chk.leg_fresh
+            self._stance = stance.astype(float)
+            n = int(stance.sum())
+            if n:
+                vs = m.velocity_world[stance]
+                self.velocity = vs.mean(axis=0)
+                spread = np.cov(vs.T, bias=True) if n > 1 else np.zeros((3, 3))
+                self.vcov = (spread + np.eye(3) * cfg.kalman.sensor_velocity) / n
+                self.height = float(cfg.foot_radius - m.foot_rel_world[stance, 2].mean())
+            else:
+                reasons.append("no stance leg: velocity held")
+            self.position = self.position + self.velocity * dt
+            if np.isfinite(self.height):
+                self.position[2] = cfg.kalman.ground_height + self.height
+        elif dt_ok:
+            self.contact.hold(dt)
+            if chk.imu_ok:
+                self._rot = quat_to_rot(state.quat_wxyz)
+            self._stance = np.zeros(N_LEGS)
+        c = self.contact
+        return Estimate(
+            stamp=float(getattr(state, "stamp", np.nan)), valid=not reasons and np.isfinite(self.height),
+            reason="; ".join(reasons) if reasons or np.isfinite(self.height) else "not initialised",
+            velocity_body=self._rot.T @ self.velocity, velocity_world=self.velocity.copy(),
+            position=self.position.copy(), height=self.height, contact_probability=c.probability.copy(),
+            contact=c.contact.copy(), covariance=self.vcov.copy(), velocity_covariance=self.vcov.copy(),
+            foot_force_z=c.force_z.copy(), trust=self._stance.copy(), source=self.name)

@@ -1,0 +1,135 @@
+"""Contact estimation without foot sensors, vectorised over the four legs.
+
+Three cues per foot, each an evidence value in [−1, 1] (``ContactConfig`` has the numbers):
+
+- **force**: the ground reaction from joint torques, quasi-static: τ = −Jᵀ f for the force f the
+  ground exerts on the foot, so f = −(Jᵀ)⁺ τ (damped pseudo-inverse of the leg's 3×3 Jacobian,
+  body frame), rotated to the world and its vertical component used; hysteresis: a foot out of
+  contact needs ≈ ``force_on`` (90 N), a foot in contact keeps it down to ≈ ``force_off`` (20 N);
+- **height**: the foot's height above the lowest foot (kinematics rotated by the IMU);
+- **prior**: the gait clock: g_i ≥ 0 → stance expected (stand mode: every foot; no gait: none).
+
+Fusion: logit = Σ wₖ eₖ + bias, probability = sigmoid(logit); the boolean switches on at
+``probability_on`` and off at ``probability_off``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import expit
+
+from hound_deploy.gait import GaitState
+from hound_deploy.estimation.config import ContactConfig
+
+N_LEGS = 4
+_LEGS = np.arange(N_LEGS)
+
+
+@dataclass
+class ContactEstimate:
+    probability: np.ndarray  # (4,)
+    contact: np.ndarray  # (4,) bool
+    force_z: np.ndarray  # (4,) [N] vertical ground reaction (world z)
+    touchdown: np.ndarray  # (4,) bool: contact switched on this tick
+    liftoff: np.ndarray  # (4,) bool: contact switched off this tick
+    time_in_contact: np.ndarray  # (4,) [s] since touchdown (0 out of contact)
+    stance_remaining: np.ndarray  # (4,) fraction of the clock's stance left (1 without a cyclic gait)
+    expected_stance_time: float  # [s] half the gait period, or the config default without a cyclic gait
+
+
+def gait_prior(gait: GaitState | None) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """(g (4,) with +1 in stand mode and 0 without a gait, stance_remaining (4,), period or None)."""
+    if gait is None:
+        return np.zeros(N_LEGS), np.ones(N_LEGS), None
+    g = np.asarray(gait.g, dtype=float).reshape(-1, N_LEGS)[0]
+    if bool(np.asarray(gait.stand).reshape(-1)[0]):
+        return np.ones(N_LEGS), np.ones(N_LEGS), None
+    phase = float(np.asarray(gait.phase).reshape(-1)[0])
+    offsets = np.asarray(gait.offsets, dtype=float).reshape(-1, N_LEGS)[0]
+    u = np.mod(phase + offsets, 1.0)  # g = sin(2πu) ≥ 0 for u ∈ [0, 0.5]: the clock's stance
+    remaining = np.where(u <= 0.5, (0.5 - u) / 0.5, 1.0)
+    return g, remaining, float(np.asarray(gait.period).reshape(-1)[0])
+
+
+class ContactEstimator:
+    """Per-foot contact probability and boolean; ``update`` once per tick, ``hold`` without data."""
+
+    def __init__(self, config: ContactConfig | None = None, default_stance_time: float = 0.36) -> None:
+        self.config = config or ContactConfig()
+        self.default_stance_time = default_stance_time
+        c = self.config
+        self._damping = np.eye(3) * c.jacobian_damping ** 2
+        self._h_mid = 0.5 * (c.height_stance + c.height_swing)
+        self._ev = np.zeros((3, N_LEGS))
+        self._ev_gain = np.array([[1.0 / c.force_width], [-2.0 / (c.height_swing - c.height_stance)],
+                                  [1.0 / c.prior_saturation]])
+        self._weights = np.array([c.force_weight, c.height_weight, c.prior_weight])
+        self._p_off = np.nextafter(c.probability_off, 1.0)  # stays on while p > probability_off
+        self.reset()
+
+    def reset(self, contact: bool | np.ndarray = True) -> None:
+        """Start with every foot in contact (a robot is started standing) unless told otherwise."""
+        self.contact = np.broadcast_to(np.asarray(contact, dtype=bool), (N_LEGS,)).copy()
+        self.probability = np.where(self.contact, 1.0, 0.0)
+        self.time_in_contact = np.where(self.contact, 1e3, 0.0)  # long in contact: fully trusted
+        self.force_z = np.zeros(N_LEGS)
+        self._last: ContactEstimate | None = None
+
+    def foot_forces_body(self, jacobians: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Ground reaction on each foot (4, 3) [N], body frame: f = −(Jᵀ)⁺ τ per leg, with the
+        damped pseudo-inverse (Jᵀ)⁺ ≈ (J Jᵀ + λ² I)⁻¹ J of each leg's own 3×3 Jacobian."""
+        jac = np.asarray(jacobians).reshape(N_LEGS, 3, N_LEGS, 3)[_LEGS, :, _LEGS, :]  # (4, 3, 3)
+        a = jac @ jac.transpose(0, 2, 1) + self._damping
+        b = jac @ np.asarray(tau, dtype=float).reshape(N_LEGS, 3, 1)
+        return -np.linalg.solve(a, b)[..., 0]
+
+    def update(self, jacobians: np.ndarray, tau: np.ndarray, rot: np.ndarray, foot_height: np.ndarray,
+               gait: GaitState | None, dt: float) -> ContactEstimate:
+        """jacobians (4, 3, 12) body frame; tau (12,) [N·m]; rot (3, 3) body -> world;
+        foot_height (4,) [m] above the ground (or the lowest foot); dt [s]."""
+        c = self.config
+        fz = self.foot_forces_body(jacobians, tau) @ rot[2]  # world vertical component
+        was = self.contact
+        g, remaining, period = gait_prior(gait)
+        ev = self._ev  # (3, 4) evidence: force (with hysteresis), height, prior; each clipped to ±1
+        ev[0] = fz - np.where(was, c.force_off, c.force_on)
+        ev[1] = foot_height - self._h_mid
+        ev[2] = g
+        ev *= self._ev_gain
+        np.clip(ev, -1.0, 1.0, out=ev)
+        p = expit(self._weights @ ev + c.bias)
+        new = p >= np.where(was, self._p_off, c.probability_on)
+        touchdown = new > was
+        self.time_in_contact = np.where(new, (self.time_in_contact + dt) * ~touchdown, 0.0)
+        self.contact, self.probability, self.force_z = new, p, fz
+        stance_time = 0.5 * period if period is not None else self.default_stance_time
+        self._last = ContactEstimate(p, new, fz, touchdown, was > new, self.time_in_contact,
+                                     remaining, stance_time)
+        return self._last
+
+    def hold(self, dt: float) -> ContactEstimate:
+        """No usable reading: keep the last contact state (timers advance)."""
+        self.time_in_contact = np.where(self.contact, self.time_in_contact + dt, 0.0)
+        z = np.zeros(N_LEGS, dtype=bool)
+        last = self._last
+        return ContactEstimate(self.probability.copy(), self.contact.copy(), self.force_z.copy(), z, z.copy(),
+                               self.time_in_contact.copy(),
+                               last.stance_remaining if last is not None else np.ones(N_LEGS),
+                               last.expected_stance_time if last is not None else self.default_stance_time)
+
+
+def leg_trust(contact: ContactEstimate, p_low: float, p_high: float, ramp: float) -> np.ndarray:
+    """Trust (4,) in each leg's kinematics: contact confidence times the stance ramp.
+
+    Confidence ramps from 0 at ``p_low`` to 1 at ``p_high`` (0 out of contact); the ramp rises over
+    the first ``ramp`` fraction of the expected stance time after touchdown and falls over the
+    last ``ramp`` fraction of the gait clock's stance (MIT Cheetah's 20 % windows).
+    """
+    conf = (contact.probability - p_low) * (contact.contact / (p_high - p_low))
+    t_ramp = ramp * contact.expected_stance_time
+    rise = contact.time_in_contact * (1.0 / t_ramp) if t_ramp > 0 else np.ones(N_LEGS)
+    out = np.minimum(np.minimum(rise, contact.stance_remaining * (1.0 / ramp)), 1.0)
+    np.clip(conf, 0.0, 1.0, out=conf)
+    return np.maximum(out, 0.0, out=out) * conf

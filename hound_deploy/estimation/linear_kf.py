@@ -1,0 +1,237 @@
+"""The MIT Cheetah linear Kalman filter, on filterpy's ``KalmanFilter``.
+
+State x (18, column): base position p (0:3), base velocity v (3:6), foot positions p_f,i
+(6:18, LEG_NAMES order), all in the world frame of the IMU's orientation.
+
+Process (dt per tick; u = R·accel − (0, 0, g), the IMU's world-frame acceleration)::
+
+    p ← p + v dt + ½ u dt²,   v ← v + u dt,   p_f,i ← p_f,i
+
+Measurements z (28, column), from one Pinocchio pass (``Kinematics.foot_kinematics_body``)
+rotated by the IMU orientation R, r_i the foot relative to the trunk (body frame)::
+
+    z[3i:3i+3]     = p − p_f,i = −R r_i                      (every leg)
+    z[12+3i:15+3i] = v = −R (J_i q̇ + ω × r_i)                (stance legs; blended to v̂ by trust)
+    z[24+i]        = p_f,i,z = ground + foot radius          (stance legs; blended by trust)
+
+Each leg's trust t ∈ [0, 1] (contact confidence × the touchdown / lift-off ramp) inflates its
+foot process noise and its velocity and height measurement noise by 1 + (1 − t)·100 and blends
+its velocity / height measurement towards the prediction, as in the Cheetah code. Noise values:
+``KalmanConfig``.
+
+Bad input (``check_inputs``): IMU unusable → predict at constant velocity with extra process
+noise, no measurement update; motors unusable → predict with the IMU, no update; either way
+the estimate is invalid with the reason, and the filter recovers when readings are good again.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from scipy.linalg.lapack import dgetrf as _getrf, dgetri as _getri
+
+from hound_deploy.gait import GaitState
+from hound_deploy.interface import RobotState
+from hound_deploy.kinematics import Kinematics
+from hound_deploy.estimation.base import (N_LEGS, Estimate, Estimator, check_inputs, leg_measurement,
+                                          quat_to_rot)
+from hound_deploy.estimation.config import EstimatorConfig
+from hound_deploy.estimation.contact import ContactEstimate, ContactEstimator, leg_trust
+
+DIM_X, DIM_Z, DIM_U = 18, 28, 3
+STATE_LAYOUT = {"position": slice(0, 3), "velocity": slice(3, 6), "feet": slice(6, 18)}
+"""Where each quantity sits in the KF state (and in ``Estimate.covariance``)."""
+
+
+def _measurement_matrix() -> np.ndarray:
+    h = np.zeros((DIM_Z, DIM_X))
+    for i in range(N_LEGS):
+        h[3 * i:3 * i + 3, 0:3] = np.eye(3)
+        h[3 * i:3 * i + 3, 6 + 3 * i:9 + 3 * i] = -np.eye(3)
+        h[12 + 3 * i:15 + 3 * i, 3:6] = np.eye(3)
+        h[24 + i, 6 + 3 * i + 2] = 1.0
+    return h
+
+
+def _inverse(s: np.ndarray) -> np.ndarray:
+    """filterpy's ``inv`` hook: LU inverse straight from LAPACK (half of numpy.linalg.inv's
+    overhead at 28×28); numpy's inv when LAPACK reports a singular matrix."""
+    lu, piv, info = _getrf(s)
+    if info == 0:
+        inv, info = _getri(lu, piv)
+        if info == 0:
+            return inv
+    return np.linalg.inv(s)
+
+
+class LinearKalmanEstimator(Estimator):
+    """MIT Cheetah linear KF + contact fusion behind the ``Estimator`` interface."""
+
+    name = "linear_kf"
+
+    def __init__(self, config: EstimatorConfig | None = None, kinematics: Kinematics | None = None) -> None:
+        self.config = config or EstimatorConfig()
+        self.kin = kinematics or Kinematics()
+        k = self.config.kalman
+        self.contact = ContactEstimator(self.config.contact, k.default_stance_time)
+        self.kf = KalmanFilter(dim_x=DIM_X, dim_z=DIM_Z, dim_u=DIM_U)
+        self.kf.H = _measurement_matrix()
+        self._z = np.zeros((DIM_Z, 1))
+        self._zp = self._z[0:12, 0].reshape(N_LEGS, 3)
+        self._zv = self._z[12:24, 0].reshape(N_LEGS, 3)
+        self._zh = self._z[24:28, 0]
+        self.kf.Q = np.zeros((DIM_X, DIM_X))
+        self.kf.R = np.diag(np.full(DIM_Z, k.sensor_position))
+        self._q_view = self.kf.Q.reshape(-1)[::DIM_X + 1]  # diagonal views, written in place
+        self._r_view = self.kf.R.reshape(-1)[::DIM_Z + 1]
+        self._leg_of_row = np.repeat(np.arange(N_LEGS), 3)
+        self.kf.inv = _inverse
+        self._u = np.zeros((DIM_U, 1))
+        self._gravity = np.array([0.0, 0.0, k.gravity])
+        self._dt = None
+        self.reset()
+
+    # --- lifecycle ----------------------------------------------------------------------------
+    def reset(self, state: RobotState | None = None) -> None:
+        self.initialised = False
+        self.kf.x = np.zeros((DIM_X, 1))
+        self.kf.P = np.eye(DIM_X)
+        self.contact.reset()
+        self._rot = np.eye(3)
+        self._ground = self.config.kalman.ground_height
+        self._trust = np.zeros(N_LEGS)
+        self._last: Estimate | None = None
+        if state is not None and check_inputs(state, self.config.input).ok:
+            self._initialise(state)
+
+    def _initialise(self, state: RobotState) -> None:
+        """Zero velocity, base xy at the origin, every foot on the ground."""
+        k = self.config.kalman
+        m = leg_measurement(self.kin, state)
+        x = np.zeros((DIM_X, 1))
+        x[2, 0] = k.ground_height + self.config.foot_radius - m.foot_rel_world[:, 2].mean()
+        x[6:18, 0] = (x[0:3, 0] + m.foot_rel_world).reshape(-1)
+        self.kf.x = x
+        self.kf.P = np.diag(np.r_[np.full(3, k.initial_position_var), np.full(3, k.initial_velocity_var),
+                                  np.full(12, k.initial_position_var)])
+        self._rot = m.rot
+        self._ground = k.ground_height
+        self.contact.reset()
+        self.initialised = True
+
+    # --- one tick -----------------------------------------------------------------------------
+    def update(self, state: RobotState, dt: float, gait: GaitState | None = None) -> Estimate:
+        cfg, k = self.config, self.config.kalman
+        chk = check_inputs(state, cfg.input)
+        reasons = chk.reasons
+        stamp = float(getattr(state, "stamp", np.nan))
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            dt = float("nan")
+        if not (np.isfinite(dt) and dt > 0):
+            return self._held(stamp, reasons + [f"bad dt {dt!r}: nothing done"])
+        if not self.initialised:
+            if not chk.ok:
+                return self._held(stamp, ["not initialised (waiting for a usable reading)"] + reasons)
+            self._initialise(state)
+            return self._estimate(stamp, reasons)
+
+        contact: ContactEstimate
+        if chk.ok:
+            m = leg_measurement(self.kin, state)
+            rot = m.rot
+            contact = self.contact.update(m.jacobians, state.tau, rot, m.foot_height, gait, dt)
+            trust = leg_trust(contact, k.trust_probability_low, k.trust_probability_high, k.trust_ramp)
+            trust = trust * chk.leg_fresh
+        else:
+            m = None
+            rot = quat_to_rot(state.quat_wxyz) if chk.imu_ok else self._rot
+            contact = self.contact.hold(dt)
+            trust = np.zeros(N_LEGS)
+        self._rot, self._trust = rot, trust
+        inflate = 1.0 + (1.0 - trust) * k.untrusted_scale
+
+        # predict
+        kf = self.kf
+        if dt != self._dt:
+            kf.F = np.eye(DIM_X)
+            kf.F[0:3, 3:6] = dt * np.eye(3)
+            kf.B = np.zeros((DIM_X, DIM_U))
+            kf.B[0:3] = 0.5 * dt * dt * np.eye(3)
+            kf.B[3:6] = dt * np.eye(3)
+            self._dt = dt
+        q = self._q_view
+        q[0:3] = dt / 20.0 * k.process_position
+        q[3:6] = dt * 9.8 / 20.0 * k.process_velocity
+        q[6:18] = (dt * k.process_foot) * inflate[self._leg_of_row]
+        if chk.imu_ok:
+            self._u[:, 0] = rot @ np.asarray(state.accel, dtype=float) - self._gravity
+        else:
+            self._u[:, 0] = 0.0
+            q[3:6] += (k.outage_accel_std * dt) ** 2
+        kf.predict(u=self._u)
+
+        # measurement update
+        if m is not None:
+            x = kf.x
+            zp, zv, zh = self._zp, self._zv, self._zh  # views into self._z
+            np.negative(m.foot_rel_world, out=zp)
+            tc = trust[:, None]
+            np.multiply(1.0 - tc, x[3:6, 0], out=zv)
+            zv += tc * m.velocity_world
+            zh[:] = (1.0 - trust) * (x[2, 0] + m.foot_rel_world[:, 2]) + trust * (k.ground_height + cfg.foot_radius)
+            r = self._r_view
+            if k.inflate_position_noise:
+                r[0:12] = k.sensor_position * inflate[self._leg_of_row]
+            r[12:24] = k.sensor_velocity * inflate[self._leg_of_row]
+            r[24:28] = k.sensor_foot_height * inflate
+            kf.update(self._z)
+
+        if not (np.isfinite(kf.x).all() and np.isfinite(kf.P).all()):
+            reasons.append("filter reset: non-finite state")
+            if chk.ok:
+                self._initialise(state)
+            else:
+                self.initialised = False
+        if dt > cfg.input.max_dt:
+            reasons.append(f"tick of {dt * 1e3:.0f} ms exceeds {cfg.input.max_dt * 1e3:.0f} ms")
+        s = trust.sum()
+        if s > 0.5:
+            feet_z = kf.x[6:18, 0].reshape(N_LEGS, 3)[:, 2]
+            self._ground = float(trust @ (feet_z - cfg.foot_radius) / s)
+        return self._estimate(stamp, reasons)
+
+    # --- outputs ------------------------------------------------------------------------------
+    @property
+    def foot_positions(self) -> np.ndarray:
+        """(4, 3) foot-centre positions in the state [m], world frame."""
+        return self.kf.x[6:18, 0].reshape(N_LEGS, 3).copy()
+
+    def _estimate(self, stamp: float, reasons: list[str]) -> Estimate:
+        x, p = self.kf.x[:, 0], self.kf.P
+        vcov = p[3:6, 3:6].copy()
+        std = float(np.sqrt(max(vcov.diagonal().max(), 0.0)))
+        reasons = list(reasons)
+        if self.initialised and std > self.config.kalman.max_velocity_std:
+            reasons.append(f"velocity std {std:.2f} m/s exceeds {self.config.kalman.max_velocity_std} m/s")
+        v = x[3:6].copy()
+        c = self.contact
+        self._last = Estimate(
+            stamp=stamp, valid=self.initialised and not reasons, reason="; ".join(reasons),
+            velocity_body=self._rot.T @ v, velocity_world=v, position=x[0:3].copy(),
+            height=float(x[2] - self._ground), contact_probability=c.probability.copy(),
+            contact=c.contact.copy(), covariance=p.copy(), velocity_covariance=vcov,
+            foot_force_z=c.force_z.copy(), trust=self._trust.copy(), source=self.name)
+        return self._last
+
+    def _held(self, stamp: float, reasons: list[str]) -> Estimate:
+        """Nothing changes this tick: the last values, marked invalid."""
+        if self._last is None or not self.initialised:
+            z3 = np.zeros(3)
+            c = self.contact
+            return Estimate(stamp, False, "; ".join(reasons), z3, z3.copy(), z3.copy(), float("nan"),
+                            c.probability.copy(), c.contact.copy(), self.kf.P.copy(), self.kf.P[3:6, 3:6].copy(),
+                            source=self.name)
+        e = self._estimate(stamp, reasons)
+        return e

@@ -1,0 +1,97 @@
+"""The controller in lockstep with MuJoCo (sim2sim.LockstepRobot + SimClock): the same object
+that runs on the robot, here deterministic and faster than real time."""
+
+import numpy as np
+import pytest
+
+from hound_deploy import bundle
+from hound_deploy.clock import SimClock
+from hound_deploy.commands import CommandSchedule
+from hound_deploy.controller import Controller
+from hound_deploy.supervisor import Mode, SupervisorConfig
+from sim2sim.lockstep import LockstepRobot
+
+
+def _controller(policy="policies/stand.pt", **kw):
+    clock = SimClock()
+    b = bundle.load(policy)
+    r = LockstepRobot(clock, b.manifest.control_period)
+    c = Controller(r, b, clock, truth=r.truth, supervisor_config=SupervisorConfig(stand_up_time=1.0), **kw)
+    return c, r, clock
+
+
+def _at(clock, t, action):
+    """A should_stop hook that performs ``action`` once at simulated time t (never stops)."""
+    done = []
+
+    def hook():
+        if clock.now() >= t and not done:
+            done.append(action())
+        return None
+    return hook
+
+
+def test_stands_up_and_holds_the_pose():
+    c, r, clock = _controller()
+    res = c.run(6.0)
+    modes = [(x["src"], x["dst"]) for x in res.transitions]
+    assert modes == [("DISABLED", "DAMPING"), ("DAMPING", "STAND_UP"), ("STAND_UP", "POLICY"),
+                     ("POLICY", "DAMPING"), ("DAMPING", "DISABLED")]
+    assert not res.faults and res.overruns == 0 and res.final_mode == "DISABLED"
+    assert 0.52 <= c.truth_stats["roll_height_min_m"] and c.truth_stats["roll_height_max_m"] <= 0.66
+    np.testing.assert_allclose(res.period_error, 0.0, atol=1e-9)  # absolute deadlines, simulated time
+    assert res.ticks == 650  # 6 s at 100 Hz + 0.5 s of damping
+    tele = c.telemetry.latest(10)
+    assert np.all(tele["state"][:, 0] == int(Mode.DAMPING))
+
+
+def test_nan_policy_damps_on_its_first_policy_tick(nan_bundle):
+    c, r, clock = _controller(nan_bundle)
+    res = c.run(3.0)
+    enter = next(x["tick"] for x in res.transitions if x["dst"] == "POLICY")
+    fault = res.faults[0]
+    assert fault["reason"] == "non-finite action from the policy" and fault["tick"] - enter <= 1
+    assert res.transitions[-2]["dst"] == "DAMPING"
+
+
+def test_forced_tilt_damps_within_three_ticks():
+    c, r, clock = _controller()
+
+    def tilt():
+        r.physics.pending_tilt = np.radians(70)
+        return c.tick_index
+
+    hook = _at(clock, 2.0, tilt)
+    res = c.run(3.0, should_stop=hook)
+    fault = res.faults[0]
+    assert fault["reason"].startswith("tilt") and 0 <= fault["tick"] - 200 <= 3
+
+
+def test_stale_imu_and_estop():
+    c, r, clock = _controller()
+    res = c.run(3.0, should_stop=_at(clock, 2.0, lambda: setattr(r, "imu_stale", True)))
+    assert res.faults[0]["reason"] == "stale IMU" and res.faults[0]["tick"] - 200 <= 1
+    c, r, clock = _controller()
+    res = c.run(3.0, should_stop=_at(clock, 2.0, lambda: c.request_stop("dashboard")))
+    assert res.faults[0]["reason"] == "e-stop: dashboard"
+
+
+def test_command_schedule_reaches_the_observation(tmp_path):
+    f = tmp_path / "cmd.csv"
+    f.write_text("t,vx,vy,wz\n0,0,0,0\n2.5,0.8,0,0.3\n")
+    sched = CommandSchedule.from_file(f)
+    np.testing.assert_array_equal(sched.at(1.0), [0, 0, 0])
+    np.testing.assert_array_equal(sched.at(2.5), [0.8, 0, 0.3])
+    c, r, clock = _controller()
+    c.run(3.0, commands=sched)
+    tele = c.telemetry.latest(400)
+    t = tele["t"][:, 0]
+    np.testing.assert_array_equal(tele["command"][(t > 2.6) & (t < 2.99)][0], [0.8, 0, 0.3])
+
+
+@pytest.mark.parametrize("text", ["0.5,0", "a,b,c", "nan,0,0", "1,2,3,4"])
+def test_bad_command_strings(text):
+    from hound_deploy.commands import CommandError, parse_command
+
+    with pytest.raises(CommandError, match="VX,VY,WZ"):
+        parse_command(text)

@@ -1,0 +1,130 @@
+"""``hound-deploy --hw sim`` end to end: the real loop, the simulated HOUND on a virtual CAN bus,
+the supervisor, reports and logs; faults injected on the simulated robot; bad input."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from hound_deploy.runlog import read_log
+
+DEPLOY = [sys.executable, "-c", "import sys; from hound_deploy.cli import deploy_main; sys.exit(deploy_main())"]
+
+
+def deploy(*args, timeout=120):
+    return subprocess.run([*DEPLOY, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_stand_bundle_30s_holds_the_pose(tmp_path):
+    """The acceptance run: stands up, holds Table I's heights, ends in DAMPING then off."""
+    r = deploy("--hw", "sim", "--policy", "policies/stand.pt", "--duration", "30", "--no-dashboard",
+               "--report", str(tmp_path / "r.json"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["faults"] == [] and rep["final_state"] == "DISABLED"
+    assert rep["overruns"] <= 3, rep["overruns"]  # zero on a quiet machine (benchmarks/bench_loop.py)
+    assert [t["dst"] for t in rep["transitions"]] == ["DAMPING", "STAND_UP", "POLICY", "DAMPING", "DISABLED"]
+    h = rep["sim_truth_in_policy"]
+    assert 0.52 <= h["roll_height_min_m"] and h["roll_height_max_m"] <= 0.66
+    assert rep["ticks"] >= 3000
+
+
+# fault spec, expected reason prefix, ticks allowed from injection to DAMPING
+FAULTS = [
+    ("silent=RH_knee@3", "missing motor replies past budget: RH_knee", 5),
+    ("drop=0.97@3", "missing motor replies past budget", 10),
+    ("error=LF_hip:3@3", "motor error code: LF_hip=3", 2),
+    ("imu-stale@3", "stale IMU", 5),
+    ("tilt=70@3", "tilt", 3),
+]
+
+
+@pytest.mark.parametrize("fault, reason, budget", FAULTS, ids=[f[0] for f in FAULTS])
+def test_injected_fault_reaches_damping(tmp_path, fault, reason, budget):
+    log = tmp_path / "run.mcap"
+    r = deploy("--hw", "sim", "--duration", "4.5", "--no-dashboard", "--stand-up-time", "1",
+               "--sim-fault", fault, "--report", str(tmp_path / "r.json"), "--log", str(log))
+    assert r.returncode == 3, r.stdout + r.stderr
+    rep = json.loads((tmp_path / "r.json").read_text())
+    first = rep["faults"][0]
+    assert first["reason"].startswith(reason), rep["faults"]
+    injected = rep["injected_sim_faults"][0]["tick"]
+    assert 0 <= first["tick"] - injected <= budget, (first, injected)
+    to_damping = [t for t in rep["transitions"] if t["dst"] == "DAMPING" and t["reason"].startswith("fault")]
+    assert to_damping[0]["tick"] == first["tick"]
+    assert rep["final_state"] == "DISABLED"
+    # the log is complete and readable, and says the same
+    d = read_log(log)
+    assert d["summary"]["faults"] == rep["faults"]
+    assert any(e["kind"] == "fault" and e["reason"] == first["reason"] for e in d["events"])
+    assert len(d["telemetry"]["t"]) == rep["ticks"]
+    assert (tmp_path / "run.can.log").stat().st_size > 0
+
+
+def test_nan_bundle_reaches_damping(tmp_path, nan_bundle):
+    r = deploy("--hw", "sim", "--duration", "3", "--no-dashboard", "--stand-up-time", "1",
+               "--policy", str(nan_bundle), "--report", str(tmp_path / "r.json"))
+    assert r.returncode == 3
+    rep = json.loads((tmp_path / "r.json").read_text())
+    enter = next(t["tick"] for t in rep["transitions"] if t["dst"] == "POLICY")
+    assert rep["faults"][0]["reason"] == "non-finite action from the policy"
+    assert rep["faults"][0]["tick"] - enter <= 1
+
+
+def test_sigint_damps_then_switches_off(tmp_path):
+    log = tmp_path / "run.mcap"
+    p = subprocess.Popen([*DEPLOY, "--hw", "sim", "--no-dashboard", "--report", str(tmp_path / "r.json"),
+                          "--log", str(log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert "hound-deploy:" in p.stdout.readline()
+    time.sleep(3.0)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 0, err
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["stopped_by"] == "SIGINT" and rep["final_state"] == "DISABLED"
+    assert rep["transitions"][-2]["dst"] == "DAMPING" and rep["transitions"][-2]["reason"] == "stop: SIGINT"
+    assert rep["transitions"][-1]["dst"] == "DISABLED"
+    assert read_log(log)["summary"]["stopped_by"] == "SIGINT"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--hw", "nonexistent0"], "cannot open CAN channel 'nonexistent0'"),
+    (["--hw", "x0", "--interface", "carrier-pigeon"], "carrier-pigeon"),
+    (["--hw", "sim", "--policy", "README.md"], "not a TorchScript bundle"),
+    (["--hw", "sim", "--policy", "missing.pt"], "no such file"),
+    (["--hw", "sim", "--command", "fast"], "bad command"),
+    (["--hw", "sim", "--command-file", "README.md"], "header t,vx,vy,wz"),
+    (["--hw", "sim", "--config", "README.md"], "not valid TOML"),
+    (["--hw", "sim", "--duration", "-1"], "--duration"),
+    (["--hw", "sim", "--sim-fault", "explode@1"], "bad fault"),
+    (["--hw", "vcan0", "--sim-fault", "drop=0.1@1"], "--sim-fault needs --hw sim"),
+])
+def test_bad_input_one_line_nonzero(args, message):
+    r = deploy(*args, "--no-dashboard", "--duration" if "--duration" not in args else "--report",
+               "1" if "--duration" not in args else "/dev/null", timeout=60)
+    assert r.returncode == 2, r.stderr
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and message in lines[0], r.stderr
+
+
+def test_mismatched_bundle(tmp_path):
+    import torch
+
+    from hound_deploy.stand import StandPolicy, stand_manifest
+
+    d = stand_manifest().to_dict()
+    d["joint_names"] = d["joint_names"][::-1]
+    p = tmp_path / "mismatch.pt"
+    torch.jit.save(torch.jit.script(StandPolicy(132)), str(p), _extra_files={"manifest.json": json.dumps(d)})
+    r = deploy("--hw", "sim", "--policy", str(p), "--no-dashboard", "--duration", "1")
+    assert r.returncode == 2 and "joint_names differ" in r.stderr
+
+
+def test_help_lists_the_options():
+    r = deploy("--help")
+    for opt in ("--hw", "--interface", "--config", "--policy", "--command", "--command-file", "--duration",
+                "--report", "--log", "--sim-fault", "--no-dashboard", "--dashboard-port"):
+        assert opt in r.stdout
