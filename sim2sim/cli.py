@@ -40,9 +40,37 @@ def sim_robot_parser() -> argparse.ArgumentParser:
                         "error=JOINT:CODE, imu-stale, bus-off, tilt=DEG; repeatable")
     p.add_argument("--realtime-factor", type=float, default=1.0,
                    help="simulated seconds per wall second (below 1 on slow machines; default %(default)s)")
+    p.add_argument("--control", action="store_true",
+                   help="read commands on stdin, one per line: 'fault SPEC', 'status' (prints one JSON line), 'quit'")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until "
                                                                   "interrupted)")
     return p
+
+
+def _control_loop(sim, stop: threading.Event) -> None:
+    """Line commands on stdin for test harnesses: answers are single lines on stdout."""
+    import json
+
+    for line in sys.stdin:
+        cmd, _, arg = line.strip().partition(" ")
+        if cmd == "fault":
+            try:
+                sim.apply_fault(arg)
+                print("control: ok", flush=True)
+            except ValueError as e:
+                print(f"control: error: {e}", flush=True)
+        elif cmd == "status":
+            ph = sim.physics
+            with ph.lock:
+                status = {"enabled": ph.enabled.tolist(), "setpoint": ph.setpoint.tolist(),
+                          "motor_tau": ph.motor_tau.tolist(), "q": ph.joint_positions().tolist(),
+                          "sim_time": ph.sim_time, "commands_received": sim.commands_received}
+            print("control: " + json.dumps(status), flush=True)
+        elif cmd == "quit":
+            break
+        elif cmd:
+            print(f"control: error: unknown command {cmd!r} (fault SPEC, status, quit)", flush=True)
+    stop.set()
 
 
 def sim_robot_main(argv: list[str] | None = None) -> int:
@@ -70,6 +98,8 @@ def sim_robot_main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     pending = sorted(args.fault)
+    if args.control:
+        threading.Thread(target=_control_loop, args=(sim, stop), daemon=True, name="sim-control").start()
     with sim:
         print(f"hound-sim-robot: serving {len(sim.ids)} motors and the IMU on {args.can} ({args.interface})",
               flush=True)

@@ -51,3 +51,79 @@ def can_channel(request):
     if request.param == "virtual":
         return "virtual", f"test-{uuid.uuid4().hex[:8]}"
     return "socketcan", VCAN
+
+
+class LocalSim:
+    """The simulated HOUND in this process (python-can virtual buses are in-process only)."""
+
+    def __init__(self, cfg, reply_bytes: int = 8) -> None:
+        from sim2sim.bus_robot import SimulatedHound
+
+        self.sim = SimulatedHound(cfg, fixed_base=True, reply_bytes=reply_bytes,
+                                  realtime_factor=TIMING[cfg.interface]["sim_rt"]).start()
+
+    def apply(self, spec: str) -> None:
+        self.sim.apply_fault(spec)
+
+    def status(self) -> dict:
+        ph = self.sim.physics
+        with ph.lock:
+            return {"enabled": ph.enabled.copy(), "setpoint": ph.setpoint.copy(), "motor_tau": ph.motor_tau.copy(),
+                    "q": ph.joint_positions(), "commands_received": self.sim.commands_received}
+
+    def close(self) -> None:
+        self.sim.stop()
+
+
+class RemoteSim:
+    """``hound-sim-robot --control`` as its own process on a real SocketCAN interface."""
+
+    def __init__(self, cfg, reply_bytes: int = 8) -> None:
+        import shutil
+        import subprocess
+
+        exe = shutil.which("hound-sim-robot")
+        assert exe, "hound-sim-robot is not installed (pip install -e .)"
+        self.p = subprocess.Popen([exe, "--can", cfg.buses[0].channel, "--interface", cfg.interface, "--fixed-base",
+                                   "--control", "--reply-bytes", str(reply_bytes),
+                                   "--realtime-factor", str(TIMING[cfg.interface]["sim_rt"])],
+                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self._wait("serving")
+
+    def _wait(self, text: str) -> str:
+        while True:
+            line = self.p.stdout.readline()
+            if not line:
+                raise AssertionError(f"hound-sim-robot exited before printing {text!r}")
+            if text in line:
+                return line
+
+    def _ask(self, line: str) -> str:
+        self.p.stdin.write(line + "\n")
+        self.p.stdin.flush()
+        return self._wait("control: ")[len("control: "):].strip()
+
+    def apply(self, spec: str) -> None:
+        answer = self._ask(f"fault {spec}")
+        assert answer == "ok", answer
+
+    def status(self) -> dict:
+        import json
+
+        import numpy as np
+
+        d = json.loads(self._ask("status"))
+        return {k: np.array(v) if isinstance(v, list) else v for k, v in d.items()}
+
+    def close(self) -> None:
+        try:
+            self.p.stdin.write("quit\n")
+            self.p.stdin.close()
+        except BrokenPipeError:
+            pass
+        self.p.wait(timeout=30)
+
+
+def start_sim(cfg, reply_bytes: int = 8):
+    """A simulated HOUND on cfg's bus: in-process on virtual, its own process on SocketCAN."""
+    return (LocalSim if cfg.interface == "virtual" else RemoteSim)(cfg, reply_bytes)

@@ -12,8 +12,7 @@ from hw import protocol
 from hw.bus import MotorBusError
 from hw.can_robot import CanRobot
 from hw.config import load_config
-from sim2sim.bus_robot import SimulatedHound
-from tests.hw.conftest import TIMING, eventually, make_config
+from tests.hw.conftest import TIMING, eventually, make_config, start_sim
 
 KP = np.tile([300.0, 300.0, 400.0], 4)
 KD = np.tile([6.0, 6.0, 8.0], 4)
@@ -36,11 +35,14 @@ def _run(r: CanRobot, command: JointCommand, ticks: int):
 def rig(can_channel):
     """A started CanRobot talking to a simulated HOUND on a test stand (fixed base)."""
     cfg = _config(can_channel)
-    with SimulatedHound(cfg, fixed_base=True, realtime_factor=TIMING[cfg.interface]["sim_rt"]) as sim:
-        r = CanRobot(cfg)
+    sim = start_sim(cfg)
+    r = CanRobot(cfg)
+    try:
         r.start()
         yield r, sim
+    finally:
         r.stop()
+        sim.close()
 
 
 def test_moves_all_twelve_joints_to_targets(rig):
@@ -50,7 +52,7 @@ def test_moves_all_twelve_joints_to_targets(rig):
     np.testing.assert_allclose(s.q, target, atol=0.03)  # gravity sag on the stand
     # what came back through the frames and the transmission is the simulator's truth,
     # to the replies' quantisation (16-bit position over 25 rad, times the coupling)
-    np.testing.assert_allclose(s.q, sim.joint_positions(), atol=3e-3)
+    np.testing.assert_allclose(s.q, sim.status()["q"], atol=3e-3)
     assert not s.motor_stale.any() and s.imu_fresh and not s.faults
     np.testing.assert_allclose(s.quat_wxyz, [1, 0, 0, 0], atol=1e-3)
     np.testing.assert_allclose(s.accel, [0, 0, 9.81], atol=0.05)  # the stand holds the trunk
@@ -61,13 +63,17 @@ def test_moves_all_twelve_joints_to_targets(rig):
 
 def test_startup_names_silent_motors(can_channel):
     cfg = _config(can_channel)
-    with SimulatedHound(cfg, fixed_base=True, realtime_factor=TIMING[cfg.interface]["sim_rt"]) as sim:
-        sim.faults.silent = {"LF_knee", "RH_roll"}
+    sim = start_sim(cfg)
+    try:
+        sim.apply("silent=LF_knee")
+        sim.apply("silent=RH_roll")
         r = CanRobot(cfg)
         with pytest.raises(MotorBusError, match=r"RH_roll \(id 1\), LF_knee \(id 12\)"):
             r.start()
         r.stop()
-        assert eventually(lambda: not sim.enabled.any())  # start-up failure leaves motor mode off
+        assert eventually(lambda: not sim.status()["enabled"].any())  # start-up failure leaves motor mode off
+    finally:
+        sim.close()
 
 
 @pytest.mark.parametrize("fault, check", [
@@ -89,11 +95,11 @@ def test_each_fault_is_detected_per_motor(rig, fault, check):
     r.bus.stats = {k: np.zeros_like(v) for k, v in r.bus.stats.items()}  # count from here
     # a delay that lands replies between two exchanges' reply windows: late, never mistaken as fresh
     gap = (r.config.reply_timeout + TIMING[r.config.interface]["period"]) / 2
-    sim.faults.apply(fault.replace("GAP", str(gap)))
+    sim.apply(fault.replace("GAP", str(gap)))
     s = _run(r, hold, 50)  # no exception escapes a tick
     h = r.health()
     assert check(h, s), (h["motors"], s.faults)
-    sim.faults.apply("clear")
+    sim.apply("clear")
     time.sleep(3 * r.config.reply_timeout)
     s = _run(r, hold, 10)
     assert not s.motor_stale.any()  # recovers when the fault clears
@@ -103,15 +109,18 @@ def test_bus_off_error_frames_on_virtual(can_channel):
     if can_channel[0] != "virtual":
         pytest.skip("error frames cannot be sent from user space on SocketCAN")
     cfg = _config(can_channel)
-    with SimulatedHound(cfg, fixed_base=True, realtime_factor=TIMING[cfg.interface]["sim_rt"]) as sim:
-        r = CanRobot(cfg)
+    sim = start_sim(cfg)
+    r = CanRobot(cfg)
+    try:
         r.start()
-        sim.faults.bus_off = True
+        sim.apply("bus-off")
         s = _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 10)
         assert r.health()["bus"]["error_frames"][cfg.buses[0].channel] >= 100
         assert any("error frame" in f for f in s.faults)
-        sim.faults.bus_off = False
+        sim.apply("clear")
+    finally:
         r.stop()
+        sim.close()
 
 
 def test_malformed_and_foreign_frames_are_counted(rig, can_channel):
@@ -138,44 +147,51 @@ def test_malformed_and_foreign_frames_are_counted(rig, can_channel):
 
 def test_shutdown_damps_then_exits_motor_mode(can_channel):
     cfg = _config(can_channel)
-    with SimulatedHound(cfg, fixed_base=True, realtime_factor=TIMING[cfg.interface]["sim_rt"]) as sim:
+    sim = start_sim(cfg)
+    try:
         r = CanRobot(cfg, damping_kd=3.0)
         r.start()
         _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 10)
         r.stop()
-        assert eventually(lambda: not sim.enabled.any())
-        sp = sim.setpoint  # the last command each driver parsed before exit: damping
+        assert eventually(lambda: not sim.status()["enabled"].any())
+        sp = sim.status()["setpoint"]  # the last command each driver parsed before exit: damping
         np.testing.assert_array_equal(sp[:, 2], 0.0)
         np.testing.assert_allclose(sp[:, 3], r.transmission.gains_to_motor(np.full(12, 3.0)), atol=0.01)
+    finally:
+        sim.close()
 
 
 def test_watchdog_goes_limp_without_commands(rig):
     r, sim = rig
     _run(r, JointCommand(q=robot.NOMINAL_POSE + 0.3, kp=KP, kd=KD), 20)
-    assert np.abs(sim.motor_tau).max() > 1.0
+    assert np.abs(sim.status()["motor_tau"]).max() > 1.0
     # > 25 ms (simulated) without a command: limp
-    assert eventually(lambda: np.all(sim.motor_tau == 0.0))
+    assert eventually(lambda: np.all(sim.status()["motor_tau"] == 0.0))
 
 
 def test_six_byte_replies(can_channel):
     cfg = _config(can_channel)
-    with SimulatedHound(cfg, fixed_base=True, reply_bytes=6, realtime_factor=TIMING[cfg.interface]["sim_rt"]):
+    sim = start_sim(cfg, reply_bytes=6)
+    try:
         r = CanRobot(cfg)
         r.start()
         s = _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 10)
         assert s.motor_fresh.sum() >= 10 and not s.motor_stale.any()
         assert np.all(s.motor_error == -1) and np.all(np.isnan(s.motor_temperature[s.motor_fresh]))
         r.stop()
+    finally:
+        sim.close()
 
 
 def test_non_finite_command_is_refused_before_the_bus(rig):
     r, sim = rig
-    before = sim.commands_received
+    before = sim.status()["commands_received"]
     q = robot.NOMINAL_POSE.copy()
     q[4] = np.nan
     with pytest.raises(protocol.ProtocolError, match="non-finite"):
         r.write(JointCommand(q=q, kp=KP, kd=KD))
-    assert sim.commands_received == before
+    time.sleep(0.2)
+    assert sim.status()["commands_received"] == before
 
 
 def test_unknown_channel_or_interface():

@@ -1,0 +1,86 @@
+"""Benchmark: the 100 Hz loop against the simulated HOUND on a virtual CAN bus (``--hw sim``).
+
+For each bundle (the stand bundle, and trot.pt when shipped), runs the real controller for
+``--duration`` seconds with the absolute-deadline scheduler, then the same with a naive loop that
+sleeps a full period after compute (what many public deploy scripts do), and prints per-stage
+compute p50 / p99 / max, period error p50 / p99 and overruns. Targets (issue 4, 2-core machine):
+tick compute p99 <= 1.0 ms (stand) / 1.5 ms (trained + estimator), period error p99 <= 0.5 ms,
+zero overruns.
+
+    python benchmarks/bench_loop.py --duration 60
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hound_deploy import bundle
+from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
+from hound_deploy.clock import WallClock
+from hound_deploy.controller import STAGES, Controller
+from hw.can_robot import CanRobot
+from hw.config import load_config
+from sim2sim.bus_robot import SimulatedHound
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class SleepAfterComputeClock(WallClock):
+    """The naive scheduler: after each tick, sleep one full period (drifts by the compute time)."""
+
+    def __init__(self, period: float) -> None:
+        super().__init__()
+        self.period = period
+        self._first = True
+
+    def sleep_until(self, deadline: float) -> None:
+        if self._first:  # tick 0 starts on time, as for the real scheduler
+            self._first = False
+            return super().sleep_until(deadline)
+        time.sleep(self.period)
+
+
+def run(policy: Path, duration: float, naive: bool, estimator: bool) -> dict:
+    b = bundle.load(policy)
+    cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench"], "virtual"),
+                              reply_timeout=SIM_REPLY_TIMEOUT)
+    with SimulatedHound(cfg):
+        robot_if = CanRobot(cfg)
+        clock = SleepAfterComputeClock(b.manifest.control_period) if naive else WallClock()
+        c = Controller(robot_if, b, clock, estimator=_make_estimator() if estimator else None)
+        res = c.run(duration)
+    pe = np.abs(res.period_error) * 1e3
+    st = res.stage_times * 1e3
+    return {"stages": {s: (np.percentile(st[:, i], 50), np.percentile(st[:, i], 99), st[:, i].max())
+                       for i, s in enumerate(STAGES)},
+            "period_error": (np.percentile(pe, 50), np.percentile(pe, 99), pe.max()),
+            "overruns": res.overruns, "ticks": res.ticks, "faults": len(res.faults),
+            "drift_s": float(res.period_error[-1])}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--policies", nargs="*", default=[str(p) for p in (ROOT / "policies/stand.pt",
+                                                                      ROOT / "policies/trot.pt") if p.exists()])
+    args = ap.parse_args()
+    for p in args.policies:
+        for naive in (False, True):
+            r = run(Path(p), args.duration, naive, estimator=True)
+            name = f"{Path(p).name}, {'sleep-after-compute' if naive else 'absolute deadlines'}"
+            print(f"\n{name}: {r['ticks']} ticks, {r['overruns']} overruns, {r['faults']} faults, "
+                  f"final drift {r['drift_s'] * 1e3:.1f} ms")
+            print("  stage        p50 ms    p99 ms    max ms")
+            for s, (a, b, c) in r["stages"].items():
+                print(f"  {s:10s} {a:8.3f}  {b:8.3f}  {c:8.3f}")
+            a, b, c = r["period_error"]
+            print(f"  period err {a:8.3f}  {b:8.3f}  {c:8.3f}")
+
+
+if __name__ == "__main__":
+    main()
