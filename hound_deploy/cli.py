@@ -53,6 +53,8 @@ def deploy_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-dashboard", action="store_true", help="do not start the browser dashboard")
     p.add_argument("--dashboard-port", type=int, default=8080, help="dashboard port (default %(default)s)")
     p.add_argument("--dashboard-host", default="127.0.0.1", help="dashboard bind address (default %(default)s)")
+    p.add_argument("--allow-control", action="store_true",
+                   help="dashboard control panel: velocity command, stand / walk / damping (e-stop is always there)")
     return p
 
 
@@ -227,4 +229,5 @@ def _start_dashboard(args, controller, ring, config):
         print("hound-deploy: dashboard not available in this build; use --no-dashboard to silence this",
               file=sys.stderr)
         return None
-    return start_live_dashboard(controller, ring, host=args.dashboard_host, port=args.dashboard_port)
+    return start_live_dashboard(controller, ring, host=args.dashboard_host, port=args.dashboard_port,
+                                allow_control=args.allow_control)

@@ -9,6 +9,7 @@ drift; the garbage collector is kept out of the tick (frozen at start, collected
 from __future__ import annotations
 
 import gc
+import queue
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -87,6 +88,8 @@ class Controller:
         self.prev_action = np.zeros((1, 12))
         self.prev_target = m.default_pose.copy()
         self.estop_reason: str | None = None
+        self.command_override: np.ndarray | None = None
+        self._requests: queue.SimpleQueue = queue.SimpleQueue()
         self.t0 = 0.0  # clock time of tick 0 (set by run)
         self._times = _Series(len(STAGES))
         for _ in range(20):  # warm up TorchScript's profiling executor and Pinocchio outside the loop
@@ -98,10 +101,35 @@ class Controller:
         self.truth_stats: dict[str, float] = {}
         """In simulation: min/max of the true roll-joint heights [m] while in POLICY."""
 
-    # --- external requests (thread-safe: plain attribute writes read by the loop) ---------------
+    # --- external requests (thread-safe: queued, applied by the loop at its next tick) ----------
     def request_stop(self, reason: str) -> None:
-        """E-stop: DAMPING at the next tick (signal handler, dashboard, keyboard)."""
+        """E-stop: DAMPING (latched) at the next tick (signal handler, dashboard, keyboard)."""
         self.estop_reason = reason
+
+    def request(self, action: str, source: str = "dashboard") -> None:
+        """Operator request, applied through the supervisor at the next tick and recorded as a
+        transition: 'damping', 'stand' (clear a latched fault, stand up again) or 'walk'
+        (enter POLICY once stand-up is done)."""
+        if action not in ("damping", "stand", "walk"):
+            raise ValueError(f"unknown request {action!r}: use damping, stand or walk")
+        self._requests.put((action, source))
+
+    def set_command(self, command: np.ndarray | None) -> None:
+        """Override the command schedule with (v_x, v_y, ω_z), or None to follow it again."""
+        self.command_override = None if command is None else np.asarray(command, float).reshape(3).copy()
+
+    def _apply_requests(self, state: RobotState) -> None:
+        sup, k, t = self.supervisor, self.tick_index, self.clock.now()
+        while not self._requests.empty():
+            action, source = self._requests.get()
+            if action == "damping":
+                sup.damp(k, t, f"{source}: damping requested")
+            elif action == "stand" and np.all(np.isfinite(state.q)):
+                if sup.latched:
+                    sup.clear()
+                sup.stand_up(k, t, state.q)
+            elif action == "walk":
+                sup.enter_policy(k, t)
 
     # --- one tick ------------------------------------------------------------------------------
     def tick(self, command: np.ndarray, t_deadline: float) -> RobotState:
@@ -132,6 +160,8 @@ class Controller:
         c3 = pc()
         if self.estop_reason is not None:
             sup.fault(k, t, f"e-stop: {self.estop_reason}")
+        elif not self._requests.empty():
+            self._apply_requests(state)
         sup.check(k, t, state, overrun, est)
         if sup.mode == Mode.STAND_UP and self.auto_policy:
             if sup.enter_policy(k, t):
@@ -199,7 +229,8 @@ class Controller:
                     if reason is not None:
                         stopped_by = reason
                     break
-                state = self.tick(commands.at(elapsed), deadline)
+                cmd = self.command_override if self.command_override is not None else commands.at(elapsed)
+                state = self.tick(cmd, deadline)
                 if first and np.all(np.isfinite(state.q)):
                     first = not sup.stand_up(self.tick_index, self.clock.now(), state.q)
                 k += 1

@@ -49,7 +49,7 @@ def gait_prior(gait: GaitState | None) -> tuple[np.ndarray, np.ndarray, float | 
     phase = float(np.asarray(gait.phase).reshape(-1)[0])
     offsets = np.asarray(gait.offsets, dtype=float).reshape(-1, N_LEGS)[0]
     u = np.mod(phase + offsets, 1.0)  # g = sin(2πu) ≥ 0 for u ∈ [0, 0.5]: the clock's stance
-    remaining = np.where(u <= 0.5, (0.5 - u) / 0.5, 1.0)
+    remaining = np.where(u <= 0.5, (0.5 - u) / 0.5, 0.0)
     return g, remaining, float(np.asarray(gait.period).reshape(-1)[0])
 
 

@@ -95,3 +95,25 @@ def test_bad_command_strings(text):
 
     with pytest.raises(CommandError, match="VX,VY,WZ"):
         parse_command(text)
+
+
+def test_operator_requests_go_through_the_supervisor():
+    c, r, clock = _controller()
+    script = {250: lambda: c.request("damping", "test"), 300: lambda: c.request("stand", "test"),
+              600: lambda: c.set_command([0.5, 0, 0])}
+
+    def hook():
+        f = script.pop(c.tick_index, None)
+        if f:
+            f()
+        return None
+
+    res = c.run(6.5, should_stop=hook)
+    reasons = [(x["dst"], x["reason"]) for x in res.transitions]
+    assert ("DAMPING", "test: damping requested") in reasons
+    i = reasons.index(("DAMPING", "test: damping requested"))
+    assert reasons[i + 1][0] == "STAND_UP" and reasons[i + 2][0] == "POLICY"
+    assert not res.faults
+    np.testing.assert_array_equal(c.telemetry.latest(60)["command"][0], [0.5, 0, 0])
+    with pytest.raises(ValueError, match="unknown request"):
+        c.request("fly")
