@@ -21,8 +21,18 @@ from hound_deploy.estimation.linear_kf import STATE_LAYOUT, LinearKalmanEstimato
 ESTIMATORS = {LinearKalmanEstimator.name: LinearKalmanEstimator, NaiveEstimator.name: NaiveEstimator}
 """Estimators by name (for CLIs and reports)."""
 
+
+def default_estimator(config: "EstimatorConfig | str | None" = None, name: str = "linear_kf") -> Estimator:
+    """The estimator the robot loop runs: the linear KF with the default config, or with a config
+    (``EstimatorConfig`` or a TOML path); ``name`` picks another from ``ESTIMATORS``."""
+    if name not in ESTIMATORS:
+        raise ValueError(f"unknown estimator {name!r}; known: {sorted(ESTIMATORS)}")
+    if config is not None and not isinstance(config, EstimatorConfig):
+        config = EstimatorConfig.from_toml(config)
+    return ESTIMATORS[name](config)
+
 __all__ = [
-    "ESTIMATORS", "STATE_LAYOUT", "ContactConfig", "ContactEstimate", "ContactEstimator", "Estimate", "Estimator",
+    "ESTIMATORS", "STATE_LAYOUT", "default_estimator", "ContactConfig", "ContactEstimate", "ContactEstimator", "Estimate", "Estimator",
     "EstimatorConfig", "EstimatorConfigError", "InputCheck", "InputConfig", "KalmanConfig", "LegMeasurement",
     "LinearKalmanEstimator", "NaiveEstimator", "check_inputs", "leg_measurement", "leg_trust", "quat_to_rot",
 ]

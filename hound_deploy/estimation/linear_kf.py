@@ -134,8 +134,7 @@ class LinearKalmanEstimator(Estimator):
         if not self.initialised:
             if not chk.ok:
                 return self._held(stamp, ["not initialised (waiting for a usable reading)"] + reasons)
-            self._initialise(state)
-            return self._estimate(stamp, reasons)
+            self._initialise(state)  # then this reading's update as usual (consistent with it)
 
         contact: ContactEstimate
         if chk.ok:

@@ -1,0 +1,91 @@
+"""Contact estimation: force from joint torques, hysteresis, gait prior, and a scripted trot in
+MuJoCo scored against the simulator's foot contacts."""
+
+import numpy as np
+import pytest
+
+from hound_deploy import robot
+from hound_deploy.estimation import ContactEstimator, leg_measurement
+from hound_deploy.gait import PRESETS, GaitClock
+from hound_deploy.kinematics import Kinematics
+from tests.estimation.helpers import WEIGHT_PER_LEG, reading, stance_torques, expm_so3
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return Kinematics()
+
+
+def test_force_from_torques_round_trip(kin):
+    """τ = −Jᵀ f for known forces at random poses and orientations: f comes back (world z)."""
+    rng = np.random.default_rng(0)
+    c = ContactEstimator()
+    for _ in range(20):
+        q = robot.NOMINAL_POSE + rng.uniform(-0.3, 0.3, 12)
+        rot = expm_so3(rng.normal(0, 0.2, 3))
+        f = rng.uniform([-30, -30, 0], [30, 30, 250], (4, 3))
+        m = leg_measurement(kin, reading(q, np.zeros(12), stance_torques(kin, q, rot, f), rot))
+        np.testing.assert_allclose(c.foot_forces_body(m.jacobians, stance_torques(kin, q, rot, f)) @ rot.T, f,
+                                   rtol=1e-4, atol=0.02)  # the damping λ = 1 mm costs < 0.01 %
+
+
+def _step(c, kin, fz, height=None, gait=None):
+    q = robot.NOMINAL_POSE.copy()
+    f = np.zeros((4, 3))
+    f[:, 2] = fz
+    s = reading(q, np.zeros(12), stance_torques(kin, q, np.eye(3), f))
+    m = leg_measurement(kin, s)
+    h = np.zeros(4) if height is None else np.asarray(height, float)
+    return c.update(m.jacobians, s.tau, m.rot, h, gait, 0.01)
+
+
+def test_force_hysteresis(kin):
+    """Out of contact a foot needs ≈ 90 N; in contact it stays down to ≈ 20 N (no other cue)."""
+    c = ContactEstimator()
+    c.reset(False)
+    mid = 0.5 * (c.config.height_stance + c.config.height_swing)  # height evidence neutral
+    seq = [0, 60, 80, 110, 60, 30, 25, 10, 60]
+    out = [bool(_step(c, kin, np.full(4, f), np.full(4, mid)).contact[0]) for f in seq]
+    assert out == [False, False, False, True, True, True, True, False, False]
+
+
+def test_stand_mode_prior_and_force_dominates_a_wrong_prior(kin):
+    clock = GaitClock(PRESETS["trot"])
+    c = ContactEstimator()
+    stand = clock.state(np.zeros((1, 3)))
+    e = _step(c, kin, np.full(4, WEIGHT_PER_LEG), gait=stand)
+    assert e.contact.all() and (e.probability > 0.95).all()
+    # a walking command while the robot stands loaded: the clock says two feet swing, force wins
+    walk = clock.state(np.array([[1.0, 0, 0]]))
+    clock.phase[:] = 0.75
+    walk = clock.state(np.array([[1.0, 0, 0]]))
+    assert (walk.g[0] < 0).any()
+    for _ in range(5):
+        e = _step(c, kin, np.full(4, WEIGHT_PER_LEG), gait=walk)
+    assert e.contact.all()
+    # unloaded, lifted feet with the prior agreeing: swing
+    e = _step(c, kin, np.zeros(4), height=np.full(4, 0.1), gait=walk)
+    assert not e.contact.any() and (e.probability < 0.05).all()
+
+
+def test_vectorised_per_leg(kin):
+    c = ContactEstimator()
+    c.reset(False)
+    e = _step(c, kin, np.array([150.0, 0.0, 150.0, 0.0]), height=[0.0, 0.1, 0.0, 0.1])
+    assert e.contact.tolist() == [True, False, True, False]
+    assert e.touchdown.tolist() == [True, False, True, False]
+
+
+def test_scripted_trot_matches_true_contacts():
+    """MuJoCo, free base, an open-loop diagonal trot (feet lifted by the script): F1 ≥ 0.95."""
+    from sim2sim.estimator_eval import ScriptedTrot, evaluate
+
+    r = evaluate(ScriptedTrot(sweep=0.2), duration=4.0, command=(0.5, 0.0, 0.0), seed=0)
+    assert not r["fell"]
+    duty = np.array(r["truth"]["duty_factor"])
+    assert (duty > 0.3).all() and (duty < 0.8).all()  # the feet really lift
+    for name, e in r["estimators"].items():
+        assert e["contact"]["f1"] >= 0.95, (name, e["contact"])
+        assert min(e["contact"]["per_leg_f1"]) >= 0.93, (name, e["contact"])
+        td = e["touchdown_latency_ms"]
+        assert td["count"] >= 15 and td["median"] <= 20.0, td

@@ -1,0 +1,220 @@
+"""The estimators: interface, filter shapes, the pure-rotation case (ω × r), standing still in
+MuJoCo, and bad input (NaN, missing, stale) with recovery."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hound_deploy import robot
+from hound_deploy.estimation import (ESTIMATORS, Estimate, Estimator, LinearKalmanEstimator, NaiveEstimator,
+                                     leg_measurement, quat_to_rot)
+from hound_deploy.estimation.base import skew
+from hound_deploy.kinematics import Kinematics
+from tests.estimation.helpers import WEIGHT_PER_LEG, expm_so3, reading, stance_torques, standing_reading
+
+DT = 0.01
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return Kinematics()
+
+
+@pytest.fixture(params=sorted(ESTIMATORS))
+def est(request, kin):
+    return ESTIMATORS[request.param](kinematics=kin)
+
+
+def test_interface(est, kin):
+    assert isinstance(est, Estimator)
+    e = est.update(standing_reading(kin, stamp=1.5), DT, None)
+    assert isinstance(e, Estimate) and e.valid, e.reason
+    assert e.stamp == 1.5 and e.source == est.name
+    for name, shape in (("velocity_body", (3,)), ("velocity_world", (3,)), ("position", (3,)),
+                        ("contact_probability", (4,)), ("contact", (4,)), ("velocity_covariance", (3, 3)),
+                        ("foot_force_z", (4,)), ("trust", (4,))):
+        assert np.shape(getattr(e, name)) == shape, name
+    assert e.contact.dtype == bool and isinstance(e.height, float)
+    nominal = robot.FOOT_RADIUS - Kinematics().foot_positions_body(robot.NOMINAL_POSE)[:, 2].mean()
+    assert e.height == pytest.approx(nominal, abs=1e-3)
+    np.testing.assert_allclose(e.foot_force_z, WEIGHT_PER_LEG, rtol=1e-3)
+
+
+def test_filter_state_stays_a_column(kin):
+    est = LinearKalmanEstimator(kinematics=kin)
+    rng = np.random.default_rng(0)
+    for k in range(200):
+        s = standing_reading(kin, stamp=k * DT)
+        s.accel = s.accel + rng.normal(0, 0.3, 3)
+        s.gyro = rng.normal(0, 0.02, 3)
+        if k % 37 == 5:
+            s.q = s.q * np.nan
+        if k % 53 == 7:
+            s.imu_fresh = False
+        est.update(s, DT, None)
+        assert est.kf.x.shape == (18, 1) and est.kf.P.shape == (18, 18)
+        assert est.kf.x_prior.shape == (18, 1) and est.kf.x_post.shape == (18, 1)
+        assert np.isfinite(est.kf.x).all()
+    np.testing.assert_allclose(est.kf.P, est.kf.P.T, atol=1e-12)
+    assert np.linalg.eigvalsh(est.kf.P).min() > 0
+
+
+# --- pure rotation: the base turns in place, the feet stay put -------------------------------
+def _rotate_in_place(kin, omega_body, seconds=0.3, sub=10):
+    """Readings of a base spinning at ω (body) about its origin with all four feet fixed in the
+    world: q̇ = J⁻¹(−ω × r) per leg keeps each foot still (integrated at dt/sub)."""
+    q = robot.NOMINAL_POSE.copy()
+    rot = np.eye(3)
+    out = []
+    force = np.tile([0.0, 0.0, WEIGHT_PER_LEG], (4, 1))
+    h = DT / sub
+
+    def rates(q):
+        p, _, jac = kin.foot_kinematics_body(q, np.zeros(12))
+        dq = np.zeros(12)
+        w_cross_r = p @ skew(omega_body).T
+        for i in range(4):
+            s = slice(3 * i, 3 * i + 3)
+            dq[s] = np.linalg.solve(jac[i][:, s], -w_cross_r[i])
+        return dq
+
+    for k in range(int(round(seconds / DT))):
+        dq = rates(q)
+        out.append(reading(q, dq, stance_torques(kin, q, rot, force), rot, gyro=omega_body, stamp=k * DT))
+        for _ in range(sub):  # midpoint steps
+            qm = q + 0.5 * h * rates(q)
+            q = q + h * rates(qm)
+            rot = rot @ expm_so3(omega_body * h)
+    return out
+
+
+@pytest.mark.parametrize("omega", [(0.0, 0.8, 0.0), (0.6, 0.0, 0.5), (0.4, -0.6, 0.8)])
+def test_pure_rotation_needs_omega_cross_r(est, kin, omega):
+    """Feet fixed, base rotating: each stance leg's −R(J q̇ + ω × r) is 0; without ω × r it
+    would read R(ω × r), whose mean over the legs is ω × r̄ (r̄ ≈ 0.54 m below the trunk):
+    ≥ 0.27 m/s here, so the bound below fails if the term is missing. (Pure yaw would not
+    catch it: the feet's ω × r cancel in the mean.)"""
+    omega = np.asarray(omega)
+    states = _rotate_in_place(kin, omega)
+    for s in states:
+        m = leg_measurement(kin, s)
+        missing = (m.foot_body @ skew(omega).T) @ m.rot.T  # what each leg would add without ω × r
+        assert np.linalg.norm(missing.mean(axis=0)) > 0.25
+    est.reset(states[0])
+    worst = 0.0
+    for s in states:
+        e = est.update(s, DT, None)
+        assert e.valid, e.reason
+        worst = max(worst, np.abs(e.velocity_world).max())
+    assert worst < 0.02, worst
+
+
+# --- standing still in MuJoCo ----------------------------------------------------------------
+def test_standing_still_in_mujoco():
+    """Stand pose under joint PD (1 kHz), estimators at 100 Hz with IMU noise and bias:
+    after 1.5 s of settling, |v| ≈ 0 and height ≈ truth ≈ nominal (bounds below)."""
+    from sim2sim.estimator_eval import ScriptedTrot, evaluate
+    from hound_deploy.gait import PRESETS
+
+    hold = ScriptedTrot(gait=PRESETS["trot"], lift=0.0, sweep=0.0, name="hold_nominal")
+    r = evaluate(hold, duration=4.0, command=(0.0, 0.0, 0.0), seed=3, settle=1.5)
+    tr = r["trace"]
+    keep = tr["time"] >= 1.5
+    nominal = robot.FOOT_RADIUS - Kinematics().foot_positions_body(robot.NOMINAL_POSE)[:, 2].mean()
+    assert abs(tr["t_height"][keep].mean() - nominal) < 0.03  # the robot itself sags ~2 cm under PD
+    for name, e in r["estimators"].items():
+        v = tr[f"{name}/vel_body"][keep]
+        h = tr[f"{name}/height"][keep]
+        assert e["invalid_fraction"] == 0.0, name
+        assert e["velocity_rmse"] < 0.03 and np.abs(v).max() < 0.06, (name, e["velocity_rmse"], np.abs(v).max())
+        assert e["height_rmse"] < 0.006, (name, e["height_rmse"])  # foot-sphere penetration ~3 mm
+        assert np.abs(h - nominal).max() < 0.03, name
+        assert e["contact"]["f1"] == 1.0
+
+
+# --- bad input -------------------------------------------------------------------------------
+def _faults(kin, stamp):
+    s = lambda **kw: standing_reading(kin, stamp=stamp, **kw)  # noqa: E731
+    nan12 = np.full(12, np.nan)
+    return {
+        "nan q": (s(q=nan12), "motors"),
+        "nan dq": (s(dq=nan12), "motors"),
+        "inf tau": (s(tau=np.full(12, np.inf)), "motors"),
+        "missing q": (s(q=None), "motors"),
+        "short dq": (s(dq=np.zeros(5)), "motors"),
+        "stale motor": (s(motor_stale=np.eye(12, dtype=bool)[4]), "stale"),
+        "nan quat": (s(quat_wxyz=np.full(4, np.nan)), "imu"),
+        "zero quat": (s(quat_wxyz=np.zeros(4)), "imu"),
+        "nan gyro": (s(gyro=np.array([0.0, np.nan, 0.0])), "imu"),
+        "missing accel": (s(accel=None), "imu"),
+        "huge accel": (s(accel=np.array([0, 0, 1e4])), "imu"),
+        "imu not fresh": (s(imu_fresh=False), "imu"),
+    }
+
+
+@pytest.mark.parametrize("fault", list(_faults(Kinematics(), 0.0)))
+def test_bad_input_marks_invalid_and_recovers(est, kin, fault):
+    t = 0.0
+    for _ in range(30):
+        e = est.update(standing_reading(kin, stamp=t), DT, None)
+        t += DT
+    assert e.valid
+    for _ in range(20):  # 0.2 s of bad readings
+        bad, word = _faults(kin, t)[fault]
+        e = est.update(bad, DT, None)
+        t += DT
+        assert not e.valid and word in e.reason, (fault, e.reason)
+        for a in (e.velocity_world, e.velocity_body, e.position):
+            assert np.isfinite(a).all(), fault
+        if isinstance(est, LinearKalmanEstimator):
+            assert est.kf.x.shape == (18, 1) and np.isfinite(est.kf.x).all() and np.isfinite(est.kf.P).all()
+    for k in range(10):
+        e = est.update(standing_reading(kin, stamp=t), DT, None)
+        t += DT
+    assert e.valid, e.reason
+    assert np.abs(e.velocity_world).max() < 0.02 and e.height == pytest.approx(
+        robot.FOOT_RADIUS - kin.foot_positions_body(robot.NOMINAL_POSE)[:, 2].mean(), abs=0.01)
+
+
+def test_long_imu_outage_grows_uncertainty_then_recovers(kin):
+    est = LinearKalmanEstimator(kinematics=kin)
+    est.update(standing_reading(kin), DT, None)
+    std0 = est.update(standing_reading(kin), DT, None).velocity_std.max()
+    for k in range(200):  # 2 s without an IMU
+        e = est.update(standing_reading(kin, imu_fresh=False), DT, None)
+    assert not e.valid and e.velocity_std.max() > 5 * std0 and "velocity std" in e.reason
+    for k in range(30):
+        e = est.update(standing_reading(kin), DT, None)
+    assert e.valid and np.abs(e.velocity_world).max() < 0.01
+
+
+def test_bad_dt_and_uninitialised(kin):
+    est = LinearKalmanEstimator(kinematics=kin)
+    e = est.update(standing_reading(kin, q=np.full(12, np.nan)), DT, None)
+    assert not e.valid and "not initialised" in e.reason
+    assert est.update(standing_reading(kin), DT, None).valid
+    x = est.kf.x.copy()
+    for dt in (0.0, -0.01, float("nan"), None):
+        e = est.update(standing_reading(kin), dt, None)
+        assert not e.valid and "dt" in e.reason
+    np.testing.assert_array_equal(est.kf.x, x)  # nothing done
+    e = est.update(standing_reading(kin), 0.2, None)
+    assert not e.valid and "exceeds" in e.reason
+    assert est.update(standing_reading(kin), DT, None).valid
+
+
+def test_missed_reply_distrusts_only_that_leg(kin):
+    est = LinearKalmanEstimator(kinematics=kin)
+    for _ in range(10):
+        est.update(standing_reading(kin), DT, None)
+    fresh = np.ones(12, bool)
+    fresh[7] = False  # RF_hip missed one reply
+    e = est.update(standing_reading(kin, motor_fresh=fresh), DT, None)
+    assert e.valid and e.trust[2] == 0.0 and (e.trust[[0, 1, 3]] > 0.9).all()
+
+
+def test_no_torch_in_the_estimator():
+    code = "import sys, hound_deploy.estimation; sys.exit('torch' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
