@@ -3,49 +3,101 @@
 No wall clock and no bus: each ``write`` applies the command to the emulated drivers (through
 the same transmission as ``hw.CanRobot``) and steps the physics for one control period, then
 advances the injected ``SimClock``. The runtime's ``Controller`` runs on it unchanged, faster
-than real time.
+than real time. ``Fidelity`` switches on the models of ``sim2sim.models`` one by one; the
+default is ideal (training-like).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from hound_deploy.clock import SimClock
 from hound_deploy.interface import JointCommand, RobotInterface, RobotState
 from hw.config import HardwareConfig, load_config
+from sim2sim.models import Delay, ImuNoise, MotorRegion, quantise_command, quantise_reply
 from sim2sim.physics import HoundPhysics
+
+
+@dataclass(frozen=True)
+class Fidelity:
+    """Which models are on. Delays in physics steps (1 ms)."""
+
+    motor_region: MotorRegion | None = None
+    quantise: bool = False  # CAN frame fields on commands and replies
+    obs_delay: int = 0
+    obs_jitter: int = 0
+    action_delay: int = 0
+    action_jitter: int = 0
+    drop: float = 0.0  # probability that an observation / action sample is lost (previous held)
+    imu_noise: ImuNoise | None = None
+    encoder_noise: float = 0.0  # rad, std on joint angles
+    seed: int = 0
+
+
+IDEAL = Fidelity()
+FAITHFUL = Fidelity(motor_region=MotorRegion(), quantise=True, obs_delay=2, obs_jitter=1, action_delay=3,
+                    action_jitter=1, drop=0.01, imu_noise=ImuNoise(), encoder_noise=0.001)
+"""Every model on: ~2 ms sensing + ~3 ms actuation latency, as measured on a 1 Mbit/s bus."""
 
 
 class LockstepRobot(RobotInterface):
     def __init__(self, clock: SimClock, control_period: float = 0.01, config: HardwareConfig | None = None,
-                 fixed_base: bool = False) -> None:
+                 fixed_base: bool = False, fidelity: Fidelity = IDEAL) -> None:
         self.clock = clock
-        self.physics = HoundPhysics(config or load_config(), fixed_base)
+        self.fidelity = f = fidelity
+        self.physics = HoundPhysics(config or load_config(), fixed_base, motor_region=f.motor_region)
         self.steps_per_write = max(1, int(round(control_period / self.physics.dt)))
+        self.control_period = control_period
         self.imu_stale = False  # fault switch, as on the bus robot
+        self._obs = Delay(f.obs_delay, f.obs_jitter, f.drop, seed=f.seed)
+        self._act = Delay(f.action_delay, f.action_jitter, f.drop, seed=f.seed + 1)
+        self._rng = np.random.default_rng(f.seed + 2)
+        self._imu_noise = None if f.imu_noise is None else ImuNoise(
+            f.imu_noise.gyro_std, f.imu_noise.accel_std, f.imu_noise.gyro_bias_walk, f.imu_noise.accel_bias_walk,
+            seed=f.seed + 3)  # a fresh bias state per robot
+        self._obs.push(self._snapshot())
+
+    def _snapshot(self) -> tuple:
+        ph = self.physics
+        quat, gyro, accel = ph.imu()
+        return ph.motor_pos.copy(), ph.motor_vel.copy(), ph.motor_tau.copy(), quat, gyro, accel
 
     def start(self) -> None:
         self.physics.enabled[:] = True
 
     def read(self) -> RobotState:
-        ph = self.physics
+        ph, f = self.physics, self.fidelity
         tr = ph.transmission
-        quat, gyro, accel = ph.imu()
+        pos, vel, tau, quat, gyro, accel = self._obs.get()
+        if f.quantise:
+            pos, vel, tau = quantise_reply(pos, vel, tau, ph.ranges, ph.config.motor_ids)
+        q = tr.to_joint_position(pos)
+        if f.encoder_noise:
+            q = q + self._rng.normal(0, f.encoder_noise, q.shape)
+        if self._imu_noise is not None:
+            gyro, accel = self._imu_noise.apply(gyro, accel, self.control_period)
         n = len(ph.enabled)
         return RobotState(
-            stamp=self.clock.now(), q=ph.joint_positions(), dq=ph.joint_velocities(),
-            tau=tr.to_joint_torque(ph.motor_tau), quat_wxyz=quat, gyro=gyro, accel=accel,
-            motor_fresh=np.ones(n, bool), motor_stale=np.zeros(n, bool), motor_error=np.zeros(n, int),
-            motor_temperature=ph.temperature.copy(), imu_fresh=not self.imu_stale)
+            stamp=self.clock.now(), q=q, dq=tr.to_joint_velocity(vel), tau=tr.to_joint_torque(tau),
+            quat_wxyz=quat, gyro=gyro, accel=accel, motor_fresh=np.ones(n, bool), motor_stale=np.zeros(n, bool),
+            motor_error=np.zeros(n, int), motor_temperature=ph.temperature.copy(), imu_fresh=not self.imu_stale)
 
     def write(self, command: JointCommand) -> None:
-        tr = self.physics.transmission
-        sp = np.stack([tr.to_motor_position(command.q), tr.to_motor_velocity(command.dq), tr.gains_to_motor(command.kp),
-                       tr.gains_to_motor(command.kd), tr.to_motor_torque(command.tau)], axis=1)
-        self.physics.set_setpoints(slice(None), sp)
+        ph = self.physics
+        tr = ph.transmission
+        fields = [tr.to_motor_position(command.q), tr.to_motor_velocity(command.dq), tr.gains_to_motor(command.kp),
+                  tr.gains_to_motor(command.kd), tr.to_motor_torque(command.tau)]
+        if self.fidelity.quantise:
+            fields = quantise_command(*fields, ph.ranges)
+        sp = np.stack(fields, axis=1)
         for _ in range(self.steps_per_write):
-            self.physics.step()
-        self.clock.advance(self.steps_per_write * self.physics.dt)
+            self._act.push(sp)
+            ph.set_setpoints(slice(None), self._act.get())
+            ph.step()
+            self._obs.push(self._snapshot())
+        self.clock.advance(self.steps_per_write * ph.dt)
 
     def stop(self) -> None:
         self.physics.enabled[:] = False

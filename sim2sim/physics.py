@@ -38,8 +38,11 @@ def load_sim_model(fixed_base: bool = False, base_height: float = 1.0) -> mujoco
 class HoundPhysics:
     """MuJoCo model + data + 12 driver states. ``lock`` guards the driver arrays."""
 
-    def __init__(self, config: HardwareConfig, fixed_base: bool = False) -> None:
+    def __init__(self, config: HardwareConfig, fixed_base: bool = False, motor_region=None) -> None:
+        """``motor_region``: a ``sim2sim.models.MotorRegion`` limiting τ_m by ω_m (None: only the
+        drivers' torque range)."""
         self.config = config
+        self.motor_region = motor_region
         self.model = load_sim_model(fixed_base)
         self.data = mujoco.MjData(self.model)
         self.fixed_base = fixed_base
@@ -84,6 +87,8 @@ class HoundPhysics:
             alive = self.enabled & (self.sim_time - self.last_command <= WATCHDOG_S)
             tau_m = sp[:, 2] * (sp[:, 0] - self.motor_pos) + sp[:, 3] * (sp[:, 1] - self.motor_vel) + sp[:, 4]
             tau_m = np.clip(np.where(alive, tau_m, 0.0), self.ranges.t_min, self.ranges.t_max)
+            if self.motor_region is not None:
+                tau_m = self.motor_region.limit(tau_m, self.motor_vel)
             self.motor_tau = tau_m
         self.data.ctrl[self._ia] = self.transmission.to_joint_torque(tau_m)
         mujoco.mj_step(self.model, self.data)

@@ -1,0 +1,103 @@
+"""Fidelity models for sim-to-sim evaluation, each switchable and each testable on its own.
+
+- ``MotorRegion``: the motor operating region, a trapezoid in (ω_m, τ_m) per motor:
+  |τ_m| ≤ τ_peak and −V_bus ≤ (R/K_t)·τ_m + ω_m/K_v ≤ V_bus (applied in motor space, after the
+  transmission). Values are ASSUMED (HOUND's motors are not published).
+- ``Delay``: a fixed delay of d steps with optional jitter (±j steps) and dropped frames (the
+  previous value is held), for observations and actions.
+- ``quantise_command`` / ``quantise_reply``: the 16/12-bit fields of the CAN frames, exactly the
+  codec's round trip (``hw.protocol``).
+- ``ImuNoise``: white noise and a random-walk bias on gyro and accelerometer readings.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from hw import protocol
+
+
+@dataclass(frozen=True)
+class MotorRegion:
+    """Per-kind motor figures (roll, hip, knee); SI units. ASSUMED values."""
+
+    tau_peak: tuple[float, float, float] = (200.0, 200.0, 300.0)  # N·m at the motor (after its gearbox)
+    v_bus: float = 48.0  # V
+    resistance: tuple[float, float, float] = (0.15, 0.15, 0.15)  # Ω (phase, effective)
+    k_t: tuple[float, float, float] = (0.9, 0.9, 1.2)  # N·m/A at the output
+    k_v: tuple[float, float, float] = (1.8, 1.8, 1.4)  # rad/s per V at the output
+
+    def bounds(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Allowed motor torque interval (lo, hi) (12,) at motor speeds ω (12,) [rad/s]."""
+        peak, r, kt, kv = (np.tile(np.asarray(x, float), 4) for x in (self.tau_peak, self.resistance, self.k_t, self.k_v))
+        lo = np.clip((-self.v_bus - omega / kv) * kt / r, -peak, peak)
+        hi = np.clip((self.v_bus - omega / kv) * kt / r, -peak, peak)
+        return lo, np.maximum(hi, lo)  # beyond the no-load speed only the current limit is left
+
+    def limit(self, tau: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        lo, hi = self.bounds(omega)
+        return np.clip(tau, lo, hi)
+
+
+class Delay:
+    """Delay a stream by ``steps`` (± ``jitter``) samples; with probability ``drop`` a sample is
+    lost and the last delivered one is held. ``push(x)`` then ``get()`` once per step."""
+
+    def __init__(self, steps: int = 0, jitter: int = 0, drop: float = 0.0, seed: int = 0) -> None:
+        if steps < 0 or jitter < 0 or jitter > steps or not 0 <= drop < 1:
+            raise ValueError("delay needs steps >= jitter >= 0 and 0 <= drop < 1")
+        self.steps, self.jitter, self.drop = steps, jitter, drop
+        self._buf: deque = deque(maxlen=steps + 1)
+        self._rng = np.random.default_rng(seed)
+        self._held = None
+
+    def push(self, x) -> None:
+        self._buf.append(x)
+
+    def get(self):
+        d = self.steps
+        if self.jitter:
+            d = int(self._rng.integers(self.steps - self.jitter, self.steps + 1))
+        idx = max(0, len(self._buf) - 1 - d)
+        if self._held is None or self._rng.random() >= self.drop:
+            self._held = self._buf[idx]
+        return self._held
+
+
+def quantise_command(p, v, kp, kd, t, ranges: protocol.RangeTable):
+    """Motor-space command fields after a trip through the CAN command frame (12,) each."""
+    frames = protocol.encode_commands(p, v, kp, kd, t, ranges, clamps=protocol.ClampCounter(len(ranges)))
+    return protocol.decode_commands(frames, ranges)
+
+
+def quantise_reply(p, v, t, ranges: protocol.RangeTable, ids: np.ndarray):
+    """Motor-space state after a trip through the CAN reply frame: (p, v, t) (12,) each."""
+    frames = protocol.encode_replies(ids, p, v, t, ranges)
+    batch = protocol.decode_replies(frames, np.full(len(ids), 6), {int(i): ranges[k] for k, i in enumerate(ids)})
+    return batch.position, batch.velocity, batch.torque
+
+
+@dataclass
+class ImuNoise:
+    """Gaussian noise (std) and random-walk bias (std per √s) on gyro [rad/s] and accel [m/s²]."""
+
+    gyro_std: float = 0.01
+    accel_std: float = 0.05
+    gyro_bias_walk: float = 0.002
+    accel_bias_walk: float = 0.01
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        self._rng = np.random.default_rng(self.seed)
+        self.gyro_bias = np.zeros(3)
+        self.accel_bias = np.zeros(3)
+
+    def apply(self, gyro: np.ndarray, accel: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        r = self._rng
+        self.gyro_bias += r.normal(0, self.gyro_bias_walk * np.sqrt(dt), 3)
+        self.accel_bias += r.normal(0, self.accel_bias_walk * np.sqrt(dt), 3)
+        return (gyro + self.gyro_bias + r.normal(0, self.gyro_std, 3),
+                accel + self.accel_bias + r.normal(0, self.accel_std, 3))

@@ -1,0 +1,97 @@
+"""Fidelity models: each does what it claims."""
+
+import numpy as np
+import pytest
+
+from hound_deploy import robot
+from hound_deploy.clock import SimClock
+from hound_deploy.interface import JointCommand
+from hw import protocol
+from hw.config import load_config
+from sim2sim.lockstep import FAITHFUL, Fidelity, LockstepRobot
+from sim2sim.models import Delay, ImuNoise, MotorRegion, quantise_command, quantise_reply
+
+
+def test_motor_region_is_a_speed_dependent_trapezoid():
+    m = MotorRegion()
+    omega = np.linspace(-120, 120, 241)
+    for w in omega:
+        lo, hi = m.bounds(np.full(12, w))
+        tau = m.limit(np.full(12, 1e4), np.full(12, w))
+        assert np.all(tau <= hi + 1e-12) and np.all(tau <= np.tile(m.tau_peak, 4))
+        # the voltage bound (R/K_t) τ + ω/K_v <= V, wherever it can hold (below the no-load speed)
+        r, kt, kv = np.tile(m.resistance, 4), np.tile(m.k_t, 4), np.tile(m.k_v, 4)
+        ok = np.abs(w / kv) <= m.v_bus
+        assert np.all((r / kt * tau + w / kv)[ok] <= m.v_bus + 1e-9)
+    lo0, hi0 = m.bounds(np.zeros(12))
+    lo_fast, hi_fast = m.bounds(np.full(12, 60.0))
+    assert np.all(hi_fast < hi0)  # less torque available at speed, in the direction of motion
+
+
+def test_motor_region_in_physics_caps_the_torque():
+    clock = SimClock()
+    r = LockstepRobot(clock, fixed_base=True, fidelity=Fidelity(motor_region=MotorRegion(tau_peak=(5.0, 5.0, 5.0))))
+    r.start()
+    r.write(JointCommand(q=robot.NOMINAL_POSE + 1.0, kp=np.full(12, 400.0), kd=np.zeros(12)))
+    assert np.abs(r.physics.motor_tau).max() <= 5.0 + 1e-9
+
+
+def test_delayed_observation_equals_the_true_one_d_steps_before():
+    d = Delay(steps=3)
+    out = []
+    for k in range(10):
+        d.push(k)
+        out.append(d.get())
+    assert out == [0, 0, 0, 0, 1, 2, 3, 4, 5, 6]
+    clock = SimClock()
+    ideal = LockstepRobot(clock, fixed_base=True)
+    late = LockstepRobot(SimClock(), fixed_base=True, fidelity=Fidelity(obs_delay=10))  # one tick of 1 ms steps
+    cmd = JointCommand(q=robot.NOMINAL_POSE + 0.3, kp=np.full(12, 100.0), kd=np.full(12, 2.0))
+    history = []
+    for rb in (ideal, late):
+        rb.start()
+    for _ in range(5):
+        history.append(ideal.read().q)
+        ideal.write(cmd)
+        late.write(cmd)
+    np.testing.assert_allclose(late.read().q, history[-1], atol=1e-12)  # = ideal one control tick earlier
+
+
+def test_quantisation_is_the_codec_round_trip():
+    ranges = protocol.RangeTable(load_config().ranges)
+    rng = np.random.default_rng(0)
+    p, v, kp, kd, t = (rng.uniform(-1, 1, 12) * s for s in (3, 10, 0, 0, 50))
+    kp, kd = np.abs(rng.normal(100, 10, 12)), np.abs(rng.normal(2, 0.5, 12))
+    q = quantise_command(p, v, kp, kd, t, ranges)
+    frames = protocol.encode_commands(p, v, kp, kd, t, ranges, clamps=protocol.ClampCounter(12))
+    for a, b in zip(q, protocol.decode_commands(frames, ranges)):
+        np.testing.assert_array_equal(a, b)
+    ids = load_config().motor_ids
+    qp, qv, qt = quantise_reply(p, v, t, ranges, ids)
+    for k in range(12):
+        rep = protocol.decode_reply(protocol.encode_reply(int(ids[k]), p[k], v[k], t[k], ranges[k]),
+                                    {int(ids[k]): ranges[k]})
+        assert (qp[k], qv[k], qt[k]) == pytest.approx((rep.position, rep.velocity, rep.torque), abs=1e-12)
+
+
+def test_imu_noise_and_bias():
+    n = ImuNoise(gyro_std=0.02, accel_std=0.1, gyro_bias_walk=0.0, accel_bias_walk=0.0, seed=1)
+    g = np.array([n.apply(np.zeros(3), np.zeros(3), 0.01)[0] for _ in range(5000)])
+    assert g.std() == pytest.approx(0.02, rel=0.05) and abs(g.mean()) < 0.002
+    walk = ImuNoise(gyro_std=0.0, gyro_bias_walk=0.1, seed=2)
+    for _ in range(1000):
+        walk.apply(np.zeros(3), np.zeros(3), 0.01)
+    assert np.abs(walk.gyro_bias).max() > 0.01  # a bias grew
+
+
+def test_faithful_robot_still_stands():
+    from hound_deploy import bundle
+    from hound_deploy.controller import Controller
+
+    clock = SimClock()
+    b = bundle.load("policies/stand.pt")
+    r = LockstepRobot(clock, fidelity=FAITHFUL)
+    c = Controller(r, b, clock, truth=r.truth)
+    res = c.run(4.0)
+    assert not res.faults
+    assert 0.50 <= c.truth_stats["roll_height_min_m"] and c.truth_stats["roll_height_max_m"] <= 0.66
