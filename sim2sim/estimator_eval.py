@@ -162,13 +162,16 @@ class _Controller:
 def evaluate(policy_path: str | Path | ScriptedTrot, duration: float = 10.0,
              command: tuple[float, float, float] = (1.0, 0.0, 0.0), seed: int = 0, imu_noise: bool = True, *,
              settle: float = 1.0, noise: SensorNoise | None = None, imu_average: bool = True, config: EstimatorConfig | None = None,
-             estimators: dict[str, Callable[[], Estimator]] | None = None) -> dict[str, Any]:
+             estimators: dict[str, Callable[[], Estimator]] | None = None,
+             keep_readings: bool = False) -> dict[str, Any]:
     """Run ``duration`` s of simulated time and score the estimators (KF and naive baseline by
     default) against MuJoCo's truth. Returns the summary dict (JSON-safe except ``trace``, numpy
     arrays per tick; ``to_json`` drops or converts it).
 
     noise: sensor model (default ``SensorNoise()``; ``imu_noise=False`` zeroes its IMU part).
     estimators: {name: factory} to compare others (default linear_kf and naive, with ``config``).
+    keep_readings: also return ``readings``, the (RobotState, GaitState, dt) fed each tick (replays,
+    benchmarks).
     """
     rng = np.random.default_rng(seed)
     noise = noise or SensorNoise()
@@ -249,10 +252,13 @@ def evaluate(policy_path: str | Path | ScriptedTrot, duration: float = 10.0,
     touchdowns: list[tuple[int, float]] = []  # (leg, sim time) at 1 kHz
     acc_sum, acc_n = np.zeros(3), 0
     contact_prev = true_contacts()
+    readings: list[tuple[RobotState, GaitState, float]] = []
     t_wall = time.perf_counter()
     for k in range(n_ticks):
         state = reading()
         gait = clock.state(command[None])
+        if keep_readings:
+            readings.append((state, gait, dt))
         rot = data.xmat[trunk].reshape(3, 3)
         tr["time"][k] = data.time
         tr["t_pos"][k] = data.qpos[0:3]
@@ -298,6 +304,8 @@ def evaluate(policy_path: str | Path | ScriptedTrot, duration: float = 10.0,
         "estimators": {n: _score(tr, n, keep, touchdowns, settle, dt) for n in names},
         "trace": tr,
     }
+    if keep_readings:
+        result["readings"] = readings
     return result
 
 
@@ -381,7 +389,7 @@ def _score(tr: dict, n: str, keep: np.ndarray, touchdowns: list, settle: float, 
 # --- outputs ---------------------------------------------------------------------------------
 def to_json(result: dict, path: str | Path | None = None, include_trace: bool = False) -> dict:
     """JSON-safe copy of a result (trace dropped, or converted to lists); written when ``path``."""
-    out = {k: v for k, v in result.items() if k != "trace"}
+    out = {k: v for k, v in result.items() if k not in ("trace", "readings")}
     if include_trace:
         out["trace"] = {k: np.asarray(v).tolist() for k, v in result["trace"].items()}
     if path is not None:

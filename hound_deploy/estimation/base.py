@@ -86,7 +86,7 @@ class Estimator(ABC):
 
 
 # --- input checks ----------------------------------------------------------------------------
-@dataclass
+@dataclass(slots=True)
 class InputCheck:
     """What of one reading is usable."""
 
@@ -211,7 +211,7 @@ def skew(w: np.ndarray) -> np.ndarray:
     return np.array([0.0, -c, b, c, 0.0, -a, -b, a, 0.0]).reshape(3, 3)
 
 
-@dataclass
+@dataclass(slots=True)
 class LegMeasurement:
     """Leg kinematics of one reading (feet in LEG_NAMES order)."""
 
@@ -228,11 +228,11 @@ def leg_measurement(kinematics, state: RobotState) -> LegMeasurement:
     v = −R (J q̇ + ω × r), the stance-foot velocity constraint with the base rotating at ω."""
     pos, jdq, jac = kinematics.foot_kinematics_body(state.q, state.dq)
     rot = quat_to_rot(state.quat_wxyz)
-    omega = np.asarray(state.gyro, dtype=float)
-    v_body = -(jdq + pos @ skew(omega).T)  # ω × r for each foot
-    rel = pos @ rot.T
+    # rows 0:4 the feet, rows 4:8 the feet's velocity J q̇ + ω × r, both rotated to the world
+    world = np.concatenate((pos, jdq + pos @ skew(state.gyro).T)) @ rot.T
+    rel = world[:4]
     z = rel[:, 2]
-    return LegMeasurement(rot, pos, rel, jac, v_body @ rot.T, z - z.min())
+    return LegMeasurement(rot, pos, rel, jac, np.negative(world[4:]), z - z.min())
 
 
 # --- the baseline ----------------------------------------------------------------------------

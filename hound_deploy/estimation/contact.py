@@ -27,7 +27,7 @@ N_LEGS = 4
 _LEGS = np.arange(N_LEGS)
 
 
-@dataclass
+@dataclass(slots=True)
 class ContactEstimate:
     probability: np.ndarray  # (4,)
     contact: np.ndarray  # (4,) bool
@@ -40,17 +40,32 @@ class ContactEstimate:
 
 
 def gait_prior(gait: GaitState | None) -> tuple[np.ndarray, np.ndarray, float | None]:
-    """(g (4,) with +1 in stand mode and 0 without a gait, stance_remaining (4,), period or None)."""
+    """(g (4,) with +1 in stand mode and 0 without a gait, stance_remaining (4,), period or None).
+
+    stance_remaining: the fraction of the clock's stance (g ≥ 0) still to come; 0 where the clock
+    says swing (a foot in contact there is about to lift or off schedule: not trusted).
+    """
     if gait is None:
-        return np.zeros(N_LEGS), np.ones(N_LEGS), None
-    g = np.asarray(gait.g, dtype=float).reshape(-1, N_LEGS)[0]
-    if bool(np.asarray(gait.stand).reshape(-1)[0]):
-        return np.ones(N_LEGS), np.ones(N_LEGS), None
-    phase = float(np.asarray(gait.phase).reshape(-1)[0])
-    offsets = np.asarray(gait.offsets, dtype=float).reshape(-1, N_LEGS)[0]
-    u = np.mod(phase + offsets, 1.0)  # g = sin(2πu) ≥ 0 for u ∈ [0, 0.5]: the clock's stance
-    remaining = np.where(u <= 0.5, (0.5 - u) / 0.5, 0.0)
-    return g, remaining, float(np.asarray(gait.period).reshape(-1)[0])
+        return _ZEROS, _ONES, None
+    stand = gait.stand
+    if stand.ndim:
+        stand = stand[0]
+    if stand:
+        return _ONES, _ONES, None
+    g, offsets, phase, period = gait.g, gait.offsets, gait.phase, gait.period
+    if g.ndim == 2:
+        g, offsets = g[0], offsets[0]
+    if phase.ndim:
+        phase, period = phase[0], period[0]
+    u = np.mod(offsets + float(phase), 1.0)  # g = sin(2πu) ≥ 0 for u ∈ [0, 0.5]: the clock's stance
+    remaining = np.maximum(1.0 - 2.0 * u, 0.0)
+    return g, remaining, float(period)
+
+
+_ZEROS = np.zeros(N_LEGS)
+_ONES = np.ones(N_LEGS)
+_ZEROS.setflags(write=False)
+_ONES.setflags(write=False)
 
 
 class ContactEstimator:
@@ -98,7 +113,7 @@ class ContactEstimator:
         ev[1] = foot_height - self._h_mid
         ev[2] = g
         ev *= self._ev_gain
-        np.clip(ev, -1.0, 1.0, out=ev)
+        np.minimum(np.maximum(ev, -1.0, out=ev), 1.0, out=ev)
         p = expit(self._weights @ ev + c.bias)
         new = p >= np.where(was, self._p_off, c.probability_on)
         touchdown = new > was
@@ -127,9 +142,9 @@ def leg_trust(contact: ContactEstimate, p_low: float, p_high: float, ramp: float
     the first ``ramp`` fraction of the expected stance time after touchdown and falls over the
     last ``ramp`` fraction of the gait clock's stance (MIT Cheetah's 20 % windows).
     """
-    conf = (contact.probability - p_low) * (contact.contact / (p_high - p_low))
+    conf = (contact.probability - p_low) * (contact.contact * (1.0 / (p_high - p_low)))
     t_ramp = ramp * contact.expected_stance_time
-    rise = contact.time_in_contact * (1.0 / t_ramp) if t_ramp > 0 else np.ones(N_LEGS)
-    out = np.minimum(np.minimum(rise, contact.stance_remaining * (1.0 / ramp)), 1.0)
-    np.clip(conf, 0.0, 1.0, out=conf)
-    return np.maximum(out, 0.0, out=out) * conf
+    out = np.minimum(contact.time_in_contact * (1.0 / t_ramp), contact.stance_remaining * (1.0 / ramp))
+    np.minimum(np.maximum(out, 0.0, out=out), 1.0, out=out)
+    np.minimum(np.maximum(conf, 0.0, out=conf), 1.0, out=conf)
+    return np.multiply(out, conf, out=out)

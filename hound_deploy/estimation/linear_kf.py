@@ -26,6 +26,8 @@ the estimate is invalid with the reason, and the filter recovers when readings a
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from filterpy.kalman import KalmanFilter
 from scipy.linalg.lapack import dgetrf as _getrf, dgetri as _getri
@@ -83,6 +85,7 @@ class LinearKalmanEstimator(Estimator):
         self.kf.Q = np.zeros((DIM_X, DIM_X))
         self.kf.R = np.diag(np.full(DIM_Z, k.sensor_position))
         self._q_view = self.kf.Q.reshape(-1)[::DIM_X + 1]  # diagonal views, written in place
+        self._q_feet = self._q_view[6:18]
         self._r_view = self.kf.R.reshape(-1)[::DIM_Z + 1]
         self._leg_of_row = np.repeat(np.arange(N_LEGS), 3)
         self.kf.inv = _inverse
@@ -149,7 +152,7 @@ class LinearKalmanEstimator(Estimator):
             contact = self.contact.hold(dt)
             trust = np.zeros(N_LEGS)
         self._rot, self._trust = rot, trust
-        inflate = 1.0 + (1.0 - trust) * k.untrusted_scale
+        inflate = (1.0 + k.untrusted_scale) - k.untrusted_scale * trust
 
         # predict
         kf = self.kf
@@ -163,7 +166,7 @@ class LinearKalmanEstimator(Estimator):
         q = self._q_view
         q[0:3] = dt / 20.0 * k.process_position
         q[3:6] = dt * 9.8 / 20.0 * k.process_velocity
-        q[6:18] = (dt * k.process_foot) * inflate[self._leg_of_row]
+        np.multiply(inflate[self._leg_of_row], dt * k.process_foot, out=self._q_feet)
         if chk.imu_ok:
             self._u[:, 0] = rot @ np.asarray(state.accel, dtype=float) - self._gravity
         else:
@@ -179,7 +182,8 @@ class LinearKalmanEstimator(Estimator):
             tc = trust[:, None]
             np.multiply(1.0 - tc, x[3:6, 0], out=zv)
             zv += tc * m.velocity_world
-            zh[:] = (1.0 - trust) * (x[2, 0] + m.foot_rel_world[:, 2]) + trust * (k.ground_height + cfg.foot_radius)
+            foot_z = m.foot_rel_world[:, 2] + x[2, 0]  # blend: (1 − t) kinematics + t ground
+            np.add(foot_z, trust * ((k.ground_height + cfg.foot_radius) - foot_z), out=zh)
             r = self._r_view
             if k.inflate_position_noise:
                 r[0:12] = k.sensor_position * inflate[self._leg_of_row]
@@ -187,7 +191,7 @@ class LinearKalmanEstimator(Estimator):
             r[24:28] = k.sensor_foot_height * inflate
             kf.update(self._z)
 
-        if not (np.isfinite(kf.x).all() and np.isfinite(kf.P).all()):
+        if not math.isfinite(float(kf.x.sum()) + float(kf.P.sum())):
             reasons.append("filter reset: non-finite state")
             if chk.ok:
                 self._initialise(state)
@@ -195,10 +199,9 @@ class LinearKalmanEstimator(Estimator):
                 self.initialised = False
         if dt > cfg.input.max_dt:
             reasons.append(f"tick of {dt * 1e3:.0f} ms exceeds {cfg.input.max_dt * 1e3:.0f} ms")
-        s = trust.sum()
-        if s > 0.5:
-            feet_z = kf.x[6:18, 0].reshape(N_LEGS, 3)[:, 2]
-            self._ground = float(trust @ (feet_z - cfg.foot_radius) / s)
+        s = float(trust.sum())
+        if s > 0.5:  # the ground under the trusted feet
+            self._ground = float(trust @ kf.x[8:18:3, 0]) / s - cfg.foot_radius
         return self._estimate(stamp, reasons)
 
     # --- outputs ------------------------------------------------------------------------------
@@ -208,9 +211,9 @@ class LinearKalmanEstimator(Estimator):
         return self.kf.x[6:18, 0].reshape(N_LEGS, 3).copy()
 
     def _estimate(self, stamp: float, reasons: list[str]) -> Estimate:
-        x, p = self.kf.x[:, 0], self.kf.P
+        x, p = self.kf.x[:, 0], self.kf.P  # filterpy makes new x, P arrays each step: no copy needed
         vcov = p[3:6, 3:6].copy()
-        std = float(np.sqrt(max(vcov.diagonal().max(), 0.0)))
+        std = math.sqrt(max(vcov[0, 0], vcov[1, 1], vcov[2, 2], 0.0))
         reasons = list(reasons)
         if self.initialised and std > self.config.kalman.max_velocity_std:
             reasons.append(f"velocity std {std:.2f} m/s exceeds {self.config.kalman.max_velocity_std} m/s")
@@ -220,7 +223,7 @@ class LinearKalmanEstimator(Estimator):
             stamp=stamp, valid=self.initialised and not reasons, reason="; ".join(reasons),
             velocity_body=self._rot.T @ v, velocity_world=v, position=x[0:3].copy(),
             height=float(x[2] - self._ground), contact_probability=c.probability.copy(),
-            contact=c.contact.copy(), covariance=p.copy(), velocity_covariance=vcov,
+            contact=c.contact.copy(), covariance=p, velocity_covariance=vcov,
             foot_force_z=c.force_z.copy(), trust=self._trust.copy(), source=self.name)
         return self._last
 

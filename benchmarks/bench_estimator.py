@@ -1,0 +1,132 @@
+"""Benchmark: state-estimator update cost per tick, and where it goes.
+
+    python benchmarks/bench_estimator.py                 # scripted trot readings, 3 replays
+    python benchmarks/bench_estimator.py --json out.json
+
+Readings come from MuJoCo (``sim2sim.estimator_eval`` with a scripted trot, IMU noise on), so the
+contact estimator and the KF see real stance / swing switching. Prints, per estimator, the update
+cost p50 / p99 / max [µs] of a clean run, then an instrumented run's split into Pinocchio
+(``Kinematics.foot_kinematics_body``), filterpy (``KalmanFilter.predict`` + ``update``), contact
+fusion (``ContactEstimator.update`` + ``leg_trust``), input checks, and the rest (measurement
+assembly, outputs). The split's timers add a little overhead of their own; the clean run has none.
+Target (issue 5): p99 ≤ 150 µs. Other processes on the machine show up in p99: the load average
+is printed with the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import time
+
+import numpy as np
+
+from hound_deploy.estimation import LinearKalmanEstimator, NaiveEstimator
+from hound_deploy.estimation import base as est_base
+from hound_deploy.estimation import linear_kf as est_kf
+from hound_deploy.kinematics import Kinematics
+from sim2sim.estimator_eval import ScriptedTrot, evaluate
+
+
+def _percentiles(x: np.ndarray) -> dict:
+    return {"p50": float(np.percentile(x, 50)), "p99": float(np.percentile(x, 99)), "max": float(x.max()),
+            "mean": float(x.mean())}
+
+
+def _clean(est, readings, replays: int) -> np.ndarray:
+    cost = []
+    pc = time.perf_counter
+    for _ in range(replays):
+        est.reset()
+        for state, gait, dt in readings:
+            t0 = pc()
+            est.update(state, dt, gait)
+            cost.append(pc() - t0)
+    return np.array(cost) * 1e6
+
+
+class _Timer:
+    def __init__(self) -> None:
+        self.total = 0.0
+
+    def wrap(self, f):
+        pc = time.perf_counter
+
+        def timed(*a, **k):
+            t0 = pc()
+            try:
+                return f(*a, **k)
+            finally:
+                self.total += pc() - t0
+        return timed
+
+
+def _split(readings, replays: int) -> dict:
+    """Instrumented KF run: seconds per part, per tick."""
+    est = LinearKalmanEstimator(kinematics=Kinematics())
+    parts = {k: _Timer() for k in ("pinocchio", "filterpy", "contact_fusion", "input_checks")}
+    est.kin.foot_kinematics_body = parts["pinocchio"].wrap(est.kin.foot_kinematics_body)
+    est.kf.predict = parts["filterpy"].wrap(est.kf.predict)
+    est.kf.update = parts["filterpy"].wrap(est.kf.update)
+    est.contact.update = parts["contact_fusion"].wrap(est.contact.update)
+    saved = est_kf.leg_trust, est_kf.check_inputs
+    est_kf.leg_trust = parts["contact_fusion"].wrap(est_kf.leg_trust)
+    est_kf.check_inputs = parts["input_checks"].wrap(est_kf.check_inputs)
+    try:
+        total = _clean(est, readings, replays).sum() * 1e-6
+    finally:
+        est_kf.leg_trust, est_kf.check_inputs = saved
+    n = replays * len(readings)
+    out = {k: t.total / n * 1e6 for k, t in parts.items()}
+    out["rest"] = total / n * 1e6 - sum(out.values())
+    out["total"] = total / n * 1e6
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds of readings (100 Hz)")
+    ap.add_argument("--replays", type=int, default=3)
+    ap.add_argument("--json", help="write the figures here")
+    ap.add_argument("--nice", type=int, default=0,
+                    help="niceness to run at (e.g. -20 as root: what a robot loop's priority gives it "
+                         "on a machine busy with other work)")
+    args = ap.parse_args()
+    if args.nice:
+        os.nice(args.nice - os.nice(0))
+    r = evaluate(ScriptedTrot(sweep=0.2), duration=args.seconds, command=(0.5, 0.0, 0.0), seed=0,
+                 keep_readings=True, estimators={})
+    readings = r["readings"]
+    gc.collect()
+    gc.disable()  # the loop's own choice; reported figures are the estimator's
+    try:
+        report = {"ticks": len(readings) * args.replays, "load_average": os.getloadavg(), "cpus": os.cpu_count(),
+                  "niceness": os.nice(0), "estimators": {}}
+        kin = Kinematics()
+        for name, est in (("linear_kf", LinearKalmanEstimator(kinematics=kin)), ("naive", NaiveEstimator(kinematics=kin))):
+            _clean(est, readings[:50], 1)  # warm up
+            report["estimators"][name] = _percentiles(_clean(est, readings, args.replays))
+        split = _split(readings, args.replays)
+        report["linear_kf_split_us"] = split
+        report["linear_kf_split_percent"] = {k: 100 * v / split["total"] for k, v in split.items() if k != "total"}
+    finally:
+        gc.enable()
+    la = report["load_average"]
+    print(f"estimator update cost per tick over {report['ticks']} ticks (load average {la[0]:.2f} on "
+          f"{report['cpus']} CPUs, niceness {report['niceness']})")
+    for name, p in report["estimators"].items():
+        print(f"  {name:10s} p50 {p['p50']:7.1f} µs   p99 {p['p99']:7.1f} µs   max {p['max']:8.1f} µs")
+    print(f"  linear_kf split (instrumented, mean {split['total']:.1f} µs per tick):")
+    for k in ("pinocchio", "filterpy", "contact_fusion", "input_checks", "rest"):
+        print(f"    {k:15s} {split[k]:6.1f} µs  {report['linear_kf_split_percent'][k]:5.1f} %")
+    target = report["estimators"]["linear_kf"]["p99"] <= 150.0
+    print(f"  target p99 <= 150 µs: {'met' if target else 'NOT met'}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(report, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()

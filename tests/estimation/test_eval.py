@@ -1,0 +1,58 @@
+"""The evaluation harness: metrics, JSON, plot, and the policy-bundle path."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim2sim.estimator_eval import ScriptedTrot, SensorNoise, evaluate, plot, to_json
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def trot():
+    return evaluate(ScriptedTrot(sweep=0.2), duration=3.0, command=(0.5, 0.0, 0.0), seed=0)
+
+
+def test_report_fields_and_json(trot, tmp_path):
+    out = to_json(trot, tmp_path / "r.json")
+    back = json.loads((tmp_path / "r.json").read_text())
+    assert back == json.loads(json.dumps(out)) and "trace" not in back
+    for name in ("linear_kf", "naive"):
+        e = back["estimators"][name]
+        assert len(e["velocity_rmse_axis"]) == 3 and e["velocity_rmse"] > 0
+        for key in ("height_rmse", "contact", "touchdown_latency_ms", "drift_m", "drift_percent", "update_us",
+                    "velocity_nees", "invalid_fraction"):
+            assert key in e, key
+    assert back["truth"]["distance_m"] > 0.3  # the scripted trot walks
+    assert back["ticks"] == 200 and back["control_dt"] == pytest.approx(0.01)
+
+
+def test_kf_beats_the_naive_baseline_walking(trot):
+    kf, naive = trot["estimators"]["linear_kf"], trot["estimators"]["naive"]
+    assert kf["velocity_rmse"] < 0.8 * naive["velocity_rmse"], (kf["velocity_rmse"], naive["velocity_rmse"])
+    assert kf["velocity_rmse"] < 0.08
+
+
+def test_plot_writes_a_png(trot, tmp_path):
+    path = plot(trot, tmp_path / "est.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 20_000
+
+
+def test_deterministic_and_noise_switch():
+    a = evaluate(ScriptedTrot(), duration=1.5, seed=4)
+    b = evaluate(ScriptedTrot(), duration=1.5, seed=4)
+    np.testing.assert_array_equal(a["trace"]["linear_kf/vel_body"], b["trace"]["linear_kf/vel_body"])
+    c = evaluate(ScriptedTrot(), duration=1.5, seed=4, imu_noise=False, noise=SensorNoise.none())
+    assert not np.array_equal(a["trace"]["linear_kf/vel_body"], c["trace"]["linear_kf/vel_body"])
+    assert c["noise"]["gyro_std"] == 0.0
+
+
+def test_policy_bundle_path():
+    """Any bundle: the stand bundle (zero action) through observation builder and policy."""
+    r = evaluate(ROOT / "policies" / "stand.pt", duration=1.5, command=(1.0, 0.0, 0.0), seed=0, settle=0.5)
+    assert not r["fell"] and r["policy"].endswith("stand.pt")
+    for e in r["estimators"].values():
+        assert e["velocity_rmse"] < 0.05 and e["contact"]["f1"] == 1.0
