@@ -41,7 +41,8 @@ def sim_robot_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime-factor", type=float, default=1.0,
                    help="simulated seconds per wall second (below 1 on slow machines; default %(default)s)")
     p.add_argument("--control", action="store_true",
-                   help="read commands on stdin, one per line: 'fault SPEC', 'status' (prints one JSON line), 'quit'")
+                   help="read commands on stdin, one per line: 'fault SPEC', 'status' (prints one JSON line), "
+                        "'reply-bytes 6|8', 'quit'")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until "
                                                                   "interrupted)")
     return p
@@ -66,10 +67,13 @@ def _control_loop(sim, stop: threading.Event) -> None:
                           "motor_tau": ph.motor_tau.tolist(), "q": ph.joint_positions().tolist(),
                           "sim_time": ph.sim_time, "commands_received": sim.commands_received}
             print("control: " + json.dumps(status), flush=True)
+        elif cmd == "reply-bytes" and arg in ("6", "8"):
+            sim.reply_bytes = int(arg)
+            print("control: ok", flush=True)
         elif cmd == "quit":
             break
         elif cmd:
-            print(f"control: error: unknown command {cmd!r} (fault SPEC, status, quit)", flush=True)
+            print(f"control: error: unknown command {cmd!r} (fault SPEC, status, reply-bytes 6|8, quit)", flush=True)
     stop.set()
 
 

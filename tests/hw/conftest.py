@@ -76,16 +76,28 @@ class LocalSim:
 
 
 class RemoteSim:
-    """``hound-sim-robot --control`` as its own process on a real SocketCAN interface."""
+    """``hound-sim-robot --control`` as its own process on a real SocketCAN interface.
 
-    def __init__(self, cfg, reply_bytes: int = 8) -> None:
+    Starting it costs ~20 s under the CI VM's emulation, so one process serves every test:
+    ``close()`` clears its faults instead of ending it."""
+
+    _shared: "RemoteSim | None" = None
+
+    @classmethod
+    def get(cls, cfg, reply_bytes: int = 8) -> "RemoteSim":
+        if cls._shared is None or cls._shared.p.poll() is not None:
+            cls._shared = cls(cfg)
+        cls._shared._ask(f"reply-bytes {reply_bytes}")
+        return cls._shared
+
+    def __init__(self, cfg) -> None:
         import shutil
         import subprocess
 
         exe = shutil.which("hound-sim-robot")
         assert exe, "hound-sim-robot is not installed (pip install -e .)"
         self.p = subprocess.Popen([exe, "--can", cfg.buses[0].channel, "--interface", cfg.interface, "--fixed-base",
-                                   "--control", "--reply-bytes", str(reply_bytes),
+                                   "--control",
                                    "--realtime-factor", str(TIMING[cfg.interface]["sim_rt"])],
                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         self._wait("serving")
@@ -116,14 +128,28 @@ class RemoteSim:
         return {k: np.array(v) if isinstance(v, list) else v for k, v in d.items()}
 
     def close(self) -> None:
+        """Leave it running for the next test, without faults and with 8-byte replies."""
+        self.apply("clear")
+        self._ask("reply-bytes 8")
+
+    def quit(self) -> None:
         try:
             self.p.stdin.write("quit\n")
             self.p.stdin.close()
         except BrokenPipeError:
             pass
-        self.p.wait(timeout=30)
+        self.p.wait(timeout=60)
 
 
 def start_sim(cfg, reply_bytes: int = 8):
-    """A simulated HOUND on cfg's bus: in-process on virtual, its own process on SocketCAN."""
-    return (LocalSim if cfg.interface == "virtual" else RemoteSim)(cfg, reply_bytes)
+    """A simulated HOUND on cfg's bus: in-process on virtual, its own (shared) process on SocketCAN."""
+    if cfg.interface == "virtual":
+        return LocalSim(cfg, reply_bytes)
+    return RemoteSim.get(cfg, reply_bytes)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _end_remote_sim():
+    yield
+    if RemoteSim._shared is not None:
+        RemoteSim._shared.quit()

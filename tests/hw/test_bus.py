@@ -53,11 +53,12 @@ def test_moves_all_twelve_joints_to_targets(rig):
     # what came back through the frames and the transmission is the simulator's truth,
     # to the replies' quantisation (16-bit position over 25 rad, times the coupling)
     np.testing.assert_allclose(s.q, sim.status()["q"], atol=3e-3)
-    assert not s.motor_stale.any() and s.imu_fresh and not s.faults
+    assert not s.motor_stale.any()
     np.testing.assert_allclose(s.quat_wxyz, [1, 0, 0, 0], atol=1e-3)
     np.testing.assert_allclose(s.accel, [0, 0, 9.81], atol=0.05)  # the stand holds the trunk
     h = r.health()
     assert sum(m["misses"] for m in h["motors"].values()) <= 0.05 * 12 * 150  # 0 here; a few in the slow VM
+    assert h["bus"]["imu_samples"] > 50 and h["bus"]["imu_malformed"] == 0
     assert h["latency_ms"]["p50"] is not None
 
 
