@@ -11,8 +11,54 @@ import time
 from hound_deploy.cli_util import not_built, run_not_built
 
 
+def eval_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hound-eval", description="Sim-to-sim evaluations in MuJoCo, with reports.")
+    sub = p.add_subparsers(dest="scenario", required=True, metavar="SCENARIO")
+    e = sub.add_parser("estimator", help="state estimator vs MuJoCo truth (KF and naive baseline)",
+                       description="Run a policy in lockstep with MuJoCo (IMU noise and bias on) and score the "
+                                   "state estimators against ground truth; JSON report and a PNG plot.")
+    e.add_argument("--policy", default="policies/stand.pt", help="policy bundle (default %(default)s)")
+    e.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default %(default)s)")
+    e.add_argument("--command", default="1,0,0", metavar="VX,VY,WZ", help="velocity command (default %(default)s)")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--no-imu-noise", action="store_true", help="ideal IMU")
+    e.add_argument("--report", default="estimator.json", help="JSON report path (default %(default)s)")
+    e.add_argument("--plot", default=None, help="PNG path (default: the report path with .png)")
+    return p
+
+
 def main(argv: list[str] | None = None) -> int:
-    return run_not_built(not_built("hound-eval", "Sim-to-sim evaluations: treadmill, push, steps, scorecard", 6), argv)
+    args = eval_parser().parse_args(argv)
+    from hound_deploy.bundle import BundleError
+    from hound_deploy.commands import CommandError, parse_command
+
+    try:
+        command = parse_command(args.command)
+        if not args.duration > 0:
+            raise ValueError(f"--duration must be positive, got {args.duration}")
+    except (CommandError, ValueError) as e:
+        print(f"hound-eval: {e}", file=sys.stderr)
+        return 2
+    if args.scenario == "estimator":
+        from pathlib import Path
+
+        from sim2sim.estimator_eval import evaluate, plot, to_json
+
+        try:
+            result = evaluate(args.policy, duration=args.duration, command=command, seed=args.seed,
+                              imu_noise=not args.no_imu_noise)
+        except BundleError as e:
+            print(f"hound-eval: {e}", file=sys.stderr)
+            return 2
+        to_json(result, args.report)
+        png = args.plot or str(Path(args.report).with_suffix(".png"))
+        plot(result, png)
+        for name, m in result["estimators"].items():
+            x, y, z = m["velocity_rmse_axis"]
+            print(f"hound-eval: {name}: body velocity RMSE {m['velocity_rmse']:.4f} m/s (x {x:.4f}, y {y:.4f}, "
+                  f"z {z:.4f}), height RMSE {m['height_rmse']:.4f} m, contact F1 {m['contact']['f1']:.3f}")
+        print(f"hound-eval: wrote {args.report} and {png}")
+    return 0
 
 
 def _timed_fault(text: str) -> tuple[float, str]:
