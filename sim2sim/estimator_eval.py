@@ -14,7 +14,7 @@ reading carries the sensors of that instant, with IMU noise and bias (``SensorNo
 Metrics (after ``settle`` seconds), per estimator: body-frame velocity RMSE (vector and per axis),
 height RMSE (trunk origin above the floor), contact precision / recall / F1 (truth: MuJoCo foot
 contacts with normal force > 1 N, at 1 kHz), touchdown latency (truth touchdown at 1 kHz to the
-first tick the estimate says contact), drift in % of the distance travelled, velocity NEES (where
+first tick the estimate says contact; true contacts under 30 ms are counted as brief, not scored), drift in % of the distance travelled, velocity NEES (where
 the estimator has a covariance), share of invalid ticks, update cost per tick.
 
 ``policy`` is a policy-bundle path (any bundle: ``hound_deploy.bundle.load``) or a
@@ -249,7 +249,8 @@ def evaluate(policy_path: str | Path | ScriptedTrot, duration: float = 10.0,
         tr[f"{n}/contact_p"] = np.zeros((n_ticks, 4))
         tr[f"{n}/valid"] = np.zeros(n_ticks, bool)
         tr[f"{n}/cost"] = np.zeros(n_ticks)
-    touchdowns: list[tuple[int, float]] = []  # (leg, sim time) at 1 kHz
+    touchdowns: list[list] = []  # [leg, sim time, contact duration] at 1 kHz
+    open_td: list[list | None] = [None] * 4
     acc_sum, acc_n = np.zeros(3), 0
     contact_prev = true_contacts()
     readings: list[tuple[RobotState, GaitState, float]] = []
@@ -288,8 +289,13 @@ def evaluate(policy_path: str | Path | ScriptedTrot, duration: float = 10.0,
             acc_sum += data.sensordata[sensor["imu_acc"]]
             acc_n += 1
             c = true_contacts()
-            for leg in np.flatnonzero(c & ~contact_prev):
-                touchdowns.append((int(leg), data.time))
+            if (c != contact_prev).any():
+                for leg in np.flatnonzero(c & ~contact_prev):
+                    open_td[leg] = [int(leg), data.time, None]
+                    touchdowns.append(open_td[leg])
+                for leg in np.flatnonzero(contact_prev & ~c):
+                    if open_td[leg] is not None:
+                        open_td[leg][2] = data.time - open_td[leg][1]
             contact_prev = c
         clock.step(dt, command[None])
     wall = time.perf_counter() - t_wall
@@ -310,6 +316,9 @@ def evaluate(policy_path: str | Path | ScriptedTrot, duration: float = 10.0,
 
 
 # --- metrics ---------------------------------------------------------------------------------
+MIN_TOUCHDOWN = 0.03
+"""[s] true contacts shorter than this (scuffs, bounces) are not touchdowns for the latency."""
+
 def _path_length(p: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1).sum()) if len(p) > 1 else 0.0
 
@@ -361,8 +370,12 @@ def _score(tr: dict, n: str, keep: np.ndarray, touchdowns: list, settle: float, 
     # touchdown latency: truth touchdown (1 kHz) -> first tick whose estimate says contact
     t = tr["time"]
     lat, missed = [], 0
-    for leg, t_td in touchdowns:
+    brief = 0
+    for leg, t_td, length in touchdowns:
         if t_td < settle:
+            continue
+        if length is not None and length < MIN_TOUCHDOWN:
+            brief += 1  # a scuff or bounce, not a stance: not scored
             continue
         after = np.flatnonzero((t >= t_td - 1e-9) & (t <= t_td + 0.2))
         hit = after[tr[f"{n}/contact"][after, leg]] if len(after) else after
@@ -371,7 +384,7 @@ def _score(tr: dict, n: str, keep: np.ndarray, touchdowns: list, settle: float, 
         elif len(after) and t[after[-1]] >= t_td + 0.2 - dt:
             missed += 1
     out["touchdown_latency_ms"] = {
-        "count": len(lat), "missed": missed,
+        "count": len(lat), "missed": missed, "brief_contacts": brief,
         "mean": float(np.mean(lat) * 1e3) if lat else None, "median": float(np.median(lat) * 1e3) if lat else None,
         "max": float(np.max(lat) * 1e3) if lat else None}
     # drift: final position error (xy) after settling, in % of the distance travelled

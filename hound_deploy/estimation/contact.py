@@ -47,12 +47,13 @@ def gait_prior(gait: GaitState | None) -> tuple[np.ndarray, np.ndarray, float | 
     """
     if gait is None:
         return _ZEROS, _ONES, None
-    stand = gait.stand
+    stand = np.asarray(gait.stand)
     if stand.ndim:
         stand = stand[0]
     if stand:
         return _ONES, _ONES, None
-    g, offsets, phase, period = gait.g, gait.offsets, gait.phase, gait.period
+    g, offsets = np.asarray(gait.g, dtype=float), np.asarray(gait.offsets, dtype=float)
+    phase, period = np.asarray(gait.phase), np.asarray(gait.period)
     if g.ndim == 2:
         g, offsets = g[0], offsets[0]
     if phase.ndim:
@@ -117,7 +118,7 @@ class ContactEstimator:
         p = expit(self._weights @ ev + c.bias)
         new = p >= np.where(was, self._p_off, c.probability_on)
         touchdown = new > was
-        self.time_in_contact = np.where(new, (self.time_in_contact + dt) * ~touchdown, 0.0)
+        self.time_in_contact = (self.time_in_contact + dt) * (new & was)  # 0 at touchdown and in swing
         self.contact, self.probability, self.force_z = new, p, fz
         stance_time = 0.5 * period if period is not None else self.default_stance_time
         self._last = ContactEstimate(p, new, fz, touchdown, was > new, self.time_in_contact,
