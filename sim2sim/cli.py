@@ -24,6 +24,20 @@ def eval_parser() -> argparse.ArgumentParser:
     e.add_argument("--no-imu-noise", action="store_true", help="ideal IMU")
     e.add_argument("--report", default="estimator.json", help="JSON report path (default %(default)s)")
     e.add_argument("--plot", default=None, help="PNG path (default: the report path with .png)")
+    t = sub.add_parser("treadmill", help="speeds on a moving belt: tracking, stance times, contacts, pitch",
+                       description="The policy on a treadmill belt at each speed, ideal and faithful (motor region, "
+                                   "CAN quantisation, latency, IMU noise); JSON + the paper's contact/pitch PNGs.")
+    t.add_argument("--policy", default="policies/stand.pt")
+    t.add_argument("--speeds", default="0", metavar="V[,V...]", help="belt speeds [m/s] (default %(default)s)")
+    t.add_argument("--segment", type=float, default=10.0, help="seconds per speed (default %(default)s)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", default="eval_out", help="output folder (default %(default)s)")
+    a = sub.add_parser("analyze", help="the treadmill measures from a hound-deploy --log MCAP file",
+                       description="Stance times vs the desirable range, contact-schedule agreement, pitch and "
+                                   "speed tracking from a run log (simulated or real robot); JSON + PNG.")
+    a.add_argument("log", help="MCAP file written by hound-deploy --log")
+    a.add_argument("--policy", required=True, help="the bundle that ran (its gait spec defines the schedule)")
+    a.add_argument("--out", default="eval_out")
     return p
 
 
@@ -33,10 +47,15 @@ def main(argv: list[str] | None = None) -> int:
     from hound_deploy.commands import CommandError, parse_command
 
     try:
-        command = parse_command(args.command)
-        if not args.duration > 0:
-            raise ValueError(f"--duration must be positive, got {args.duration}")
-    except (CommandError, ValueError) as e:
+        if args.scenario == "estimator":
+            command = parse_command(args.command)
+            if not args.duration > 0:
+                raise ValueError(f"--duration must be positive, got {args.duration}")
+        if args.scenario == "treadmill":
+            return _treadmill(args)
+        if args.scenario == "analyze":
+            return _analyze(args)
+    except (CommandError, ValueError, BundleError) as e:
         print(f"hound-eval: {e}", file=sys.stderr)
         return 2
     if args.scenario == "estimator":
@@ -58,6 +77,60 @@ def main(argv: list[str] | None = None) -> int:
             print(f"hound-eval: {name}: body velocity RMSE {m['velocity_rmse']:.4f} m/s (x {x:.4f}, y {y:.4f}, "
                   f"z {z:.4f}), height RMSE {m['height_rmse']:.4f} m, contact F1 {m['contact']['f1']:.3f}")
         print(f"hound-eval: wrote {args.report} and {png}")
+    return 0
+
+
+def _speeds(text: str) -> list[float]:
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"bad --speeds {text!r}: expected comma-separated numbers, e.g. 0,0.5,1.0") from None
+
+
+def _treadmill(args) -> int:
+    import json
+    from pathlib import Path
+
+    from sim2sim.treadmill import evaluate
+
+    out = Path(args.out)
+    report = evaluate(args.policy, _speeds(args.speeds), args.segment, out, seed=args.seed)
+    (out / "treadmill.json").write_text(json.dumps(report, indent=2))
+    for name, run in report["runs"].items():
+        for s in run["speeds"]:
+            fs = s.get("forward_speed", {})
+            pct = {leg: (round(v["percent_of_range"]) if v["percent_of_range"] is not None else None)
+                   for leg, v in s.get("legs", {}).items()}
+            print(f"hound-eval: treadmill {name} {s['speed']} m/s: survived {s['survived']}, speed rmse "
+                  f"{fs.get('rmse', float('nan')):.3f} m/s, stance % of range {pct}")
+    print(f"hound-eval: wrote {out / 'treadmill.json'} and PNGs")
+    return 0
+
+
+def _analyze(args) -> int:
+    import json
+    from pathlib import Path
+
+    from hound_deploy.bundle import read_manifest
+    from hound_deploy.runlog import LogError, read_log
+    from sim2sim.metrics import gait_analysis, plot_contacts_and_pitch
+
+    gait = read_manifest(args.policy).gait
+    try:
+        log = read_log(args.log)
+    except LogError as e:
+        raise ValueError(str(e)) from None
+    tele = log["telemetry"]
+    mask = tele["state"][:, 0] == 3  # POLICY ticks
+    if mask.sum() < 10:
+        raise ValueError(f"{args.log}: fewer than 10 ticks with the policy in control")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = {"log": args.log, "policy": args.policy, **gait_analysis(tele, gait, mask)}
+    (out / "analysis.json").write_text(json.dumps(result, indent=2))
+    plot_contacts_and_pitch({k: v[mask] for k, v in tele.items()}, gait, out / "analysis.png",
+                            title=f"{Path(args.log).name}: contacts and pitch")
+    print(f"hound-eval: {mask.sum()} policy ticks; wrote {out / 'analysis.json'} and analysis.png")
     return 0
 
 

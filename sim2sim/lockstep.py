@@ -44,10 +44,11 @@ FAITHFUL = Fidelity(motor_region=MotorRegion(), quantise=True, obs_delay=2, obs_
 
 class LockstepRobot(RobotInterface):
     def __init__(self, clock: SimClock, control_period: float = 0.01, config: HardwareConfig | None = None,
-                 fixed_base: bool = False, fidelity: Fidelity = IDEAL) -> None:
+                 fixed_base: bool = False, fidelity: Fidelity = IDEAL, belt_length: float = 0.0) -> None:
         self.clock = clock
         self.fidelity = f = fidelity
-        self.physics = HoundPhysics(config or load_config(), fixed_base, motor_region=f.motor_region)
+        self.physics = HoundPhysics(config or load_config(), fixed_base, motor_region=f.motor_region,
+                                    belt_length=belt_length)
         self.steps_per_write = max(1, int(round(control_period / self.physics.dt)))
         self.control_period = control_period
         self.imu_stale = False  # fault switch, as on the bus robot

@@ -23,27 +23,41 @@ from hw.transmission import Transmission
 WATCHDOG_S = 0.025
 
 
-def load_sim_model(fixed_base: bool = False, base_height: float = 1.0) -> mujoco.MjModel:
-    """The robot on flat ground; ``fixed_base`` welds the trunk in the air (a test stand)."""
-    if not fixed_base:
+def load_sim_model(fixed_base: bool = False, base_height: float = 1.0, belt_length: float = 0.0) -> mujoco.MjModel:
+    """The robot on flat ground. ``fixed_base`` welds the trunk in the air (a test stand);
+    ``belt_length`` > 0 replaces the floor by a treadmill belt that long [m] (slide joint and
+    velocity servo named ``belt``, top surface at z = 0, starting ahead of the robot)."""
+    if not fixed_base and belt_length <= 0:
         return robot.load_mujoco()
     spec = mujoco.MjSpec.from_file(str(robot.SCENE_PATH))
-    spec.delete(spec.joint("root"))
-    spec.body(robot.TRUNK_BODY).pos = [0.0, 0.0, base_height]
-    for key in list(spec.keys):
-        spec.delete(key)
+    if fixed_base:
+        spec.delete(spec.joint("root"))
+        spec.body(robot.TRUNK_BODY).pos = [0.0, 0.0, base_height]
+        for key in list(spec.keys):
+            spec.delete(key)
+    if belt_length > 0:
+        floor = spec.geom("floor")
+        friction = list(floor.friction)
+        spec.delete(floor)
+        belt = spec.worldbody.add_body(name="belt", pos=[belt_length / 2 - 3.0, 0.0, -0.05])
+        belt.add_joint(name="belt", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
+        belt.add_geom(name="belt_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=[belt_length / 2, 1.5, 0.05],
+                      contype=1, conaffinity=2, mass=2000.0, friction=friction, rgba=[0.3, 0.3, 0.3, 1])
+        servo = spec.add_actuator(name="belt", target="belt", trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        servo.set_to_velocity(kv=1e6)
     return spec.compile()
 
 
 class HoundPhysics:
     """MuJoCo model + data + 12 driver states. ``lock`` guards the driver arrays."""
 
-    def __init__(self, config: HardwareConfig, fixed_base: bool = False, motor_region=None) -> None:
+    def __init__(self, config: HardwareConfig, fixed_base: bool = False, motor_region=None,
+                 belt_length: float = 0.0) -> None:
         """``motor_region``: a ``sim2sim.models.MotorRegion`` limiting τ_m by ω_m (None: only the
-        drivers' torque range)."""
+        drivers' torque range). ``belt_length`` > 0: a treadmill instead of the floor."""
         self.config = config
         self.motor_region = motor_region
-        self.model = load_sim_model(fixed_base)
+        self.model = load_sim_model(fixed_base, belt_length=belt_length)
         self.data = mujoco.MjData(self.model)
         self.fixed_base = fixed_base
         if not fixed_base:
@@ -61,7 +75,9 @@ class HoundPhysics:
         self._trunk = m.body(robot.TRUNK_BODY).id
         self._roll = np.array([m.body(b).id for b in robot.ROLL_BODIES])
         self._feet = np.array([m.geom(f"{leg}_foot_geom").id for leg in robot.LEG_NAMES])
-        self._floor = m.geom("floor").id
+        self._floor = m.geom("belt_geom" if belt_length > 0 else "floor").id
+        self._belt = m.actuator("belt").id if belt_length > 0 else None
+        self._belt_dof = m.jnt_dofadr[m.joint("belt").id] if belt_length > 0 else None
         n = len(robot.JOINT_NAMES)
         self.setpoint = np.zeros((n, 5))  # p, v, kp, kd, t per motor (motor space)
         self.enabled = np.zeros(n, dtype=bool)
@@ -102,6 +118,14 @@ class HoundPhysics:
             self.setpoint[motors] = setpoint
             self.last_command[motors] = self.sim_time
 
+    def set_belt_speed(self, speed: float) -> None:
+        """Treadmill belt surface speed [m/s] towards −x (a robot walking +x at it stays in place)."""
+        self.data.ctrl[self._belt] = -speed
+
+    @property
+    def belt_speed(self) -> float:
+        return 0.0 if self._belt_dof is None else float(-self.data.qvel[self._belt_dof])
+
     # --- sensors and truth ---------------------------------------------------------------------
     def imu(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(quat wxyz (4,), gyro (3,) rad/s body, specific force (3,) m/s² body) from the IMU site."""
@@ -131,7 +155,9 @@ class HoundPhysics:
     def truth(self) -> dict:
         """Ground truth for reports: body-frame base velocity, base height, foot contacts."""
         rot = self.data.xmat[self._trunk].reshape(3, 3)
-        vel = np.zeros(3) if self.fixed_base else rot.T @ self.data.qvel[0:3]
+        # velocity over the ground surface (the belt's, on a treadmill), in the body frame
+        ground = np.array([-self.belt_speed, 0.0, 0.0])
+        vel = np.zeros(3) if self.fixed_base else rot.T @ (self.data.qvel[0:3] - ground)
         return {"velocity_body": vel, "height": float(self.data.xpos[self._trunk, 2]),
                 "contact": self.foot_contacts(), "roll_heights": self.roll_joint_heights()}
 

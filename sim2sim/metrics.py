@@ -1,0 +1,113 @@
+"""Gait and tracking measures of the paper, from telemetry (a live run or a ``hound-deploy`` log).
+
+Inputs are telemetry dicts of (n, width) arrays (``hound_deploy.telemetry.FIELDS``): the same
+for a lockstep evaluation, the simulated robot and the real one, so the treadmill and push
+analyses serve hardware experiments too.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hound_deploy.gait import GaitClock, GaitSpec, percent_of_range, stance_time_range
+from hound_deploy.robot import LEG_NAMES
+
+
+def pitch(quat_wxyz: np.ndarray) -> np.ndarray:
+    """Pitch angle [rad] (rotation about body y, nose down positive) of quaternions (n, 4)."""
+    w, x, y, z = quat_wxyz.T
+    return np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+
+
+def contacts(tele: dict) -> np.ndarray:
+    """(n, 4) bool: true contacts where logged (simulation), else the estimator's."""
+    c = tele["contact_true"]
+    if np.all(np.isnan(c)):
+        c = tele["contact_est"]
+    return np.nan_to_num(c) > 0.5
+
+
+def stance_durations(contact: np.ndarray, t: np.ndarray) -> list[np.ndarray]:
+    """Per leg, the durations [s] of complete stance phases (touchdown to lift-off)."""
+    out = []
+    for leg in range(contact.shape[1]):
+        c = contact[:, leg].astype(int)
+        edges = np.diff(c)
+        down = np.flatnonzero(edges == 1) + 1
+        up = np.flatnonzero(edges == -1) + 1
+        up = up[up > (down[0] if len(down) else len(c))]
+        k = min(len(down), len(up))
+        out.append(t[up[:k]] - t[down[:k]])
+    return out
+
+
+def effective_g(tele: dict) -> np.ndarray:
+    """g_i (n, 4) as the gait constraint sees it: +1 (stance everywhere) in stand mode."""
+    stand = np.nan_to_num(tele["stand"][:, 0]) > 0.5
+    return np.where(stand[:, None], 1.0, tele["gait_g"])
+
+
+def schedule_agreement(contact: np.ndarray, g: np.ndarray, bound: float) -> float:
+    """Share of ticks outside the flexible margin (|g| ≥ −d) where contact follows the schedule
+    (stance where g ≥ −d, swing where g ≤ d). NaN if there are no such ticks."""
+    stance = g >= -bound
+    swing = g <= bound
+    judged = stance | swing
+    if not judged.any():
+        return float("nan")
+    ok = (stance & contact) | (swing & ~contact)
+    return float(ok[judged].mean())
+
+
+def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None) -> dict:
+    """Stance time per leg and where it falls in the desirable range, contact-schedule agreement,
+    pitch and forward-speed tracking over the ticks in ``mask``."""
+    n = len(tele["t"])
+    mask = np.ones(n, bool) if mask is None else mask
+    t = tele["t"][mask, 0]
+    c = contacts(tele)[mask]
+    cmd = tele["command"][mask]
+    period, _ = GaitClock(gait, num_envs=len(cmd)).timing(cmd) if len(cmd) else (np.array([gait.period]), None)
+    lo, hi = stance_time_range(float(np.median(period)), gait.gait_bound)
+    legs = {}
+    for leg, d in zip(LEG_NAMES, stance_durations(c, t)):
+        mean = float(d.mean()) if len(d) else None
+        legs[leg] = {"stances": int(len(d)), "stance_time_s": mean,
+                     "percent_of_range": float(percent_of_range(mean, (lo, hi))) if mean is not None else None}
+    g = effective_g(tele)[mask]
+    vel = tele["vel_true"][mask] if not np.all(np.isnan(tele["vel_true"])) else tele["vel_est"][mask]
+    err = vel[:, 0] - cmd[:, 0]
+    p = pitch(tele["quat"][mask])
+    return {
+        "desirable_stance_range_s": [lo, hi], "legs": legs,
+        "schedule_agreement": schedule_agreement(c, g, gait.gait_bound) if np.isfinite(g).all() else None,
+        "pitch_deg": {"mean": float(np.degrees(p.mean())), "std": float(np.degrees(p.std()))},
+        "forward_speed": {"command_mean": float(cmd[:, 0].mean()), "mean": float(np.nanmean(vel[:, 0])),
+                          "rmse": float(np.sqrt(np.nanmean(err ** 2)))},
+    }
+
+
+def plot_contacts_and_pitch(tele: dict, gait: GaitSpec, path, title: str = "") -> None:
+    """The paper's gait figure: per-leg contact bars over the gait schedule, pitch below."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = tele["t"][:, 0] - tele["t"][0, 0]
+    c = contacts(tele)
+    g = effective_g(tele)
+    fig, (ax, axp) = plt.subplots(2, 1, figsize=(9, 4.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    for i, leg in enumerate(LEG_NAMES):
+        y = 3 - i
+        sched = np.nan_to_num(g[:, i], nan=-2.0) >= -gait.gait_bound
+        ax.fill_between(t, y - 0.4, y + 0.4, where=sched, color="0.85", step="post", lw=0)
+        ax.fill_between(t, y - 0.25, y + 0.25, where=c[:, i], color="tab:blue", step="post", lw=0)
+    ax.set_yticks(range(4), LEG_NAMES[::-1])
+    ax.set_title(title or "contacts (blue) over the enforced stance window (grey)")
+    axp.plot(t, np.degrees(pitch(tele["quat"])), color="tab:red", lw=1)
+    axp.set_ylabel("pitch [deg]")
+    axp.set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,93 @@
+"""Treadmill evaluation: the deploy controller in lockstep on a moving belt, speed by speed.
+
+Each speed runs for ``segment`` seconds after a 2 s stand-up; the belt runs at the commanded
+forward speed, so a tracking robot stays in place. Per speed: survival, forward-speed tracking
+relative to the belt, stance time per leg and where it falls in the gait constraint's desirable
+range (``hound_deploy.gait.stance_time_range``), contact-schedule agreement and pitch; the
+paper's contact/pitch figure as PNG.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hound_deploy import bundle as bundle_mod
+from hound_deploy.clock import SimClock
+from hound_deploy.commands import CommandSchedule
+from hound_deploy.controller import Controller
+from hound_deploy.supervisor import SupervisorConfig
+from hound_deploy.telemetry import TelemetryRing
+from sim2sim.lockstep import FAITHFUL, IDEAL, Fidelity, LockstepRobot
+from sim2sim.metrics import gait_analysis, plot_contacts_and_pitch
+
+WARMUP = 2.0  # s: stand-up (1 s) and settling before the first speed
+SETTLE = 2.0  # s skipped at the start of each speed
+
+
+@dataclass
+class TreadmillRun:
+    summary: dict
+    telemetry: dict
+
+
+def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity: Fidelity = IDEAL,
+        seed: int = 0) -> TreadmillRun:
+    if not speeds or any(not np.isfinite(v) or v < 0 or v > 6 for v in speeds):
+        raise ValueError(f"speeds must be 0..6 m/s, got {speeds}")
+    if not segment > SETTLE:
+        raise ValueError(f"segment must be longer than {SETTLE} s")
+    b = bundle_mod.load(policy)
+    clock = SimClock()
+    belt = 2 * sum(speeds) * segment + 10.0
+    robot_if = LockstepRobot(clock, b.manifest.control_period, fidelity=fidelity, belt_length=belt)
+    duration = WARMUP + len(speeds) * segment
+    ring = TelemetryRing(capacity=int(duration / b.manifest.control_period) + 200)
+    c = Controller(robot_if, b, clock, truth=robot_if.truth, telemetry=ring,
+                   supervisor_config=SupervisorConfig(stand_up_time=1.0))
+    times = np.concatenate([[0.0], WARMUP + segment * np.arange(len(speeds))])
+    schedule = CommandSchedule(times, np.array([[0.0, 0.0, 0.0]] + [[v, 0.0, 0.0] for v in speeds]))
+
+    def belt_follows_command() -> None:
+        robot_if.physics.set_belt_speed(float(schedule.at(clock.now() - c.t0)[0]))
+
+    res = c.run(duration, schedule, should_stop=lambda: belt_follows_command())
+    tele = ring.latest(ring.written)
+    t = tele["t"][:, 0] - c.t0
+    fell_at = next((f["t"] - c.t0 for f in res.faults), None)
+    per_speed = []
+    for i, v in enumerate(speeds):
+        start = WARMUP + i * segment
+        mask = (t >= start + SETTLE) & (t < start + segment) & (tele["state"][:, 0] == 3)
+        survived = fell_at is None or fell_at >= start + segment
+        entry = {"speed": v, "survived": bool(survived)}
+        if mask.sum() > 10:
+            entry.update(gait_analysis(tele, b.manifest.gait, mask))
+        per_speed.append(entry)
+    summary = {"policy": str(policy), "fidelity": _fidelity_name(fidelity), "segment_s": segment, "seed": seed,
+               "survived": fell_at is None, "faults": res.faults, "speeds": per_speed}
+    return TreadmillRun(summary, tele)
+
+
+def _fidelity_name(f: Fidelity) -> str:
+    return "ideal" if f == IDEAL else "faithful" if f == FAITHFUL else "custom"
+
+
+def evaluate(policy: str | Path, speeds: list[float], segment: float, out: Path, seed: int = 0) -> dict:
+    """Ideal and faithful runs, their ratio (faithful / ideal) for the tracking error, JSON + PNGs."""
+    out.mkdir(parents=True, exist_ok=True)
+    gait = bundle_mod.read_manifest(policy).gait
+    report = {"scenario": "treadmill", "runs": {}}
+    for name, fid in (("ideal", IDEAL), ("faithful", FAITHFUL)):
+        r = run(policy, speeds, segment, fid, seed)
+        report["runs"][name] = r.summary
+        plot_contacts_and_pitch(r.telemetry, gait, out / f"treadmill_{name}.png",
+                                title=f"{Path(policy).name} on the treadmill ({name}): {speeds} m/s")
+    report["transfer"] = []
+    for a, b in zip(report["runs"]["ideal"]["speeds"], report["runs"]["faithful"]["speeds"]):
+        ea, eb = a.get("forward_speed", {}).get("rmse"), b.get("forward_speed", {}).get("rmse")
+        report["transfer"].append({"speed": a["speed"], "survived": [a["survived"], b["survived"]],
+                                   "speed_rmse_ratio": (eb / ea) if ea and eb is not None else None})
+    return report
