@@ -8,7 +8,8 @@ contact estimator and the KF see real stance / swing switching. Prints, per esti
 cost p50 / p99 / max [µs] of a clean run, then an instrumented run's split into Pinocchio
 (``Kinematics.foot_kinematics_body``), filterpy (``KalmanFilter.predict`` + ``update``), contact
 fusion (``ContactEstimator.update`` + ``leg_trust``), input checks, and the rest (measurement
-assembly, outputs). The split's timers add a little overhead of their own; the clean run has none.
+assembly, outputs), as medians per tick. The split's timers add a little overhead of their own;
+the clean run has none. p5 is close to what an otherwise idle machine gives.
 Target (issue 5): p99 ≤ 150 µs. Other processes on the machine show up in p99: the load average
 is printed with the figures.
 """
@@ -24,15 +25,14 @@ import time
 import numpy as np
 
 from hound_deploy.estimation import LinearKalmanEstimator, NaiveEstimator
-from hound_deploy.estimation import base as est_base
 from hound_deploy.estimation import linear_kf as est_kf
 from hound_deploy.kinematics import Kinematics
 from sim2sim.estimator_eval import ScriptedTrot, evaluate
 
 
 def _percentiles(x: np.ndarray) -> dict:
-    return {"p50": float(np.percentile(x, 50)), "p99": float(np.percentile(x, 99)), "max": float(x.max()),
-            "mean": float(x.mean())}
+    p5, p50, p99 = np.percentile(x, [5, 50, 99])
+    return {"p5": float(p5), "p50": float(p50), "p99": float(p99), "max": float(x.max()), "mean": float(x.mean())}
 
 
 def _clean(est, readings, replays: int) -> np.ndarray:
@@ -64,7 +64,8 @@ class _Timer:
 
 
 def _split(readings, replays: int) -> dict:
-    """Instrumented KF run: seconds per part, per tick."""
+    """Instrumented KF run: per part, the median over ticks of its time in that tick [µs]
+    (medians: robust to the preemptions a busy machine adds to single ticks)."""
     est = LinearKalmanEstimator(kinematics=Kinematics())
     parts = {k: _Timer() for k in ("pinocchio", "filterpy", "contact_fusion", "input_checks")}
     est.kin.foot_kinematics_body = parts["pinocchio"].wrap(est.kin.foot_kinematics_body)
@@ -74,15 +75,24 @@ def _split(readings, replays: int) -> dict:
     saved = est_kf.leg_trust, est_kf.check_inputs
     est_kf.leg_trust = parts["contact_fusion"].wrap(est_kf.leg_trust)
     est_kf.check_inputs = parts["input_checks"].wrap(est_kf.check_inputs)
+    rows = []
+    pc = time.perf_counter
     try:
-        total = _clean(est, readings, replays).sum() * 1e-6
+        for _ in range(replays):
+            est.reset()
+            for state, gait, dt in readings:
+                for t in parts.values():
+                    t.total = 0.0
+                t0 = pc()
+                est.update(state, dt, gait)
+                total = pc() - t0
+                rows.append([t.total for t in parts.values()] + [total])
     finally:
         est_kf.leg_trust, est_kf.check_inputs = saved
-    n = replays * len(readings)
-    out = {k: t.total / n * 1e6 for k, t in parts.items()}
-    out["rest"] = total / n * 1e6 - sum(out.values())
-    out["total"] = total / n * 1e6
-    return out
+    rows = np.array(rows) * 1e6
+    rows = np.c_[rows[:, :-1], rows[:, -1] - rows[:, :-1].sum(axis=1), rows[:, -1]]
+    med = np.median(rows, axis=0)
+    return dict(zip([*parts, "rest", "total"], med.tolist()))
 
 
 def main() -> None:
@@ -105,20 +115,23 @@ def main() -> None:
         report = {"ticks": len(readings) * args.replays, "load_average": os.getloadavg(), "cpus": os.cpu_count(),
                   "niceness": os.nice(0), "estimators": {}}
         kin = Kinematics()
-        for name, est in (("linear_kf", LinearKalmanEstimator(kinematics=kin)), ("naive", NaiveEstimator(kinematics=kin))):
+        for name, est in (("linear_kf", LinearKalmanEstimator(kinematics=kin)),
+                          ("naive", NaiveEstimator(kinematics=kin))):
             _clean(est, readings[:50], 1)  # warm up
             report["estimators"][name] = _percentiles(_clean(est, readings, args.replays))
         split = _split(readings, args.replays)
         report["linear_kf_split_us"] = split
-        report["linear_kf_split_percent"] = {k: 100 * v / split["total"] for k, v in split.items() if k != "total"}
+        parts_sum = sum(v for k, v in split.items() if k != "total")
+        report["linear_kf_split_percent"] = {k: 100 * v / parts_sum for k, v in split.items() if k != "total"}
     finally:
         gc.enable()
     la = report["load_average"]
     print(f"estimator update cost per tick over {report['ticks']} ticks (load average {la[0]:.2f} on "
           f"{report['cpus']} CPUs, niceness {report['niceness']})")
     for name, p in report["estimators"].items():
-        print(f"  {name:10s} p50 {p['p50']:7.1f} µs   p99 {p['p99']:7.1f} µs   max {p['max']:8.1f} µs")
-    print(f"  linear_kf split (instrumented, mean {split['total']:.1f} µs per tick):")
+        print(f"  {name:10s} p5 {p['p5']:6.1f} µs   p50 {p['p50']:7.1f} µs   p99 {p['p99']:7.1f} µs   "
+              f"max {p['max']:8.1f} µs")
+    print(f"  linear_kf split (instrumented; medians per tick, total {split['total']:.1f} µs):")
     for k in ("pinocchio", "filterpy", "contact_fusion", "input_checks", "rest"):
         print(f"    {k:15s} {split[k]:6.1f} µs  {report['linear_kf_split_percent'][k]:5.1f} %")
     target = report["estimators"]["linear_kf"]["p99"] <= 150.0

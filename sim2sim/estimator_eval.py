@@ -14,8 +14,12 @@ reading carries the sensors of that instant, with IMU noise and bias (``SensorNo
 Metrics (after ``settle`` seconds), per estimator: body-frame velocity RMSE (vector and per axis),
 height RMSE (trunk origin above the floor), contact precision / recall / F1 (truth: MuJoCo foot
 contacts with normal force > 1 N, at 1 kHz), touchdown latency (truth touchdown at 1 kHz to the
-first tick the estimate says contact; true contacts under 30 ms are counted as brief, not scored), drift in % of the distance travelled, velocity NEES (where
-the estimator has a covariance), share of invalid ticks, update cost per tick.
+first tick the estimate says contact; true contacts under 30 ms count as brief, not scored),
+drift in % of the distance travelled, velocity NEES (where the estimator has a covariance),
+share of invalid ticks, update cost per tick.
+
+The IMU's specific force is the mean over the control period (``imu_average``: an IMU's output is
+band-limited; a single 1 kHz sample at 100 Hz aliases foot impacts into the integrated velocity).
 
 ``policy`` is a policy-bundle path (any bundle: ``hound_deploy.bundle.load``) or a
 ``ScriptedTrot`` (open-loop joint trajectories: a walking-like test before trained policies).
@@ -161,14 +165,18 @@ class _Controller:
 
 def evaluate(policy_path: str | Path | ScriptedTrot, duration: float = 10.0,
              command: tuple[float, float, float] = (1.0, 0.0, 0.0), seed: int = 0, imu_noise: bool = True, *,
-             settle: float = 1.0, noise: SensorNoise | None = None, imu_average: bool = True, config: EstimatorConfig | None = None,
+             settle: float = 1.0, noise: SensorNoise | None = None, imu_average: bool = True,
+             config: EstimatorConfig | None = None,
              estimators: dict[str, Callable[[], Estimator]] | None = None,
              keep_readings: bool = False) -> dict[str, Any]:
     """Run ``duration`` s of simulated time and score the estimators (KF and naive baseline by
     default) against MuJoCo's truth. Returns the summary dict (JSON-safe except ``trace``, numpy
     arrays per tick; ``to_json`` drops or converts it).
 
+    settle: seconds at the start left out of the metrics (the drop from the key pose).
     noise: sensor model (default ``SensorNoise()``; ``imu_noise=False`` zeroes its IMU part).
+    imu_average: the reading's accelerometer is the mean over the control period (else one sample).
+    config: the estimators' config (default ``EstimatorConfig()``).
     estimators: {name: factory} to compare others (default linear_kf and naive, with ``config``).
     keep_readings: also return ``readings``, the (RobotState, GaitState, dt) fed each tick (replays,
     benchmarks).
@@ -230,7 +238,8 @@ def evaluate(policy_path: str | Path | ScriptedTrot, duration: float = 10.0,
             stamp=data.time, q=_quantise(data.qpos[iq], noise.q_step), dq=_quantise(data.qvel[iv], noise.dq_step),
             tau=_quantise(tau_applied, noise.tau_step), quat_wxyz=quat_m,
             gyro=s[sensor["imu_gyro"]] + gyro_bias + rng.normal(0.0, noise.gyro_std, 3),
-            accel=(acc_sum / max(acc_n, 1) if imu_average and acc_n else s[sensor["imu_acc"]]) + accel_bias + rng.normal(0.0, noise.accel_std, 3),
+            accel=(acc_sum / acc_n if imu_average and acc_n else s[sensor["imu_acc"]]) + accel_bias
+            + rng.normal(0.0, noise.accel_std, 3),
             motor_fresh=ones, motor_stale=zeros, motor_error=np.zeros(12, int),
             motor_temperature=np.full(12, 35.0), imu_fresh=True)
 

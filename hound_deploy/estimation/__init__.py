@@ -32,7 +32,8 @@ def default_estimator(config: "EstimatorConfig | str | None" = None, name: str =
     return ESTIMATORS[name](config)
 
 __all__ = [
-    "ESTIMATORS", "STATE_LAYOUT", "default_estimator", "ContactConfig", "ContactEstimate", "ContactEstimator", "Estimate", "Estimator",
+    "ESTIMATORS", "STATE_LAYOUT", "default_estimator", "ContactConfig", "ContactEstimate", "ContactEstimator",
+    "Estimate", "Estimator",
     "EstimatorConfig", "EstimatorConfigError", "InputCheck", "InputConfig", "KalmanConfig", "LegMeasurement",
     "LinearKalmanEstimator", "NaiveEstimator", "check_inputs", "leg_measurement", "leg_trust", "quat_to_rot",
 ]

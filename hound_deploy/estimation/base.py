@@ -265,8 +265,6 @@ class NaiveEstimator(Estimator):
         self._stance = np.zeros(N_LEGS)
 
     def update(self, state: RobotState, dt: float, gait: GaitState | None = None) -> Estimate:
-        from hound_deploy.estimation.contact import leg_trust
-
         cfg = self.config
         chk = check_inputs(state, cfg.input)
         reasons = list(chk.reasons)
@@ -304,7 +302,7 @@ class NaiveEstimator(Estimator):
             self._stance = np.zeros(N_LEGS)
         c = self.contact
         return Estimate(
-            stamp=float(getattr(state, "stamp", np.nan)), valid=not reasons and np.isfinite(self.height),
+            stamp=float(getattr(state, "stamp", np.nan)), valid=bool(not reasons and np.isfinite(self.height)),
             reason="; ".join(reasons) if reasons or np.isfinite(self.height) else "not initialised",
             velocity_body=self._rot.T @ self.velocity, velocity_world=self.velocity.copy(),
             position=self.position.copy(), height=self.height, contact_probability=c.probability.copy(),

@@ -142,7 +142,8 @@ class ContactConfig:
             if not math.isfinite(v):
                 raise EstimatorConfigError(f"contact.{f.name} must be finite, got {v}")
         if not 0 <= self.force_off < self.force_on:
-            raise EstimatorConfigError(f"contact: need 0 <= force_off < force_on, got {self.force_off}, {self.force_on}")
+            raise EstimatorConfigError(
+                f"contact: need 0 <= force_off < force_on, got {self.force_off}, {self.force_on}")
         if not 0 <= self.height_stance < self.height_swing:
             raise EstimatorConfigError("contact: need 0 <= height_stance < height_swing")
         if not 0 < self.probability_off <= self.probability_on < 1:

@@ -191,8 +191,8 @@ class LinearKalmanEstimator(Estimator):
             r[24:28] = k.sensor_foot_height * inflate
             kf.update(self._z)
 
-        if not math.isfinite(float(kf.x.sum()) + float(kf.P.sum())):
-            reasons.append("filter reset: non-finite state")
+        if kf.x.shape != (DIM_X, 1) or not math.isfinite(float(kf.x.sum()) + float(kf.P.sum())):
+            reasons.append(f"filter reset: {'non-finite' if kf.x.shape == (DIM_X, 1) else 'mis-shaped'} state")
             if chk.ok:
                 self._initialise(state)
             else:

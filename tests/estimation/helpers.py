@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 
 from hound_deploy import robot
-from hound_deploy.estimation import quat_to_rot
 from hound_deploy.interface import RobotState
 from hound_deploy.kinematics import Kinematics
 

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from hound_deploy import robot
-from hound_deploy.estimation import (ESTIMATORS, Estimate, Estimator, LinearKalmanEstimator, NaiveEstimator,
-                                     leg_measurement, quat_to_rot)
+from hound_deploy.estimation import ESTIMATORS, Estimate, Estimator, LinearKalmanEstimator, leg_measurement
 from hound_deploy.estimation.base import skew
 from hound_deploy.kinematics import Kinematics
 from tests.estimation.helpers import WEIGHT_PER_LEG, expm_so3, reading, stance_torques, standing_reading
