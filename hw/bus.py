@@ -294,10 +294,12 @@ class MotorBus:
         frames = np.tile(np.frombuffer(frame, dtype=np.uint8), (len(motors), 1))
         return self.exchange_frames(frames, motors, timeout=timeout)
 
-    def start(self, attempts: int = 5, timeout: float = 0.05) -> MotorReadings:
+    def start(self, attempts: int = 5, timeout: float | None = None) -> MotorReadings:
         """Enter motor mode and confirm every motor answers; MotorBusError names the silent ones.
 
-        Motors that did not answer are asked again, up to ``attempts`` times."""
+        Motors that did not answer are asked again, up to ``attempts`` times, each waiting
+        ``timeout`` (default: 5 reply deadlines, at least 50 ms)."""
+        timeout = max(0.05, 5 * self.config.reply_timeout) if timeout is None else timeout
         answered = np.zeros(len(self.ids), dtype=bool)
         for _ in range(attempts):
             r = self.special(protocol.ENTER_MOTOR_MODE, np.flatnonzero(~answered), timeout=timeout)
