@@ -17,7 +17,6 @@ import signal
 import sys
 from pathlib import Path
 
-import numpy as np
 
 DEFAULT_POLICY = Path(__file__).resolve().parents[1] / "policies" / "stand.pt"
 SIM_CHANNEL = "hound-sim"

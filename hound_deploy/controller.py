@@ -16,7 +16,6 @@ from typing import Callable
 
 import numpy as np
 
-from hound_deploy import robot
 from hound_deploy.bundle import Bundle
 from hound_deploy.clock import Clock
 from hound_deploy.commands import CommandSchedule

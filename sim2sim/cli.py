@@ -8,7 +8,6 @@ import sys
 import threading
 import time
 
-from hound_deploy.cli_util import not_built, run_not_built
 
 
 def eval_parser() -> argparse.ArgumentParser:
