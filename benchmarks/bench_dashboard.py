@@ -1,0 +1,135 @@
+"""Benchmark: what the live dashboard costs the 100 Hz loop (``--hw sim``, stand bundle + estimator).
+
+Three configurations, interleaved ``--repeat`` times: no dashboard; the dashboard with no
+browser; the dashboard with one connected browser (Debian chromium, headless, driven by
+playwright in a separate process, so the browser's own work is not in the loop's process).
+Prints, per configuration, the loop's period error p50 / p99 and overruns, and for the
+dashboard the cost of each update in the loop's process: ``update()`` wall and thread-CPU time
+(p50 / p99 / mean), and the whole process's extra CPU per update (process CPU with the
+dashboard minus without, over the number of updates: includes viser's server thread, which
+serialises and sends the messages). Targets (issue 8): ≤ 2 ms of the loop process's CPU per
+update; period error p99 within 0.2 ms of the run without the dashboard.
+
+    python benchmarks/bench_dashboard.py --duration 20 --repeat 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hound_deploy import bundle
+from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
+from hound_deploy.clock import WallClock
+from hound_deploy.controller import Controller
+from hound_deploy.telemetry import TelemetryRing
+from hw.can_robot import CanRobot
+from hw.config import load_config
+from sim2sim.bus_robot import SimulatedHound
+
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+BROWSER = """
+import sys, time
+from playwright.sync_api import sync_playwright
+with sync_playwright() as p:
+    b = p.chromium.launch(executable_path="/usr/bin/chromium", args=sys.argv[2:])
+    page = b.new_page(viewport={"width": 1600, "height": 1000})
+    page.goto(sys.argv[1])
+    print("connected", flush=True)
+    sys.stdin.read()  # until the benchmark closes our stdin
+    b.close()
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def run(duration: float, dashboard: bool, browser: bool) -> dict:
+    b = bundle.load(ROOT / "policies" / "stand.pt")
+    cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench-dash"], "virtual"),
+                              reply_timeout=SIM_REPLY_TIMEOUT)
+    ring = TelemetryRing()
+    out: dict = {}
+    with SimulatedHound(cfg) as sim:
+        c = Controller(CanRobot(cfg), b, WallClock(), estimator=_make_estimator(), telemetry=ring, truth=sim.truth)
+        dash = viewer = None
+        if dashboard:
+            from dashboards.live import start_live_dashboard
+
+            port = _free_port()
+            dash = start_live_dashboard(c, ring, host="127.0.0.1", port=port)
+            if browser:
+                viewer = subprocess.Popen([sys.executable, "-c", BROWSER, f"http://127.0.0.1:{port}", *CHROMIUM_FLAGS],
+                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                assert viewer.stdout.readline().strip() == "connected", "browser did not connect"
+                time.sleep(3.0)  # the page builds its scene before the measured run
+        cpu0 = time.process_time()
+        try:
+            res = c.run(duration)
+        finally:
+            cpu = time.process_time() - cpu0
+            if dash is not None:
+                out["updates"] = np.array(dash.update_times)
+                out["n_updates"] = dash.updates
+                dash.stop()
+            if viewer is not None:
+                viewer.stdin.close()
+                viewer.wait(timeout=30)
+    pe = np.abs(res.period_error) * 1e3
+    out.update(pe50=np.percentile(pe, 50), pe99=np.percentile(pe, 99), overruns=res.overruns, ticks=res.ticks,
+               faults=len(res.faults), cpu=cpu, compute99=np.percentile(res.stage_times[:, 5] * 1e3, 99))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--no-browser", action="store_true", help="skip the configuration with a browser")
+    args = ap.parse_args()
+    configs = {"no dashboard": (False, False), "dashboard": (True, False)}
+    if not args.no_browser and Path("/usr/bin/chromium").exists():
+        configs["dashboard + browser"] = (True, True)
+    results: dict[str, list[dict]] = {k: [] for k in configs}
+    for rep in range(args.repeat):
+        for name, (d, br) in configs.items():
+            r = run(args.duration, d, br)
+            results[name].append(r)
+            print(f"[{rep + 1}/{args.repeat}] {name:20s} period error p99 {r['pe99']:.3f} ms, overruns {r['overruns']}, "
+                  f"faults {r['faults']}", flush=True)
+    base_cpu = np.mean([r["cpu"] for r in results["no dashboard"]])
+    base_pe99 = np.median([r["pe99"] for r in results["no dashboard"]])
+    print(f"\n{args.duration:.0f} s runs x {args.repeat}; medians over repeats")
+    print("  configuration           period error p50 / p99 [ms]   overruns   compute p99 [ms]")
+    for name, rs in results.items():
+        med = {k: np.median([r[k] for r in rs]) for k in ("pe50", "pe99", "overruns", "compute99")}
+        delta = "" if name == "no dashboard" else f"   (p99 {med['pe99'] - base_pe99:+.3f} vs. none)"
+        print(f"  {name:22s}  {med['pe50']:8.3f} / {med['pe99']:8.3f}        {med['overruns']:6.0f}   "
+              f"{med['compute99']:8.3f}{delta}")
+    print("\n  dashboard update in the loop's process [ms]   wall p50 / p99 / mean    thread CPU p50 / p99 / mean"
+          "    process CPU per update")
+    for name, rs in results.items():
+        if name == "no dashboard":
+            continue
+        u = np.concatenate([r["updates"] for r in rs]) * 1e3
+        n = sum(r["n_updates"] for r in rs)
+        extra = (sum(r["cpu"] for r in rs) - base_cpu * len(rs)) / max(n, 1) * 1e3
+        print(f"  {name:22s} {np.percentile(u[:, 0], 50):8.3f} / {np.percentile(u[:, 0], 99):6.3f} / "
+              f"{u[:, 0].mean():6.3f}    {np.percentile(u[:, 1], 50):8.3f} / {np.percentile(u[:, 1], 99):6.3f} / "
+              f"{u[:, 1].mean():6.3f}    {extra:8.3f}   ({n} updates)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,155 @@
+"""The dashboard's uPlot panels and the numpy that feeds them (shared by live and replay).
+
+Four panels, each a rolling window over telemetry rows (``FIELDS`` layout, oldest first):
+
+- **contacts**: per leg (lanes RH, LH, RF, LF from the top) the gait clock's stance window
+  (g_i ≥ −d, or every leg in stand mode) as a filled band and the estimated contact as a line
+  (``contact_est``; ``contact_true`` where the estimate is NaN, e.g. no estimator);
+- **phase & pitch**: gait phase [0, 1) and trunk pitch [deg] from the IMU quaternion;
+- **velocity**: v_x, v_y, ω_z command vs. estimate (vs. truth in simulation);
+- **timing**: compute and tick time, |period error| [ms], overrun ticks (spikes to the period).
+
+``panel_data`` is a pure function of the rows, so what a replay pushes for a window is what the
+live dashboard pushed for the same rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+import viser.uplot as up
+
+from hound_deploy.robot import LEG_NAMES
+
+WINDOW_S = 10.0
+"""Rolling window of every panel [s]."""
+LANE = 0.8
+"""Height of a leg's contact band inside its unit lane."""
+LANE_BASE = np.array([3.0, 2.0, 1.0, 0.0])
+"""Lane offsets per leg (LEG_NAMES order): RH on top, LF at the bottom."""
+LEG_COLORS = ("#d62728", "#1f77b4", "#ff7f0e", "#2ca02c")
+AXIS_COLORS = ("#d62728", "#2ca02c", "#1f77b4")  # v_x, v_y, ω_z
+
+FIELDS_USED = ("t", "state", "q", "quat", "command", "vel_est", "vel_true", "contact_est", "contact_true",
+               "gait_g", "stand", "phase", "period_error", "overrun", "t_compute", "t_tick",
+               "height_est", "height_true")
+"""Telemetry fields the dashboard reads (a subset of ``hound_deploy.telemetry.FIELDS``)."""
+
+Rows = dict[str, np.ndarray]
+PanelData = dict[str, tuple[np.ndarray, ...]]
+
+
+# --- numpy: telemetry rows -> what is drawn ---------------------------------------------------
+def contacts(rows: Rows) -> np.ndarray:
+    """(n, 4) contact state in {0, 1}: the estimate, the truth where the estimate is NaN, else 0."""
+    est = rows["contact_est"]
+    c = np.where(np.isnan(est), rows["contact_true"], est)
+    return np.nan_to_num(c, nan=0.0) > 0.5
+
+
+def stance_window(rows: Rows, gait_bound: float) -> np.ndarray:
+    """(n, 4) bool: where the gait clock requires stance (g_i ≥ −d; every leg in stand mode)."""
+    g = rows["gait_g"]
+    stand = np.nan_to_num(rows["stand"][:, 0], nan=1.0) > 0.5
+    return (np.nan_to_num(g, nan=1.0) >= -gait_bound) | stand[:, None]
+
+
+def pitch(quat_wxyz: np.ndarray) -> np.ndarray:
+    """(n,) trunk pitch [rad] (rotation about body y, nose down positive) from (n, 4) wxyz."""
+    w, x, y, z = quat_wxyz.T
+    return np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+
+
+def panel_data(rows: Rows, gait_bound: float, t0: float, *, truth: bool = True) -> PanelData:
+    """The data tuples of the four panels for these rows; x is time since ``t0`` [s]."""
+    x = rows["t"][:, 0] - t0
+    lanes = LANE_BASE + LANE * contacts(rows)
+    sched = LANE_BASE + LANE * stance_window(rows, gait_bound)
+    contact = (x, *np.stack([sched, lanes], axis=2).reshape(len(x), 8).T)  # per leg: schedule, contact
+    phase = (x, rows["phase"][:, 0], np.degrees(pitch(rows["quat"])))
+    vel = [rows["command"], rows["vel_est"]] + ([rows["vel_true"]] if truth else [])
+    velocity = (x, *np.stack(vel, axis=1).transpose(2, 1, 0).reshape(-1, len(x)))  # per axis: cmd, est[, true]
+    timing = (x, 1e3 * rows["t_compute"][:, 0], 1e3 * rows["t_tick"][:, 0], 1e3 * np.abs(rows["period_error"][:, 0]),
+              10.0 * np.nan_to_num(rows["overrun"][:, 0]))
+    return {"contacts": contact, "phase": phase, "velocity": velocity, "timing": timing}
+
+
+def window(rows: Rows, end: int, seconds: float = WINDOW_S) -> Rows:
+    """The rows in the ``seconds`` before row ``end`` (exclusive)."""
+    t = rows["t"][:end, 0]
+    start = int(np.searchsorted(t, t[end - 1] - seconds, side="left")) if end else 0
+    return {k: v[start:end] for k, v in rows.items()}
+
+
+# --- uPlot handles ----------------------------------------------------------------------------
+def _s(label: str, stroke: str, width: float = 1.5, **kw) -> up.Series:
+    return up.Series(label=label, stroke=stroke, width=width, points=up.Series_Points(show=False), **kw)
+
+
+def _series(truth: bool) -> dict[str, tuple[up.Series, ...]]:
+    x = up.Series(label="t [s]")
+    contact = []
+    for leg, c, base in zip(LEG_NAMES, LEG_COLORS, LANE_BASE):
+        contact += [_s(f"{leg} schedule", "rgba(0,0,0,0)", 0, fill=c + "33", fillTo=float(base)),
+                    _s(f"{leg} contact", c, 2)]
+    vel = []
+    for axis, c in zip(("vx", "vy", "wz"), AXIS_COLORS):
+        vel += [_s(f"{axis} cmd", c, 2), _s(f"{axis} est", c, 1.2, dash=(5.0, 3.0))]
+        if truth:
+            vel.append(_s(f"{axis} true", c, 1, alpha=0.5))
+    return {
+        "contacts": (x, *contact),
+        "phase": (x, _s("phase", "#7f7f7f", 1.5, scale="phase"), _s("pitch [deg]", "#9467bd", 2, scale="deg")),
+        "velocity": (x, *vel),
+        "timing": (x, _s("compute [ms]", "#1f77b4"), _s("tick [ms]", "#ff7f0e"),
+                   _s("|period error| [ms]", "#2ca02c"), _s("overrun", "#d62728", 1)),
+    }
+
+
+TITLES = {"contacts": "Contacts vs. gait schedule", "phase": "Gait phase, pitch",
+          "velocity": "Velocity: command / estimate / truth", "timing": "Loop timing"}
+
+
+@dataclass
+class Panels:
+    """The four uPlot panels on a server (or a panel tab); ``push`` sends new data."""
+
+    handles: dict[str, viser.GuiUplotHandle]
+    gait_bound: float
+    truth: bool
+    last: PanelData | None = None
+
+    @classmethod
+    def create(cls, gui: viser.GuiApi, gait_bound: float, *, truth: bool = True, height: int = 135) -> "Panels":
+        series = _series(truth)
+        no_x = up.Scale(time=False)
+        lane_axis = up.Axis(splits=tuple(float(b) + LANE / 2 for b in LANE_BASE), values=LEG_NAMES, size=40.0)
+        opts = {
+            "contacts": dict(scales={"x": no_x, "y": up.Scale(auto=False, range=(-0.1, 4.0))},
+                             axes=(up.Axis(), lane_axis), legend=up.Legend(show=False)),
+            "phase": dict(scales={"x": no_x, "phase": up.Scale(auto=False, range=(0.0, 1.0)), "deg": up.Scale(auto=False, range=(-30.0, 30.0))},
+                          axes=(up.Axis(), up.Axis(scale="phase", label="phase", size=45.0),
+                                up.Axis(scale="deg", side=1, label="pitch [deg]", size=50.0,
+                                        grid=up.Axis_Grid(show=False)))),
+            "velocity": dict(scales={"x": no_x}, axes=(up.Axis(), up.Axis(label="m/s, rad/s", size=50.0))),
+            "timing": dict(scales={"x": no_x}, axes=(up.Axis(), up.Axis(label="ms", size=50.0))),
+        }
+        for o in opts.values():
+            o.setdefault("legend", up.Legend(live=False))  # labels only: there is no cursor to read values at
+        handles = {}
+        for name, s in series.items():
+            empty = tuple(np.zeros(0) for _ in s)  # nothing drawn until telemetry arrives
+            handles[name] = gui.add_uplot(empty, s, title=TITLES[name], height=height, cursor=up.Cursor(show=False),
+                                          **opts[name])
+        return cls(handles, gait_bound, truth)
+
+    def compute(self, rows: Rows, t0: float) -> PanelData:
+        return panel_data(rows, self.gait_bound, t0, truth=self.truth)
+
+    def push(self, data: PanelData) -> None:
+        """Assign every panel's data (call inside ``server.atomic()``)."""
+        for name, d in data.items():
+            self.handles[name].data = d
+        self.last = data

@@ -1,0 +1,146 @@
+"""Replay of a run log (``hound_deploy.runlog``) in the live dashboard's views.
+
+A time slider picks the instant shown (the robot at that tick, the panels over the window
+ending there); Play advances it at the chosen speed on the replay's own thread (≤ 30 Hz).
+The panels get their data from the same ``panel_data`` as live, so a replayed window is what
+the live dashboard drew for the same rows.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import viser
+
+from dashboards.live import MAX_RATE_HZ, View, mode_name
+from dashboards.panels import FIELDS_USED, WINDOW_S, Rows, window
+from hound_deploy.gait import GaitSpec
+
+SPEEDS = ("0.25", "0.5", "1", "2", "4")
+
+
+def log_rows(log: dict) -> Rows:
+    """The dashboard's fields of a ``read_log`` result, rows without a time dropped."""
+    tele = log["telemetry"]
+    ok = np.isfinite(tele["t"][:, 0])
+    return {k: tele[k][ok] for k in FIELDS_USED}
+
+
+def gait_bound_of(log: dict, override: float | None = None) -> tuple[float, str]:
+    """The gait bound d for the stance window, and where it came from: the override, the
+    manifest of the policy named in the log's summary, else the GaitSpec default."""
+    if override is not None:
+        return override, "--gait-bound"
+    policy = (log.get("summary") or {}).get("policy")
+    if policy:
+        try:
+            from hound_deploy.bundle import read_manifest
+
+            return read_manifest(policy).gait.gait_bound, f"manifest of {Path(policy).name}"
+        except Exception:  # the bundle moved or is unreadable: fall back, say so
+            pass
+    return GaitSpec.__dataclass_fields__["gait_bound"].default, "default (policy bundle not found)"
+
+
+class Replay:
+    """One log on one server; ``show_at(t)`` draws the instant t [s from the first row]."""
+
+    def __init__(self, server: viser.ViserServer, log: dict, gait_bound: float, *,
+                 rate_hz: float = MAX_RATE_HZ, plot_every: int = 3, window_s: float = WINDOW_S) -> None:
+        self.server = server
+        self.rows = log_rows(log)
+        if not len(self.rows["t"]):
+            raise ValueError("the log has no telemetry rows with a time")
+        self.t0 = float(self.rows["t"][0, 0])
+        self.x = self.rows["t"][:, 0] - self.t0
+        self.duration = float(self.x[-1])
+        self.window_s = window_s
+        self.rate_hz = min(rate_hz, MAX_RATE_HZ)
+        self.plot_every = max(1, plot_every)
+        ev = log.get("events") or []
+        self.transitions = [e for e in ev if e.get("kind") == "transition"]
+        self.faults = [e for e in ev if e.get("kind") == "fault"]
+        truth = bool(np.isfinite(self.rows["vel_true"]).any())
+        self.view = View.create(server, gait_bound, truth=truth)
+        gui = server.gui
+        with gui.add_folder("Replay", order=1):
+            self.slider = gui.add_slider("time [s]", 0.0, max(self.duration, 0.01), 0.01, 0.0)
+            self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
+            self.speed = gui.add_dropdown("speed", SPEEDS, initial_value="1")
+        self.cursor = 0.0
+        self.playing = False
+        self._dirty = True
+        self._frames = 0
+
+        @self.slider.on_update
+        def _(event) -> None:
+            if event.client is not None:  # a user moved it (our own assignments come with client None)
+                self.cursor = float(self.slider.value)
+                self._dirty = True
+
+        @self.play.on_click
+        def _(_) -> None:
+            self.set_playing(not self.playing)
+
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="replay", daemon=True)
+
+    def set_playing(self, playing: bool) -> None:
+        if playing and self.cursor >= self.duration:
+            self.cursor = 0.0
+        self.playing = playing
+        self.play.label = "Pause" if playing else "Play"
+        self.play.icon = viser.Icon.PLAYER_PAUSE if playing else viser.Icon.PLAYER_PLAY
+
+    def status_text(self, end: int) -> str:
+        t = self.rows["t"][end - 1, 0]
+        tr = next((e for e in reversed(self.transitions) if (e.get("t") or -np.inf) <= t), None)
+        fault = next((e for e in reversed(self.faults) if (e.get("t") or -np.inf) <= t), None)
+        cmd = self.rows["command"][end - 1]
+        return "  \n".join([
+            f"**{mode_name(self.rows['state'][end - 1, 0])}** · replay t {self.x[end - 1]:.2f} / {self.duration:.2f} s",
+            f"command ({cmd[0]:.2f}, {cmd[1]:.2f}, {cmd[2]:.2f})",
+            f"last transition: {tr['src']} → {tr['dst']} ({tr['reason']})" if tr else "last transition: —",
+            f"last fault: {fault['reason']} (tick {fault['tick']})" if fault else "last fault: none"])
+
+    def show_at(self, t: float, *, plots: bool = True) -> int:
+        """Draw the instant ``t`` [s]; returns the number of rows up to it."""
+        end = max(1, int(np.searchsorted(self.x, t, side="right")))
+        rows = window(self.rows, end, self.window_s) if plots else {k: v[end - 1:end] for k, v in self.rows.items()}
+        self.view.show(rows, self.t0, self.status_text(end) if plots else None)
+        return end
+
+    def step(self, dt: float) -> None:
+        """One frame of the replay thread: advance when playing, redraw when needed."""
+        if self.playing:
+            self.cursor = min(self.duration, self.cursor + dt * float(self.speed.value))
+            self.slider.value = round(self.cursor, 2)
+            if self.cursor >= self.duration:
+                self.set_playing(False)
+                self._dirty = True
+        if self.playing or self._dirty:
+            plots = self._dirty or self._frames % self.plot_every == 0
+            self._dirty = False
+            self.show_at(self.cursor, plots=plots)
+            self._frames += 1
+
+    def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        while not self._stop.wait(period):
+            try:
+                self.step(period)
+            except Exception as e:
+                print(f"hound-dashboard: replay frame failed: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
+                self._stop.wait(1.0)
+
+    def start(self) -> "Replay":
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)

@@ -1,0 +1,100 @@
+"""In a real browser (Debian chromium via playwright): the live dashboard of ``hound-deploy --hw sim``
+loads, its plots receive data, a screenshot is kept (tests/dashboards/artifacts/), and a click on
+E-STOP puts the supervisor in DAMPING end to end; then the run's log replays in the same views."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+
+from .conftest import ARTIFACTS, DASHBOARD, DEPLOY, ROOT, colored_pixels, free_port
+
+
+def _wait(pred, timeout: float, what: str, proc=None, page=None, step: float = 0.5):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"process ended while waiting for {what}: {proc.communicate()}")
+        v = pred()
+        if v:
+            return v
+        time.sleep(step)
+    seen = ""
+    if page is not None:  # what the page showed instead, and a picture of it
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "failure.png"))
+        seen = f"; the page said: {page.inner_text('body')[:600]!r}"
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}{seen}")
+
+
+def _status(page) -> str:
+    return page.inner_text("body")
+
+
+def _plots_drawn(page) -> bool:
+    px = colored_pixels(page)
+    return len(px) >= 4 and all(n > 50 for n in px[:4])
+
+
+def _open(browser, url: str):
+    page = browser.new_page(viewport={"width": 1600, "height": 1000})
+    _wait(lambda: _try_goto(page, url), 30, f"{url} to answer")
+    return page
+
+
+def _try_goto(page, url) -> bool:
+    try:
+        page.goto(url, timeout=10_000)
+        return True
+    except Exception:
+        return False
+
+
+def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
+    port = free_port()
+    report, log = tmp_path / "r.json", tmp_path / "run.mcap"
+    proc = subprocess.Popen([*DEPLOY, "--hw", "sim", "--allow-control", "--dashboard-port", str(port),
+                             "--stand-up-time", "1", "--duration", "120", "--report", str(report), "--log", str(log)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        page = _open(browser, f"http://127.0.0.1:{port}")
+        _wait(lambda: "POLICY" in _status(page), 60, "the state panel to show POLICY", proc, page)
+        _wait(lambda: _plots_drawn(page), 30, "the four plots to draw data", proc, page)
+        for b in ("E-STOP", "Stand", "Walk", "Damping", "Send command"):
+            assert page.get_by_role("button", name=b).count() == 1, b
+        time.sleep(3)  # a few seconds of rolling window
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "live.png"))
+        page.get_by_role("button", name="E-STOP").click()
+        _wait(lambda: "DAMPING" in _status(page) and "dashboard e-stop" in _status(page), 20,
+              "the state panel to show DAMPING after e-stop", proc, page)
+        page.screenshot(path=str(ARTIFACTS / "live_estop.png"))
+        page.close()
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 3, out + err  # ended on a fault: the e-stop
+    rep = json.loads(report.read_text())
+    to_damping = [t for t in rep["transitions"] if t["dst"] == "DAMPING" and "dashboard e-stop" in t["reason"]]
+    assert to_damping and to_damping[0]["src"] == "POLICY", rep["transitions"]
+    assert any("dashboard e-stop" in f["reason"] for f in rep["faults"])
+    assert "dashboard: e-stop" in err
+
+    # the same run, replayed from its log in the same views
+    port = free_port()
+    rp = subprocess.Popen([*DASHBOARD, "--log", str(log), "--port", str(port)], stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        page = _open(browser, f"http://127.0.0.1:{port}")
+        _wait(lambda: _plots_drawn(page), 30, "the replay's plots to draw", rp, page)
+        assert page.get_by_role("button", name="Play").count() == 1
+        page.get_by_role("button", name="Play").click()
+        _wait(lambda: "POLICY" in _status(page), 30, "the replay to reach POLICY", rp, page)
+        page.screenshot(path=str(ARTIFACTS / "replay.png"))
+    finally:
+        rp.send_signal(signal.SIGINT)
+        out, err = rp.communicate(timeout=30)
+    assert rp.returncode == 0, out + err
