@@ -88,10 +88,12 @@ class SafetySupervisor:
             self.mode = mode
 
     def fault(self, tick: int, t: float, reason: str) -> None:
-        """Go to DAMPING and latch; each distinct reason is recorded once until ``clear()``."""
-        if reason in self._seen:
+        """Go to DAMPING and latch. A reason is "kind: detail"; each kind is recorded once (with
+        the detail of its first occurrence) until ``clear()``."""
+        kind = reason.split(":", 1)[0]
+        if kind in self._seen:
             return
-        self._seen.add(reason)
+        self._seen.add(kind)
         self.faults.append({"tick": tick, "t": t, "reason": reason, "mode": self.mode.name})
         self.latched = True
         if self.mode != Mode.DISABLED:
@@ -141,7 +143,7 @@ class SafetySupervisor:
             g = gravity_in_body(state.quat_wxyz[None])[0]
             tilt = math.acos(float(np.clip(-g[2], -1.0, 1.0)))
             if tilt > self.config.max_tilt:
-                reasons.append(f"tilt {math.degrees(tilt):.0f} deg beyond {math.degrees(self.config.max_tilt):.0f}")
+                reasons.append(f"tilt beyond {math.degrees(self.config.max_tilt):.0f} deg: {math.degrees(tilt):.0f} deg")
         if self.mode == Mode.POLICY and np.all(np.isfinite(state.q)):
             m = self.config.joint_limit_margin
             near = np.flatnonzero((state.q < robot.JOINT_LOWER + m) | (state.q > robot.JOINT_UPPER - m))
@@ -150,7 +152,7 @@ class SafetySupervisor:
         if estimate is not None and self.mode == Mode.POLICY and getattr(estimate, "valid", False):
             lo, hi = self.config.height_range
             if not lo <= estimate.height <= hi:
-                reasons.append(f"height {estimate.height:.2f} m outside [{lo}, {hi}]")
+                reasons.append(f"height outside [{lo}, {hi}] m: {estimate.height:.2f} m")
         self._overruns = self._overruns + 1 if overrun else 0
         if self._overruns >= self.config.overrun_streak:
             reasons.append(f"loop overrun streak ({self.config.overrun_streak} ticks in a row)")
@@ -170,7 +172,7 @@ class SafetySupervisor:
             if not np.all(np.isfinite(action)):
                 self.fault(tick, t, "non-finite action from the policy")
             elif np.abs(action).max() > self.config.action_bound:
-                self.fault(tick, t, f"action {np.abs(action).max():.1f} out of range")
+                self.fault(tick, t, f"action out of range: |a| = {np.abs(action).max():.1f}")
         if self.mode in (Mode.DISABLED, Mode.DAMPING):
             self._last_target = None
             q = state.q if np.all(np.isfinite(state.q)) else self.default_pose

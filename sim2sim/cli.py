@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 import threading
 import time
+
+import numpy as np
 
 
 
@@ -31,6 +34,15 @@ def eval_parser() -> argparse.ArgumentParser:
     t.add_argument("--segment", type=float, default=10.0, help="seconds per speed (default %(default)s)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="eval_out", help="output folder (default %(default)s)")
+    u = sub.add_parser("push", help="push recovery over impulse × direction × gait phase; survival heatmap",
+                       description="Impulses at the trunk (0.08 s) over a grid, ideal and faithful; survival, "
+                                   "recovery time and peak speed per cell; JSON + heatmap PNGs.")
+    u.add_argument("--policy", default="policies/stand.pt")
+    u.add_argument("--impulses", default="10,30,60,100", metavar="I[,I...]", help="N·s (default %(default)s)")
+    u.add_argument("--directions", default="0,90,180,270", metavar="DEG[,...]", help="(default %(default)s)")
+    u.add_argument("--phases", default="0,0.5", metavar="P[,...]", help="gait phase 0..1 (default %(default)s)")
+    u.add_argument("--workers", type=int, default=2, help="local processes (default %(default)s)")
+    u.add_argument("--out", default="eval_out")
     a = sub.add_parser("analyze", help="the treadmill measures from a hound-deploy --log MCAP file",
                        description="Stance times vs the desirable range, contact-schedule agreement, pitch and "
                                    "speed tracking from a run log (simulated or real robot); JSON + PNG.")
@@ -54,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
             return _treadmill(args)
         if args.scenario == "analyze":
             return _analyze(args)
+        if args.scenario == "push":
+            return _push(args)
     except (CommandError, ValueError, BundleError) as e:
         print(f"hound-eval: {e}", file=sys.stderr)
         return 2
@@ -79,11 +93,41 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _speeds(text: str) -> list[float]:
+def _numbers(text: str, what: str) -> list[float]:
     try:
-        return [float(v) for v in text.split(",")]
+        values = [float(v) for v in text.split(",")]
     except ValueError:
-        raise ValueError(f"bad --speeds {text!r}: expected comma-separated numbers, e.g. 0,0.5,1.0") from None
+        raise ValueError(f"bad --{what} {text!r}: expected comma-separated numbers") from None
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"bad --{what} {text!r}: numbers must be finite")
+    return values
+
+
+def _push(args) -> int:
+    import json
+    from pathlib import Path
+
+    from hound_deploy.bundle import load
+    from sim2sim.push import grid, heatmap
+
+    load(args.policy)  # a clear error before any worker starts
+    imps, dirs, phases = (_numbers(args.impulses, "impulses"), _numbers(args.directions, "directions"),
+                          _numbers(args.phases, "phases"))
+    if any(i < 0 for i in imps) or any(not 0 <= p < 1 for p in phases):
+        raise ValueError("impulses must be >= 0 N·s and phases in [0, 1)")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    report = {"scenario": "push", "policy": args.policy, "duration_s": 0.08, "runs": {}}
+    for name in ("ideal", "faithful"):
+        cells = grid(args.policy, imps, dirs, phases, faithful=name == "faithful", workers=args.workers)
+        report["runs"][name] = {"survival": float(np.mean([c["survived"] for c in cells])), "cells": cells}
+        heatmap(cells, out / f"push_{name}.png", f"{Path(args.policy).name}: push survival ({name})")
+        print(f"hound-eval: push {name}: survival {report['runs'][name]['survival']:.0%} over {len(cells)} cells")
+    ideal, faithful = report["runs"]["ideal"]["survival"], report["runs"]["faithful"]["survival"]
+    report["transfer_ratio"] = faithful / ideal if ideal else None
+    (out / "push.json").write_text(json.dumps(report, indent=2))
+    print(f"hound-eval: wrote {out / 'push.json'} and heatmaps")
+    return 0
 
 
 def _treadmill(args) -> int:
@@ -93,7 +137,7 @@ def _treadmill(args) -> int:
     from sim2sim.treadmill import evaluate
 
     out = Path(args.out)
-    report = evaluate(args.policy, _speeds(args.speeds), args.segment, out, seed=args.seed)
+    report = evaluate(args.policy, _numbers(args.speeds, "speeds"), args.segment, out, seed=args.seed)
     (out / "treadmill.json").write_text(json.dumps(report, indent=2))
     for name, run in report["runs"].items():
         for s in run["speeds"]:

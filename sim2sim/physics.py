@@ -86,6 +86,8 @@ class HoundPhysics:
         self.temperature = np.full(n, 35.0)
         self.sim_time = 0.0
         self.pending_tilt: float | None = None  # rad, applied at the next step (thread-safe request)
+        self._push_force = np.zeros(3)
+        self._push_steps = 0
         self.lock = threading.Lock()
         self._update_motor_state()
 
@@ -107,6 +109,9 @@ class HoundPhysics:
                 tau_m = self.motor_region.limit(tau_m, self.motor_vel)
             self.motor_tau = tau_m
         self.data.ctrl[self._ia] = self.transmission.to_joint_torque(tau_m)
+        if self._push_steps > 0:
+            self._push_steps -= 1
+            self.data.xfrc_applied[self._trunk, :3] = self._push_force if self._push_steps else 0.0
         mujoco.mj_step(self.model, self.data)
         self.sim_time += self.dt
         with self.lock:
@@ -117,6 +122,12 @@ class HoundPhysics:
         with self.lock:
             self.setpoint[motors] = setpoint
             self.last_command[motors] = self.sim_time
+
+    def push(self, force: np.ndarray, duration: float) -> None:
+        """Apply a world-frame force [N] at the trunk's centre of mass for ``duration`` [s]."""
+        self._push_force = np.asarray(force, float).reshape(3).copy()
+        self._push_steps = max(1, int(round(duration / self.dt))) + 1
+        self.data.xfrc_applied[self._trunk, :3] = self._push_force
 
     def set_belt_speed(self, speed: float) -> None:
         """Treadmill belt surface speed [m/s] towards −x (a robot walking +x at it stays in place)."""

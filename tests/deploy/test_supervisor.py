@@ -47,7 +47,7 @@ def test_stand_up_interpolates_smoothly_to_the_default_pose():
     (dict(motor_stale=np.eye(12, dtype=bool)[2]), "missing motor replies past budget: RH_knee"),
     (dict(motor_error=np.eye(12, dtype=int)[5] * 7), "motor error code: LH_knee=7"),
     (dict(imu_fresh=False), "stale IMU"),
-    (dict(quat_wxyz=np.array([math.cos(0.5), math.sin(0.5), 0, 0])), "tilt 57 deg"),
+    (dict(quat_wxyz=np.array([math.cos(0.5), math.sin(0.5), 0, 0])), "tilt beyond 50 deg: 57 deg"),
     (dict(q=np.full(12, np.nan)), "non-finite joint reading"),
     (dict(bus_error=True), "bus error"),
     (dict(q=np.where(np.arange(12) == 0, robot.JOINT_UPPER[0], robot.NOMINAL_POSE)), "joint limit approach: RH_roll"),

@@ -1,0 +1,103 @@
+"""Push recovery: impulses at the trunk over a grid of magnitude × direction × gait phase.
+
+Each cell: the deploy controller in lockstep stands up, settles, then at ``2 s + phase · T`` a
+horizontal force of ``magnitude / duration`` pushes the trunk for ``duration`` (0.08 s, as in
+public harnesses). Measures per cell: survival (no supervisor fault, trunk above 0.3 m, for
+``after`` s), recovery time (until the body speed stays under 0.1 m/s), peak horizontal
+deviation. Cells run in a local process pool (``workers``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from hound_deploy import bundle as bundle_mod
+from hound_deploy.clock import SimClock
+from hound_deploy.controller import Controller
+from hound_deploy.supervisor import SupervisorConfig
+from hound_deploy.telemetry import TelemetryRing
+from sim2sim.lockstep import FAITHFUL, IDEAL, LockstepRobot
+
+PUSH_AT = 2.0  # s after start (stand-up 1 s + settling)
+DURATION = 0.08  # s
+
+
+def run_cell(policy: str, impulse: float, direction_deg: float, phase: float, faithful: bool = False,
+             after: float = 3.0, command=(0.0, 0.0, 0.0)) -> dict:
+    """One push; impulse [N·s], direction in the horizontal plane [deg, 0 = +x], gait phase [0, 1)."""
+    b = bundle_mod.load(policy)
+    clock = SimClock()
+    r = LockstepRobot(clock, b.manifest.control_period, fidelity=FAITHFUL if faithful else IDEAL)
+    ring = TelemetryRing(capacity=int((PUSH_AT + 1 + after) / b.manifest.control_period) + 100)
+    c = Controller(r, b, clock, truth=r.truth, telemetry=ring, supervisor_config=SupervisorConfig(stand_up_time=1.0))
+    at = PUSH_AT + phase * b.manifest.gait.period
+    a = math.radians(direction_deg)
+    force = impulse / DURATION * np.array([math.cos(a), math.sin(a), 0.0])
+    start_xy = []
+
+    def hook():
+        t = clock.now() - c.t0
+        if not start_xy and t >= at:
+            start_xy.append(r.physics.data.qpos[0:2].copy())
+            r.physics.push(force, DURATION)
+        if start_xy and r.physics.data.qpos[2] < 0.3:
+            return "fell"
+        return None
+
+    from hound_deploy.commands import CommandSchedule
+
+    res = c.run(at + after, CommandSchedule.constant(command), should_stop=hook, damp_time=0.0)
+    tele = ring.latest(ring.written)
+    t = tele["t"][:, 0] - c.t0
+    post = t >= at
+    speed = np.linalg.norm(tele["vel_true"][post, :2], axis=1)
+    moving = np.flatnonzero(speed > 0.1)
+    survived = res.stopped_by == "duration" and not res.faults
+    return {"impulse": impulse, "direction_deg": direction_deg, "phase": phase, "survived": bool(survived),
+            "recovery_s": float(t[post][moving[-1]] - at) if len(moving) and survived else (0.0 if survived else None),
+            "peak_speed": float(speed.max()) if len(speed) else None,
+            "faults": [f["reason"] for f in res.faults]}
+
+
+def grid(policy: str, impulses, directions, phases, faithful: bool = False, workers: int = 2) -> list[dict]:
+    cells = list(itertools.product(impulses, directions, phases))
+    args = [(policy, i, d, p, faithful) for i, d, p in cells]
+    if workers <= 1:
+        return [run_cell(*a) for a in args]
+    with ProcessPoolExecutor(workers) as pool:
+        return list(pool.map(_run, args))
+
+
+def _run(a):
+    return run_cell(*a)
+
+
+def heatmap(cells: list[dict], path: Path, title: str) -> None:
+    """Survival rate over magnitude × direction (averaged over phases)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    imps = sorted({c["impulse"] for c in cells})
+    dirs = sorted({c["direction_deg"] for c in cells})
+    rate = np.array([[np.mean([c["survived"] for c in cells if c["impulse"] == i and c["direction_deg"] == d])
+                      for d in dirs] for i in imps])
+    fig, ax = plt.subplots(figsize=(1.2 * len(dirs) + 2, 0.6 * len(imps) + 1.5))
+    im = ax.imshow(rate, vmin=0, vmax=1, cmap="RdYlGn", origin="lower", aspect="auto")
+    ax.set_xticks(range(len(dirs)), [f"{d:g}°" for d in dirs])
+    ax.set_yticks(range(len(imps)), [f"{i:g}" for i in imps])
+    ax.set_xlabel("push direction (0° = forward)")
+    ax.set_ylabel("impulse [N·s]")
+    for (y, x), v in np.ndenumerate(rate):
+        ax.text(x, y, f"{v:.0%}", ha="center", va="center", fontsize=8)
+    fig.colorbar(im, label="survival")
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,103 @@
+"""Scenarios end to end: treadmill, push, log analysis, and the hound-eval CLI's bad input."""
+
+import json
+
+import numpy as np
+import pytest
+
+from hound_deploy import bundle
+from hound_deploy.clock import SimClock
+from hound_deploy.controller import Controller
+from hound_deploy.runlog import RunLog
+from hound_deploy.supervisor import SupervisorConfig
+from hound_deploy.telemetry import TelemetryRing
+from sim2sim.cli import main as hound_eval
+from sim2sim.lockstep import LockstepRobot
+from sim2sim.metrics import schedule_agreement, stance_durations
+from sim2sim.push import run_cell
+
+
+def test_treadmill_cli_writes_json_and_pngs(tmp_path):
+    assert hound_eval(["treadmill", "--speeds", "0", "--segment", "3", "--out", str(tmp_path)]) == 0
+    rep = json.loads((tmp_path / "treadmill.json").read_text())
+    for name in ("ideal", "faithful"):
+        run = rep["runs"][name]
+        assert run["survived"] and run["speeds"][0]["survived"]
+        assert run["speeds"][0]["forward_speed"]["rmse"] < 0.05  # standing on a still belt
+        assert (tmp_path / f"treadmill_{name}.png").stat().st_size > 10_000
+    lo, hi = rep["runs"]["ideal"]["speeds"][0]["desirable_stance_range_s"]
+    assert (round(lo, 2), round(hi, 2)) == (0.21, 0.51)  # trot, f >= -0.6, from stance_time_range
+
+
+def test_belt_carries_a_standing_robot():
+    """The belt is real: a robot that does not walk is carried backwards, at rest on the belt."""
+    clock = SimClock()
+    b = bundle.load("policies/stand.pt")
+    r = LockstepRobot(clock, b.manifest.control_period, belt_length=20.0)
+    c = Controller(r, b, clock, truth=r.truth, supervisor_config=SupervisorConfig(stand_up_time=1.0))
+    x0 = []
+
+    def belt():
+        if clock.now() - c.t0 >= 1.5 and not x0:
+            r.physics.set_belt_speed(0.3)
+            x0.append(r.physics.data.qpos[0])
+
+    c.run(3.5, should_stop=lambda: belt())
+    assert r.physics.belt_speed == pytest.approx(0.3, abs=1e-3)
+    assert r.physics.data.qpos[0] - x0[0] == pytest.approx(-0.3 * 2.5, abs=0.1)  # 2 s + 0.5 s of damping
+    assert abs(r.truth()["velocity_body"][0]) < 0.05  # no motion relative to the belt surface
+
+
+def test_stance_measures_on_a_scripted_schedule():
+    t = np.arange(0, 4, 0.01)
+    c = np.stack([(np.sin(2 * np.pi * t / 0.72 + k * np.pi) > 0) for k in (0, 1, 0, 1)], axis=1)
+    durations = stance_durations(c, t)
+    assert all(abs(d.mean() - 0.36) < 0.011 for d in durations)
+    g = np.stack([np.sin(2 * np.pi * t / 0.72 + k * np.pi) for k in (0, 1, 0, 1)], axis=1)
+    assert schedule_agreement(c, g, -0.6) == 1.0
+    assert schedule_agreement(~c, g, -0.6) == 0.0
+
+
+def test_larger_impulse_never_raises_survival():
+    survived = [run_cell("policies/stand.pt", i, 0.0, 0.0, after=2.0)["survived"] for i in (0, 40, 80, 160)]
+    assert survived[0] and not survived[-1]
+    assert all(a >= b for a, b in zip(survived, survived[1:])), survived
+
+
+def test_push_cli(tmp_path):
+    assert hound_eval(["push", "--impulses", "10", "--directions", "0", "--phases", "0", "--workers", "1",
+                       "--out", str(tmp_path)]) == 0
+    rep = json.loads((tmp_path / "push.json").read_text())
+    assert rep["runs"]["ideal"]["survival"] == 1.0 and (tmp_path / "push_ideal.png").exists()
+
+
+def test_analyze_a_run_log(tmp_path):
+    clock = SimClock()
+    b = bundle.load("policies/stand.pt")
+    r = LockstepRobot(clock, b.manifest.control_period)
+    ring = TelemetryRing()
+    log = RunLog(tmp_path / "run.mcap", ring).start()
+    Controller(r, b, clock, truth=r.truth, telemetry=ring, supervisor_config=SupervisorConfig(stand_up_time=1.0)).run(3.0)
+    log.close({"ticks": ring.written})
+    assert hound_eval(["analyze", str(tmp_path / "run.mcap"), "--policy", "policies/stand.pt",
+                       "--out", str(tmp_path)]) == 0
+    res = json.loads((tmp_path / "analysis.json").read_text())
+    assert res["schedule_agreement"] == 1.0  # stand mode: all feet down, as asked
+    assert (tmp_path / "analysis.png").exists()
+
+
+@pytest.mark.parametrize("argv, code", [
+    (["fly"], 2),
+    (["treadmill", "--speeds", "fast"], 2),
+    (["treadmill", "--speeds", "-1"], 2),
+    (["treadmill", "--policy", "README.md"], 2),
+    (["push", "--phases", "1.5"], 2),
+    (["analyze", "README.md", "--policy", "policies/stand.pt"], 2),
+])
+def test_bad_input(argv, code, capsys):
+    try:
+        rc = hound_eval(argv)
+    except SystemExit as e:  # argparse: unknown scenario
+        rc = e.code
+    assert rc == code
+    assert capsys.readouterr().err.strip()
