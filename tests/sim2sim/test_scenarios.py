@@ -35,17 +35,20 @@ def test_belt_carries_a_standing_robot():
     b = bundle.load("policies/stand.pt")
     r = LockstepRobot(clock, b.manifest.control_period, belt_length=20.0)
     c = Controller(r, b, clock, truth=r.truth, supervisor_config=SupervisorConfig(stand_up_time=1.0))
-    x0 = []
+    x0, rel = [], []
 
     def belt():
-        if clock.now() - c.t0 >= 1.5 and not x0:
+        t = clock.now() - c.t0
+        if t >= 1.5 and not x0:
             r.physics.set_belt_speed(0.3)
             x0.append(r.physics.data.qpos[0])
+        if t >= 2.5:
+            rel.append(r.truth()["velocity_body"][0])
 
     c.run(3.5, should_stop=lambda: belt())
     assert r.physics.belt_speed == pytest.approx(0.3, abs=1e-3)
     assert r.physics.data.qpos[0] - x0[0] == pytest.approx(-0.3 * 2.5, abs=0.1)  # 2 s + 0.5 s of damping
-    assert abs(r.truth()["velocity_body"][0]) < 0.05  # no motion relative to the belt surface
+    assert np.abs(rel).max() < 0.05  # standing still on the belt surface
 
 
 def test_stance_measures_on_a_scripted_schedule():
