@@ -81,7 +81,10 @@ class GaitSpec:
         return cls(**d)
 
 
-TROT = GaitSpec("trot", 0.72, (0.0, 0.5, 0.0, 0.5))
+TROT = GaitSpec("trot", 0.72, (0.0, 0.5, 0.5, 0.0))
+"""Trot: diagonal pairs RH+LF and LH+RF in anti-phase. The paper writes φ = (0, 0.5, 0, 0.5) for
+its order (RH, LH, RF, LF) while calling the pairs diagonal; those offsets would pair the two right
+legs (a pace), so the diagonal pairing is taken as the intent."""
 PRESETS: dict[str, GaitSpec] = {
     "trot": TROT,
     "transverse_gallop": GaitSpec("transverse_gallop", 0.82, (0.0, 0.2, 0.5, 0.7)),

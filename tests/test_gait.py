@@ -7,7 +7,7 @@ from hound_deploy.gait import PRESETS, GaitClock, GaitSpec, gait_cycle, percent_
 
 
 def test_presets_match_the_paper():
-    assert PRESETS["trot"].period == 0.72 and PRESETS["trot"].offsets == (0, 0.5, 0, 0.5)
+    assert PRESETS["trot"].period == 0.72 and PRESETS["trot"].offsets == (0, 0.5, 0.5, 0)  # diagonal pairs
     assert PRESETS["transverse_gallop"].period == 0.82
     assert PRESETS["transverse_gallop"].offsets == (0, 0.2, 0.5, 0.7)
     assert PRESETS["rotary_gallop"].period == 0.72 and PRESETS["rotary_gallop"].offsets == (0, 0.2, 0.7, 0.5)
@@ -60,13 +60,13 @@ def test_stance_time_range_agrees_with_the_constraint():
 def test_contact_constraint_and_clearance():
     clock = GaitClock(PRESETS["trot"], num_envs=1)
     cmd = np.array([[1.0, 0, 0]])
-    clock.reset(phase=0.75)  # RH, RF: g = sin(1.5π) = -1 (swing enforced); LH, LF: g = +1
+    clock.reset(phase=0.75)  # RH, LF: g = sin(1.5π) = -1 (swing enforced); LH, RF: g = +1
     s = clock.state(cmd)
-    np.testing.assert_allclose(s.g, [[-1, 1, -1, 1]], atol=1e-12)
-    contact = np.array([[True, True, False, True]])
-    f, l = clock.constraints(s, contact, foot_height=np.array([[0.0, 0.0, 0.10, 0.0]]), terrain_max=0.02)
+    np.testing.assert_allclose(s.g, [[-1, 1, 1, -1]], atol=1e-12)
+    contact = np.array([[True, True, True, False]])
+    f, l = clock.constraints(s, contact, foot_height=np.array([[0.0, 0.0, 0.0, 0.10]]), terrain_max=0.02)
     np.testing.assert_allclose(f, [[-1, 1, 1, 1]], atol=1e-12)  # RH in contact where swing is enforced
-    np.testing.assert_allclose(l, [[0.0 - 0.17, 0.0, 0.10 - 0.17, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(l, [[0.0 - 0.17, 0.0, 0.0, 0.10 - 0.17]], atol=1e-12)
 
 
 def test_stand_mode():
