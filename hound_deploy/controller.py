@@ -124,6 +124,7 @@ class Controller:
             if action == "damping":
                 sup.damp(k, t, f"{source}: damping requested")
             elif action == "stand" and np.all(np.isfinite(state.q)):
+                self.estop_reason = None  # an explicit stand request is the operator's reset
                 if sup.latched:
                     sup.clear()
                 sup.stand_up(k, t, state.q)
@@ -157,10 +158,10 @@ class Controller:
             action = self.bundle.act(self.obs.build(raw))
             targets = self.manifest.joint_targets(action)[0]
         c3 = pc()
+        if not self._requests.empty():
+            self._apply_requests(state)
         if self.estop_reason is not None:
             sup.fault(k, t, f"e-stop: {self.estop_reason}")
-        elif not self._requests.empty():
-            self._apply_requests(state)
         sup.check(k, t, state, overrun, est)
         if sup.mode == Mode.STAND_UP and self.auto_policy:
             if sup.enter_policy(k, t):
