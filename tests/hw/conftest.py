@@ -15,8 +15,8 @@ needs_vcan = pytest.mark.skipif(not HAS_VCAN, reason="no SocketCAN interface (se
 # Under the CI VM's software emulation everything runs several times slower: give the real
 # SocketCAN runs a longer reply deadline and tick period (same counts, same assertions).
 TIMING = {"virtual": {"reply_timeout": 0.005, "period": 0.01, "imu_stale": 0.02, "sim_rt": 1.0},
-          "socketcan": {"reply_timeout": float(os.environ.get("HOUND_CAN_TIMEOUT", "0.04")),
-                        "period": float(os.environ.get("HOUND_CAN_PERIOD", "0.1")),
+          "socketcan": {"reply_timeout": float(os.environ.get("HOUND_CAN_TIMEOUT", "0.08")),
+                        "period": float(os.environ.get("HOUND_CAN_PERIOD", "0.15")),
                         "imu_stale": float(os.environ.get("HOUND_CAN_IMU_STALE", "0.3")),
                         "sim_rt": float(os.environ.get("HOUND_SIM_RT", "0.2"))}}
 
