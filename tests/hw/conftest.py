@@ -148,8 +148,9 @@ def start_sim(cfg, reply_bytes: int = 8):
     return RemoteSim.get(cfg, reply_bytes)
 
 
-@pytest.fixture(scope="session", autouse=True)
+@pytest.fixture(scope="package", autouse=True)
 def _end_remote_sim():
+    """The shared simulated robot ends with this package's tests (its IMU frames would disturb others)."""
     yield
     if RemoteSim._shared is not None:
         RemoteSim._shared.quit()

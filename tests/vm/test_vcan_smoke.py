@@ -125,7 +125,8 @@ def test_candump_log_roundtrip(tmp_path: Path):
             proc.kill()
             proc.wait()
 
-    read = [m for m in can.LogReader(str(log)) if m.arbitration_id != probe_id]
+    ours = {m.arbitration_id for m in frames}  # other traffic on the interface is not ours to check
+    read = [m for m in can.LogReader(str(log)) if m.arbitration_id in ours]
     assert [m.arbitration_id for m in read] == [m.arbitration_id for m in frames], log.read_text()
     for got, want in zip(read, frames):
         assert not got.is_extended_id
