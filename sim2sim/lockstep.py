@@ -3,7 +3,8 @@
 No wall clock and no bus: each ``write`` applies the command to the emulated drivers (through
 the same transmission as ``hw.CanRobot``) and steps the physics for one control period, then
 advances the injected ``SimClock``. The runtime's ``Controller`` runs on it unchanged, faster
-than real time. ``Fidelity`` switches on the models of ``sim2sim.models`` one by one; the
+than real time. The IMU reports the mean of gyro and accelerometer over each control period (its
+output filter). ``Fidelity`` switches on the models of ``sim2sim.models`` one by one; the
 default is ideal (training-like).
 """
 
@@ -59,6 +60,7 @@ class LockstepRobot(RobotInterface):
             f.imu_noise.gyro_std, f.imu_noise.accel_std, f.imu_noise.gyro_bias_walk, f.imu_noise.accel_bias_walk,
             seed=f.seed + 3)  # a fresh bias state per robot
         self._obs.push(self._snapshot())
+        self._imu_mean: tuple[np.ndarray, np.ndarray] | None = None
 
     def _snapshot(self) -> tuple:
         ph = self.physics
@@ -72,6 +74,8 @@ class LockstepRobot(RobotInterface):
         ph, f = self.physics, self.fidelity
         tr = ph.transmission
         pos, vel, tau, quat, gyro, accel = self._obs.get()
+        if self._imu_mean is not None:  # the IMU's output filter: mean over the last control period
+            gyro, accel = self._imu_mean
         if f.quantise:
             pos, vel, tau = quantise_reply(pos, vel, tau, ph.ranges, ph.config.motor_ids)
         q = tr.to_joint_position(pos)
@@ -93,11 +97,16 @@ class LockstepRobot(RobotInterface):
         if self.fidelity.quantise:
             fields = quantise_command(*fields, ph.ranges)
         sp = np.stack(fields, axis=1)
+        gyro_sum, accel_sum = np.zeros(3), np.zeros(3)
         for _ in range(self.steps_per_write):
             self._act.push(sp)
             ph.set_setpoints(slice(None), self._act.get())
             ph.step()
-            self._obs.push(self._snapshot())
+            snap = self._snapshot()
+            self._obs.push(snap)
+            gyro_sum += snap[4]
+            accel_sum += snap[5]
+        self._imu_mean = (gyro_sum / self.steps_per_write, accel_sum / self.steps_per_write)
         self.clock.advance(self.steps_per_write * ph.dt)
 
     def stop(self) -> None:
