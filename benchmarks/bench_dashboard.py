@@ -4,10 +4,10 @@ Three configurations, interleaved ``--repeat`` times: no dashboard; the dashboar
 browser; the dashboard with one connected browser (Debian chromium, headless, driven by
 playwright in a separate process, so the browser's own work is not in the loop's process).
 Prints, per configuration, the loop's period error p50 / p99 and overruns, and for the
-dashboard the cost of each update in the loop's process: ``update()`` wall and thread-CPU time
-(p50 / p99 / mean), and the whole process's extra CPU per update (process CPU with the
-dashboard minus without, over the number of updates: includes viser's server thread, which
-serialises and sends the messages). Targets (issue 8): ≤ 2 ms of the loop process's CPU per
+dashboard the cost of each update in the loop's process — the bridge's ``update()`` (poll the
+ring, send the new rows to the dashboard process) wall and thread-CPU time (p50 / p99 / mean),
+and the whole process's extra CPU per update (process CPU with the dashboard minus without, over
+the number of updates) — and, for reference, one redraw in the dashboard process (viser). Targets (issue 8): ≤ 2 ms of the loop process's CPU per
 update; period error p99 within 0.2 ms of the run without the dashboard.
 
     python benchmarks/bench_dashboard.py --duration 20 --repeat 2
@@ -84,6 +84,7 @@ def run(duration: float, dashboard: bool, browser: bool) -> dict:
                 out["updates"] = np.array(dash.update_times)
                 out["n_updates"] = dash.updates
                 dash.stop()
+                out["child"] = dash.child_stats
             if viewer is not None:
                 viewer.stdin.close()
                 viewer.wait(timeout=30)
@@ -129,6 +130,12 @@ def main() -> None:
         print(f"  {name:22s} {np.percentile(u[:, 0], 50):8.3f} / {np.percentile(u[:, 0], 99):6.3f} / "
               f"{u[:, 0].mean():6.3f}    {np.percentile(u[:, 1], 50):8.3f} / {np.percentile(u[:, 1], 99):6.3f} / "
               f"{u[:, 1].mean():6.3f}    {extra:8.3f}   ({n} updates)")
+    print("\n  in the dashboard process (not the loop's): one redraw [ms]   p50 / p99 / mean")
+    for name, rs in results.items():
+        st = [r["child"] for r in rs if r.get("child")]
+        if st:
+            print(f"  {name:22s} {np.median([x['draw_ms_p50'] for x in st]):8.3f} / "
+                  f"{np.median([x['draw_ms_p99'] for x in st]):6.3f} / {np.median([x['draw_ms_mean'] for x in st]):6.3f}")
 
 
 if __name__ == "__main__":

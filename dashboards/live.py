@@ -22,7 +22,6 @@ import contextlib
 import io
 import json
 import os
-import pickle
 import signal
 import socket
 import struct
@@ -97,6 +96,23 @@ def stop_server(server: viser.ViserServer) -> None:
         server.stop()
 
 
+def loop_cpus() -> list[int]:
+    """The CPUs the calling (loop) thread is pinned to, if it is pinned to fewer than all."""
+    mine = os.sched_getaffinity(0)
+    return sorted(mine) if len(mine) < (os.cpu_count() or 1) else []
+
+
+def leave_the_loop_alone(avoid: list[int]) -> None:
+    """Run the calling thread (or new process) at normal priority and off the loop's CPUs: both
+    are inherited from the loop thread, which may be SCHED_FIFO and pinned (hound-deploy --rt --cpu)."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    others = set(range(os.cpu_count() or 1)) - set(avoid)
+    if avoid and others:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, others)
+
+
 def mode_name(state: float) -> str:
     return Mode(int(state)).name if np.isfinite(state) else "—"
 
@@ -112,11 +128,11 @@ class View:
     _status_text: str = ""
 
     @classmethod
-    def create(cls, server: viser.ViserServer, gait_bound: float, *, truth: bool) -> "View":
+    def create(cls, server: viser.ViserServer, gait_bound: float, *, velocity: tuple[str, ...]) -> "View":
         status = server.gui.add_markdown("**waiting for telemetry**", order=0)
         panel = server.gui.add_panel()
         with panel.add_tab("Telemetry", viser.Icon.CHART_LINE):
-            panels = Panels.create(server.gui, gait_bound, truth=truth)
+            panels = Panels.create(server.gui, gait_bound, velocity=velocity)
         panel.dock_right()
         panel.set_width(560)
         server.initial_camera.position = (1.6, -2.0, 1.1)
@@ -140,29 +156,39 @@ class View:
 
 
 # --- frames: loop process -> dashboard process ------------------------------------------------
+_WIDTHS = [FIELDS[k] for k in FIELDS_USED]
+_SPLITS = np.cumsum(_WIDTHS)[:-1]
+_HEAD = struct.Struct("<II")  # rows, status bytes
+
+
 def encode_frame(rows: Rows, status: dict) -> bytes:
-    body = pickle.dumps((rows, status), protocol=5)
-    return struct.pack("<I", len(body)) + body
+    """New rows (FIELDS_USED) as one float64 block, plus the status as JSON."""
+    block = np.concatenate([rows[k] for k in FIELDS_USED], axis=1)
+    st = json.dumps(status).encode()
+    return _HEAD.pack(len(block), len(st)) + st + block.tobytes()
 
 
 def read_frame(f: IO[bytes]) -> tuple[Rows, dict] | None:
-    """The next frame, or None at end of stream. (The stream is the parent's pipe: trusted.)"""
-    head = f.read(4)
-    if len(head) < 4:
+    """The next frame from a stream, or None at its end."""
+    head = f.read(_HEAD.size)
+    if len(head) < _HEAD.size:
         return None
-    (n,) = struct.unpack("<I", head)
-    body = f.read(n)
-    return None if len(body) < n else pickle.loads(body)
+    n, ns = _HEAD.unpack(head)
+    body = f.read(ns + 8 * n * sum(_WIDTHS))
+    if len(body) < ns + 8 * n * sum(_WIDTHS):
+        return None
+    block = np.frombuffer(body, dtype=np.float64, offset=ns).reshape(n, -1)
+    return dict(zip(FIELDS_USED, np.split(block, _SPLITS, axis=1))), json.loads(body[:ns])
 
 
 # --- the dashboard process's side ---------------------------------------------------------------
 class LiveView:
     """The drawing half: keeps the last window of rows fed to it and draws them."""
 
-    def __init__(self, server: viser.ViserServer, *, gait_bound: float, truth: bool, period: float,
+    def __init__(self, server: viser.ViserServer, *, gait_bound: float, velocity: tuple[str, ...], period: float,
                  allow_control: bool, act: Callable[[dict], None], window_s: float = 10.0, plot_every: int = 3) -> None:
         self.server = server
-        self.view = View.create(server, gait_bound, truth=truth)
+        self.view = View.create(server, gait_bound, velocity=velocity)
         self.window_s = window_s
         self.plot_every = max(1, plot_every)
         self.capacity = int(window_s / period) + 2
@@ -233,6 +259,7 @@ class LiveView:
 def _child_main(argv: list[str]) -> int:
     """``python -m dashboards.live CONFIG_JSON``: frames on stdin, one JSON line per event on stdout."""
     cfg = json.loads(argv[0])
+    leave_the_loop_alone(cfg.get("avoid_cpus", []))
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the loop; we end when our input does
     proto = os.fdopen(os.dup(1), "w", buffering=1)
     os.dup2(2, 1)  # nothing but the protocol on the parent's pipe
@@ -251,7 +278,7 @@ def _child_main(argv: list[str]) -> int:
     except Exception as e:
         send({"error": f"{type(e).__name__}: {e}"})
         return 2
-    live = LiveView(server, gait_bound=cfg["gait_bound"], truth=cfg["truth"], period=cfg["period"],
+    live = LiveView(server, gait_bound=cfg["gait_bound"], velocity=tuple(cfg["velocity"]), period=cfg["period"],
                     allow_control=cfg["allow_control"], act=send)
     send({"ready": True, "port": server.get_port()})
     fresh = threading.Event()
@@ -278,6 +305,10 @@ def _child_main(argv: list[str]) -> int:
             except Exception as e:  # keep serving; say what failed
                 print(f"dashboard: draw failed: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
         time.sleep(period)
+    d = np.array(live.draw_times) * 1e3
+    if len(d):
+        send({"stats": {"draws": len(d), "draw_ms_p50": float(np.percentile(d, 50)),
+                        "draw_ms_p99": float(np.percentile(d, 99)), "draw_ms_mean": float(d.mean())}})
     stop_server(server)
     return 0
 
@@ -297,6 +328,8 @@ class LiveDashboard:
         self.updates = 0
         self.update_times: deque[tuple[float, float]] = deque(maxlen=100_000)
         """(wall, thread CPU) seconds of each ``update()`` that sent rows."""
+        self.child_stats: dict = {}
+        self.avoid_cpus = loop_cpus()  # created on the loop's thread: its pinning, if any
         self.proc: subprocess.Popen | None = None
         self.port: int | None = None
         self.host = "127.0.0.1"
@@ -328,6 +361,9 @@ class LiveDashboard:
     def handle(self, msg: dict) -> None:
         """One operator action from the dashboard: only the controller's thread-safe methods."""
         c, do = self.controller, msg.get("do")
+        if "stats" in msg:  # the dashboard process's own draw timings, sent as it ends
+            self.child_stats = msg["stats"]
+            return
         if do == "stop":
             c.request_stop(str(msg.get("reason", "dashboard e-stop")))
             what = "e-stop"
@@ -343,6 +379,7 @@ class LiveDashboard:
         print(f"dashboard: {what}", file=sys.stderr, flush=True)
 
     def _bridge(self) -> None:
+        leave_the_loop_alone(self.avoid_cpus)
         period = 1.0 / self.rate_hz
         while not self._stop.wait(period):
             try:
@@ -354,6 +391,7 @@ class LiveDashboard:
                 return
 
     def _listen(self, lines: IO[str]) -> None:
+        leave_the_loop_alone(self.avoid_cpus)
         for line in lines:
             try:
                 self.handle(json.loads(line))
@@ -395,8 +433,10 @@ def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.
     if port:
         check_port(host, port)
     cfg = {"host": host, "port": port, "gait_bound": controller.manifest.gait.gait_bound,
-           "truth": controller.truth is not None, "period": controller.period, "allow_control": allow_control,
-           "rate_hz": rate_hz}
+           "velocity": ["command"] + (["vel_est"] if getattr(controller, "estimator", None) is not None else [])
+           + (["vel_true"] if controller.truth is not None else []),
+           "period": controller.period, "allow_control": allow_control,
+           "rate_hz": rate_hz, "avoid_cpus": loop_cpus()}
     proc = subprocess.Popen([sys.executable, "-m", "dashboards.live", json.dumps(cfg)], stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE)
     first = _first_line(proc)

@@ -6,8 +6,9 @@ Four panels, each a rolling window over telemetry rows (``FIELDS`` layout, oldes
   (g_i ≥ −d, or every leg in stand mode) as a filled band and the estimated contact as a line
   (``contact_est``; ``contact_true`` where the estimate is NaN, e.g. no estimator);
 - **phase & pitch**: gait phase [0, 1) and trunk pitch [deg] from the IMU quaternion;
-- **velocity**: v_x, v_y, ω_z command vs. estimate (vs. truth in simulation);
-- **timing**: compute and tick time, |period error| [ms], overrun ticks (spikes to the period).
+- **velocity**: v_x, v_y, ω_z command vs. estimate (when there is an estimator) vs. truth (in
+  simulation);
+- **timing**: compute and tick time, |period error| [ms], overrun ticks (spikes to 10 ms).
 
 ``panel_data`` is a pure function of the rows, so what a replay pushes for a window is what the
 live dashboard pushed for the same rows.
@@ -62,18 +63,34 @@ def pitch(quat_wxyz: np.ndarray) -> np.ndarray:
     return np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
 
 
-def panel_data(rows: Rows, gait_bound: float, t0: float, *, truth: bool = True) -> PanelData:
-    """The data tuples of the four panels for these rows; x is time since ``t0`` [s]."""
+VELOCITY_SOURCES = ("command", "vel_est", "vel_true")
+SOURCE_LABELS = {"command": "cmd", "vel_est": "est", "vel_true": "true"}
+
+
+def drawable(y: np.ndarray) -> np.ndarray:
+    """uPlot bridges NaN gaps, but a series with no finite value at all blanks its whole chart:
+    give such a series one harmless point (a single point draws no line)."""
+    if len(y) and not np.isfinite(y).any():
+        y = y.copy()
+        y[0] = 0.0
+    return y
+
+
+def panel_data(rows: Rows, gait_bound: float, t0: float, *,
+               velocity: tuple[str, ...] = VELOCITY_SOURCES) -> PanelData:
+    """The data tuples of the four panels for these rows; x is time since ``t0`` [s].
+    ``velocity``: the velocity fields drawn per axis (command, estimate, truth)."""
     x = rows["t"][:, 0] - t0
     lanes = LANE_BASE + LANE * contacts(rows)
     sched = LANE_BASE + LANE * stance_window(rows, gait_bound)
     contact = (x, *np.stack([sched, lanes], axis=2).reshape(len(x), 8).T)  # per leg: schedule, contact
     phase = (x, rows["phase"][:, 0], np.degrees(pitch(rows["quat"])))
-    vel = [rows["command"], rows["vel_est"]] + ([rows["vel_true"]] if truth else [])
-    velocity = (x, *np.stack(vel, axis=1).transpose(2, 1, 0).reshape(-1, len(x)))  # per axis: cmd, est[, true]
+    vel = np.stack([rows[k] for k in velocity], axis=1).transpose(2, 1, 0).reshape(-1, len(x))  # per axis, source
+    vel_data = (x, *vel)
     timing = (x, 1e3 * rows["t_compute"][:, 0], 1e3 * rows["t_tick"][:, 0], 1e3 * np.abs(rows["period_error"][:, 0]),
               10.0 * np.nan_to_num(rows["overrun"][:, 0]))
-    return {"contacts": contact, "phase": phase, "velocity": velocity, "timing": timing}
+    out = {"contacts": contact, "phase": phase, "velocity": vel_data, "timing": timing}
+    return {k: (v[0], *(drawable(y) for y in v[1:])) for k, v in out.items()}
 
 
 def window(rows: Rows, end: int, seconds: float = WINDOW_S) -> Rows:
@@ -88,7 +105,7 @@ def _s(label: str, stroke: str, width: float = 1.5, **kw) -> up.Series:
     return up.Series(label=label, stroke=stroke, width=width, points=up.Series_Points(show=False), **kw)
 
 
-def _series(truth: bool) -> dict[str, tuple[up.Series, ...]]:
+def _series(velocity: tuple[str, ...]) -> dict[str, tuple[up.Series, ...]]:
     x = up.Series(label="t [s]")
     contact = []
     for leg, c, base in zip(LEG_NAMES, LEG_COLORS, LANE_BASE):
@@ -96,9 +113,9 @@ def _series(truth: bool) -> dict[str, tuple[up.Series, ...]]:
                     _s(f"{leg} contact", c, 2)]
     vel = []
     for axis, c in zip(("vx", "vy", "wz"), AXIS_COLORS):
-        vel += [_s(f"{axis} cmd", c, 2), _s(f"{axis} est", c, 1.2, dash=(5.0, 3.0))]
-        if truth:
-            vel.append(_s(f"{axis} true", c, 1, alpha=0.5))
+        style = {"command": dict(width=2), "vel_est": dict(width=1.2, dash=(5.0, 3.0)),
+                 "vel_true": dict(width=1, alpha=0.5)}
+        vel += [_s(f"{axis} {SOURCE_LABELS[k]}", c, **style[k]) for k in velocity]
     return {
         "contacts": (x, *contact),
         "phase": (x, _s("phase", "#7f7f7f", 1.5, scale="phase"), _s("pitch [deg]", "#9467bd", 2, scale="deg")),
@@ -118,12 +135,13 @@ class Panels:
 
     handles: dict[str, viser.GuiUplotHandle]
     gait_bound: float
-    truth: bool
+    velocity: tuple[str, ...]
     last: PanelData | None = None
 
     @classmethod
-    def create(cls, gui: viser.GuiApi, gait_bound: float, *, truth: bool = True, height: int = 135) -> "Panels":
-        series = _series(truth)
+    def create(cls, gui: viser.GuiApi, gait_bound: float, *, velocity: tuple[str, ...] = VELOCITY_SOURCES,
+               height: int = 135) -> "Panels":
+        series = _series(velocity)
         no_x = up.Scale(time=False)
         lane_axis = up.Axis(splits=tuple(float(b) + LANE / 2 for b in LANE_BASE), values=LEG_NAMES, size=40.0)
         opts = {
@@ -143,10 +161,10 @@ class Panels:
             empty = tuple(np.zeros(0) for _ in s)  # nothing drawn until telemetry arrives
             handles[name] = gui.add_uplot(empty, s, title=TITLES[name], height=height, cursor=up.Cursor(show=False),
                                           **opts[name])
-        return cls(handles, gait_bound, truth)
+        return cls(handles, gait_bound, tuple(velocity))
 
     def compute(self, rows: Rows, t0: float) -> PanelData:
-        return panel_data(rows, self.gait_bound, t0, truth=self.truth)
+        return panel_data(rows, self.gait_bound, t0, velocity=self.velocity)
 
     def push(self, data: PanelData) -> None:
         """Assign every panel's data (call inside ``server.atomic()``)."""

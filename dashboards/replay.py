@@ -16,7 +16,7 @@ import numpy as np
 import viser
 
 from dashboards.live import MAX_RATE_HZ, View, mode_name
-from dashboards.panels import FIELDS_USED, WINDOW_S, Rows, window
+from dashboards.panels import FIELDS_USED, VELOCITY_SOURCES, WINDOW_S, Rows, window
 from hound_deploy.gait import GaitSpec
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
@@ -63,8 +63,8 @@ class Replay:
         ev = log.get("events") or []
         self.transitions = [e for e in ev if e.get("kind") == "transition"]
         self.faults = [e for e in ev if e.get("kind") == "fault"]
-        truth = bool(np.isfinite(self.rows["vel_true"]).any())
-        self.view = View.create(server, gait_bound, truth=truth)
+        velocity = tuple(k for k in VELOCITY_SOURCES if np.isfinite(self.rows[k]).any())  # what was recorded
+        self.view = View.create(server, gait_bound, velocity=velocity or ("command",))
         gui = server.gui
         with gui.add_folder("Replay", order=1):
             self.slider = gui.add_slider("time [s]", 0.0, max(self.duration, 0.01), 0.01, 0.0)

@@ -55,10 +55,16 @@ def _try_goto(page, url) -> bool:
 def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
     port = free_port()
     report, log = tmp_path / "r.json", tmp_path / "run.mcap"
-    proc = subprocess.Popen([*DEPLOY, "--hw", "sim", "--allow-control", "--dashboard-port", str(port),
-                             "--stand-up-time", "1", "--duration", "120", "--report", str(report), "--log", str(log)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    out, err = tmp_path / "deploy.out", tmp_path / "deploy.err"
+    with open(out, "w") as fo, open(err, "w") as fe:
+        proc = subprocess.Popen([*DEPLOY, "--hw", "sim", "--allow-control", "--dashboard-port", str(port),
+                                 "--stand-up-time", "1", "--duration", "120", "--report", str(report), "--log", str(log)],
+                                stdout=fo, stderr=fe, text=True, cwd=ROOT)
     try:
+        # the software-rendered page takes a core of its own: open it once the robot has stood up
+        _wait(lambda: "hound-deploy: stand.pt on sim" in out.read_text(), 60, "the loop to start", proc)
+        assert f"dashboard: http://127.0.0.1:{port} (control enabled)" in err.read_text()
+        time.sleep(2.0)
         page = _open(browser, f"http://127.0.0.1:{port}")
         _wait(lambda: "POLICY" in _status(page), 60, "the state panel to show POLICY", proc, page)
         _wait(lambda: _plots_drawn(page), 30, "the four plots to draw data", proc, page)
@@ -75,13 +81,14 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
     finally:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 3, out + err  # ended on a fault: the e-stop
+        proc.wait(timeout=60)
+    logs = out.read_text() + err.read_text()
+    assert proc.returncode == 3, logs  # ended on a fault: the e-stop
     rep = json.loads(report.read_text())
     to_damping = [t for t in rep["transitions"] if t["dst"] == "DAMPING" and "dashboard e-stop" in t["reason"]]
     assert to_damping and to_damping[0]["src"] == "POLICY", rep["transitions"]
     assert any("dashboard e-stop" in f["reason"] for f in rep["faults"])
-    assert "dashboard: e-stop" in err
+    assert "dashboard: e-stop" in logs
 
     # the same run, replayed from its log in the same views
     port = free_port()

@@ -23,7 +23,7 @@ from hound_deploy.robot import LEG_NAMES, NOMINAL_POSE, NOMINAL_QPOS, qpos_indic
 from hound_deploy.runlog import read_log
 from hound_deploy.telemetry import FIELDS, TelemetryRing
 
-from .conftest import DASHBOARD, DEPLOY, ROOT, free_port
+from .conftest import DASHBOARD, DEPLOY, ROOT
 
 
 class FakeController:
@@ -86,11 +86,15 @@ def test_pitch_from_wxyz_nose_down_positive():
 
 def test_panel_data_layout(synthetic_log):
     rows = log_rows(read_log(synthetic_log))
-    d = panels.panel_data(rows, -0.6, rows["t"][0, 0], truth=True)
+    d = panels.panel_data(rows, -0.6, rows["t"][0, 0])
     n = len(rows["t"])
     assert {k: len(v) for k, v in d.items()} == {"contacts": 9, "phase": 3, "velocity": 10, "timing": 5}
     assert all(a.shape == (n,) for v in d.values() for a in v)
     assert np.allclose(d["velocity"][1], rows["command"][:, 0]) and np.allclose(d["velocity"][9], rows["vel_true"][:, 2])
+    # only what was recorded, and never a series without a finite value (it would blank the chart)
+    rows["vel_est"][:] = np.nan
+    d = panels.panel_data(rows, -0.6, rows["t"][0, 0], velocity=("command", "vel_est"))
+    assert len(d["velocity"]) == 7 and all(np.isfinite(v).any() for v in d["velocity"])
 
 
 # --- scene --------------------------------------------------------------------------------------
@@ -124,7 +128,8 @@ def test_scene_draws_every_body_geom_at_its_forward_kinematics(server):
 # --- live vs. replay ----------------------------------------------------------------------------
 def _live_view(server, bound: float, **kw) -> LiveView:
     kw.setdefault("allow_control", False)
-    return LiveView(server, gait_bound=bound, truth=True, period=0.01, act=kw.pop("act", lambda m: None), **kw)
+    return LiveView(server, gait_bound=bound, velocity=panels.VELOCITY_SOURCES, period=0.01,
+                    act=kw.pop("act", lambda m: None), **kw)
 
 
 def _live_vs_replay(path: Path, checkpoints: int = 4) -> None:
@@ -236,7 +241,7 @@ def test_bridge_sends_only_new_rows_and_status():
     assert bridge.update() and not bridge.update()
     rows, status = frames[0]
     assert set(rows) == set(panels.FIELDS_USED) and rows["t"][:, 0].tolist() == [0.0, 0.01, 0.02]
-    assert status["transition"] == ("STAND_UP", "POLICY", "done") and status["fault"] is None
+    assert status["transition"] == ["STAND_UP", "POLICY", "done"] and status["fault"] is None
 
 
 def test_dashboard_process_starts_serves_and_stops():
