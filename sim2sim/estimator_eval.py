@@ -1,28 +1,43 @@
-"""State-estimator evaluation: a policy in lockstep with MuJoCo, estimators against ground truth.
+"""State-estimator evaluation: the deploy controller in lockstep with MuJoCo, estimators against
+ground truth.
 
     from sim2sim.estimator_eval import evaluate, plot, to_json
     result = evaluate("policies/stand.pt", duration=10.0, command=(1.0, 0.0, 0.0), seed=0)
     to_json(result, "estimator.json"); plot(result, "estimator.png")
 
-The loop (no wall clock): MuJoCo at the model's 1 ms step; every control period (the manifest's,
-100 Hz) one reading of the robot -> estimators -> observation -> policy -> joint targets; between
-readings joint PD at 1 kHz with the manifest's kp / kd (clipped to the robot's effort limits). The
-reading carries the sensors of that instant, with IMU noise and bias (``SensorNoise``; values
-*assumed*) and the drivers' CAN quantisation of joint position / velocity / torque; its
-``tau`` is the PD torque the drivers applied last.
+One source of truth for the loop: ``hound_deploy.controller.Controller`` runs unchanged on
+``sim2sim.lockstep.LockstepRobot`` with a ``hound_deploy.clock.SimClock`` (as ``sim2sim.treadmill``
+and ``sim2sim.push`` do): read -> estimate -> observe -> policy -> supervise -> write, the
+supervisor's stand-up first (``STAND_UP_TIME``), the drivers' motor-space PD at 1 kHz between
+ticks. The Controller takes one estimator; here it gets ``_EstimatorFanout``, which updates every
+compared estimator with the same (reading, dt, gait state) each tick, records their estimates
+and the truth of that instant, and hands the first one (the primary, ``linear_kf`` by default)
+back to the Controller (its supervisor checks that one's height, as on the robot).
+
+Sensors (``SensorNoise``; values *assumed*): ``Fidelity(quantise=True, imu_noise=ImuNoise(...))``:
+the drivers' CAN quantisation of commands and replies, the IMU output averaged over the control
+period (``LockstepRobot``), white noise and random-walk bias on gyro / accelerometer
+(``sim2sim.models.ImuNoise``). ``ImuNoise`` has no constant bias and no orientation error, so
+``_EvalRobot`` (here, not in ``sim2sim.models``) adds a constant gyro / accel bias drawn per run
+and a constant roll / pitch / yaw error plus white roll / pitch noise on the IMU quaternion.
+``imu_noise=False``: no IMU errors at all (no ``ImuNoise``, no constant part).
+
+Truth (``LockstepRobot.truth()`` read at the instant of the reading, not the Controller's
+telemetry row, which is sampled after the write): body-frame velocity over the ground, trunk
+height, foot contacts (``HoundPhysics.foot_contacts``: the foot sphere touches the floor). Foot
+contacts are also logged at every physics step (1 kHz, ``_EvalRobot`` wraps its physics' step)
+for the touchdown latency.
 
 Metrics (after ``settle`` seconds), per estimator: body-frame velocity RMSE (vector and per axis),
-height RMSE (trunk origin above the floor), contact precision / recall / F1 (truth: MuJoCo foot
-contacts with normal force > 1 N, at 1 kHz), touchdown latency (truth touchdown at 1 kHz to the
+height RMSE, contact precision / recall / F1, touchdown latency (truth touchdown at 1 kHz to the
 first tick the estimate says contact; true contacts under 30 ms count as brief, not scored),
 drift in % of the distance travelled, velocity NEES (where the estimator has a covariance),
 share of invalid ticks, update cost per tick.
 
-The IMU's specific force is the mean over the control period (``imu_average``: an IMU's output is
-band-limited; a single 1 kHz sample at 100 Hz aliases foot impacts into the integrated velocity).
-
-``policy`` is a policy-bundle path (any bundle: ``hound_deploy.bundle.load``) or a
-``ScriptedTrot`` (open-loop joint trajectories: a walking-like test before trained policies).
+``policy`` is a policy-bundle path (``hound_deploy.bundle.load``) or a ``ScriptedTrot``
+(open-loop joint trajectories, a walking-like test before trained policies): it runs through the
+same Controller as a bundle whose ``act`` maps the observation's gait phase to the script's joint
+targets (``ScriptedTrot.bundle``).
 """
 
 from __future__ import annotations
@@ -34,48 +49,56 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import mujoco
 import numpy as np
 
 from hound_deploy import robot
-from hound_deploy.estimation import Estimator, EstimatorConfig, LinearKalmanEstimator, NaiveEstimator
-from hound_deploy.gait import GaitClock, GaitSpec, GaitState
+from hound_deploy.bundle import Bundle
+from hound_deploy.clock import SimClock
+from hound_deploy.commands import CommandSchedule
+from hound_deploy.controller import Controller
+from hound_deploy.estimation import Estimator, EstimatorConfig, NaiveEstimator, default_estimator
+from hound_deploy.gait import GaitSpec, GaitState
 from hound_deploy.interface import RobotState
 from hound_deploy.kinematics import Kinematics
-from hound_deploy.observation import ObservationBuilder, raw_inputs
+from hound_deploy.supervisor import SupervisorConfig
+from hound_deploy.telemetry import TelemetryRing
+from sim2sim.lockstep import Fidelity, LockstepRobot
+from sim2sim.models import ImuNoise
 
-try:  # the shared physics module (sim2sim.physics); older trees had it in bus_robot
-    from sim2sim.physics import load_sim_model
-except ImportError:  # pragma: no cover
-    from sim2sim.bus_robot import load_sim_model
+STAND_UP_TIME = 0.5
+"""[s] the supervisor's stand-up (from the key pose, already nominal) before the policy runs."""
 
 
 # --- sensors ---------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class SensorNoise:
-    """IMU noise and bias and joint quantisation of the readings (all values *assumed*: a
-    tactical-grade MEMS IMU, the MIT driver frames' 16/12/12-bit fields)."""
+    """IMU errors of the readings (all values *assumed*: a tactical-grade MEMS IMU). White noise
+    and bias random walk go to ``sim2sim.models.ImuNoise``; the constant parts (drawn once per
+    run) and the orientation errors are ``_EvalRobot``'s. Joint readings are always quantised as
+    the MIT driver frames are (``Fidelity.quantise``)."""
 
     gyro_std: float = 0.005  # rad/s, white, per reading
-    gyro_bias: float = 0.005  # rad/s, std of a constant bias per axis (drawn per run)
     accel_std: float = 0.05  # m/s², white
+    gyro_bias_walk: float = 0.002  # rad/s per √s
+    accel_bias_walk: float = 0.01  # m/s² per √s
+    gyro_bias: float = 0.005  # rad/s, std of a constant bias per axis
     accel_bias: float = 0.05  # m/s², std of a constant bias per axis
     tilt_std: float = 0.002  # rad, white orientation error (roll, pitch) of the IMU's filter
     tilt_bias: float = 0.005  # rad, std of a constant roll / pitch error
     yaw_bias: float = 0.02  # rad, std of a constant heading error
-    q_step: float = 25.0 / 65535  # rad: p field 16 bit over ±12.5
-    dq_step: float = 130.0 / 4095  # rad/s: v field 12 bit over ±65
-    tau_step: float = 400.0 / 4095  # N·m: t field 12 bit over ±200
 
     @classmethod
     def none(cls) -> "SensorNoise":
-        return cls(*([0.0] * 10))
+        return cls(*([0.0] * 9))
 
     def without_imu(self) -> "SensorNoise":
-        d = asdict(self)
-        for k in ("gyro_std", "gyro_bias", "accel_std", "accel_bias", "tilt_std", "tilt_bias", "yaw_bias"):
-            d[k] = 0.0
-        return SensorNoise(**d)
+        return SensorNoise.none()
+
+    def imu_noise(self, seed: int) -> ImuNoise | None:
+        """The white + random-walk part, or None when it is all zero."""
+        if not (self.gyro_std or self.accel_std or self.gyro_bias_walk or self.accel_bias_walk):
+            return None
+        return ImuNoise(self.gyro_std, self.accel_std, self.gyro_bias_walk, self.accel_bias_walk, seed=seed)
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -92,8 +115,49 @@ def _small_rotation(v: np.ndarray) -> np.ndarray:
     return np.r_[math.cos(a / 2), math.sin(a / 2) * v / a]
 
 
-def _quantise(x: np.ndarray, step: float) -> np.ndarray:
-    return np.round(x / step) * step if step > 0 else x
+class _EvalRobot(LockstepRobot):
+    """``LockstepRobot`` plus what ``ImuNoise`` lacks (constant gyro / accel bias, orientation
+    error), and a 1 kHz log of the true foot contacts (touchdowns: [leg, time, duration])."""
+
+    def __init__(self, clock: SimClock, control_period: float, noise: SensorNoise, seed: int) -> None:
+        super().__init__(clock, control_period, fidelity=Fidelity(quantise=True, imu_noise=noise.imu_noise(seed),
+                                                                  seed=seed))
+        rng = np.random.default_rng(seed)
+        self.noise = noise
+        self._err_rng = rng
+        self.gyro_bias = rng.normal(0.0, noise.gyro_bias, 3)
+        self.accel_bias = rng.normal(0.0, noise.accel_bias, 3)
+        self.tilt_bias = np.r_[rng.normal(0.0, noise.tilt_bias, 2), rng.normal(0.0, noise.yaw_bias)]
+        ph = self.physics
+        self.touchdowns: list[list] = []
+        self._open: list[list | None] = [None] * 4
+        self._contact = ph.foot_contacts()
+        step = ph.step
+
+        def step_and_log() -> None:
+            step()
+            c = ph.foot_contacts()
+            if (c != self._contact).any():
+                t = ph.data.time
+                for leg in np.flatnonzero(c & ~self._contact):
+                    self._open[leg] = [int(leg), t, None]
+                    self.touchdowns.append(self._open[leg])
+                for leg in np.flatnonzero(self._contact & ~c):
+                    if self._open[leg] is not None:
+                        self._open[leg][2] = t - self._open[leg][1]
+                self._contact = c
+
+        ph.step = step_and_log
+
+    def read(self) -> RobotState:
+        s = super().read()
+        n = self.noise
+        s.gyro = s.gyro + self.gyro_bias
+        s.accel = s.accel + self.accel_bias
+        if n.tilt_std or n.tilt_bias or n.yaw_bias:
+            err = self.tilt_bias + np.r_[self._err_rng.normal(0.0, n.tilt_std, 2), 0.0]
+            s.quat_wxyz = _quat_mul(s.quat_wxyz, _small_rotation(err))
+        return s
 
 
 # --- scripted gait ---------------------------------------------------------------------------
@@ -105,7 +169,8 @@ DIAGONAL_TROT = GaitSpec("diagonal_trot", 0.5, (0.0, 0.5, 0.5, 0.0), stand_mode=
 class ScriptedTrot:
     """Open-loop trot: per leg, phase u = (p + φ) mod 1; stance (g ≥ 0, u < ½) sweeps the hip
     back, swing lifts the foot (knee flexion) and brings it forward. Deterministic; with the
-    gait's clock the contact prior matches the script."""
+    gait's clock the contact prior matches the script. Runs through the Controller as
+    ``bundle()``."""
 
     gait: GaitSpec = DIAGONAL_TROT
     lift: float = 0.5  # rad of extra knee flexion at mid-swing
@@ -115,9 +180,9 @@ class ScriptedTrot:
     control_period: float = 0.01
     name: str = "scripted_trot"
 
-    def targets(self, gait: GaitState) -> np.ndarray:
-        """Joint targets (12,) [rad] at the clock state."""
-        u = np.mod(gait.phase[0] + np.asarray(gait.offsets)[0], 1.0)
+    def targets_at(self, phase: float) -> np.ndarray:
+        """Joint targets (12,) [rad] at the gait clock's phase."""
+        u = np.mod(phase + np.asarray(self.gait.offsets), 1.0)
         swing = u >= 0.5
         s = np.where(swing, (u - 0.5) / 0.5, u / 0.5)  # progress in the phase, 0..1
         bump = np.where(swing, np.sin(np.pi * s), 0.0)
@@ -127,200 +192,157 @@ class ScriptedTrot:
         q[:, 2] -= self.lift * bump
         return q.reshape(12)
 
+    def targets(self, gait: GaitState) -> np.ndarray:
+        return self.targets_at(float(gait.phase[0]))
+
+    def bundle(self) -> "ScriptedBundle":
+        return ScriptedBundle(self)
+
+
+class ScriptedBundle(Bundle):
+    """A ``ScriptedTrot`` as a policy bundle (no TorchScript): the stand bundle's manifest with the
+    script's gait, gains and period; ``act`` reads the gait phase from the observation's
+    ``gait_phase`` term (sin, cos of 2π·phase; zero in stand mode: the default pose)."""
+
+    def __init__(self, script: ScriptedTrot) -> None:
+        from hound_deploy.stand import stand_manifest
+
+        m = stand_manifest(gait=script.gait, kp=np.asarray(script.kp, float).copy(),
+                           kd=np.asarray(script.kd, float).copy(), control_period=script.control_period,
+                           provenance={"tool": "sim2sim.estimator_eval.ScriptedTrot", "name": script.name})
+        super().__init__(None, m, None)
+        self.script = script
+        start = 0
+        for t in m.observation_terms:
+            if t.name == "gait_phase":
+                self._phase = slice(start, start + 2)
+                self._scale = t.scale
+            start += t.width
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        m = self.manifest
+        out = np.zeros((len(obs), 12))
+        for i, (s, c) in enumerate(np.asarray(obs, float)[:, self._phase] / self._scale):
+            if s * s + c * c > 1e-6:
+                target = self.script.targets_at(math.atan2(s, c) / (2 * math.pi) % 1.0)
+                out[i] = (target - m.default_pose) / m.action_scale
+        return out
+
+
+# --- the estimators, fanned out ----------------------------------------------------------------
+class _EstimatorFanout(Estimator):
+    """The Controller's estimator: updates every estimator with the same inputs, records their
+    estimates and the truth at the reading, returns the first (primary) estimate."""
+
+    name = "fanout"
+
+    def __init__(self, estimators: dict[str, Estimator], robot_if: _EvalRobot, keep_readings: bool) -> None:
+        self.estimators = estimators
+        self.robot = robot_if
+        self.keep_readings = keep_readings
+        self.readings: list[tuple[RobotState, GaitState, float]] = []
+        self.rows: list[dict] = []
+        self._primary = next(iter(estimators), None)  # none: readings only (benchmarks)
+
+    def reset(self, state: RobotState | None = None) -> None:
+        for e in self.estimators.values():
+            e.reset(state)
+
+    def update(self, state: RobotState, dt: float, gait: GaitState | None = None):
+        truth = self.robot.truth()
+        data = self.robot.physics.data
+        row: dict[str, Any] = {"time": state.stamp, "t_pos": data.qpos[0:3].copy(),
+                               "t_vel_world": data.qvel[0:3].copy(), "t_vel_body": truth["velocity_body"],
+                               "t_height": truth["height"], "t_contact": truth["contact"]}
+        if self.keep_readings:
+            self.readings.append((state, gait, dt))
+        primary = None
+        for n, est in self.estimators.items():
+            t0 = time.perf_counter()
+            e = est.update(state, dt, gait)
+            row[f"{n}/cost"] = time.perf_counter() - t0
+            row[f"{n}/vel_body"] = e.velocity_body
+            row[f"{n}/vel_world"] = e.velocity_world
+            row[f"{n}/vel_cov"] = e.velocity_covariance
+            row[f"{n}/pos"] = e.position
+            row[f"{n}/height"] = e.height
+            row[f"{n}/contact"] = e.contact
+            row[f"{n}/contact_p"] = e.contact_probability
+            row[f"{n}/valid"] = e.valid
+            if n == self._primary:
+                primary = e
+        self.rows.append(row)
+        return primary
+
+    def trace(self) -> dict[str, np.ndarray]:
+        return {k: np.array([r[k] for r in self.rows]) for k in self.rows[0]} if self.rows else {}
+
 
 # --- the run ---------------------------------------------------------------------------------
-class _Controller:
-    """What the loop needs from a policy: gait spec, gains, period, targets per tick."""
-
-    def __init__(self, policy: str | Path | ScriptedTrot) -> None:
-        if isinstance(policy, ScriptedTrot):
-            self.name, self.gait, self.kp, self.kd = policy.name, policy.gait, policy.kp, policy.kd
-            self.period, self.scripted, self.bundle = policy.control_period, policy, None
-            return
-        from hound_deploy.bundle import load  # torch only when a bundle is evaluated
-
-        self.bundle = load(policy)
-        man = self.bundle.manifest
-        self.name, self.gait, self.kp, self.kd, self.period = str(policy), man.gait, man.kp, man.kd, man.control_period
-        self.scripted = None
-        self.obs = ObservationBuilder(man.observation_terms)
-        self.kin = Kinematics()
-        self.prev_action = np.zeros((1, 12))
-        self.q_target = man.default_pose.copy()
-
-    def targets(self, state: RobotState, gait: GaitState, command: np.ndarray) -> np.ndarray:
-        if self.scripted is not None:
-            return self.scripted.targets(gait)
-        man = self.bundle.manifest
-        feet = self.kin.foot_positions_body(state.q)
-        inputs = raw_inputs(quat_wxyz=state.quat_wxyz[None], gyro=state.gyro[None], q=state.q[None],
-                            dq=state.dq[None], q_target_prev=self.q_target[None], foot_pos_body=feet[None],
-                            prev_action=self.prev_action, command=command[None], cyclic=gait.cyclic,
-                            stand=gait.stand, nominal_pose=man.default_pose)
-        action = self.bundle.act(self.obs.build(inputs))
-        self.prev_action = action
-        self.q_target = man.joint_targets(action)[0]
-        return self.q_target
-
-
 def evaluate(policy_path: str | Path | ScriptedTrot, duration: float = 10.0,
              command: tuple[float, float, float] = (1.0, 0.0, 0.0), seed: int = 0, imu_noise: bool = True, *,
              settle: float = 1.0, noise: SensorNoise | None = None, imu_average: bool = True,
              config: EstimatorConfig | None = None,
              estimators: dict[str, Callable[[], Estimator]] | None = None,
              keep_readings: bool = False) -> dict[str, Any]:
-    """Run ``duration`` s of simulated time and score the estimators (KF and naive baseline by
-    default) against MuJoCo's truth. Returns the summary dict (JSON-safe except ``trace``, numpy
-    arrays per tick; ``to_json`` drops or converts it).
+    """Run the deploy Controller for ``duration`` s of simulated time (stand-up included) and score
+    the estimators (KF and naive baseline by default) against MuJoCo's truth. Returns the summary
+    dict (JSON-safe except ``trace``, numpy arrays per tick; ``to_json`` drops or converts it).
 
-    settle: seconds at the start left out of the metrics (the drop from the key pose).
-    noise: sensor model (default ``SensorNoise()``; ``imu_noise=False`` zeroes its IMU part).
-    imu_average: the reading's accelerometer is the mean over the control period (else one sample).
+    settle: seconds at the start left out of the metrics (stand-up, settling).
+    noise: IMU errors (default ``SensorNoise()``; ``imu_noise=False``: none).
+    imu_average: must stay True: ``LockstepRobot``'s IMU output is the mean over the control period.
     config: the estimators' config (default ``EstimatorConfig()``).
-    estimators: {name: factory} to compare others (default linear_kf and naive, with ``config``).
+    estimators: {name: factory} to compare others (default linear_kf = ``default_estimator(config)``
+    and naive); the first is the one the Controller's supervisor sees.
     keep_readings: also return ``readings``, the (RobotState, GaitState, dt) fed each tick (replays,
     benchmarks).
     """
-    rng = np.random.default_rng(seed)
+    if not imu_average:
+        raise ValueError("imu_average=False is not modelled: LockstepRobot's IMU averages over the control period")
     noise = noise or SensorNoise()
     if not imu_noise:
         noise = noise.without_imu()
     command = np.asarray(command, dtype=float).reshape(3)
-    ctrl = _Controller(policy_path)
-    model = load_sim_model()
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key("nominal").id)
-    mujoco.mj_forward(model, data)
-    n_sub = max(1, int(round(ctrl.period / model.opt.timestep)))
-    dt = n_sub * model.opt.timestep
-    n_ticks = int(round(duration / dt))
-    iq, iv, ia = robot.qpos_indices(model), robot.dof_indices(model), robot.actuator_indices(model)
-    sensor = {n: slice(model.sensor_adr[model.sensor(n).id], model.sensor_adr[model.sensor(n).id]
-                       + model.sensor_dim[model.sensor(n).id]) for n in ("imu_quat", "imu_gyro", "imu_acc")}
-    foot_geoms = np.array([model.geom(f"{leg}_foot_geom").id for leg in robot.LEG_NAMES])
-    geom_leg = np.full(model.ngeom, -1)
-    geom_leg[foot_geoms] = np.arange(4)
-    effort = robot.EFFORT_LIMIT
-    trunk = model.body(robot.TRUNK_BODY).id
+    if isinstance(policy_path, ScriptedTrot):
+        bundle, name = policy_path.bundle(), policy_path.name
+    else:
+        from hound_deploy.bundle import load  # torch only when a bundle is evaluated
 
-    # constant IMU errors of this run
-    gyro_bias = rng.normal(0.0, noise.gyro_bias, 3)
-    accel_bias = rng.normal(0.0, noise.accel_bias, 3)
-    tilt_bias = np.r_[rng.normal(0.0, noise.tilt_bias, 2), rng.normal(0.0, noise.yaw_bias)]
-
-    kin = Kinematics()
+        bundle, name = load(policy_path), str(policy_path)
+    period = bundle.manifest.control_period
+    clock = SimClock()
+    robot_if = _EvalRobot(clock, period, noise, seed)
     if estimators is None:
-        estimators = {"linear_kf": lambda: LinearKalmanEstimator(config, kin),
-                      "naive": lambda: NaiveEstimator(config, kin)}
-    ests = {name: make() for name, make in estimators.items()}
-    clock = GaitClock(ctrl.gait)
-    ones, zeros = np.ones(12, bool), np.zeros(12, bool)
-    tau_applied = np.zeros(12)
-    f6 = np.zeros(6)
-
-    def true_contacts() -> np.ndarray:
-        c = np.zeros(4, bool)
-        for i in range(data.ncon):
-            con = data.contact[i]
-            leg = max(geom_leg[con.geom1], geom_leg[con.geom2])
-            if leg >= 0 and not c[leg]:
-                mujoco.mj_contactForce(model, data, i, f6)
-                c[leg] = f6[0] > 1.0
-        return c
-
-    def reading() -> RobotState:
-        s = data.sensordata
-        quat = s[sensor["imu_quat"]]
-        err = tilt_bias + np.r_[rng.normal(0.0, noise.tilt_std, 2), 0.0] if noise.tilt_std or noise.tilt_bias \
-            or noise.yaw_bias else None
-        quat_m = _quat_mul(quat, _small_rotation(err)) if err is not None else quat.copy()
-        return RobotState(
-            stamp=data.time, q=_quantise(data.qpos[iq], noise.q_step), dq=_quantise(data.qvel[iv], noise.dq_step),
-            tau=_quantise(tau_applied, noise.tau_step), quat_wxyz=quat_m,
-            gyro=s[sensor["imu_gyro"]] + gyro_bias + rng.normal(0.0, noise.gyro_std, 3),
-            accel=(acc_sum / acc_n if imu_average and acc_n else s[sensor["imu_acc"]]) + accel_bias
-            + rng.normal(0.0, noise.accel_std, 3),
-            motor_fresh=ones, motor_stale=zeros, motor_error=np.zeros(12, int),
-            motor_temperature=np.full(12, 35.0), imu_fresh=True)
-
-    names = list(ests)
-    tr = {k: np.zeros((n_ticks, 3)) for k in ("t_pos", "t_vel_body", "t_vel_world")}
-    tr["time"] = np.zeros(n_ticks)
-    tr["t_height"] = np.zeros(n_ticks)
-    tr["t_contact"] = np.zeros((n_ticks, 4), bool)
-    for n in names:
-        tr[f"{n}/vel_body"] = np.zeros((n_ticks, 3))
-        tr[f"{n}/vel_world"] = np.zeros((n_ticks, 3))
-        tr[f"{n}/vel_cov"] = np.zeros((n_ticks, 3, 3))
-        tr[f"{n}/pos"] = np.zeros((n_ticks, 3))
-        tr[f"{n}/height"] = np.zeros(n_ticks)
-        tr[f"{n}/contact"] = np.zeros((n_ticks, 4), bool)
-        tr[f"{n}/contact_p"] = np.zeros((n_ticks, 4))
-        tr[f"{n}/valid"] = np.zeros(n_ticks, bool)
-        tr[f"{n}/cost"] = np.zeros(n_ticks)
-    touchdowns: list[list] = []  # [leg, sim time, contact duration] at 1 kHz
-    open_td: list[list | None] = [None] * 4
-    acc_sum, acc_n = np.zeros(3), 0
-    contact_prev = true_contacts()
-    readings: list[tuple[RobotState, GaitState, float]] = []
+        kin = Kinematics()
+        estimators = {"linear_kf": lambda: default_estimator(config), "naive": lambda: NaiveEstimator(config, kin)}
+    fan = _EstimatorFanout({n: make() for n, make in estimators.items()}, robot_if, keep_readings)
+    ring = TelemetryRing(capacity=int(duration / period) + 100)
+    ctrl = Controller(robot_if, bundle, clock, estimator=fan, truth=robot_if.truth, telemetry=ring,
+                      supervisor_config=SupervisorConfig(stand_up_time=STAND_UP_TIME))
     t_wall = time.perf_counter()
-    for k in range(n_ticks):
-        state = reading()
-        gait = clock.state(command[None])
-        if keep_readings:
-            readings.append((state, gait, dt))
-        rot = data.xmat[trunk].reshape(3, 3)
-        tr["time"][k] = data.time
-        tr["t_pos"][k] = data.qpos[0:3]
-        tr["t_vel_world"][k] = data.qvel[0:3]
-        tr["t_vel_body"][k] = rot.T @ data.qvel[0:3]
-        tr["t_height"][k] = data.qpos[2]
-        tr["t_contact"][k] = contact_prev
-        for n, est in ests.items():
-            t0 = time.perf_counter()
-            e = est.update(state, dt, gait)
-            tr[f"{n}/cost"][k] = time.perf_counter() - t0
-            tr[f"{n}/vel_body"][k] = e.velocity_body
-            tr[f"{n}/vel_world"][k] = e.velocity_world
-            tr[f"{n}/vel_cov"][k] = e.velocity_covariance
-            tr[f"{n}/pos"][k] = e.position
-            tr[f"{n}/height"][k] = e.height
-            tr[f"{n}/contact"][k] = e.contact
-            tr[f"{n}/contact_p"][k] = e.contact_probability
-            tr[f"{n}/valid"][k] = e.valid
-        q_target = ctrl.targets(state, gait, command)
-        kp, kd = ctrl.kp, ctrl.kd
-        acc_sum, acc_n = np.zeros(3), 0
-        for _ in range(n_sub):
-            tau_applied = np.clip(kp * (q_target - data.qpos[iq]) - kd * data.qvel[iv], -effort, effort)
-            data.ctrl[ia] = tau_applied
-            mujoco.mj_step(model, data)
-            acc_sum += data.sensordata[sensor["imu_acc"]]
-            acc_n += 1
-            c = true_contacts()
-            if (c != contact_prev).any():
-                for leg in np.flatnonzero(c & ~contact_prev):
-                    open_td[leg] = [int(leg), data.time, None]
-                    touchdowns.append(open_td[leg])
-                for leg in np.flatnonzero(contact_prev & ~c):
-                    if open_td[leg] is not None:
-                        open_td[leg][2] = data.time - open_td[leg][1]
-            contact_prev = c
-        clock.step(dt, command[None])
+    res = ctrl.run(duration, CommandSchedule.constant(command), damp_time=0.0)
     wall = time.perf_counter() - t_wall
 
-    keep = tr["time"] >= settle
+    tr = fan.trace()
+    n_ticks = int(round(duration / period))
+    tr = {k: v[:n_ticks] for k, v in tr.items()}  # the run's ticks (no damping after it)
+    tr["time"] = tr["time"] - ctrl.t0
+    touchdowns = [[leg, t - ctrl.t0, length] for leg, t, length in robot_if.touchdowns]
+    keep = tr["time"] >= settle - 1e-9
+    names = list(fan.estimators)
     result: dict[str, Any] = {
-        "policy": ctrl.name, "duration": duration, "command": command.tolist(), "seed": seed,
-        "imu_noise": imu_noise, "noise": asdict(noise), "settle": settle, "physics_dt": model.opt.timestep,
-        "control_dt": dt, "ticks": int(keep.sum()), "wall_s": wall,
+        "policy": name, "duration": duration, "command": command.tolist(), "seed": seed,
+        "imu_noise": imu_noise, "noise": asdict(noise), "settle": settle, "physics_dt": robot_if.physics.dt,
+        "control_dt": period, "ticks": int(keep.sum()), "wall_s": wall,
         "fell": bool(np.min(tr["t_height"]) < 0.3),
+        "final_mode": res.final_mode, "faults": [f.get("reason") if isinstance(f, dict) else str(f) for f in res.faults],
         "truth": _truth_summary(tr, keep),
-        "estimators": {n: _score(tr, n, keep, touchdowns, settle, dt) for n in names},
+        "estimators": {n: _score(tr, n, keep, touchdowns, settle, period) for n in names},
         "trace": tr,
     }
     if keep_readings:
-        result["readings"] = readings
+        result["readings"] = fan.readings[:n_ticks]
     return result
 
 

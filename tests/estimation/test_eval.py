@@ -1,4 +1,5 @@
-"""The evaluation harness: metrics, JSON, plot, and the policy-bundle path."""
+"""The evaluation harness: the deploy Controller in lockstep, metrics, JSON, plot, the policy-bundle
+path and the scripted trot as a bundle."""
 
 import json
 from pathlib import Path
@@ -6,6 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import sim2sim.estimator_eval as ev
+from hound_deploy.controller import Controller
+from hound_deploy.gait import GaitClock
 from sim2sim.estimator_eval import ScriptedTrot, SensorNoise, evaluate, plot, to_json
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -56,3 +60,42 @@ def test_policy_bundle_path():
     assert not r["fell"] and r["policy"].endswith("stand.pt")
     for e in r["estimators"].values():
         assert e["velocity_rmse"] < 0.05 and e["contact"]["f1"] == 1.0
+
+
+def test_runs_the_deploy_controller(monkeypatch):
+    """The loop is hound_deploy's Controller (no private loop): every tick goes through it, and
+    the estimate its supervisor sees is the primary (first) estimator's."""
+    seen = []
+
+    class Counting(Controller):
+        def tick(self, command, t_deadline):
+            state = super().tick(command, t_deadline)
+            seen.append(self.telemetry.latest(1)["vel_est"][0].copy())
+            return state
+
+    monkeypatch.setattr(ev, "Controller", Counting)
+    r = evaluate(ScriptedTrot(), duration=1.0, command=(0.0, 0.0, 0.0), seed=1, settle=0.6)
+    assert not hasattr(ev, "_Controller")
+    assert len(seen) == 100 and r["final_mode"] == "DISABLED" and r["faults"] == []
+    np.testing.assert_array_equal(np.array(seen), r["trace"]["linear_kf/vel_body"])
+
+
+def test_imu_average_is_the_lockstep_robots():
+    with pytest.raises(ValueError, match="imu_average"):
+        evaluate(ScriptedTrot(), duration=0.5, imu_average=False)
+
+
+def test_scripted_trot_as_a_bundle():
+    """The bundle's action reproduces the script's targets from the observation's gait phase."""
+    script = ScriptedTrot(sweep=0.2)
+    b = script.bundle()
+    m = b.manifest
+    assert m.gait == script.gait and np.array_equal(m.kp, script.kp)
+    sl = b._phase
+    clock = GaitClock(script.gait)
+    for _ in range(17):
+        g = clock.step(0.013, np.array([[0.5, 0.0, 0.0]]))
+        obs = np.zeros((1, m.observation_size), np.float32)
+        obs[0, sl] = g.cyclic[0]
+        np.testing.assert_allclose(m.joint_targets(b.act(obs))[0], script.targets(g), atol=1e-5)
+    assert np.array_equal(b.act(np.zeros((1, m.observation_size))), np.zeros((1, 12)))  # stand: default pose
