@@ -52,7 +52,7 @@ class Estimate:
     contact: np.ndarray
     """(4,) bool, contact with hysteresis."""
     covariance: np.ndarray | None
-    """The estimator's own state covariance (the KF: (18, 18), state layout ``STATE_LAYOUT`` of
+    """The estimator's own state covariance (the KF: (21, 21), state layout ``STATE_LAYOUT`` of
     linear_kf), or None when it has none."""
     velocity_covariance: np.ndarray
     """(3, 3) covariance of ``velocity_world`` [(m/s)²]; every estimator provides it."""

@@ -28,10 +28,12 @@ class EstimatorConfigError(ValueError):
 
 @dataclass(frozen=True)
 class KalmanConfig:
-    """The linear KF (state: base position, base velocity, 4 foot positions, all world frame).
+    """The linear KF (state: base position, base velocity, 4 foot positions, all world frame,
+    and the accelerometer bias, body frame).
 
     Process noise is scaled by dt as in the MIT Cheetah code: Q_p = dt/20 · process_position,
-    Q_v = dt·9.8/20 · process_velocity, Q_foot = dt · process_foot. Sensor noise is per sample
+    Q_v = dt·9.8/20 · process_velocity, Q_foot = dt · process_foot; the bias is a random walk,
+    Q_b = dt · process_accel_bias. Sensor noise is per sample
     (not dt-scaled), as there. Legs with trust t ∈ [0, 1] get Q_foot, R_velocity and R_height
     multiplied by 1 + (1 − t)·untrusted_scale.
     """
@@ -42,6 +44,9 @@ class KalmanConfig:
     """MIT Cheetah process_noise_vimu."""
     process_foot: float = 0.002
     """MIT Cheetah process_noise_pfoot."""
+    process_accel_bias: float = 1e-4
+    """Random walk of the accelerometer bias [(m/s²)²/s] (*assumed*). The bias state also takes
+    up the IMU orientation filter's slowly varying tilt error (g·δθ looks like a bias)."""
     sensor_position: float = 0.001
     """MIT Cheetah sensor_noise_pimu_rel_foot: base − foot position [m²]."""
     sensor_velocity: float = 0.1
@@ -70,6 +75,10 @@ class KalmanConfig:
     """Initial variance [m²] of base and foot positions (taken from kinematics at reset)."""
     initial_velocity_var: float = 0.01
     """Initial variance [(m/s)²] of the base velocity (reset assumes zero velocity)."""
+    initial_accel_bias_var: float = 0.1
+    """Initial variance [(m/s²)²] of the accelerometer bias (reset assumes zero bias) (*assumed*:
+    ≈ 0.3 m/s² std, a few times a MEMS bias plus g × 0.005 rad of tilt error: a wide prior makes
+    the bias converge within ~1 s of standing; 0.02 took ~4 s and left stand RMSE above naive)."""
     outage_accel_std: float = 3.0
     """Acceleration std [m/s²] assumed while the IMU is missing (predict at constant velocity with
     this much extra process noise) (*assumed*)."""
@@ -85,11 +94,14 @@ class KalmanConfig:
                 raise EstimatorConfigError(f"kalman.{f.name} must be finite, got {v}")
         for name in ("process_position", "process_velocity", "process_foot", "sensor_position",
                      "sensor_velocity", "sensor_foot_height", "initial_position_var",
-                     "initial_velocity_var", "default_stance_time", "gravity", "max_velocity_std"):
+                     "initial_velocity_var", "initial_accel_bias_var", "default_stance_time", "gravity",
+                     "max_velocity_std"):
             if getattr(self, name) <= 0:
                 raise EstimatorConfigError(f"kalman.{name} must be > 0, got {getattr(self, name)}")
         if self.untrusted_scale < 0 or self.outage_accel_std < 0:
             raise EstimatorConfigError("kalman.untrusted_scale and kalman.outage_accel_std must be >= 0")
+        if self.process_accel_bias < 0:
+            raise EstimatorConfigError(f"kalman.process_accel_bias must be >= 0, got {self.process_accel_bias}")
         if not 0 < self.trust_ramp <= 0.5:
             raise EstimatorConfigError(f"kalman.trust_ramp must be in (0, 0.5], got {self.trust_ramp}")
         if not 0 <= self.trust_probability_low < self.trust_probability_high <= 1:

@@ -1,11 +1,18 @@
 """The MIT Cheetah linear Kalman filter, on filterpy's ``KalmanFilter``.
 
-State x (18, column): base position p (0:3), base velocity v (3:6), foot positions p_f,i
-(6:18, LEG_NAMES order), all in the world frame of the IMU's orientation.
+State x (21, column): base position p (0:3), base velocity v (3:6), foot positions p_f,i
+(6:18, LEG_NAMES order), all in the world frame of the IMU's orientation, and the
+accelerometer bias b (18:21, body frame; a random walk, ``KalmanConfig.process_accel_bias``).
 
-Process (dt per tick; u = R·accel − (0, 0, g), the IMU's world-frame acceleration)::
+Process (dt per tick; a = R·(accel − b) − (0, 0, g), the IMU's world-frame acceleration; R is
+the measured orientation, so the model stays linear in x with a time-varying F)::
 
-    p ← p + v dt + ½ u dt²,   v ← v + u dt,   p_f,i ← p_f,i
+    p ← p + v dt + ½ a dt²,   v ← v + a dt,   p_f,i ← p_f,i,   b ← b
+
+i.e. u = R·accel − (0, 0, g) through B as before, and the columns F[0:3, b] = −½ R dt²,
+F[3:6, b] = −R dt. Without the bias state a constant accelerometer bias (or the IMU filter's
+tilt error, which looks the same: g·δθ) is integrated into the velocity and only pulled back by
+the leg measurements: a standing robot's velocity is off by ≈ b·dt/K (K the velocity gain).
 
 Measurements z (28, column), from one Pinocchio pass (``Kinematics.foot_kinematics_body``)
 rotated by the IMU orientation R, r_i the foot relative to the trunk (body frame)::
@@ -40,8 +47,9 @@ from hound_deploy.estimation.base import (N_LEGS, Estimate, Estimator, check_inp
 from hound_deploy.estimation.config import EstimatorConfig
 from hound_deploy.estimation.contact import ContactEstimate, ContactEstimator, leg_trust
 
-DIM_X, DIM_Z, DIM_U = 18, 28, 3
-STATE_LAYOUT = {"position": slice(0, 3), "velocity": slice(3, 6), "feet": slice(6, 18)}
+DIM_X, DIM_Z, DIM_U = 21, 28, 3
+STATE_LAYOUT = {"position": slice(0, 3), "velocity": slice(3, 6), "feet": slice(6, 18),
+                "accel_bias": slice(18, 21)}
 """Where each quantity sits in the KF state (and in ``Estimate.covariance``)."""
 
 
@@ -116,7 +124,7 @@ class LinearKalmanEstimator(Estimator):
         x[6:18, 0] = (x[0:3, 0] + m.foot_rel_world).reshape(-1)
         self.kf.x = x
         self.kf.P = np.diag(np.r_[np.full(3, k.initial_position_var), np.full(3, k.initial_velocity_var),
-                                  np.full(12, k.initial_position_var)])
+                                  np.full(12, k.initial_position_var), np.full(3, k.initial_accel_bias_var)])
         self._rot = m.rot
         self._ground = k.ground_height
         self.contact.reset()
@@ -159,6 +167,7 @@ class LinearKalmanEstimator(Estimator):
         if dt != self._dt:
             kf.F = np.eye(DIM_X)
             kf.F[0:3, 3:6] = dt * np.eye(3)
+            self._fp, self._fv = kf.F[0:3, 18:21], kf.F[3:6, 18:21]  # bias columns, set per tick
             kf.B = np.zeros((DIM_X, DIM_U))
             kf.B[0:3] = 0.5 * dt * dt * np.eye(3)
             kf.B[3:6] = dt * np.eye(3)
@@ -167,10 +176,15 @@ class LinearKalmanEstimator(Estimator):
         q[0:3] = dt / 20.0 * k.process_position
         q[3:6] = dt * 9.8 / 20.0 * k.process_velocity
         np.multiply(inflate[self._leg_of_row], dt * k.process_foot, out=self._q_feet)
+        q[18:21] = dt * k.process_accel_bias
         if chk.imu_ok:
             self._u[:, 0] = rot @ np.asarray(state.accel, dtype=float) - self._gravity
-        else:
+            np.multiply(rot, -dt, out=self._fv)
+            np.multiply(rot, -0.5 * dt * dt, out=self._fp)
+        else:  # constant velocity: the accelerometer (and its bias) is not used
             self._u[:, 0] = 0.0
+            self._fv[:] = 0.0
+            self._fp[:] = 0.0
             q[3:6] += (k.outage_accel_std * dt) ** 2
         kf.predict(u=self._u)
 
@@ -205,6 +219,11 @@ class LinearKalmanEstimator(Estimator):
         return self._estimate(stamp, reasons)
 
     # --- outputs ------------------------------------------------------------------------------
+    @property
+    def accel_bias(self) -> np.ndarray:
+        """(3,) estimated accelerometer bias [m/s²], body frame (what the reading adds)."""
+        return self.kf.x[18:21, 0].copy()
+
     @property
     def foot_positions(self) -> np.ndarray:
         """(4, 3) foot-centre positions in the state [m], world frame."""

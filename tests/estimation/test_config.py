@@ -11,6 +11,7 @@ def test_defaults_are_the_cheetah_values():
     assert (k.process_position, k.process_velocity, k.process_foot) == (0.02, 0.02, 0.002)
     assert (k.sensor_position, k.sensor_velocity, k.sensor_foot_height) == (0.001, 0.1, 0.001)
     assert k.untrusted_scale == 100.0 and k.trust_ramp == 0.2
+    assert k.process_accel_bias > 0 and k.initial_accel_bias_var > 0  # the bias state (not in the Cheetah)
     c = EstimatorConfig().contact
     assert (c.force_on, c.force_off) == (90.0, 20.0)
     assert EstimatorConfig().foot_radius == FOOT_RADIUS
@@ -22,6 +23,14 @@ def test_toml_round_trip(tmp_path):
     path = tmp_path / "est.toml"
     path.write_text(cfg.to_toml())
     assert EstimatorConfig.from_toml(path) == cfg
+
+
+def test_accel_bias_noise_from_toml(tmp_path):
+    path = tmp_path / "est.toml"
+    path.write_text("[kalman]\nprocess_accel_bias = 0.001\ninitial_accel_bias_var = 0.05\n")
+    k = EstimatorConfig.from_toml(path).kalman
+    assert (k.process_accel_bias, k.initial_accel_bias_var) == (0.001, 0.05)
+    assert "process_accel_bias = " in EstimatorConfig().to_toml()
 
 
 def test_partial_toml_and_estimator_table(tmp_path):
@@ -37,6 +46,8 @@ def test_partial_toml_and_estimator_table(tmp_path):
     ("[kalmann]\n", "kalmann"),
     ("[kalman]\nsensor_velocity = -1.0\n", "sensor_velocity"),
     ("[kalman]\nsensor_velocity = 'a'\n", "sensor_velocity"),
+    ("[kalman]\nprocess_accel_bias = -1e-4\n", "process_accel_bias"),
+    ("[kalman]\ninitial_accel_bias_var = 0\n", "initial_accel_bias_var"),
     ("[contact]\nforce_on = 10.0\nforce_off = 20.0\n", "force_off"),
     ("[kalman]\ninflate_position_noise = 1\n", "inflate_position_noise"),
     ("[kalman\n", "not valid TOML"),

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from hound_deploy import robot
-from hound_deploy.estimation import ESTIMATORS, Estimate, Estimator, LinearKalmanEstimator, leg_measurement
+from hound_deploy.estimation import (ESTIMATORS, STATE_LAYOUT, Estimate, Estimator, LinearKalmanEstimator,
+                                     leg_measurement)
 from hound_deploy.estimation.base import skew
 from hound_deploy.kinematics import Kinematics
-from tests.estimation.helpers import WEIGHT_PER_LEG, expm_so3, reading, stance_torques, standing_reading
+from tests.estimation.helpers import G, WEIGHT_PER_LEG, expm_so3, reading, stance_torques, standing_reading
 
 DT = 0.01
 
@@ -53,11 +54,60 @@ def test_filter_state_stays_a_column(kin):
         if k % 53 == 7:
             s.imu_fresh = False
         est.update(s, DT, None)
-        assert est.kf.x.shape == (18, 1) and est.kf.P.shape == (18, 18)
-        assert est.kf.x_prior.shape == (18, 1) and est.kf.x_post.shape == (18, 1)
+        assert est.kf.x.shape == (21, 1) and est.kf.P.shape == (21, 21)
+        assert est.kf.x_prior.shape == (21, 1) and est.kf.x_post.shape == (21, 1)
         assert np.isfinite(est.kf.x).all()
     np.testing.assert_allclose(est.kf.P, est.kf.P.T, atol=1e-12)
     assert np.linalg.eigvalsh(est.kf.P).min() > 0
+
+
+# --- accelerometer bias ----------------------------------------------------------------------
+def _biased_standing(kin, bias_body, yaw, stamp):
+    """Standing still at the nominal pose, heading ``yaw``, the accelerometer reading
+    R^T (0, 0, g) + bias (a constant bias in the body frame)."""
+    rot = expm_so3(np.array([0.0, 0.0, yaw]))
+    q = robot.NOMINAL_POSE.copy()
+    f = np.tile([0.0, 0.0, WEIGHT_PER_LEG], (4, 1))
+    accel = rot.T @ np.array([0.0, 0.0, G]) + bias_body
+    return reading(q, np.zeros(12), stance_torques(kin, q, rot, f), rot, accel=accel, stamp=stamp)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7])
+def test_constant_accel_bias_is_estimated_standing_still(kin, yaw):
+    """A constant accelerometer bias (body frame) on a robot standing still: the bias state
+    takes it up and the velocity stays ≈ 0. Without the bias state the filter integrates it
+    (steady-state error ≈ b·dt/K, ≈ 0.04 m/s here in x / y) and this fails."""
+    bias = np.array([0.3, -0.25, 0.2])
+    est = LinearKalmanEstimator(kinematics=kin)
+    assert est.kf.x.shape == (21, 1) and STATE_LAYOUT["accel_bias"] == slice(18, 21)
+    worst_late = 0.0
+    for k in range(800):  # 8 s at 100 Hz
+        e = est.update(_biased_standing(kin, bias, yaw, k * DT), DT, None)
+        assert e.valid, e.reason
+        if k >= 300:
+            worst_late = max(worst_late, float(np.abs(e.velocity_world).max()))
+    assert worst_late < 0.005, worst_late
+    np.testing.assert_allclose(est.accel_bias, bias, atol=0.02)  # body frame: the same at any heading
+    assert e.covariance.shape == (21, 21)
+    b = STATE_LAYOUT["accel_bias"]
+    assert np.sqrt(np.diag(e.covariance[b, b])).max() < 0.05  # and it knows
+
+
+def test_imu_outage_leaves_the_bias_alone(kin):
+    """Without an IMU the filter predicts at constant velocity: the bias estimate must not move."""
+    bias = np.array([0.2, 0.1, -0.1])
+    est = LinearKalmanEstimator(kinematics=kin)
+    for k in range(600):
+        est.update(_biased_standing(kin, bias, 0.0, k * DT), DT, None)
+    b0 = est.accel_bias
+    for k in range(100):
+        s = _biased_standing(kin, bias, 0.0, (600 + k) * DT)
+        s.imu_fresh = False
+        est.update(s, DT, None)
+    np.testing.assert_allclose(est.accel_bias, b0, atol=0.02)
+    for k in range(50):
+        e = est.update(_biased_standing(kin, bias, 0.0, (700 + k) * DT), DT, None)
+    assert e.valid and np.abs(e.velocity_world).max() < 0.01
 
 
 # --- pure rotation: the base turns in place, the feet stay put -------------------------------
@@ -168,7 +218,7 @@ def test_bad_input_marks_invalid_and_recovers(est, kin, fault):
         for a in (e.velocity_world, e.velocity_body, e.position):
             assert np.isfinite(a).all(), fault
         if isinstance(est, LinearKalmanEstimator):
-            assert est.kf.x.shape == (18, 1) and np.isfinite(est.kf.x).all() and np.isfinite(est.kf.P).all()
+            assert est.kf.x.shape == (21, 1) and np.isfinite(est.kf.x).all() and np.isfinite(est.kf.P).all()
     for k in range(10):
         e = est.update(standing_reading(kin, stamp=t), DT, None)
         t += DT
