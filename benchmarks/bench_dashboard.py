@@ -10,13 +10,15 @@ and the whole process's extra CPU per update (process CPU with the dashboard min
 the number of updates) — and, for reference, one redraw in the dashboard process (viser). Targets (issue 8): ≤ 2 ms of the loop process's CPU per
 update; period error p99 within 0.2 ms of the run without the dashboard.
 
-    python benchmarks/bench_dashboard.py --duration 20 --repeat 2
+    python benchmarks/bench_dashboard.py --duration 20 --repeat 2 [--rt]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -29,6 +31,7 @@ from hound_deploy import bundle
 from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
 from hound_deploy.clock import WallClock
 from hound_deploy.controller import Controller
+from hound_deploy.realtime import configure
 from hound_deploy.telemetry import TelemetryRing
 from hw.can_robot import CanRobot
 from hw.config import load_config
@@ -56,7 +59,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def run(duration: float, dashboard: bool, browser: bool) -> dict:
+def run(duration: float, dashboard: bool, browser: bool, rt: bool = False) -> dict:
     b = bundle.load(ROOT / "policies" / "stand.pt")
     cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench-dash"], "virtual"),
                               reply_timeout=SIM_REPLY_TIMEOUT)
@@ -64,6 +67,9 @@ def run(duration: float, dashboard: bool, browser: bool) -> dict:
     out: dict = {}
     with SimulatedHound(cfg) as sim:
         c = Controller(CanRobot(cfg), b, WallClock(), estimator=_make_estimator(), telemetry=ring, truth=sim.truth)
+        if rt:  # as hound-deploy --rt: the loop thread SCHED_FIFO 80 (the dashboard drops it for its threads)
+            for w in configure(80, False, None):
+                print(f"warning: {w}", file=sys.stderr)
         dash = viewer = None
         if dashboard:
             from dashboards.live import start_live_dashboard
@@ -71,7 +77,8 @@ def run(duration: float, dashboard: bool, browser: bool) -> dict:
             port = _free_port()
             dash = start_live_dashboard(c, ring, host="127.0.0.1", port=port)
             if browser:
-                viewer = subprocess.Popen([sys.executable, "-c", BROWSER, f"http://127.0.0.1:{port}", *CHROMIUM_FLAGS],
+                normal = ["chrt", "-o", "0"] if shutil.which("chrt") else []  # never the loop's RT priority
+                viewer = subprocess.Popen([*normal, sys.executable, "-c", BROWSER, f"http://127.0.0.1:{port}", *CHROMIUM_FLAGS],
                                           stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
                 assert viewer.stdout.readline().strip() == "connected", "browser did not connect"
                 time.sleep(3.0)  # the page builds its scene before the measured run
@@ -80,6 +87,8 @@ def run(duration: float, dashboard: bool, browser: bool) -> dict:
             res = c.run(duration)
         finally:
             cpu = time.process_time() - cpu0
+            if rt:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
             if dash is not None:
                 out["updates"] = np.array(dash.update_times)
                 out["n_updates"] = dash.updates
@@ -99,6 +108,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--no-browser", action="store_true", help="skip the configuration with a browser")
+    ap.add_argument("--rt", action="store_true", help="loop thread SCHED_FIFO 80, as hound-deploy --rt")
     args = ap.parse_args()
     configs = {"no dashboard": (False, False), "dashboard": (True, False)}
     if not args.no_browser and Path("/usr/bin/chromium").exists():
@@ -106,13 +116,13 @@ def main() -> None:
     results: dict[str, list[dict]] = {k: [] for k in configs}
     for rep in range(args.repeat):
         for name, (d, br) in configs.items():
-            r = run(args.duration, d, br)
+            r = run(args.duration, d, br, args.rt)
             results[name].append(r)
             print(f"[{rep + 1}/{args.repeat}] {name:20s} period error p99 {r['pe99']:.3f} ms, overruns {r['overruns']}, "
                   f"faults {r['faults']}", flush=True)
     base_cpu = np.mean([r["cpu"] for r in results["no dashboard"]])
     base_pe99 = np.median([r["pe99"] for r in results["no dashboard"]])
-    print(f"\n{args.duration:.0f} s runs x {args.repeat}; medians over repeats")
+    print(f"\n{args.duration:.0f} s runs x {args.repeat}{', loop SCHED_FIFO' if args.rt else ''}; medians over repeats")
     print("  configuration           period error p50 / p99 [ms]   overruns   compute p99 [ms]")
     for name, rs in results.items():
         med = {k: np.median([r[k] for r in rs]) for k in ("pe50", "pe99", "overruns", "compute99")}

@@ -437,8 +437,7 @@ def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.
            + (["vel_true"] if controller.truth is not None else []),
            "period": controller.period, "allow_control": allow_control,
            "rate_hz": rate_hz, "avoid_cpus": loop_cpus()}
-    proc = subprocess.Popen([sys.executable, "-m", "dashboards.live", json.dumps(cfg)], stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE)
+    proc = _spawn([sys.executable, "-m", "dashboards.live", json.dumps(cfg)], cfg["avoid_cpus"])
     first = _first_line(proc)
     if not first.get("ready"):
         proc.kill()
@@ -457,6 +456,26 @@ def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.
     dash.proc, dash.host, dash.port = proc, host, int(first["port"])
     print(f"dashboard: {dash.url}" + (" (control enabled)" if allow_control else ""), file=sys.stderr, flush=True)
     return dash.start()
+
+
+def _spawn(cmd: list[str], avoid_cpus: list[int]) -> subprocess.Popen:
+    """Start the dashboard process from a helper thread at normal priority, off the loop's CPUs:
+    a child inherits its parent thread's scheduling, and the caller may be the SCHED_FIFO loop."""
+    box: list = []
+
+    def go() -> None:
+        leave_the_loop_alone(avoid_cpus)
+        try:
+            box.append(subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE))
+        except OSError as e:
+            box.append(e)
+
+    t = threading.Thread(target=go, name="dashboard-spawn")
+    t.start()
+    t.join()
+    if isinstance(box[0], OSError):
+        raise DashboardError(f"dashboard process did not start: {box[0]}")
+    return box[0]
 
 
 def _first_line(proc: subprocess.Popen) -> dict:

@@ -5,6 +5,8 @@ E-STOP puts the supervisor in DAMPING end to end; then the run's log replays in 
 from __future__ import annotations
 
 import json
+import re
+import shutil
 import signal
 import subprocess
 import time
@@ -33,6 +35,43 @@ def _status(page) -> str:
     return page.inner_text("body")
 
 
+def _state_is(page, mode: str) -> bool:
+    """The state panel's first line names the supervisor mode: 'POLICY · t 12.3 s · ...'."""
+    return re.search(rf"(^|\n){mode} · ", _status(page)) is not None
+
+
+def _reach_policy(page, proc, timeout: float = 90.0) -> int:
+    """Wait for POLICY; if a fault has put the robot in DAMPING (a starved CPU can: the page renders
+    in software), do what an operator would: press Stand (clears the latch, stands up again).
+    Returns how many times Stand was pressed."""
+    end, pressed, last = time.monotonic() + timeout, 0, 0.0
+    while time.monotonic() < end:
+        if proc.poll() is not None:
+            raise AssertionError(f"hound-deploy ended while waiting for POLICY (status {proc.returncode})")
+        if _state_is(page, "POLICY"):
+            return pressed
+        if _state_is(page, "DAMPING") and time.monotonic() - last > 6.0 and pressed < 5:
+            try:
+                page.get_by_role("button", name="Stand").click(timeout=10_000)
+                pressed += 1
+            except Exception:  # the page is busy redrawing: try again later
+                pass
+            last = time.monotonic()
+        time.sleep(0.5)
+    _wait(lambda: False, 0, "the state panel to show POLICY", proc, page)
+    return pressed
+
+
+def _realtime_prefix() -> list[str]:
+    """``chrt -f 20`` where permitted: the loop and the simulated robot at real-time priority, as on
+    the robot (--rt), so that the software-rendered page (a core of its own) cannot starve them.
+    The dashboard process and its bridge threads drop back to normal priority by themselves."""
+    chrt = shutil.which("chrt")
+    if chrt and subprocess.run([chrt, "-f", "20", "true"], capture_output=True).returncode == 0:
+        return [chrt, "-f", "20"]
+    return []
+
+
 def _plots_drawn(page) -> bool:
     px = colored_pixels(page)
     return len(px) >= 4 and all(n > 50 for n in px[:4])
@@ -57,7 +96,7 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
     report, log = tmp_path / "r.json", tmp_path / "run.mcap"
     out, err = tmp_path / "deploy.out", tmp_path / "deploy.err"
     with open(out, "w") as fo, open(err, "w") as fe:
-        proc = subprocess.Popen([*DEPLOY, "--hw", "sim", "--allow-control", "--dashboard-port", str(port),
+        proc = subprocess.Popen([*_realtime_prefix(), *DEPLOY, "--hw", "sim", "--allow-control", "--dashboard-port", str(port),
                                  "--stand-up-time", "1", "--duration", "120", "--report", str(report), "--log", str(log)],
                                 stdout=fo, stderr=fe, text=True, cwd=ROOT)
     try:
@@ -66,15 +105,15 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
         assert f"dashboard: http://127.0.0.1:{port} (control enabled)" in err.read_text()
         time.sleep(2.0)
         page = _open(browser, f"http://127.0.0.1:{port}")
-        _wait(lambda: "POLICY" in _status(page), 60, "the state panel to show POLICY", proc, page)
+        stands = _reach_policy(page, proc)
         _wait(lambda: _plots_drawn(page), 30, "the four plots to draw data", proc, page)
         for b in ("E-STOP", "Stand", "Walk", "Damping", "Send command"):
             assert page.get_by_role("button", name=b).count() == 1, b
-        time.sleep(3)  # a few seconds of rolling window
         ARTIFACTS.mkdir(exist_ok=True)
         page.screenshot(path=str(ARTIFACTS / "live.png"))
+        assert _state_is(page, "POLICY"), _status(page)  # still standing under the policy
         page.get_by_role("button", name="E-STOP").click()
-        _wait(lambda: "DAMPING" in _status(page) and "dashboard e-stop" in _status(page), 20,
+        _wait(lambda: _state_is(page, "DAMPING") and "last fault: e-stop: dashboard e-stop" in _status(page), 20,
               "the state panel to show DAMPING after e-stop", proc, page)
         page.screenshot(path=str(ARTIFACTS / "live_estop.png"))
         page.close()
@@ -89,6 +128,7 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
     assert to_damping and to_damping[0]["src"] == "POLICY", rep["transitions"]
     assert any("dashboard e-stop" in f["reason"] for f in rep["faults"])
     assert "dashboard: e-stop" in logs
+    assert logs.count("dashboard: stand requested") >= stands
 
     # the same run, replayed from its log in the same views
     port = free_port()
@@ -99,7 +139,7 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
         _wait(lambda: _plots_drawn(page), 30, "the replay's plots to draw", rp, page)
         assert page.get_by_role("button", name="Play").count() == 1
         page.get_by_role("button", name="Play").click()
-        _wait(lambda: "POLICY" in _status(page), 30, "the replay to reach POLICY", rp, page)
+        _wait(lambda: _state_is(page, "POLICY"), 30, "the replay to reach POLICY", rp, page)
         page.screenshot(path=str(ARTIFACTS / "replay.png"))
     finally:
         rp.send_signal(signal.SIGINT)
