@@ -156,7 +156,7 @@ class PPOConfig:
     entropy_coef: float = 0.005
     estimator_loss_coef: float = 1.0
     max_grad_norm: float = 1.0
-    init_noise_std: float = 0.8
+    init_noise_std: float = 0.5
     actor_hidden: tuple[int, ...] = (256, 128, 64)
     critic_hidden: tuple[int, ...] = (256, 128, 64)
     estimator_hidden: tuple[int, ...] = (256, 128)

@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -186,6 +187,17 @@ def export(checkpoint: str | Path, output: str | Path) -> Path:
         raise CheckpointError(f"{checkpoint}: {e}") from None
     from trainer.env import PRIVILEGED_SIZE
 
+    # the gait and observation terms the policy was trained with (presets may have changed since)
+    from hound_deploy.gait import GaitSpec
+    from hound_deploy.observation import ObsTerm
+
+    trained = json.loads(ck["config_json"])
+    try:
+        gait = GaitSpec.from_dict(trained["gait"])
+        terms = tuple(ObsTerm.from_dict(t) for t in trained["observation_terms"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise CheckpointError(f"{checkpoint}: checkpoint config has no valid gait/observation terms ({e})") from None
+    task = replace(task, gait=gait, observation_terms=terms)
     obs_size = int(ck["obs_size"])
     ac = make_actor_critic(task, obs_size, PRIVILEGED_SIZE)
     ac.load_state_dict(ck["model"])

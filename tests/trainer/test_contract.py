@@ -1,0 +1,58 @@
+"""Training env ↔ runtime contract: logged training observations replayed through the runtime's
+observation builder and the exported bundle match term by term."""
+
+import numpy as np
+import pytest
+import torch
+
+from hound_deploy import bundle as bundle_mod
+from hound_deploy.observation import ObservationBuilder, raw_inputs
+from trainer.config import get_task
+from trainer.runner import Runner, export
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("contract")
+    runner = Runner(get_task("trot", num_envs=4), seed=3, out=tmp / "run", log=False)
+    runner.train(1, progress=False)
+    ck = runner.save(tmp / "ck.pt")
+    path = export(ck, tmp / "policy.pt")
+    return runner, bundle_mod.load(path)
+
+
+def test_manifest_fields(trained):
+    runner, b = trained
+    m = b.manifest
+    assert m.normalizer == "baked"
+    assert m.gait == runner.task.gait and m.observation_terms == runner.task.observation_terms
+    assert [o["name"] for o in m.estimator_outputs] == ["base_lin_vel", "foot_contact", "foot_clearance"]
+    assert m.provenance["config_hash"] == runner.task.config_hash() and m.provenance["seed"] == 3
+    assert "git_commit" in m.provenance
+    assert m.action_scale == runner.task.env.action_scale
+
+
+def test_logged_observations_replay_term_by_term(trained):
+    runner, b = trained
+    env, ac = runner.env, runner.ac
+    env.record = []
+    obs = env.reset_all()
+    for t in range(40):
+        if t == 20:
+            env.episode_step[0] = env.max_steps - 1  # force a reset of env 0 mid-log
+        with torch.no_grad():
+            act = ac.actor_mean(torch.from_numpy(obs.copy())).clamp(-4, 4).numpy()
+        obs, _ = env.step(act)
+    log, env.record = env.record, None
+    assert any(r["reset"] for r in log[1:])
+    builder = ObservationBuilder(b.manifest.observation_terms, 1)
+    for rec in log:
+        if rec["reset"]:
+            builder.reset()
+        replay = builder.build(raw_inputs(**rec["inputs"])).copy()
+        got, want = builder.split(replay), builder.split(rec["obs"])
+        for name in want:
+            np.testing.assert_allclose(got[name], want[name], atol=1e-5, err_msg=name)
+        with torch.no_grad():
+            train_action = ac.actor_mean(torch.from_numpy(rec["obs"])).clamp(-4, 4).numpy()
+        np.testing.assert_allclose(b.act(replay), train_action, atol=1e-5)

@@ -1,0 +1,100 @@
+"""A short real training run raises the return; bad input gives clear errors."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from trainer.cli import main
+from trainer.config import ConfigError, TASKS, get_task
+from trainer.actor_critic import ActorCritic
+from trainer.ppo import PPO
+from trainer.storage import RolloutStorage
+from trainer.runner import CheckpointError, Runner
+
+
+def test_short_training_raises_mean_return():
+    """PPO (storage, GAE per critic, normalised advantage sum, estimator) on a small batch of a toy task:
+    reach joint targets given in the observation, two reward streams like the env's."""
+    torch.manual_seed(0)
+    cfg = get_task("trot").ppo
+    cfg = replace(cfg, steps_per_env=8, learning_epochs=4, num_minibatches=2, learning_rate=3e-3)
+    N, O, P, A = 64, 16, 11, 12
+    ac = ActorCritic(O, P, A, ("barrier", "standard"), init_noise_std=0.5)
+    ppo = PPO(ac, cfg)
+
+    def rollout():
+        st = RolloutStorage(cfg.steps_per_env, N, O, P, A, ("barrier", "standard"))
+        total = 0.0
+        for _ in range(cfg.steps_per_env):
+            obs = torch.randn(N, O)
+            priv = obs[:, :P] * 0.5
+            with torch.no_grad():
+                dist = ac.distribution(obs)
+                a = dist.sample()
+                v = ac.values(obs, priv)
+            err = ((a - obs[:, :A]) ** 2).sum(-1)
+            rew = {"standard": torch.exp(-0.2 * err), "barrier": -0.1 * err}
+            total += float(rew["standard"].mean() + rew["barrier"].mean())
+            st.add(obs, priv, a, dist.log_prob(a).sum(-1), dist.mean, dist.stddev, v, rew, torch.ones(N))
+        st.compute_returns({k: torch.zeros(N) for k in st.critics}, cfg.gamma, cfg.lam)
+        return st, total / cfg.steps_per_env
+
+    returns = []
+    for _ in range(30):
+        st, r = rollout()
+        ac.update_normalizers(st.obs.reshape(-1, O), st.priv.reshape(-1, P))
+        ppo.update(st)
+        returns.append(r)
+    assert np.mean(returns[-5:]) > np.mean(returns[:5]) + 0.3, returns
+
+
+def test_short_env_training_runs_and_logs():
+    runner = Runner(get_task("trot", num_envs=16), seed=0, log=False)
+    hist = runner.train(3, progress=False)
+    for key in ("barrier/gait", "violation/gait", "loss/value_barrier", "loss/value_standard", "value/barrier",
+                "tracking/vx_abs_err", "perf/env_steps_per_s", "loss/estimator"):
+        assert np.isfinite(hist[-1][key]), key
+
+
+@pytest.mark.parametrize("name", sorted(TASKS))
+def test_every_task_starts_training(name):
+    runner = Runner(get_task(name, num_envs=2), seed=0, log=False)
+    hist = runner.train(1, progress=False)
+    assert np.isfinite(hist[0]["loss/surrogate"])
+
+
+def test_unknown_task(capsys):
+    with pytest.raises(ConfigError, match="unknown task 'walk'"):
+        get_task("walk")
+    assert main(["--task", "walk"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown task 'walk'" in err[0]
+
+
+@pytest.mark.parametrize("overrides, match", [
+    ({"num_envs": 0}, "num_envs"), ({"physics_dt": 0.003, "decimation": 2}, "control period"),
+    ({"friction": (1.0, 0.5)}, "friction"), ({"terrain": "lava"}, "terrain"),
+])
+def test_bad_config_values(overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        get_task("trot", **overrides)
+
+
+def test_cli_bad_num_envs(capsys):
+    assert main(["--task", "trot", "--num-envs", "0", "--iterations", "1"]) == 2
+    assert "num_envs" in capsys.readouterr().err
+
+
+def test_resume_from_other_task(tmp_path, capsys):
+    r = Runner(get_task("trot", num_envs=2), seed=0, log=False)
+    ck = r.save(tmp_path / "trot.pt")
+    other = Runner(get_task("tripod", num_envs=2), seed=0, log=False)
+    with pytest.raises(CheckpointError, match="checkpoint is for task 'trot', not 'tripod'"):
+        other.resume(ck)
+    assert main(["--task", "tripod", "--num-envs", "2", "--iterations", "1", "--resume", str(ck),
+                 "--out", str(tmp_path / "run")]) == 2
+    assert "not 'tripod'" in capsys.readouterr().err
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    assert main(["export", str(tmp_path / "junk.pt"), "-o", str(tmp_path / "p.pt")]) == 2
