@@ -27,11 +27,25 @@ def contacts(tele: dict) -> np.ndarray:
     return np.nan_to_num(c) > 0.5
 
 
-def stance_durations(contact: np.ndarray, t: np.ndarray) -> list[np.ndarray]:
-    """Per leg, the durations [s] of complete stance phases (touchdown to lift-off)."""
+def _debounce(c: np.ndarray, t: np.ndarray, min_gap: float) -> np.ndarray:
+    """Fill swing gaps shorter than ``min_gap`` [s] (a foot bouncing at touchdown is one stance)."""
+    c = c.copy()
+    edges = np.diff(c.astype(int))
+    ups = np.flatnonzero(edges == -1) + 1  # first swing sample
+    downs = np.flatnonzero(edges == 1) + 1  # first stance sample
+    for u in ups:
+        nxt = downs[downs > u]
+        if len(nxt) and t[nxt[0]] - t[u] < min_gap:
+            c[u:nxt[0]] = True
+    return c
+
+
+def stance_durations(contact: np.ndarray, t: np.ndarray, min_gap: float = 0.03) -> list[np.ndarray]:
+    """Per leg, the durations [s] of complete stance phases (touchdown to lift-off); swing gaps
+    under ``min_gap`` s are bounces, not lift-offs."""
     out = []
     for leg in range(contact.shape[1]):
-        c = contact[:, leg].astype(int)
+        c = _debounce(contact[:, leg], t, min_gap).astype(int)
         edges = np.diff(c)
         down = np.flatnonzero(edges == 1) + 1
         up = np.flatnonzero(edges == -1) + 1
