@@ -10,13 +10,14 @@ default is ideal (training-like).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from hound_deploy.clock import SimClock
 from hound_deploy.interface import JointCommand, RobotInterface, RobotState
-from hw.config import HardwareConfig, load_config
+from hw.config import HardwareConfig, TransmissionConfig, load_config
 from sim2sim.models import Delay, ImuNoise, MotorRegion, quantise_command, quantise_reply
 from sim2sim.physics import HoundPhysics
 
@@ -25,6 +26,7 @@ from sim2sim.physics import HoundPhysics
 class Fidelity:
     """Which models are on. Delays in physics steps (1 ms)."""
 
+    transmission: bool = False  # drivers' PD in motor space through the configured coupling (else joint space)
     motor_region: MotorRegion | None = None
     quantise: bool = False  # CAN frame fields on commands and replies
     obs_delay: int = 0
@@ -38,7 +40,7 @@ class Fidelity:
 
 
 IDEAL = Fidelity()
-FAITHFUL = Fidelity(motor_region=MotorRegion(), quantise=True, obs_delay=2, obs_jitter=1, action_delay=3,
+FAITHFUL = Fidelity(transmission=True, motor_region=MotorRegion(), quantise=True, obs_delay=2, obs_jitter=1, action_delay=3,
                     action_jitter=1, drop=0.01, imu_noise=ImuNoise(), encoder_noise=0.001)
 """Every model on: ~2 ms sensing + ~3 ms actuation latency, as measured on a 1 Mbit/s bus."""
 
@@ -48,8 +50,11 @@ class LockstepRobot(RobotInterface):
                  fixed_base: bool = False, fidelity: Fidelity = IDEAL, belt_length: float = 0.0) -> None:
         self.clock = clock
         self.fidelity = f = fidelity
-        self.physics = HoundPhysics(config or load_config(), fixed_base, motor_region=f.motor_region,
-                                    belt_length=belt_length)
+        config = config or load_config()
+        if not f.transmission:  # training-like: each motor drives its own joint, PD in joint space
+            config = dataclasses.replace(config, transmission=TransmissionConfig(
+                coupling=((1, 0, 0), (0, 1, 0), (0, 0, 1))))
+        self.physics = HoundPhysics(config, fixed_base, motor_region=f.motor_region, belt_length=belt_length)
         self.steps_per_write = max(1, int(round(control_period / self.physics.dt)))
         self.control_period = control_period
         self.imu_stale = False  # fault switch, as on the bus robot

@@ -1,7 +1,7 @@
 """Treadmill evaluation: the deploy controller in lockstep on a moving belt, speed by speed.
 
-Each speed runs for ``segment`` seconds after a 2 s stand-up; the belt runs at the commanded
-forward speed, so a tracking robot stays in place. Per speed: survival, forward-speed tracking
+Each speed runs for ``segment`` seconds after a 2 s stand-up; the belt ramps (1 m/s²) to the
+commanded forward speed, so a tracking robot stays in place. Per speed: survival, forward-speed tracking
 relative to the belt, stance time per leg and where it falls in the gait constraint's desirable
 range (``hound_deploy.gait.stance_time_range``), contact-schedule agreement and pitch; the
 paper's contact/pitch figure as PNG.
@@ -25,6 +25,7 @@ from sim2sim.metrics import gait_analysis, plot_contacts_and_pitch
 
 WARMUP = 2.0  # s: stand-up (1 s) and settling before the first speed
 SETTLE = 2.0  # s skipped at the start of each speed
+BELT_ACCEL = 1.0  # m/s²: the belt ramps between speeds, as treadmills do
 
 
 @dataclass
@@ -50,8 +51,13 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
     times = np.concatenate([[0.0], WARMUP + segment * np.arange(len(speeds))])
     schedule = CommandSchedule(times, np.array([[0.0, 0.0, 0.0]] + [[v, 0.0, 0.0] for v in speeds]))
 
+    belt_speed = [0.0]
+
     def belt_follows_command() -> None:
-        robot_if.physics.set_belt_speed(float(schedule.at(clock.now() - c.t0)[0]))
+        target = float(schedule.at(clock.now() - c.t0)[0])
+        step = BELT_ACCEL * b.manifest.control_period
+        belt_speed[0] += float(np.clip(target - belt_speed[0], -step, step))
+        robot_if.physics.set_belt_speed(belt_speed[0])
 
     res = c.run(duration, schedule, should_stop=lambda: belt_follows_command())
     tele = ring.latest(ring.written)
