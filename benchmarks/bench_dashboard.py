@@ -6,8 +6,9 @@ playwright in a separate process, so the browser's own work is not in the loop's
 Prints, per configuration, the loop's period error p50 / p99 and overruns, and for the
 dashboard the cost of each update in the loop's process — the bridge's ``update()`` (poll the
 ring, send the new rows to the dashboard process) wall and thread-CPU time (p50 / p99 / mean),
-and the whole process's extra CPU per update (process CPU with the dashboard minus without, over
-the number of updates) — and, for reference, one redraw in the dashboard process (viser). Targets (issue 8): ≤ 2 ms of the loop process's CPU per
+and all CPU the dashboard's threads used in the loop's process (bridge + action listener, from
+their thread CPU clocks) over the number of updates — and, for reference, one redraw in the
+dashboard process (viser), which is not the loop's process. Targets (issue 8): ≤ 2 ms of the loop process's CPU per
 update; period error p99 within 0.2 ms of the run without the dashboard.
 
     python benchmarks/bench_dashboard.py --duration 20 --repeat 2 [--rt]
@@ -90,6 +91,7 @@ def run(duration: float, dashboard: bool, browser: bool, rt: bool = False) -> di
             if rt:
                 os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
             if dash is not None:
+                out["bridge_cpu"] = dash.thread_cpu()
                 out["updates"] = np.array(dash.update_times)
                 out["n_updates"] = dash.updates
                 dash.stop()
@@ -120,7 +122,6 @@ def main() -> None:
             results[name].append(r)
             print(f"[{rep + 1}/{args.repeat}] {name:20s} period error p99 {r['pe99']:.3f} ms, overruns {r['overruns']}, "
                   f"faults {r['faults']}", flush=True)
-    base_cpu = np.mean([r["cpu"] for r in results["no dashboard"]])
     base_pe99 = np.median([r["pe99"] for r in results["no dashboard"]])
     print(f"\n{args.duration:.0f} s runs x {args.repeat}{', loop SCHED_FIFO' if args.rt else ''}; medians over repeats")
     print("  configuration           period error p50 / p99 [ms]   overruns   compute p99 [ms]")
@@ -130,13 +131,13 @@ def main() -> None:
         print(f"  {name:22s}  {med['pe50']:8.3f} / {med['pe99']:8.3f}        {med['overruns']:6.0f}   "
               f"{med['compute99']:8.3f}{delta}")
     print("\n  dashboard update in the loop's process [ms]   wall p50 / p99 / mean    thread CPU p50 / p99 / mean"
-          "    process CPU per update")
+          "    all dashboard threads' CPU per update")
     for name, rs in results.items():
         if name == "no dashboard":
             continue
         u = np.concatenate([r["updates"] for r in rs]) * 1e3
         n = sum(r["n_updates"] for r in rs)
-        extra = (sum(r["cpu"] for r in rs) - base_cpu * len(rs)) / max(n, 1) * 1e3
+        extra = sum(r["bridge_cpu"] for r in rs) / max(n, 1) * 1e3
         print(f"  {name:22s} {np.percentile(u[:, 0], 50):8.3f} / {np.percentile(u[:, 0], 99):6.3f} / "
               f"{u[:, 0].mean():6.3f}    {np.percentile(u[:, 1], 50):8.3f} / {np.percentile(u[:, 1], 99):6.3f} / "
               f"{u[:, 1].mean():6.3f}    {extra:8.3f}   ({n} updates)")

@@ -358,6 +358,15 @@ class LiveDashboard:
         self.update_times.append((time.perf_counter() - w0, time.thread_time() - c0))
         return True
 
+    def thread_cpu(self) -> float:
+        """CPU seconds the bridge's threads have used in the loop's process so far (while running)."""
+        total = 0.0
+        for t in self._threads:
+            if t.is_alive() and t.ident is not None:
+                with contextlib.suppress(OSError):
+                    total += time.clock_gettime(time.pthread_getcpuclockid(t.ident))
+        return total
+
     def handle(self, msg: dict) -> None:
         """One operator action from the dashboard: only the controller's thread-safe methods."""
         c, do = self.controller, msg.get("do")
