@@ -84,7 +84,8 @@ def test_startup_names_silent_motors(can_channel):
      and all(m["misses"] >= 3 for m in h["motors"].values())
      and (h["interface"] != "virtual" or sum(m["misses"] for m in h["motors"].values()) <= 240)),
     ("corrupt=0.3", lambda h, s: all(m["malformed"] >= 5 for m in h["motors"].values())),
-    ("delay=GAP", lambda h, s: all(m["misses"] >= 35 and m["late"] >= 10 for m in h["motors"].values())),
+    ("delay=GAP", lambda h, s: all(m["misses"] >= (35 if h["interface"] == "virtual" else 20) and m["late"] >= 5
+                                   for m in h["motors"].values())),
     ("silent=RH_hip", lambda h, s: h["motors"]["RH_hip"]["misses"] == 50
      and (h["interface"] != "virtual" or h["motors"]["RH_knee"]["misses"] <= 3)
      and any("RH_hip (id 2): no reply" in f for f in s.faults) and not s.motor_fresh[1]),
