@@ -1,7 +1,8 @@
 """Replay of a run log (``hound_deploy.runlog``) in the live dashboard's views.
 
 A time slider picks the instant shown (the robot at that tick, the panels over the window
-ending there); Play advances it at the chosen speed on the replay's own thread (≤ 30 Hz).
+ending there; it opens at the end of the first window); Play advances it at the chosen speed on
+the replay's own thread (≤ 30 Hz).
 The panels get their data from the same ``panel_data`` as live, so a replayed window is what
 the live dashboard drew for the same rows.
 """
@@ -67,10 +68,11 @@ class Replay:
         self.view = View.create(server, gait_bound, velocity=velocity or ("command",))
         gui = server.gui
         with gui.add_folder("Replay", order=1):
-            self.slider = gui.add_slider("time [s]", 0.0, max(self.duration, 0.01), 0.01, 0.0)
+            self.cursor = min(self.duration, window_s)  # open on a full first window
+            self.slider = gui.add_slider("time [s]", 0.0, max(np.ceil(self.duration * 100) / 100, 0.01), 0.01,
+                                         round(self.cursor, 2))
             self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
             self.speed = gui.add_dropdown("speed", SPEEDS, initial_value="1")
-        self.cursor = 0.0
         self.playing = False
         self._dirty = True
         self._frames = 0

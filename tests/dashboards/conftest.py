@@ -101,6 +101,7 @@ def browser():
 def colored_pixels(page) -> list[int]:
     """Per uPlot canvas on the page: how many pixels are clearly coloured (series, not axes/grid)."""
     return page.evaluate("""() => Array.from(document.querySelectorAll('.uplot canvas')).map(c => {
+        if (!c.width || !c.height) return 0;  // not laid out yet
         const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
         let n = 0;
         for (let i = 0; i < d.length; i += 4) {

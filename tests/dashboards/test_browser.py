@@ -61,6 +61,11 @@ def _reach_policy(page, proc, timeout: float = 30.0) -> tuple[bool, int]:
     return False, pressed
 
 
+def _replay_time(page) -> float:
+    m = re.search(r"replay t ([0-9.]+) /", _status(page))
+    return float(m.group(1)) if m else -1.0
+
+
 def _plots_drawn(page) -> bool:
     px = colored_pixels(page)
     return len(px) >= 4 and all(n > 50 for n in px[:4])
@@ -81,6 +86,7 @@ def _try_goto(page, url) -> bool:
 
 
 def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
+    (ARTIFACTS / "failure.png").unlink(missing_ok=True)
     port = free_port()
     report, log = tmp_path / "r.json", tmp_path / "run.mcap"
     out, err = tmp_path / "deploy.out", tmp_path / "deploy.err"
@@ -137,9 +143,9 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
         page = _open(browser, f"http://127.0.0.1:{port}", rp)
         _wait(lambda: _plots_drawn(page), 30, "the replay's plots to draw", rp, page)
         assert page.get_by_role("button", name="Play").count() == 1
+        t_start = _replay_time(page)
         page.get_by_role("button", name="Play").click()
-        _wait(lambda: (m := re.search(r"replay t ([0-9.]+) /", _status(page))) and float(m.group(1)) > 2.0, 30,
-              "the replay to play", rp, page)
+        _wait(lambda: _replay_time(page) > t_start + 1.0, 30, "the replay to play", rp, page)
         page.screenshot(path=str(ARTIFACTS / "replay.png"))
     finally:
         rp.send_signal(signal.SIGINT)
