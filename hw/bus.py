@@ -311,6 +311,20 @@ class MotorBus:
         self.special(protocol.EXIT_MOTOR_MODE, timeout=timeout)
         raise MotorBusError(f"motors did not answer enter-motor-mode on {self.channels}: {', '.join(silent)}")
 
+    def wait_imu(self, timeout: float) -> bool:
+        """Process incoming frames until a fresh IMU sample arrived (True) or ``timeout`` s passed."""
+        deadline = time.monotonic() + timeout
+        faults: list[str] = []
+        while self.imu is None or time.monotonic() - self.imu_stamp > self.config.imu.stale_after:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            try:
+                self._handle(self._rx.get(timeout=remaining), None, faults)
+            except queue.Empty:
+                return False
+        return True
+
     def shutdown(self, kd: np.ndarray | float = 1.0, damp_time: float = 0.1, period: float = 0.01) -> None:
         """Damp (kp = 0, kd > 0) for ``damp_time``, exit motor mode, stop readers, close owned buses."""
         if self._closed:

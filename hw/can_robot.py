@@ -7,8 +7,9 @@ import numpy as np
 import can
 
 from hound_deploy.interface import JointCommand, RobotInterface, RobotState
-from hw.bus import FrameLog, MotorBus, MotorReadings
+from hw.bus import FrameLog, MotorBus, MotorBusError, MotorReadings
 from hw.config import HardwareConfig, load_config
+from hw.imu_frames import imu_ids
 from hw.transmission import Transmission
 
 
@@ -27,8 +28,18 @@ class CanRobot(RobotInterface):
         self._started = False
 
     def start(self) -> None:
+        """Motor mode on every driver (named error if one is silent), then wait for the IMU and
+        answer with one damping exchange, so that the first reading is complete."""
         self._readings = self.bus.start()
         self._started = True
+        if not self.bus.wait_imu(max(0.5, 10 * self.config.imu.stale_after)):
+            self.stop()
+            ids = ", ".join(f"0x{i:03X}" for i in imu_ids(self.config.imu.base_id))
+            raise MotorBusError(f"no IMU samples on {self.config.imu.channel} (ids {ids}) after motor mode; "
+                                "motors switched off again")
+        zeros = np.zeros(12)
+        kd = self.transmission.gains_to_motor(np.full(12, self.damping_kd))
+        self._readings = self.bus.exchange(zeros, zeros, zeros, kd, zeros)
 
     def read(self) -> RobotState:
         r = self._readings

@@ -88,7 +88,7 @@ class HoundPhysics:
         self.pending_tilt: float | None = None  # rad, applied at the next step (thread-safe request)
         self._push_force = np.zeros(3)
         self._push_steps = 0
-        self.lock = threading.Lock()
+        self.lock = threading.RLock()
         self._update_motor_state()
 
     def _update_motor_state(self) -> None:
@@ -96,11 +96,12 @@ class HoundPhysics:
         self.motor_vel = self.transmission.to_motor_velocity(self.data.qvel[self._iv])
 
     def step(self) -> None:
-        """One physics step: driver law in motor space, watchdog, MuJoCo step."""
-        if self.pending_tilt is not None:
-            self._tilt(self.pending_tilt)
-            self.pending_tilt = None
+        """One physics step: driver law in motor space, watchdog, MuJoCo step (under ``lock``, so
+        readers on other threads see whole steps)."""
         with self.lock:
+            if self.pending_tilt is not None:
+                self._tilt(self.pending_tilt)
+                self.pending_tilt = None
             sp = self.setpoint
             alive = self.enabled & (self.sim_time - self.last_command <= WATCHDOG_S)
             tau_m = sp[:, 2] * (sp[:, 0] - self.motor_pos) + sp[:, 3] * (sp[:, 1] - self.motor_vel) + sp[:, 4]
@@ -108,13 +109,12 @@ class HoundPhysics:
             if self.motor_region is not None:
                 tau_m = self.motor_region.limit(tau_m, self.motor_vel)
             self.motor_tau = tau_m
-        self.data.ctrl[self._ia] = self.transmission.to_joint_torque(tau_m)
-        if self._push_steps > 0:
-            self._push_steps -= 1
-            self.data.xfrc_applied[self._trunk, :3] = self._push_force if self._push_steps else 0.0
-        mujoco.mj_step(self.model, self.data)
-        self.sim_time += self.dt
-        with self.lock:
+            self.data.ctrl[self._ia] = self.transmission.to_joint_torque(tau_m)
+            if self._push_steps > 0:
+                self._push_steps -= 1
+                self.data.xfrc_applied[self._trunk, :3] = self._push_force if self._push_steps else 0.0
+            mujoco.mj_step(self.model, self.data)
+            self.sim_time += self.dt
             self._update_motor_state()
 
     def set_setpoints(self, motors: np.ndarray | slice, setpoint: np.ndarray) -> None:
@@ -140,8 +140,9 @@ class HoundPhysics:
     # --- sensors and truth ---------------------------------------------------------------------
     def imu(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(quat wxyz (4,), gyro (3,) rad/s body, specific force (3,) m/s² body) from the IMU site."""
-        d = self.data.sensordata
-        return d[self._sensor["imu_quat"]].copy(), d[self._sensor["imu_gyro"]].copy(), d[self._sensor["imu_acc"]].copy()
+        with self.lock:
+            d = self.data.sensordata
+            return d[self._sensor["imu_quat"]].copy(), d[self._sensor["imu_gyro"]].copy(), d[self._sensor["imu_acc"]].copy()
 
     def joint_positions(self) -> np.ndarray:
         return self.data.qpos[self._iq].copy()
@@ -155,16 +156,17 @@ class HoundPhysics:
 
     def foot_contacts(self) -> np.ndarray:
         """(4,) bool: foot sphere touching the floor."""
-        d = self.data
-        c = np.zeros(4, dtype=bool)
-        for i in range(d.ncon):
-            g1, g2 = d.contact[i].geom1, d.contact[i].geom2
-            other = g2 if g1 == self._floor else g1 if g2 == self._floor else -1
-            c |= self._feet == other
-        return c
+        with self.lock:
+            g1, g2 = self.data.contact.geom1.copy(), self.data.contact.geom2.copy()
+        other = np.where(g1 == self._floor, g2, np.where(g2 == self._floor, g1, -1))
+        return np.isin(self._feet, other)
 
     def truth(self) -> dict:
         """Ground truth for reports: body-frame base velocity, base height, foot contacts."""
+        with self.lock:
+            return self._truth()
+
+    def _truth(self) -> dict:
         rot = self.data.xmat[self._trunk].reshape(3, 3)
         # velocity over the ground surface (the belt's, on a treadmill), in the body frame
         ground = np.array([-self.belt_speed, 0.0, 0.0])

@@ -79,6 +79,19 @@ def test_startup_names_silent_motors(can_channel):
         sim.close()
 
 
+def test_startup_needs_the_imu(can_channel):
+    cfg = _config(can_channel)
+    sim = start_sim(cfg)
+    try:
+        sim.apply("imu-stale")
+        r = CanRobot(cfg)
+        with pytest.raises(MotorBusError, match=r"no IMU samples on .* \(ids 0x700, 0x701, 0x702\)"):
+            r.start()
+        assert eventually(lambda: not sim.status()["enabled"].any())  # motors off again
+    finally:
+        sim.close()
+
+
 @pytest.mark.parametrize("fault, check", [
     ("drop=0.3", lambda h, s: 120 <= sum(m["misses"] for m in h["motors"].values())
      and all(m["misses"] >= 3 for m in h["motors"].values())
