@@ -83,9 +83,11 @@ def deploy_log(tmp_path_factory) -> Path:
     return log
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def browser():
-    """Debian chromium through playwright (no browser download); skipped with the reason when absent."""
+    """Debian chromium through playwright (no browser download); skipped with the reason when absent.
+    Package-scoped: the browser (and its software-GL GPU process) ends with the dashboard tests, so it
+    cannot load the CPU under the later real-time tests."""
     if not Path(CHROMIUM).exists():
         pytest.skip(f"browser tests need Debian chromium at {CHROMIUM} (CI: .ci/browser_deps.sh)")
     try:
