@@ -42,12 +42,33 @@ ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
                   "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 BROWSER = """
-import sys, time
+import os, sys, time
 from playwright.sync_api import sync_playwright
+
+def demote():  # as root, chromium raises its GPU threads above the loop: ours all go to nice 19
+    parent = {}
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            parent[int(pid)] = int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            pass
+    for pid in parent:
+        p = pid
+        while p > 1 and p != os.getpid():
+            p = parent.get(p, 0)
+        try:
+            if p == os.getpid() and "chromium" in os.readlink(f"/proc/{pid}/exe"):
+                for tid in os.listdir(f"/proc/{pid}/task"):
+                    os.setpriority(os.PRIO_PROCESS, int(tid), 19)
+        except OSError:
+            pass
+
 with sync_playwright() as p:
     b = p.chromium.launch(executable_path="/usr/bin/chromium", args=sys.argv[2:])
-    page = b.new_page(viewport={"width": 1600, "height": 1000})
+    page = b.new_page(viewport={"width": 1280, "height": 860})
     page.goto(sys.argv[1])
+    time.sleep(1.0)
+    demote()
     print("connected", flush=True)
     sys.stdin.read()  # until the benchmark closes our stdin
     b.close()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -81,6 +82,39 @@ def deploy_log(tmp_path_factory) -> Path:
     assert r.returncode in (0, 3), r.stdout + r.stderr
     assert json.loads((d / "r.json").read_text())["ticks"] > 100
     return log
+
+
+def demote_chromium(nice: int = 19) -> int:
+    """Lower every thread of our chromium processes to ``nice``; returns how many were lowered.
+
+    As root, chromium raises its GPU and compositor threads above normal priority; rendering in
+    software on the robot's own two cores, it would then outrank the control loop, which a real
+    operator's browser (on another machine) never does."""
+    me, n = os.getpid(), 0
+    parents = {}
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            parents[int(pid)] = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            pass
+
+    def ours(pid: int) -> bool:
+        while pid > 1:
+            pid = parents.get(pid, 0)
+            if pid == me:
+                return True
+        return False
+
+    for pid in parents:
+        try:
+            if "chromium" not in os.readlink(f"/proc/{pid}/exe") or not ours(pid):
+                continue
+            for tid in os.listdir(f"/proc/{pid}/task"):
+                os.setpriority(os.PRIO_PROCESS, int(tid), nice)
+                n += 1
+        except OSError:
+            pass
+    return n
 
 
 @pytest.fixture(scope="package")

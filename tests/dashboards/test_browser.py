@@ -11,7 +11,7 @@ import subprocess
 import time
 import warnings
 
-from .conftest import ARTIFACTS, DASHBOARD, DEPLOY, ROOT, colored_pixels, free_port
+from .conftest import ARTIFACTS, DASHBOARD, DEPLOY, ROOT, colored_pixels, demote_chromium, free_port
 
 
 def _wait(pred, timeout: float, what: str, proc=None, page=None, step: float = 0.5):
@@ -74,6 +74,7 @@ def _plots_drawn(page) -> bool:
 def _open(browser, url: str, proc):
     page = browser.new_page(viewport={"width": 1280, "height": 860})
     _wait(lambda: _try_goto(page, url), 30, f"{url} to answer", proc)
+    demote_chromium()  # its new renderer and GPU threads too
     return page
 
 
