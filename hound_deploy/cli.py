@@ -97,9 +97,13 @@ def deploy_main(argv: list[str] | None = None) -> int:
     try:
         base = load_config(args.config)
         if args.hw == "sim":
-            # the simulated drivers are Python threads in this process: allow them 4 ms to answer
-            config = dataclasses.replace(base.with_channels([SIM_CHANNEL], "virtual"),
-                                         reply_timeout=max(base.reply_timeout, SIM_REPLY_TIMEOUT))
+            # The simulated drivers and IMU are Python threads sharing this process and its CPUs:
+            # give them 4 ms to answer, 10 misses in a row (100 ms) before a motor counts as lost,
+            # and 50 ms before the IMU counts as stale (the robot's file keeps its own, tighter values).
+            sim = base.with_channels([SIM_CHANNEL], "virtual")
+            config = dataclasses.replace(sim, reply_timeout=max(base.reply_timeout, SIM_REPLY_TIMEOUT),
+                                         miss_budget=max(base.miss_budget, 10),
+                                         imu=dataclasses.replace(sim.imu, stale_after=max(sim.imu.stale_after, 0.05)))
         else:
             config = base.with_channels(args.hw.split(","), args.interface or "socketcan")
     except ConfigError as e:

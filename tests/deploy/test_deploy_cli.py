@@ -34,10 +34,10 @@ def test_stand_bundle_30s_holds_the_pose(tmp_path):
 
 # fault spec, expected reason prefix, ticks allowed from injection to DAMPING
 FAULTS = [
-    ("silent=RH_knee@3", "missing motor replies past budget: RH_knee", 5),
-    ("drop=0.97@3", "missing motor replies past budget", 10),
+    ("silent=RH_knee@3", "missing motor replies past budget: RH_knee", 12),  # sim's budget: 10 misses
+    ("drop=0.97@3", "missing motor replies past budget", 15),
     ("error=LF_hip:3@3", "motor error code: LF_hip=3", 2),
-    ("imu-stale@3", "stale IMU", 5),
+    ("imu-stale@3", "stale IMU", 8),  # sim's IMU stale limit: 50 ms
     ("tilt=70@3", "tilt", 3),
 ]
 
