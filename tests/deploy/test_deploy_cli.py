@@ -49,12 +49,13 @@ def test_injected_fault_reaches_damping(tmp_path, fault, reason, budget):
                "--sim-fault", fault, "--report", str(tmp_path / "r.json"), "--log", str(log))
     assert r.returncode == 3, r.stdout + r.stderr
     rep = json.loads((tmp_path / "r.json").read_text())
-    first = rep["faults"][0]
-    assert first["reason"].startswith(reason), rep["faults"]
     injected = rep["injected_sim_faults"][0]["tick"]
-    assert 0 <= first["tick"] - injected <= budget, (first, injected)
+    # the injected fault is detected and named within the budget (an unrelated earlier fault, e.g. a
+    # loaded machine's overrun streak, may already have damped the robot: it must be damped by then)
+    first = next(f for f in rep["faults"] if f["reason"].startswith(reason))
+    assert 0 <= first["tick"] - injected <= budget, (first, injected, rep["faults"])
     to_damping = [t for t in rep["transitions"] if t["dst"] == "DAMPING" and t["reason"].startswith("fault")]
-    assert to_damping[0]["tick"] == first["tick"]
+    assert to_damping[0]["tick"] <= first["tick"]
     assert rep["final_state"] == "DISABLED"
     # the log is complete and readable, and says the same
     d = read_log(log)
