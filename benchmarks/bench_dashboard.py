@@ -45,7 +45,7 @@ BROWSER = """
 import os, sys, time
 from playwright.sync_api import sync_playwright
 
-def demote():  # as root, chromium raises its GPU threads above the loop: ours all go to nice 19
+def demote():  # as root, chromium raises its GPU threads above the loop: ours all go to SCHED_IDLE
     parent = {}
     for pid in filter(str.isdigit, os.listdir("/proc")):
         try:
@@ -60,6 +60,7 @@ def demote():  # as root, chromium raises its GPU threads above the loop: ours a
             if p == os.getpid() and "chromium" in os.readlink(f"/proc/{pid}/exe"):
                 for tid in os.listdir(f"/proc/{pid}/task"):
                     os.setpriority(os.PRIO_PROCESS, int(tid), 19)
+                    os.sched_setscheduler(int(tid), os.SCHED_IDLE, os.sched_param(0))
         except OSError:
             pass
 

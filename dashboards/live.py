@@ -299,6 +299,8 @@ def _child_main(argv: list[str]) -> int:
     while not done.is_set():
         fresh.wait()
         fresh.clear()
+        if not server.get_clients():
+            continue  # nobody is watching: keep the rows, skip the drawing (a new page gets the next draw)
         with data_lock:
             try:
                 live.draw()
