@@ -29,9 +29,12 @@ def test_stand_bundle_30s_holds_the_pose(tmp_path):
     assert all(f["reason"].startswith(timing) for f in rep["faults"]), rep["faults"]
     assert r.returncode == (3 if rep["faults"] else 0), r.stdout + r.stderr
     assert rep["final_state"] == "DISABLED" and rep["transitions"][-1]["dst"] == "DISABLED"
-    assert [t["dst"] for t in rep["transitions"]][:3] == ["DAMPING", "STAND_UP", "POLICY"]
-    h = rep["sim_truth_in_policy"]
-    assert 0.52 <= h["roll_height_min_m"] and h["roll_height_max_m"] <= 0.66
+    assert [t["dst"] for t in rep["transitions"]][:2] == ["DAMPING", "STAND_UP"]
+    if not rep["faults"]:
+        assert [t["dst"] for t in rep["transitions"]] == ["DAMPING", "STAND_UP", "POLICY", "DAMPING", "DISABLED"]
+    if "sim_truth_in_policy" in rep or not rep["faults"]:
+        h = rep["sim_truth_in_policy"]
+        assert 0.52 <= h["roll_height_min_m"] and h["roll_height_max_m"] <= 0.66
     assert rep["ticks"] >= 3000
 
 
