@@ -158,7 +158,9 @@ class Panels:
             o.setdefault("legend", up.Legend(live=False))  # labels only: there is no cursor to read values at
         handles = {}
         for name, s in series.items():
-            empty = tuple(np.zeros(0) for _ in s)  # nothing drawn until telemetry arrives
+            # a placeholder that draws nothing (one point, no line): the client's chart must be
+            # created with data, or later updates to it are not shown
+            empty = (np.array([0.0, 1.0]), *(np.array([0.0, np.nan]) for _ in s[1:]))
             handles[name] = gui.add_uplot(empty, s, title=TITLES[name], height=height, cursor=up.Cursor(show=False),
                                           **opts[name])
         return cls(handles, gait_bound, tuple(velocity))
