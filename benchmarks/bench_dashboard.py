@@ -1,8 +1,10 @@
 """Benchmark: what the live dashboard costs the 100 Hz loop (``--hw sim``, stand bundle + estimator).
 
-Three configurations, interleaved ``--repeat`` times: no dashboard; the dashboard with no
+Four configurations, interleaved ``--repeat`` times: no dashboard; the dashboard with no
 browser; the dashboard with one connected browser (Debian chromium, headless, driven by
-playwright in a separate process, so the browser's own work is not in the loop's process).
+playwright in a separate process, its threads at SCHED_IDLE); and, as the control, the same
+browser on a static viser page of another process with no dashboard (what a software-rendered
+browser on the loop's own machine costs by itself).
 Prints, per configuration, the loop's period error p50 / p99 and overruns, and for the
 dashboard the cost of each update in the loop's process — the bridge's ``update()`` (poll the
 ring, send the new rows to the dashboard process) wall and thread-CPU time (p50 / p99 / mean),
@@ -82,7 +84,13 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+STATIC_PAGE = "import sys, time, viser; s = viser.ViserServer(port=int(sys.argv[1]), verbose=False); " \
+              "s.scene.add_grid('/ground'); print('up', flush=True); sys.stdin.read()"
+
+
 def run(duration: float, dashboard: bool, browser: bool, rt: bool = False) -> dict:
+    """One run; ``browser`` without ``dashboard`` opens a static viser page served by another
+    process (the control: what the software-rendered browser alone costs the loop)."""
     b = bundle.load(ROOT / "policies" / "stand.pt")
     cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench-dash"], "virtual"),
                               reply_timeout=SIM_REPLY_TIMEOUT)
@@ -93,18 +101,22 @@ def run(duration: float, dashboard: bool, browser: bool, rt: bool = False) -> di
         if rt:  # as hound-deploy --rt: the loop thread SCHED_FIFO 80 (the dashboard drops it for its threads)
             for w in configure(80, False, None):
                 print(f"warning: {w}", file=sys.stderr)
-        dash = viewer = None
+        dash = viewer = static = None
+        port = _free_port()
         if dashboard:
             from dashboards.live import start_live_dashboard
 
-            port = _free_port()
             dash = start_live_dashboard(c, ring, host="127.0.0.1", port=port)
-            if browser:
-                normal = ["chrt", "-o", "0"] if shutil.which("chrt") else []  # never the loop's RT priority
-                viewer = subprocess.Popen([*normal, sys.executable, "-c", BROWSER, f"http://127.0.0.1:{port}", *CHROMIUM_FLAGS],
-                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-                assert viewer.stdout.readline().strip() == "connected", "browser did not connect"
-                time.sleep(3.0)  # the page builds its scene before the measured run
+        elif browser:
+            static = subprocess.Popen([sys.executable, "-c", STATIC_PAGE, str(port)], stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, text=True)
+            static.stdout.readline()
+        if browser:
+            normal = ["chrt", "-o", "0"] if shutil.which("chrt") else []  # never the loop's RT priority
+            viewer = subprocess.Popen([*normal, sys.executable, "-c", BROWSER, f"http://127.0.0.1:{port}", *CHROMIUM_FLAGS],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+            assert viewer.stdout.readline().strip() == "connected", "browser did not connect"
+            time.sleep(3.0)  # the page builds its scene before the measured run
         cpu0 = time.process_time()
         try:
             res = c.run(duration)
@@ -121,6 +133,9 @@ def run(duration: float, dashboard: bool, browser: bool, rt: bool = False) -> di
             if viewer is not None:
                 viewer.stdin.close()
                 viewer.wait(timeout=30)
+            if static is not None:
+                static.stdin.close()
+                static.wait(timeout=30)
     pe = np.abs(res.period_error) * 1e3
     out.update(pe50=np.percentile(pe, 50), pe99=np.percentile(pe, 99), overruns=res.overruns, ticks=res.ticks,
                faults=len(res.faults), cpu=cpu, compute99=np.percentile(res.stage_times[:, 5] * 1e3, 99))
@@ -137,6 +152,7 @@ def main() -> None:
     configs = {"no dashboard": (False, False), "dashboard": (True, False)}
     if not args.no_browser and Path("/usr/bin/chromium").exists():
         configs["dashboard + browser"] = (True, True)
+        configs["browser on a static page"] = (False, True)  # control: the browser's own cost
     results: dict[str, list[dict]] = {k: [] for k in configs}
     for rep in range(args.repeat):
         for name, (d, br) in configs.items():
@@ -155,7 +171,7 @@ def main() -> None:
     print("\n  dashboard update in the loop's process [ms]   wall p50 / p99 / mean    thread CPU p50 / p99 / mean"
           "    all dashboard threads' CPU per update")
     for name, rs in results.items():
-        if name == "no dashboard":
+        if not rs[0].get("n_updates"):
             continue
         u = np.concatenate([r["updates"] for r in rs]) * 1e3
         n = sum(r["n_updates"] for r in rs)

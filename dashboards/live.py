@@ -260,6 +260,8 @@ def _child_main(argv: list[str]) -> int:
     """``python -m dashboards.live CONFIG_JSON``: frames on stdin, one JSON line per event on stdout."""
     cfg = json.loads(argv[0])
     leave_the_loop_alone(cfg.get("avoid_cpus", []))
+    with contextlib.suppress(OSError):
+        os.nice(10)  # drawing can wait; the loop's process (nice 0) comes first
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the loop; we end when our input does
     proto = os.fdopen(os.dup(1), "w", buffering=1)
     os.dup2(2, 1)  # nothing but the protocol on the parent's pipe
