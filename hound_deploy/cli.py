@@ -161,7 +161,11 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
             print(f"hound-deploy: warning: {w}", file=sys.stderr)
         dashboard = None
         if not args.no_dashboard:
-            dashboard = _start_dashboard(args, controller, ring, config)
+            try:
+                dashboard = _start_dashboard(args, controller, ring, config)
+            except RuntimeError as e:  # dashboards.live.DashboardError, e.g. a busy port (names it)
+                robot_if.stop()
+                return _fail(str(e))
         if log:
             log.start()
         print(f"hound-deploy: {policy.path.name} on {args.hw} ({config.interface}), "

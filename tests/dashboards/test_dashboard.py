@@ -316,7 +316,6 @@ def test_busy_port_replay_exits_2_naming_it(busy_port, synthetic_log):
     assert f"port {busy_port}" in _one_line_error(_cli("--log", str(synthetic_log), "--port", str(busy_port)))
 
 
-@pytest.mark.xfail(strict=False, reason="hound_deploy/cli.py must catch dashboards.live.DashboardError (exit 2)")
 def test_busy_port_hound_deploy_fails_clearly(busy_port, tmp_path):
     r = subprocess.run([*DEPLOY, "--hw", "sim", "--duration", "1", "--dashboard-port", str(busy_port)],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
