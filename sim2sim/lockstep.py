@@ -39,7 +39,9 @@ class Fidelity:
     seed: int = 0
 
 
-IDEAL = Fidelity()
+IDEAL = Fidelity(transmission=True)
+"""Training-like: motor-space PD through the coupled transmission, as ``trainer.env`` simulates it;
+no latency, quantisation, noise or motor operating region."""
 FAITHFUL = Fidelity(transmission=True, motor_region=MotorRegion(), quantise=True, obs_delay=2, obs_jitter=1, action_delay=3,
                     action_jitter=1, drop=0.01, imu_noise=ImuNoise(), encoder_noise=0.001)
 """Every model on: ~2 ms sensing + ~3 ms actuation latency, as measured on a 1 Mbit/s bus."""
@@ -51,7 +53,7 @@ class LockstepRobot(RobotInterface):
         self.clock = clock
         self.fidelity = f = fidelity
         config = config or load_config()
-        if not f.transmission:  # training-like: each motor drives its own joint, PD in joint space
+        if not f.transmission:  # each motor drives its own joint: PD in joint space
             config = dataclasses.replace(config, transmission=TransmissionConfig(
                 coupling=((1, 0, 0), (0, 1, 0), (0, 0, 1))))
         self.physics = HoundPhysics(config, fixed_base, motor_region=f.motor_region, belt_length=belt_length)

@@ -5,11 +5,16 @@ observations (n, obs_size) float32 from ``hound_deploy.observation.ObservationBu
 privileged state (n, 11) = [base linear velocity, body frame (3) | foot contacts (4) |
 foot height above the highest terrain sample within 5 cm (4)], the estimator's targets.
 
-Joint PD τ = kp (q* − q) − kd q̇, clamped to the effort limits, runs inside MuJoCo at every physics
-step (the robot file's motors are turned into position servos with the manifest's gains; joint
-damping is then integrated implicitly, which keeps a 5 ms physics step stable). Latency: the newest
-action reaches the servos ``latency_substeps`` physics steps after the observation it answers
-(randomised per env; ``decimation`` = one full control tick, as the deployment loop).
+PD runs in motor space, as HOUND's drivers do: each motor is a position servo on its own fixed
+tendon, whose length is the motor angle θ_m = C q of the configured per-leg coupling (``hw.config``
+``TransmissionConfig``; the knee motor moves with hip and knee). So τ_m = k_m (θ*_m − θ_m) − d_m ω_m,
+clamped to the drivers' torque range, acts on the joints as Cᵀ τ_m, with motor gains
+k_m = k_j / C_ii² from the manifest's joint gains (``Transmission.gains_to_motor``, what the
+runtime sends) — the coupling that sim2sim's faithful robot applies. It runs inside MuJoCo at
+every physics step (actuator damping is integrated implicitly, which keeps a 5 ms step stable).
+Latency: the newest action reaches the servos ``latency_substeps`` physics steps after the
+observation it answers (randomised per env; ``decimation`` = one full control tick, as the
+deployment loop).
 """
 
 from __future__ import annotations
@@ -24,6 +29,9 @@ from hound_deploy import robot
 from hound_deploy.gait import GaitClock
 from hound_deploy.observation import ObservationBuilder, raw_inputs
 from hound_deploy.stand import DEFAULT_KD, DEFAULT_KP
+from hw.config import load_config
+from hw.protocol import RangeTable
+from hw.transmission import Transmission
 from trainer.rewards import barrier_reward, standard_reward
 
 PRIVILEGED = (("base_lin_vel", 3), ("foot_contact", 4), ("foot_clearance", 4))
@@ -35,31 +43,44 @@ TERRAIN_SAMPLE_RADIUS = 0.05
 _STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 
 
+def motor_coupling() -> np.ndarray:
+    """C (12, 12): unsigned motor angles θ_m = C q (JOINT_NAMES order) of the configured transmission."""
+    return np.kron(np.eye(4), np.asarray(load_config().transmission.coupling, dtype=float))
+
+
 def build_model(terrain: str = "flat", physics_dt: float = 0.005, kp=DEFAULT_KP, kd=DEFAULT_KD) -> mujoco.MjModel:
-    """The robot scene with position-servo actuators (kp, kd) and, for 'steps', one box step per env."""
+    """The robot scene with one motor-space position servo per motor (joint gains kp, kd [N·m/rad,
+    N·m·s/rad] mapped to motor gains) and, for 'steps', one box step per env."""
+    spec = mujoco.MjSpec.from_file(str(robot.SCENE_PATH))
     if terrain == "steps":
-        spec = mujoco.MjSpec.from_file(str(robot.SCENE_PATH))
         spec.worldbody.add_geom(name="step_box", type=mujoco.mjtGeom.mjGEOM_BOX, size=[1.5, 2.0, 0.1],
                                 pos=[3.0, 0.0, -0.2], contype=1, conaffinity=2, friction=[0.9, 0.02, 0.01])
-        model = spec.compile()
-        robot._check_names(model)
-    else:
-        model = robot.load_mujoco()
+    coupling = motor_coupling()
+    for i, joint in enumerate(robot.JOINT_NAMES):
+        tendon = spec.add_tendon(name=f"{joint}_motor")
+        for j in np.flatnonzero(coupling[i]):
+            tendon.wrap_joint(robot.JOINT_NAMES[j], float(coupling[i, j]))
+        act = spec.actuator(joint)
+        act.trntype, act.target = mujoco.mjtTrn.mjTRN_TENDON, tendon.name
+    model = spec.compile()
+    robot._check_names(model)
     model.opt.timestep = physics_dt
     act = robot.actuator_indices(model)
-    effort = model.actuator_ctrlrange[act, 1].copy()
+    hw = load_config()
+    transmission = Transmission(hw.transmission)
+    kp_m, kd_m = transmission.gains_to_motor(kp), transmission.gains_to_motor(kd)
+    effort = RangeTable(hw.ranges).t_max
     model.actuator_gaintype[act] = mujoco.mjtGain.mjGAIN_FIXED
     model.actuator_biastype[act] = mujoco.mjtBias.mjBIAS_AFFINE
     model.actuator_gainprm[act, :] = 0.0
     model.actuator_biasprm[act, :] = 0.0
-    model.actuator_gainprm[act, 0] = kp
-    model.actuator_biasprm[act, 1] = -np.asarray(kp)
-    model.actuator_biasprm[act, 2] = -np.asarray(kd)
+    model.actuator_gainprm[act, 0] = kp_m
+    model.actuator_biasprm[act, 1] = -kp_m
+    model.actuator_biasprm[act, 2] = -kd_m
     model.actuator_ctrllimited[act] = 0
     model.actuator_forcelimited[act] = 1
     model.actuator_forcerange[act] = np.stack([-effort, effort], axis=-1)
     return model
-
 
 def quat_to_mat(q: np.ndarray) -> np.ndarray:
     """(n, 4) wxyz -> (n, 3, 3) body-to-world rotation."""
@@ -113,8 +134,9 @@ class HoundEnv:
         """Bodies whose contact ends the episode: trunk, roll links, thighs (calves and feet may touch)."""
         self.trunk = m.body("trunk").id
         self.nominal = robot.NOMINAL_POSE.copy()
-        self.kp0 = DEFAULT_KP.copy()
-        self.kd0 = DEFAULT_KD.copy()
+        self.kp0 = m.actuator_gainprm[self.iact, 0].copy()  # motor gains (see build_model)
+        self.kd0 = -m.actuator_biasprm[self.iact, 2].copy()
+        self.coupling_t = motor_coupling().T  # joint targets (n, 12) @ Cᵀ = motor targets
         self._setup_randomisation()
         self.steps_box = m.geom("step_box").id if cfg.terrain == "steps" else None
         self.step_height = np.zeros(n)
@@ -312,7 +334,8 @@ class HoundEnv:
             # the action issued k ticks ago (issue time -k*dec substeps) applies once s >= latency - k*dec
             new = (s >= self.latency)[:, None]
             mid = (s >= self.latency - dec)[:, None]
-            self.ctrl[:, self.iact] = np.where(new, self.target, np.where(mid, self.prev_target, self.prev2_target))
+            target = np.where(new, self.target, np.where(mid, self.prev_target, self.prev2_target))
+            self.ctrl[:, self.iact] = target @ self.coupling_t
             self.batch.step(nstep=1, stage=_STAGE_VEL if s == dec - 1 else 0)
         self.episode_step += 1
         gstate = self.gait.step(self.dt, self.command)

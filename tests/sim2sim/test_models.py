@@ -1,5 +1,7 @@
 """Fidelity models: each does what it claims."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -8,7 +10,7 @@ from hound_deploy.clock import SimClock
 from hound_deploy.interface import JointCommand
 from hw import protocol
 from hw.config import load_config
-from sim2sim.lockstep import FAITHFUL, Fidelity, LockstepRobot
+from sim2sim.lockstep import FAITHFUL, IDEAL, Fidelity, LockstepRobot
 from sim2sim.models import Delay, ImuNoise, MotorRegion, quantise_command, quantise_reply
 
 
@@ -45,7 +47,7 @@ def test_delayed_observation_equals_the_true_one_d_steps_before():
     assert out == [0, 0, 0, 0, 1, 2, 3, 4, 5, 6]
     clock = SimClock()
     ideal = LockstepRobot(clock, fixed_base=True)
-    late = LockstepRobot(SimClock(), fixed_base=True, fidelity=Fidelity(obs_delay=10))  # one tick of 1 ms steps
+    late = LockstepRobot(SimClock(), fixed_base=True, fidelity=dataclasses.replace(IDEAL, obs_delay=10))  # one tick of 1 ms steps
     cmd = JointCommand(q=robot.NOMINAL_POSE + 0.3, kp=np.full(12, 100.0), kd=np.full(12, 2.0))
     history = []
     for rb in (ideal, late):
