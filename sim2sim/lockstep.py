@@ -20,6 +20,7 @@ from hound_deploy.interface import JointCommand, RobotInterface, RobotState
 from hw.config import HardwareConfig, TransmissionConfig, load_config
 from sim2sim.models import Delay, ImuNoise, MotorRegion, quantise_command, quantise_reply
 from sim2sim.physics import HoundPhysics
+from sim2sim.terrain import Scene
 
 
 @dataclass(frozen=True)
@@ -49,14 +50,17 @@ FAITHFUL = Fidelity(transmission=True, motor_region=MotorRegion(), quantise=True
 
 class LockstepRobot(RobotInterface):
     def __init__(self, clock: SimClock, control_period: float = 0.01, config: HardwareConfig | None = None,
-                 fixed_base: bool = False, fidelity: Fidelity = IDEAL, belt_length: float = 0.0) -> None:
+                 fixed_base: bool = False, fidelity: Fidelity = IDEAL, belt_length: float = 0.0,
+                 scene: Scene | None = None) -> None:
+        """``belt_length`` > 0: a treadmill belt that long [m]; ``scene``: terrain and payload."""
         self.clock = clock
         self.fidelity = f = fidelity
         config = config or load_config()
         if not f.transmission:  # each motor drives its own joint: PD in joint space
             config = dataclasses.replace(config, transmission=TransmissionConfig(
                 coupling=((1, 0, 0), (0, 1, 0), (0, 0, 1))))
-        self.physics = HoundPhysics(config, fixed_base, motor_region=f.motor_region, belt_length=belt_length)
+        self.physics = HoundPhysics(config, fixed_base, motor_region=f.motor_region, belt_length=belt_length,
+                                    scene=scene)
         self.steps_per_write = max(1, int(round(control_period / self.physics.dt)))
         self.control_period = control_period
         self.imu_stale = False  # fault switch, as on the bus robot

@@ -41,6 +41,16 @@ class MotorRegion:
         lo, hi = self.bounds(omega)
         return np.clip(tau, lo, hi)
 
+    def saturation(self, tau: np.ndarray, omega: np.ndarray, tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+        """Where motor torques τ (..., 12) at speeds ω are at (or past) the region's edge, as bool
+        arrays: (at the current limit |τ| = τ_peak, at the voltage limit, i.e. speed-limited by back-EMF)."""
+        lo, hi = self.bounds(omega)
+        peak = np.tile(np.asarray(self.tau_peak, float), 4)
+        up, down = tau >= hi - tol, tau <= lo + tol
+        current = (up & (hi >= peak - tol)) | (down & (lo <= -peak + tol))
+        voltage = (up & (hi < peak - tol)) | (down & (lo > -peak + tol))
+        return current, voltage
+
 
 class Delay:
     """Delay a stream by ``steps`` (± ``jitter``) samples; with probability ``drop`` a sample is

@@ -19,15 +19,18 @@ from hound_deploy import robot
 from hw.config import HardwareConfig
 from hw.protocol import RangeTable
 from hw.transmission import Transmission
+from sim2sim.terrain import Scene, add_to_spec
 
 WATCHDOG_S = 0.025
 
 
-def load_sim_model(fixed_base: bool = False, base_height: float = 1.0, belt_length: float = 0.0) -> mujoco.MjModel:
+def load_sim_model(fixed_base: bool = False, base_height: float = 1.0, belt_length: float = 0.0,
+                   scene: Scene | None = None) -> mujoco.MjModel:
     """The robot on flat ground. ``fixed_base`` welds the trunk in the air (a test stand);
     ``belt_length`` > 0 replaces the floor by a treadmill belt that long [m] (slide joint and
-    velocity servo named ``belt``, top surface at z = 0, starting ahead of the robot)."""
-    if not fixed_base and belt_length <= 0:
+    velocity servo named ``belt``, top surface at z = 0, starting ahead of the robot); ``scene``
+    adds terrain and a trunk payload (``sim2sim.terrain``)."""
+    if not fixed_base and belt_length <= 0 and scene is None:
         return robot.load_mujoco()
     spec = mujoco.MjSpec.from_file(str(robot.SCENE_PATH))
     if fixed_base:
@@ -45,6 +48,10 @@ def load_sim_model(fixed_base: bool = False, base_height: float = 1.0, belt_leng
                       contype=1, conaffinity=2, mass=2000.0, friction=friction, rgba=[0.3, 0.3, 0.3, 1])
         servo = spec.add_actuator(name="belt", target="belt", trntype=mujoco.mjtTrn.mjTRN_JOINT)
         servo.set_to_velocity(kv=1e6)
+    if scene is not None:
+        if belt_length > 0 and scene.terrain is not None:
+            raise ValueError("terrain on a treadmill belt is not supported")
+        add_to_spec(spec, scene)
     return spec.compile()
 
 
@@ -52,12 +59,13 @@ class HoundPhysics:
     """MuJoCo model + data + 12 driver states. ``lock`` guards the driver arrays."""
 
     def __init__(self, config: HardwareConfig, fixed_base: bool = False, motor_region=None,
-                 belt_length: float = 0.0) -> None:
+                 belt_length: float = 0.0, scene: Scene | None = None) -> None:
         """``motor_region``: a ``sim2sim.models.MotorRegion`` limiting τ_m by ω_m (None: only the
-        drivers' torque range). ``belt_length`` > 0: a treadmill instead of the floor."""
+        drivers' torque range). ``belt_length`` > 0: a treadmill instead of the floor. ``scene``:
+        terrain and payload (``sim2sim.terrain``)."""
         self.config = config
         self.motor_region = motor_region
-        self.model = load_sim_model(fixed_base, belt_length=belt_length)
+        self.model = load_sim_model(fixed_base, belt_length=belt_length, scene=scene)
         self.data = mujoco.MjData(self.model)
         self.fixed_base = fixed_base
         if not fixed_base:
@@ -75,7 +83,8 @@ class HoundPhysics:
         self._trunk = m.body(robot.TRUNK_BODY).id
         self._roll = np.array([m.body(b).id for b in robot.ROLL_BODIES])
         self._feet = np.array([m.geom(f"{leg}_foot_geom").id for leg in robot.LEG_NAMES])
-        self._floor = m.geom("belt_geom" if belt_length > 0 else "floor").id
+        belt_body = m.body("belt").id if belt_length > 0 else 0
+        self._ground = np.flatnonzero(np.isin(m.geom_bodyid, (0, belt_body)))  # floor or belt, terrain
         self._belt = m.actuator("belt").id if belt_length > 0 else None
         self._belt_dof = m.jnt_dofadr[m.joint("belt").id] if belt_length > 0 else None
         n = len(robot.JOINT_NAMES)
@@ -155,10 +164,10 @@ class HoundPhysics:
         return self.data.xpos[self._roll, 2].copy()
 
     def foot_contacts(self) -> np.ndarray:
-        """(4,) bool: foot sphere touching the floor."""
+        """(4,) bool: foot sphere touching the ground (floor, belt or terrain)."""
         with self.lock:
             g1, g2 = self.data.contact.geom1.copy(), self.data.contact.geom2.copy()
-        other = np.where(g1 == self._floor, g2, np.where(g2 == self._floor, g1, -1))
+        other = np.where(np.isin(g1, self._ground), g2, np.where(np.isin(g2, self._ground), g1, -1))
         return np.isin(self._feet, other)
 
     def truth(self) -> dict:

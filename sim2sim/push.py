@@ -17,11 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from hound_deploy import bundle as bundle_mod
-from hound_deploy.clock import SimClock
-from hound_deploy.controller import Controller
-from hound_deploy.supervisor import SupervisorConfig
-from hound_deploy.telemetry import TelemetryRing
-from sim2sim.lockstep import FAITHFUL, IDEAL, LockstepRobot
+from hound_deploy.commands import CommandSchedule
+from sim2sim.episode import make_episode
+from sim2sim.lockstep import FAITHFUL, IDEAL
 
 PUSH_AT = 2.0  # s after start (stand-up 1 s + settling)
 DURATION = 0.08  # s
@@ -30,12 +28,10 @@ DURATION = 0.08  # s
 def run_cell(policy: str, impulse: float, direction_deg: float, phase: float, faithful: bool = False,
              after: float = 3.0, command=(0.0, 0.0, 0.0)) -> dict:
     """One push; impulse [N·s], direction in the horizontal plane [deg, 0 = +x], gait phase [0, 1)."""
-    b = bundle_mod.load(policy)
-    clock = SimClock()
-    r = LockstepRobot(clock, b.manifest.control_period, fidelity=FAITHFUL if faithful else IDEAL)
-    ring = TelemetryRing(capacity=int((PUSH_AT + 1 + after) / b.manifest.control_period) + 100)
-    c = Controller(r, b, clock, truth=r.truth, telemetry=ring, supervisor_config=SupervisorConfig(stand_up_time=1.0))
-    at = PUSH_AT + phase * b.manifest.gait.period
+    period = bundle_mod.read_manifest(policy).gait.period
+    at = PUSH_AT + phase * period
+    ep = make_episode(policy, at + after, FAITHFUL if faithful else IDEAL)
+    clock, r, c = ep.clock, ep.robot, ep.controller
     a = math.radians(direction_deg)
     force = impulse / DURATION * np.array([math.cos(a), math.sin(a), 0.0])
     start_xy = []
@@ -49,10 +45,8 @@ def run_cell(policy: str, impulse: float, direction_deg: float, phase: float, fa
             return "fell"
         return None
 
-    from hound_deploy.commands import CommandSchedule
-
     res = c.run(at + after, CommandSchedule.constant(command), should_stop=hook, damp_time=0.0)
-    tele = ring.latest(ring.written)
+    tele = ep.telemetry()
     t = tele["t"][:, 0] - c.t0
     post = t >= at
     speed = np.linalg.norm(tele["vel_true"][post, :2], axis=1)

@@ -15,12 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from hound_deploy import bundle as bundle_mod
-from hound_deploy.clock import SimClock
 from hound_deploy.commands import CommandSchedule
-from hound_deploy.controller import Controller
-from hound_deploy.supervisor import SupervisorConfig
-from hound_deploy.telemetry import TelemetryRing
-from sim2sim.lockstep import FAITHFUL, IDEAL, Fidelity, LockstepRobot
+from sim2sim.episode import FIDELITIES, fidelity_name, make_episode
+from sim2sim.lockstep import IDEAL, Fidelity
 from sim2sim.metrics import gait_analysis, plot_contacts_and_pitch
 
 WARMUP = 2.0  # s: stand-up (1 s) and settling before the first speed
@@ -40,14 +37,9 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
         raise ValueError(f"speeds must be 0..6 m/s, got {speeds}")
     if not segment > SETTLE:
         raise ValueError(f"segment must be longer than {SETTLE} s")
-    b = bundle_mod.load(policy)
-    clock = SimClock()
-    belt = 2 * sum(speeds) * segment + 10.0
-    robot_if = LockstepRobot(clock, b.manifest.control_period, fidelity=fidelity, belt_length=belt)
     duration = WARMUP + len(speeds) * segment
-    ring = TelemetryRing(capacity=int(duration / b.manifest.control_period) + 200)
-    c = Controller(robot_if, b, clock, truth=robot_if.truth, telemetry=ring,
-                   supervisor_config=SupervisorConfig(stand_up_time=1.0))
+    ep = make_episode(policy, duration, fidelity, belt_length=2 * sum(speeds) * segment + 10.0)
+    b, clock, robot_if, c = ep.bundle, ep.clock, ep.robot, ep.controller
     times = np.concatenate([[0.0], WARMUP + segment * np.arange(len(speeds))])
     schedule = CommandSchedule(times, np.array([[0.0, 0.0, 0.0]] + [[v, 0.0, 0.0] for v in speeds]))
 
@@ -60,7 +52,7 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
         robot_if.physics.set_belt_speed(belt_speed[0])
 
     res = c.run(duration, schedule, should_stop=lambda: belt_follows_command())
-    tele = ring.latest(ring.written)
+    tele = ep.telemetry()
     t = tele["t"][:, 0] - c.t0
     fell_at = next((f["t"] - c.t0 for f in res.faults), None)
     per_speed = []
@@ -72,13 +64,9 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
         if mask.sum() > 10:
             entry.update(gait_analysis(tele, b.manifest.gait, mask))
         per_speed.append(entry)
-    summary = {"policy": str(policy), "fidelity": _fidelity_name(fidelity), "segment_s": segment, "seed": seed,
+    summary = {"policy": str(policy), "fidelity": fidelity_name(fidelity), "segment_s": segment, "seed": seed,
                "survived": fell_at is None, "faults": res.faults, "speeds": per_speed}
     return TreadmillRun(summary, tele)
-
-
-def _fidelity_name(f: Fidelity) -> str:
-    return "ideal" if f == IDEAL else "faithful" if f == FAITHFUL else "custom"
 
 
 def evaluate(policy: str | Path, speeds: list[float], segment: float, out: Path, seed: int = 0) -> dict:
@@ -86,7 +74,7 @@ def evaluate(policy: str | Path, speeds: list[float], segment: float, out: Path,
     out.mkdir(parents=True, exist_ok=True)
     gait = bundle_mod.read_manifest(policy).gait
     report = {"scenario": "treadmill", "runs": {}}
-    for name, fid in (("ideal", IDEAL), ("faithful", FAITHFUL)):
+    for name, fid in FIDELITIES.items():
         r = run(policy, speeds, segment, fid, seed)
         report["runs"][name] = r.summary
         plot_contacts_and_pitch(r.telemetry, gait, out / f"treadmill_{name}.png",

@@ -1,0 +1,101 @@
+"""One lockstep episode: the deploy ``Controller`` on a ``LockstepRobot`` in simulated time.
+
+The set-up every scenario shares: the policy bundle (loaded once per process), a ``SimClock``, the
+robot at a fidelity with an optional scene (terrain, payload) or treadmill belt, a telemetry ring
+sized for the run, a 1 s stand-up, and optionally the runtime's state estimator in the loop (the
+full stack, as ``hound-deploy`` runs it). Scenarios add their own hooks and measures.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+from hound_deploy import bundle as bundle_mod
+from hound_deploy.bundle import Bundle
+from hound_deploy.clock import SimClock
+from hound_deploy.controller import Controller
+from hound_deploy.robot import LEG_NAMES
+from hound_deploy.supervisor import SupervisorConfig
+from hound_deploy.telemetry import TelemetryRing
+from sim2sim.lockstep import FAITHFUL, IDEAL, Fidelity, LockstepRobot
+from sim2sim.terrain import Scene
+
+FIDELITIES: dict[str, Fidelity] = {"ideal": IDEAL, "faithful": FAITHFUL}
+"""The two fidelities every scenario reports; their ratio is the transfer ratio."""
+STAND_UP = 1.0  # s
+
+
+def fidelity_name(f: Fidelity) -> str:
+    """'ideal' or 'faithful' (whatever the seed), else 'custom'."""
+    return next((n for n, g in FIDELITIES.items() if dataclasses.replace(f, seed=g.seed) == g), "custom")
+
+
+def load_bundle(policy: str | Path) -> Bundle:
+    """The bundle at ``policy``, loaded once per process (and again if the file changes)."""
+    p = Path(policy).resolve()
+    return _load(str(p), p.stat().st_mtime_ns if p.exists() else 0)
+
+
+@lru_cache(maxsize=4)
+def _load(path: str, mtime_ns: int) -> Bundle:
+    return bundle_mod.load(path)
+
+
+@dataclass
+class Episode:
+    bundle: Bundle
+    clock: SimClock
+    robot: LockstepRobot
+    ring: TelemetryRing
+    controller: Controller
+
+    def elapsed(self) -> float:
+        """Seconds since the controller's first tick."""
+        return self.clock.now() - self.controller.t0
+
+    def telemetry(self) -> dict:
+        """Every tick so far: (n, width) arrays, ``hound_deploy.telemetry.FIELDS``."""
+        return self.ring.latest(self.ring.written)
+
+
+def make_episode(policy: str | Path, duration: float, fidelity: Fidelity = IDEAL, *, seed: int | None = None,
+                 scene: Scene | None = None, belt_length: float = 0.0, estimator: bool = False) -> Episode:
+    """Everything for one run of up to ``duration`` [s]; ``seed`` replaces the fidelity's (noise,
+    jitter, drops); ``estimator``: the deploy loop's default state estimator runs in the loop."""
+    b = load_bundle(policy)
+    if seed is not None:
+        fidelity = dataclasses.replace(fidelity, seed=seed)
+    clock = SimClock()
+    robot_if = LockstepRobot(clock, b.manifest.control_period, fidelity=fidelity, belt_length=belt_length,
+                             scene=scene)
+    ring = TelemetryRing(capacity=int(duration / b.manifest.control_period) + 200)
+    est = None
+    if estimator:
+        from hound_deploy.estimation import default_estimator
+
+        est = default_estimator()
+    c = Controller(robot_if, b, clock, estimator=est, truth=robot_if.truth, telemetry=ring,
+                   supervisor_config=SupervisorConfig(stand_up_time=STAND_UP))
+    return Episode(b, clock, robot_if, ring, c)
+
+
+FALL_HEIGHT = 0.25  # m: trunk this close to its feet is a fall (the nominal stance is ~0.55 m)
+
+
+def fall_reason(ep: Episode) -> str | None:
+    """Why the episode counts as fallen, or None: a latched supervisor fault (tilt, joint limits, ...)
+    or the trunk within ``FALL_HEIGHT`` of its mean foot height (works on any terrain)."""
+    if ep.controller.supervisor.latched:
+        return "fault"
+    ph = ep.robot.physics
+    feet = ph.data.geom_xpos[_foot_geoms(ph.model), 2]
+    if ph.data.qpos[2] - feet.mean() < FALL_HEIGHT:
+        return "fell"
+    return None
+
+
+def _foot_geoms(model) -> list[int]:
+    return [model.geom(f"{leg}_foot_geom").id for leg in LEG_NAMES]

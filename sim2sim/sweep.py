@@ -1,0 +1,77 @@
+"""Run many independent episodes: in this process, on a local process pool, or on a Ray cluster.
+
+``run_all(fn, tasks)`` returns ``[fn(**task) for task in tasks]`` in task order, whichever backend
+runs them, so a sweep gives the same numbers everywhere (each episode is seeded by its task).
+``fn`` must be a module-level function (it is pickled by reference). The pool uses ``spawn``:
+torch's thread pools do not survive ``fork``. Ray is optional (``pip install -e ".[ray]"``):
+``address`` as for ``ray.init`` ("local" starts a local instance, "auto" or "HOST:PORT" joins a
+cluster whose nodes have this package installed).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from typing import Any
+
+from tqdm import tqdm
+
+
+@dataclass(frozen=True)
+class Runner:
+    """Where episodes run: ``workers`` local processes (1: in this process), or Ray at ``ray_address``."""
+
+    workers: int = 2
+    ray_address: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+
+
+def run_all(fn: Callable[..., Any], tasks: Sequence[dict], runner: Runner = Runner(), desc: str = "episodes") -> list:
+    """``fn(**task)`` for every task, results in task order; a tqdm bar on a terminal."""
+    if not tasks:
+        return []
+    bar = tqdm(total=len(tasks), desc=desc, unit="ep", disable=None, leave=False)
+    try:
+        if runner.ray_address is not None:
+            return _ray(fn, tasks, runner.ray_address, bar)
+        if runner.workers == 1 or len(tasks) == 1:
+            out = []
+            for t in tasks:
+                out.append(fn(**t))
+                bar.update()
+            return out
+        results: list = [None] * len(tasks)
+        with ProcessPoolExecutor(min(runner.workers, len(tasks)), mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(fn, **t): i for i, t in enumerate(tasks)}
+            for f in as_completed(futures):
+                results[futures[f]] = f.result()
+                bar.update()
+        return results
+    finally:
+        bar.close()
+
+
+def _ray(fn: Callable[..., Any], tasks: Sequence[dict], address: str, bar: tqdm) -> list:
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("--ray needs Ray: pip install -e '.[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, log_to_driver=False, include_dashboard=False)
+    try:
+        remote = ray.remote(num_cpus=1)(fn)
+        refs = [remote.remote(**t) for t in tasks]
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            bar.update(len(done))
+        return ray.get(refs)
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,227 @@
+"""Velocity-tracking battery: randomised commands over many episodes (the paper's δ-sensitivity measure).
+
+Each episode: the deploy controller in lockstep stands up (``WARMUP`` s at a zero command), then
+holds one command (v_x, v_y [m/s], ω_z [rad/s], body frame) drawn uniformly from
+``CommandRanges`` for ``duration`` s. Over the ticks in POLICY from ``SETTLE`` s after the command
+starts: mean tracking-error norms |v_x − v_x*|, |v_y − v_y*|, |ω_z − ω_z*| (true body-frame
+velocity and yaw rate) and their RMSE, survival, cost of transport Σ|τ_m ω_m| dt / (M g d) with d
+the horizontal path length, and the share of time any motor is at its current limit (|τ_m| at
+τ_peak or the driver's range) or its voltage limit (back-EMF), judged against ``MotorRegion()``
+in both fidelities. A battery runs every condition (policy × fidelity × scene × seed) on a
+``sweep.Runner``; each episode's command and noise come from its seed.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hound_deploy.commands import CommandSchedule
+from hound_deploy.supervisor import Mode
+from sim2sim.episode import FIDELITIES, fall_reason, make_episode
+from sim2sim.lockstep import Fidelity
+from sim2sim.models import MotorRegion
+from sim2sim.sweep import Runner, run_all
+from sim2sim.terrain import Scene
+
+WARMUP = 2.0  # s at a zero command: stand-up (1 s) and settling
+SETTLE = 1.0  # s after the command starts, not measured
+G = 9.81
+MIN_DISTANCE = 0.5  # m: below this the cost of transport is not reported
+AXES = ("vx", "vy", "wz")
+
+
+@dataclass(frozen=True)
+class CommandRanges:
+    """Uniform command ranges, (low, high): v_x, v_y [m/s], ω_z [rad/s]. Defaults: the trot task's
+    training ranges (``trainer.config.CommandConfig``; sim2sim does not import the trainer)."""
+
+    vx: tuple[float, float] = (-0.6, 1.2)
+    vy: tuple[float, float] = (-0.4, 0.4)
+    wz: tuple[float, float] = (-0.8, 0.8)
+
+    def __post_init__(self) -> None:
+        for name in AXES:
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ValueError(f"command range {name} must be finite (low, high) with low <= high, got {(lo, hi)}")
+        if not (-3 <= self.vx[0] and self.vx[1] <= 6 and max(map(abs, self.vy)) <= 2 and max(map(abs, self.wz)) <= 3):
+            raise ValueError(f"command ranges beyond the robot (|vx| <= 6, |vy| <= 2 m/s, |wz| <= 3 rad/s): {self}")
+
+    def sample(self, rng: np.random.Generator) -> tuple[float, float, float]:
+        return tuple(float(rng.uniform(*getattr(self, name))) for name in AXES)
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    episodes: int = 20  # per condition
+    duration: float = 20.0  # s of command per episode (after the warm-up)
+    ranges: CommandRanges = field(default_factory=CommandRanges)
+    estimator: bool = False  # the deploy loop's state estimator in the loop (the full stack)
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+        if not (math.isfinite(self.duration) and self.duration > SETTLE):
+            raise ValueError(f"duration must be longer than {SETTLE} s, got {self.duration}")
+
+
+def episode_seed(seed: int, index: int) -> int:
+    """Seed of episode ``index`` of a battery seeded ``seed`` (spaced by 4: a fidelity uses seed..seed+3)."""
+    return 4 * (seed * 100_000 + index)
+
+
+def run_episode(policy: str, command: tuple[float, float, float], fidelity: Fidelity, seed: int,
+                duration: float, scene: Scene | None = None, estimator: bool = False) -> dict:
+    """One episode at one command; the measures of the module docstring."""
+    ep = make_episode(policy, WARMUP + duration, fidelity, seed=seed, scene=scene, estimator=estimator)
+    ph, c, period = ep.robot.physics, ep.controller, ep.bundle.manifest.control_period
+    region = fidelity.motor_region or MotorRegion()
+    t_lo, t_hi = ph.ranges.t_min, ph.ranges.t_max
+    mass = float(ph.model.body_subtreemass[ph.model.body("trunk").id])
+    rows: list[tuple] = []  # vx, vy, wz, speed over ground, power, at current limit, at voltage limit
+    fell: list[str] = []
+
+    def hook() -> str | None:
+        reason = fall_reason(ep)
+        if reason:
+            fell.append(reason)
+            return reason
+        if ep.elapsed() >= WARMUP + SETTLE and c.supervisor.mode == Mode.POLICY:
+            v = ph.truth()["velocity_body"]
+            tau, omega = ph.motor_tau, ph.motor_vel
+            current, voltage = region.saturation(tau, omega)
+            current |= (tau >= t_hi - 1e-6) | (tau <= t_lo + 1e-6)
+            rows.append((v[0], v[1], ph.data.qvel[5], math.hypot(*ph.data.qvel[0:2]), float(np.abs(tau * omega).sum()),
+                         current.any(), voltage.any()))
+        return None
+
+    schedule = CommandSchedule(np.array([0.0, WARMUP]), np.array([[0.0, 0.0, 0.0], command]))
+    c.run(WARMUP + duration, schedule, should_stop=hook, damp_time=0.0)
+    out = {"command": list(command), "seed": seed, "survived": not fell, "fall": fell[0] if fell else None,
+           "fall_s": ep.elapsed() - WARMUP if fell else None, "measured_s": len(rows) * period}
+    if not rows:
+        return out | {"error": None, "rmse": None, "cost_of_transport": None, "torque_limit_time": None,
+                      "speed_limit_time": None}
+    a = np.array(rows, float)
+    err = a[:, :3] - np.asarray(command)
+    distance = float(a[:, 3].sum() * period)
+    return out | {
+        "error": dict(zip(AXES, np.abs(err).mean(axis=0).tolist())),
+        "rmse": dict(zip(AXES, np.sqrt((err ** 2).mean(axis=0)).tolist())),
+        "distance_m": distance,
+        "cost_of_transport": float(a[:, 4].sum() * period / (mass * G * distance)) if distance >= MIN_DISTANCE else None,
+        "torque_limit_time": float(a[:, 5].mean()), "speed_limit_time": float(a[:, 6].mean()),
+    }
+
+
+def aggregate(episodes: list[dict]) -> dict:
+    """Survival rate and, over the surviving episodes, mean ± std of each measure."""
+    ok = [e for e in episodes if e["survived"] and e["error"] is not None]
+
+    def stat(values: list[float | None]) -> dict | None:
+        v = np.array([x for x in values if x is not None], float)
+        return {"mean": float(v.mean()), "std": float(v.std()), "n": int(len(v))} if len(v) else None
+
+    return {"episodes": len(episodes), "survival": float(np.mean([e["survived"] for e in episodes])),
+            "error": {k: stat([e["error"][k] for e in ok]) for k in AXES},
+            "rmse": {k: stat([e["rmse"][k] for e in ok]) for k in AXES},
+            "cost_of_transport": stat([e["cost_of_transport"] for e in ok]),
+            "torque_limit_time": stat([e["torque_limit_time"] for e in ok]),
+            "speed_limit_time": stat([e["speed_limit_time"] for e in ok])}
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One row of a sweep: a policy at a fidelity on a scene, battery seed ``seed``."""
+
+    policy: str
+    fidelity: str = "ideal"  # a FIDELITIES name
+    scene: Scene = field(default_factory=Scene)
+    seed: int = 0
+
+    def label(self) -> dict:
+        return {"policy": self.policy, "fidelity": self.fidelity, "terrain": self.scene.terrain_label,
+                "payload_kg": self.scene.payload, "seed": self.seed}
+
+
+def battery(conditions: list[Condition], config: TrackConfig, runner: Runner = Runner()) -> list[dict]:
+    """Every condition's episodes on ``runner`` (one pool for all); per condition its label, the
+    aggregate and the episodes. The commands depend only on the seed, so conditions that share a
+    seed see the same commands."""
+    for cond in conditions:
+        if cond.fidelity not in FIDELITIES:
+            raise ValueError(f"unknown fidelity {cond.fidelity!r}; known: {sorted(FIDELITIES)}")
+    tasks = []
+    for cond, i in itertools.product(conditions, range(config.episodes)):
+        seed = episode_seed(cond.seed, i)
+        tasks.append({"policy": cond.policy, "command": config.ranges.sample(np.random.default_rng(seed)),
+                      "fidelity": FIDELITIES[cond.fidelity], "seed": seed, "duration": config.duration,
+                      "scene": cond.scene, "estimator": config.estimator})
+    results = run_all(run_episode, tasks, runner, desc="track")
+    n = config.episodes
+    return [{**cond.label(), **aggregate(results[k * n:(k + 1) * n]), "runs": results[k * n:(k + 1) * n]}
+            for k, cond in enumerate(conditions)]
+
+
+def transfer(ideal: dict, faithful: dict) -> dict:
+    """Faithful / ideal for the tracking errors, cost of transport and survival (None where undefined)."""
+
+    def ratio(a: dict | None, b: dict | None) -> float | None:
+        return b["mean"] / a["mean"] if a and b and a["mean"] > 0 else None
+
+    return {"error": {k: ratio(ideal["error"][k], faithful["error"][k]) for k in AXES},
+            "cost_of_transport": ratio(ideal["cost_of_transport"], faithful["cost_of_transport"]),
+            "survival": faithful["survival"] / ideal["survival"] if ideal["survival"] else None}
+
+
+def evaluate(policy: str, config: TrackConfig, out: Path, scene: Scene = Scene(), seed: int = 0,
+             runner: Runner = Runner()) -> dict:
+    """Ideal and faithful batteries on the same commands, their transfer ratio; JSON-ready, and a PNG."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows = battery([Condition(policy, name, scene, seed) for name in FIDELITIES], config, runner)
+    runs = {r["fidelity"]: r for r in rows}
+    report = {"scenario": "track", "policy": policy, "duration_s": config.duration, "episodes": config.episodes,
+              "ranges": {k: list(getattr(config.ranges, k)) for k in AXES}, "scene": rows[0]["terrain"],
+              "payload_kg": scene.payload, "seed": seed, "runs": runs,
+              "transfer": transfer(runs["ideal"], runs["faithful"])}
+    plot(runs, out / "track.png", f"{Path(policy).name}: velocity tracking, {config.episodes} episodes × "
+                                  f"{config.duration:g} s")
+    return report
+
+
+def plot(runs: dict, path: Path, title: str) -> None:
+    """Mean tracking-error norms of v_x, v_y, ω_z per fidelity (the δ-sensitivity figure's bars),
+    and each episode's |e_vx| against its commanded v_x."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, axs) = plt.subplots(1, 2, figsize=(10, 4))
+    width = 0.8 / len(runs)
+    for k, (name, r) in enumerate(runs.items()):
+        means = [r["error"][a]["mean"] if r["error"][a] else np.nan for a in AXES]
+        stds = [r["error"][a]["std"] if r["error"][a] else 0.0 for a in AXES]
+        ax.bar(np.arange(3) + (k - (len(runs) - 1) / 2) * width, means, width, yerr=stds, capsize=3,
+               label=f"{name} (survival {r['survival']:.0%})")
+        eps = [e for e in r["runs"] if e["error"] is not None]
+        axs.scatter([e["command"][0] for e in eps], [e["error"]["vx"] for e in eps], s=12, label=name,
+                    marker="o" if k == 0 else "x")
+        fallen = [e for e in r["runs"] if not e["survived"]]
+        axs.scatter([e["command"][0] for e in fallen], np.zeros(len(fallen)), s=30, marker="v", color="red",
+                    label=f"{name}: fell" if fallen else None)
+    ax.set_xticks(range(3), ["$v_x$ [m/s]", "$v_y$ [m/s]", "$\\omega_z$ [rad/s]"])
+    ax.set_ylabel("mean tracking-error norm")
+    ax.legend(fontsize=8)
+    axs.set_xlabel("commanded $v_x$ [m/s]")
+    axs.set_ylabel("|$v_x$ error| per episode [m/s]")
+    axs.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
