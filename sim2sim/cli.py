@@ -41,8 +41,59 @@ def eval_parser() -> argparse.ArgumentParser:
     u.add_argument("--impulses", default="10,30,60,100", metavar="I[,I...]", help="N·s (default %(default)s)")
     u.add_argument("--directions", default="0,90,180,270", metavar="DEG[,...]", help="(default %(default)s)")
     u.add_argument("--phases", default="0,0.5", metavar="P[,...]", help="gait phase 0..1 (default %(default)s)")
-    u.add_argument("--workers", type=int, default=2, help="local processes (default %(default)s)")
     u.add_argument("--out", default="eval_out")
+    _runner_args(u)
+    k = sub.add_parser("track", help="velocity tracking over randomised commands: error norms, survival, CoT, limits",
+                       description="Many episodes, each one command (vx, vy, wz) drawn uniformly from the ranges, "
+                                   "ideal and faithful on the same commands: mean tracking-error norms of vx, vy, wz "
+                                   "(the paper's delta-sensitivity measure), survival, cost of transport, time at "
+                                   "the motors' torque and speed limits, and the transfer ratio; JSON + PNG.")
+    k.add_argument("--policy", default="policies/stand.pt")
+    _track_args(k)
+    k.add_argument("--terrain", default="flat", help="flat, slope:DEG, stairs:RISE, rough:HEIGHT, steps:RISE "
+                                                    "(default %(default)s)")
+    k.add_argument("--payload", type=float, default=0.0, help="kg fixed on the trunk (default %(default)s)")
+    k.add_argument("--seed", type=int, default=0, help="battery seed: commands and noise (default %(default)s)")
+    k.add_argument("--out", default="eval_out")
+    _runner_args(k)
+    s = sub.add_parser("steps", help="three consecutive steps per height and speed: Max-Height",
+                       description="Trials of climbing three consecutive steps of one height at a forward command, "
+                                   "ideal and faithful; Max-Height per speed = highest height whose success rate "
+                                   "exceeds 50 % (the paper's definition); JSON + PNG.")
+    s.add_argument("--policy", default="policies/stand.pt")
+    s.add_argument("--heights", default="0.05,0.1,0.15,0.2,0.25,0.3", metavar="H[,H...]",
+                   help="step heights [m] (default %(default)s)")
+    s.add_argument("--speeds", default="0.3,0.6,1.0", metavar="V[,V...]", help="forward commands [m/s] "
+                                                                               "(default %(default)s)")
+    s.add_argument("--trials", type=int, default=4, help="random starts per height, speed and fidelity "
+                                                          "(default %(default)s)")
+    s.add_argument("--time-factor", type=float, default=1.5,
+                   help="time limit = 2 s + FACTOR x course length / speed (default %(default)s)")
+    s.add_argument("--payload", type=float, default=0.0, help="kg fixed on the trunk (default %(default)s)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", default="eval_out")
+    _runner_args(s)
+    w = sub.add_parser("sweep", help="the tracking battery over policies x seeds x fidelities x terrains x payloads",
+                       description="Every combination of the given policies, seeds, fidelities, terrains and payloads "
+                                   "runs the velocity-tracking battery; all episodes share one pool (or Ray); "
+                                   "sweep.json and sweep.csv (one row per condition).")
+    w.add_argument("--policy", action="append", required=True, help="policy bundle; repeatable")
+    w.add_argument("--seeds", default="0", metavar="S[,S...]", help="battery seeds (default %(default)s)")
+    w.add_argument("--fidelity", default="ideal,faithful", help="ideal and/or faithful (default %(default)s)")
+    w.add_argument("--terrain", default="flat", metavar="T[,T...]", help="terrains as for track (default %(default)s)")
+    w.add_argument("--payload", default="0", metavar="KG[,KG...]", help="trunk payloads (default %(default)s)")
+    _track_args(w)
+    w.add_argument("--out", default="eval_out")
+    _runner_args(w)
+    c = sub.add_parser("scorecard", help="a small battery of every scenario with pass/fail gates; index.html",
+                       description="Treadmill, push, velocity tracking and steps at small sizes (a few minutes on "
+                                   "two cores), ideal and faithful; JSON, PNGs and an index.html report with the "
+                                   "gates. Exit status 1 when a gate fails.")
+    c.add_argument("--policy", default="policies/stand.pt")
+    c.add_argument("--gates", default=None, help="TOML [gates] table overriding the shipped sim2sim/gates.toml")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--out", default="scorecard")
+    _runner_args(c)
     a = sub.add_parser("analyze", help="the treadmill measures from a hound-deploy --log MCAP file",
                        description="Stance times vs the desirable range, contact-schedule agreement, pitch and "
                                    "speed tracking from a run log (simulated or real robot); JSON + PNG.")
@@ -50,6 +101,21 @@ def eval_parser() -> argparse.ArgumentParser:
     a.add_argument("--policy", required=True, help="the bundle that ran (its gait spec defines the schedule)")
     a.add_argument("--out", default="eval_out")
     return p
+
+
+def _runner_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=2, help="local processes (default %(default)s; 1: in this process)")
+    p.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="run the episodes on Ray instead: 'local', 'auto' or HOST:PORT (needs the [ray] extra)")
+
+
+def _track_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--episodes", type=int, default=20, help="episodes per condition (default %(default)s)")
+    p.add_argument("--duration", type=float, default=20.0, help="seconds of command per episode (default %(default)s)")
+    p.add_argument("--vx", default="-0.6,1.2", metavar="LO,HI", help="vx range [m/s] (default %(default)s)")
+    p.add_argument("--vy", default="-0.4,0.4", metavar="LO,HI", help="vy range [m/s] (default %(default)s)")
+    p.add_argument("--wz", default="-0.8,0.8", metavar="LO,HI", help="wz range [rad/s] (default %(default)s)")
+    p.add_argument("--estimator", action="store_true", help="the deploy loop's state estimator in the loop")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
             return _analyze(args)
         if args.scenario == "push":
             return _push(args)
+        if args.scenario in ("track", "steps", "sweep", "scorecard"):
+            return {"track": _track, "steps": _steps, "sweep": _sweep, "scorecard": _scorecard}[args.scenario](args)
     except (CommandError, ValueError, BundleError) as e:
         print(f"hound-eval: {e}", file=sys.stderr)
         return 2
@@ -103,42 +171,162 @@ def _numbers(text: str, what: str) -> list[float]:
     return values
 
 
-def _push(args) -> int:
+def _runner(args):
+    from sim2sim.sweep import Runner
+
+    if args.ray is not None:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise ValueError("--ray needs Ray: pip install -e '.[ray]'") from None
+    return Runner(args.workers, args.ray)
+
+
+def _policies(paths: list[str]) -> None:
+    """Load each bundle once here: a clear error before any worker starts."""
+    from hound_deploy.bundle import load
+
+    for p in paths:
+        load(p)
+
+
+def _write(out, name: str, report: dict):
     import json
     from pathlib import Path
 
-    from hound_deploy.bundle import load
-    from sim2sim.push import grid, heatmap
+    path = Path(out) / f"{name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report, indent=2))
+    return path
 
-    load(args.policy)  # a clear error before any worker starts
+
+def _push(args) -> int:
+    from pathlib import Path
+
+    from sim2sim.push import evaluate
+
+    _policies([args.policy])
     imps, dirs, phases = (_numbers(args.impulses, "impulses"), _numbers(args.directions, "directions"),
                           _numbers(args.phases, "phases"))
     if any(i < 0 for i in imps) or any(not 0 <= p < 1 for p in phases):
         raise ValueError("impulses must be >= 0 N·s and phases in [0, 1)")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    report = {"scenario": "push", "policy": args.policy, "duration_s": 0.08, "runs": {}}
-    for name in ("ideal", "faithful"):
-        cells = grid(args.policy, imps, dirs, phases, faithful=name == "faithful", workers=args.workers)
-        report["runs"][name] = {"survival": float(np.mean([c["survived"] for c in cells])), "cells": cells}
-        heatmap(cells, out / f"push_{name}.png", f"{Path(args.policy).name}: push survival ({name})")
-        print(f"hound-eval: push {name}: survival {report['runs'][name]['survival']:.0%} over {len(cells)} cells")
-    ideal, faithful = report["runs"]["ideal"]["survival"], report["runs"]["faithful"]["survival"]
-    report["transfer_ratio"] = faithful / ideal if ideal else None
-    (out / "push.json").write_text(json.dumps(report, indent=2))
-    print(f"hound-eval: wrote {out / 'push.json'} and heatmaps")
+    report = evaluate(args.policy, imps, dirs, phases, Path(args.out), _runner(args))
+    for name, run in report["runs"].items():
+        print(f"hound-eval: push {name}: survival {run['survival']:.0%} over {len(run['cells'])} cells")
+    print(f"hound-eval: wrote {_write(args.out, 'push', report)} and heatmaps")
     return 0
 
 
+def _range(text: str, what: str) -> tuple[float, float]:
+    values = _numbers(text, what)
+    if len(values) != 2 or values[0] > values[1]:
+        raise ValueError(f"bad --{what} {text!r}: expected LO,HI with LO <= HI")
+    return values[0], values[1]
+
+
+def _track_config(args):
+    from sim2sim.track import CommandRanges, TrackConfig
+
+    ranges = CommandRanges(_range(args.vx, "vx"), _range(args.vy, "vy"), _range(args.wz, "wz"))
+    return TrackConfig(episodes=args.episodes, duration=args.duration, ranges=ranges, estimator=args.estimator)
+
+
+def _track(args) -> int:
+    from pathlib import Path
+
+    from sim2sim.terrain import Scene, parse_terrain
+    from sim2sim.track import AXES, evaluate
+
+    config = _track_config(args)
+    scene = Scene(parse_terrain(args.terrain), payload=args.payload)
+    _policies([args.policy])
+    report = evaluate(args.policy, config, Path(args.out), scene, args.seed, _runner(args))
+    for name, run in report["runs"].items():
+        err = ", ".join(f"{k} {run['error'][k]['mean']:.3f}" if run["error"][k] else f"{k} -" for k in AXES)
+        print(f"hound-eval: track {name}: survival {run['survival']:.0%} of {run['episodes']}, "
+              f"mean |error| {err}")
+    ratio = report["transfer"]["error"]
+    print("hound-eval: transfer (faithful / ideal |error|): "
+          + ", ".join(f"{k} {ratio[k]:.2f}" if ratio[k] is not None else f"{k} -" for k in AXES))
+    print(f"hound-eval: wrote {_write(args.out, 'track', report)} and track.png")
+    return 0
+
+
+def _steps(args) -> int:
+    from pathlib import Path
+
+    from sim2sim.steps import StepsConfig, evaluate
+    from sim2sim.terrain import Scene
+
+    config = StepsConfig(heights=tuple(_numbers(args.heights, "heights")), speeds=tuple(_numbers(args.speeds, "speeds")),
+                         trials=args.trials, time_factor=args.time_factor)
+    Scene(payload=args.payload)  # validates the payload
+    _policies([args.policy])
+    report = evaluate(args.policy, config, Path(args.out), args.seed, args.payload, _runner(args))
+    for name, run in report["runs"].items():
+        mh = {v: r["max_height"] for v, r in run["per_speed"].items()}
+        print(f"hound-eval: steps {name}: Max-Height [m] per speed [m/s] {mh}")
+    print(f"hound-eval: wrote {_write(args.out, 'steps', report)} and steps.png")
+    return 0
+
+
+def _sweep(args) -> int:
+    import csv
+    import itertools
+    from pathlib import Path
+
+    from sim2sim.episode import FIDELITIES
+    from sim2sim.terrain import Scene, parse_terrain
+    from sim2sim.track import AXES, Condition, battery
+
+    config = _track_config(args)
+    seeds = [int(x) for x in _numbers(args.seeds, "seeds")]
+    fids = [f.strip() for f in args.fidelity.split(",")]
+    unknown = [f for f in fids if f not in FIDELITIES]
+    if unknown:
+        raise ValueError(f"unknown --fidelity {unknown}; known: {sorted(FIDELITIES)}")
+    scenes = [Scene(parse_terrain(t), payload=m) for t in args.terrain.split(",")
+              for m in _numbers(args.payload, "payload")]
+    _policies(args.policy)
+    conditions = [Condition(p, f, sc, sd) for p, sd, f, sc in itertools.product(args.policy, seeds, fids, scenes)]
+    rows = battery(conditions, config, _runner(args))
+    out = Path(args.out)
+    path = _write(out, "sweep", {"scenario": "sweep", "episodes": config.episodes, "duration_s": config.duration,
+                                 "conditions": rows})
+    keys = ["policy", "fidelity", "terrain", "payload_kg", "seed", "survival"]
+    with open(out / "sweep.csv", "w", newline="") as f:
+        wr = csv.writer(f)
+        wr.writerow(keys + [f"error_{k}" for k in AXES] + ["cost_of_transport"])
+        for r in rows:
+            wr.writerow([r[k] for k in keys] + [(r["error"][k] or {}).get("mean") for k in AXES]
+                        + [(r["cost_of_transport"] or {}).get("mean")])
+    print(f"hound-eval: {len(rows)} conditions x {config.episodes} episodes; wrote {path} and {out / 'sweep.csv'}")
+    return 0
+
+
+def _scorecard(args) -> int:
+    from pathlib import Path
+
+    from sim2sim.gates import Gates
+    from sim2sim.scorecard import run
+
+    gates = Gates.load(args.gates)
+    _policies([args.policy])
+    card = run(args.policy, Path(args.out), gates, runner=_runner(args), seed=args.seed)
+    for g in card["gates"]:
+        print(f"hound-eval: gate {g['gate']}: {g['value']} vs {g['threshold']}: {'pass' if g['passed'] else 'FAIL'}")
+    print(f"hound-eval: scorecard {'PASS' if card['passed'] else 'FAIL'}; wrote {Path(args.out) / 'index.html'}")
+    return 0 if card["passed"] else 1
+
+
 def _treadmill(args) -> int:
-    import json
     from pathlib import Path
 
     from sim2sim.treadmill import evaluate
 
     out = Path(args.out)
     report = evaluate(args.policy, _numbers(args.speeds, "speeds"), args.segment, out, seed=args.seed)
-    (out / "treadmill.json").write_text(json.dumps(report, indent=2))
+    _write(out, "treadmill", report)
     for name, run in report["runs"].items():
         for s in run["speeds"]:
             fs = s.get("forward_speed", {})

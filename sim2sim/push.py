@@ -4,14 +4,13 @@ Each cell: the deploy controller in lockstep stands up, settles, then at ``2 s +
 horizontal force of ``magnitude / duration`` pushes the trunk for ``duration`` (0.08 s, as in
 public harnesses). Measures per cell: survival (no supervisor fault, trunk above 0.3 m, for
 ``after`` s), recovery time (until the body speed stays under 0.1 m/s), peak horizontal
-deviation. Cells run in a local process pool (``workers``).
+deviation. Cells run on a ``sweep.Runner`` (a local process pool by default, or Ray).
 """
 
 from __future__ import annotations
 
 import itertools
 import math
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +19,7 @@ from hound_deploy import bundle as bundle_mod
 from hound_deploy.commands import CommandSchedule
 from sim2sim.episode import make_episode
 from sim2sim.lockstep import FAITHFUL, IDEAL
+from sim2sim.sweep import Runner, run_all
 
 PUSH_AT = 2.0  # s after start (stand-up 1 s + settling)
 DURATION = 0.08  # s
@@ -58,17 +58,11 @@ def run_cell(policy: str, impulse: float, direction_deg: float, phase: float, fa
             "faults": [f["reason"] for f in res.faults]}
 
 
-def grid(policy: str, impulses, directions, phases, faithful: bool = False, workers: int = 2) -> list[dict]:
-    cells = list(itertools.product(impulses, directions, phases))
-    args = [(policy, i, d, p, faithful) for i, d, p in cells]
-    if workers <= 1:
-        return [run_cell(*a) for a in args]
-    with ProcessPoolExecutor(workers) as pool:
-        return list(pool.map(_run, args))
-
-
-def _run(a):
-    return run_cell(*a)
+def grid(policy: str, impulses, directions, phases, faithful: bool = False, runner: Runner = Runner()) -> list[dict]:
+    """Every cell of impulse × direction × phase on ``runner``, in that order."""
+    tasks = [{"policy": policy, "impulse": i, "direction_deg": d, "phase": p, "faithful": faithful}
+             for i, d, p in itertools.product(impulses, directions, phases)]
+    return run_all(run_cell, tasks, runner, desc="push")
 
 
 def heatmap(cells: list[dict], path: Path, title: str) -> None:
@@ -95,3 +89,17 @@ def heatmap(cells: list[dict], path: Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def evaluate(policy: str, impulses, directions, phases, out: Path, runner: Runner = Runner()) -> dict:
+    """The grid ideal and faithful, survival and its transfer ratio (faithful / ideal); JSON-ready,
+    and a heatmap PNG per fidelity."""
+    out.mkdir(parents=True, exist_ok=True)
+    report = {"scenario": "push", "policy": policy, "duration_s": DURATION, "runs": {}}
+    for name in ("ideal", "faithful"):
+        cells = grid(policy, impulses, directions, phases, faithful=name == "faithful", runner=runner)
+        report["runs"][name] = {"survival": float(np.mean([c["survived"] for c in cells])), "cells": cells}
+        heatmap(cells, out / f"push_{name}.png", f"{Path(policy).name}: push survival ({name})")
+    ideal, faithful = report["runs"]["ideal"]["survival"], report["runs"]["faithful"]["survival"]
+    report["transfer_ratio"] = faithful / ideal if ideal else None
+    return report
