@@ -203,6 +203,16 @@ class Controller:
                 st["roll_height_max_m"] = max(st.get("roll_height_max_m", -np.inf), float(h.max()))
         self.telemetry.write(row)
 
+    def _warm_up(self, state: RobotState, passes: int = 3) -> None:
+        """Run the estimator on a real reading before tick 0, then reset it: its first update
+        (LAPACK, Pinocchio and filterpy set-up) costs ~10 ms, more than a period."""
+        if self.estimator is None:
+            return
+        gait_state = self.gait.state(np.zeros((1, 3)))
+        for _ in range(passes):
+            self.estimator.update(state, self.period, gait_state)
+        self.estimator.reset()
+
     # --- the loop ------------------------------------------------------------------------------
     def run(self, duration: float, commands: CommandSchedule | None = None,
             should_stop: Callable[[], str | None] = lambda: None, damp_time: float = 0.5) -> RunResult:
@@ -211,6 +221,7 @@ class Controller:
         commands = commands or CommandSchedule.constant((0.0, 0.0, 0.0))
         sup = self.supervisor
         self.robot.start()
+        self._warm_up(self.robot.read())
         gc.collect()
         gc.freeze()
         gc.disable()
