@@ -72,6 +72,17 @@ class Kinematics:
         jac = self._jacobians()[:, :, self._iv]
         return self._positions(), jac @ np.asarray(dq_joint, dtype=float), jac
 
+    def foot_frame_kinematics_body(self, q_joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(foot-centre positions (4, 3) [m], Jacobians (4, 6, 12)) in one pass, body frame.
+
+        Rows 0:3 of a Jacobian map joint rates to the foot centre's linear velocity [m/s], rows
+        3:6 to the angular velocity [rad/s] of the body the foot is fixed to (its shank), both
+        relative to the trunk in trunk axes; columns in JOINT_NAMES order. The estimator needs the
+        angular part for the velocity of a rolling foot's contact point."""
+        self._update(q_joint)
+        jac = np.array([pin.getFrameJacobian(self.model, self.data, f, pin.LOCAL_WORLD_ALIGNED) for f in self._feet])
+        return self._positions(), jac[:, :, self._iv]
+
     # --- world frame, MuJoCo's conventions ------------------------------------------------------
     def foot_positions_world(self, q_joint, base_pos, base_quat_wxyz) -> np.ndarray:
         """Foot-centre positions (4, 3) [m] in the world frame."""

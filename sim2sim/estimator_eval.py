@@ -14,7 +14,8 @@ compared estimator with the same (reading, dt, gait state) each tick, records th
 and the truth of that instant, and hands the first one (the primary, ``linear_kf`` by default)
 back to the Controller (its supervisor checks that one's height, as on the robot).
 
-Sensors (``SensorNoise``; values *assumed*): ``Fidelity(quantise=True, imu_noise=ImuNoise(...))``:
+Robot and sensors (``SensorNoise``; values *assumed*): ``IDEAL`` (the training-like robot: the
+drivers' motor-space PD through the coupled transmission) plus ``quantise=True, imu_noise=ImuNoise(...)``:
 the drivers' CAN quantisation of commands and replies, the IMU output averaged over the control
 period (``LockstepRobot``), white noise and random-walk bias on gyro / accelerometer
 (``sim2sim.models.ImuNoise``). ``ImuNoise`` has no constant bias and no orientation error, so
@@ -42,6 +43,7 @@ targets (``ScriptedTrot.bundle``).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -62,7 +64,7 @@ from hound_deploy.interface import RobotState
 from hound_deploy.kinematics import Kinematics
 from hound_deploy.supervisor import SupervisorConfig
 from hound_deploy.telemetry import TelemetryRing
-from sim2sim.lockstep import Fidelity, LockstepRobot
+from sim2sim.lockstep import IDEAL, LockstepRobot
 from sim2sim.models import ImuNoise
 
 STAND_UP_TIME = 0.5
@@ -120,8 +122,8 @@ class _EvalRobot(LockstepRobot):
     error), and a 1 kHz log of the true foot contacts (touchdowns: [leg, time, duration])."""
 
     def __init__(self, clock: SimClock, control_period: float, noise: SensorNoise, seed: int) -> None:
-        super().__init__(clock, control_period, fidelity=Fidelity(quantise=True, imu_noise=noise.imu_noise(seed),
-                                                                  seed=seed))
+        super().__init__(clock, control_period, fidelity=dataclasses.replace(
+            IDEAL, quantise=True, imu_noise=noise.imu_noise(seed), seed=seed))
         rng = np.random.default_rng(seed)
         self.noise = noise
         self._err_rng = rng
@@ -245,6 +247,10 @@ class _EstimatorFanout(Estimator):
         self._primary = next(iter(estimators), None)  # none: readings only (benchmarks)
 
     def reset(self, state: RobotState | None = None) -> None:
+        """Reset every estimator and forget what was recorded (the Controller's warm-up updates
+        before tick 0 end with a reset)."""
+        self.readings.clear()
+        self.rows.clear()
         for e in self.estimators.values():
             e.reset(state)
 

@@ -99,6 +99,10 @@ class InputCheck:
     def ok(self) -> bool:
         return self.imu_ok and self.motors_ok
 
+    @property
+    def all_fresh(self) -> bool:
+        return bool(self.leg_fresh.all())
+
 
 def _finite(a, n: int) -> bool:
     try:
@@ -195,13 +199,12 @@ def _check_inputs_detailed(state: RobotState, cfg: InputConfig) -> InputCheck:
 # --- shared geometry -------------------------------------------------------------------------
 def quat_to_rot(q_wxyz: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3), body -> world, of a unit quaternion wxyz (normalised here)."""
-    w, x, y, z = np.asarray(q_wxyz, dtype=float).tolist()
-    n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w * n, x * n, y * n, z * n
+    w, x, y, z = q_wxyz.tolist() if isinstance(q_wxyz, np.ndarray) else (float(v) for v in q_wxyz)
+    n = 2.0 / (w * w + x * x + y * y + z * z)
     return np.array([
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+        1 - n * (y * y + z * z), n * (x * y - w * z), n * (x * z + w * y),
+        n * (x * y + w * z), 1 - n * (x * x + z * z), n * (y * z - w * x),
+        n * (x * z - w * y), n * (y * z + w * x), 1 - n * (x * x + y * y),
     ]).reshape(3, 3)
 
 
@@ -217,29 +220,67 @@ class LegMeasurement:
 
     rot: np.ndarray  # (3, 3) body -> world (IMU)
     foot_body: np.ndarray  # (4, 3) foot centres relative to the trunk, body frame
-    foot_rel_world: np.ndarray  # (4, 3) R · foot_body (foot − base, world axes)
-    jacobians: np.ndarray  # (4, 3, 12) body frame
-    velocity_world: np.ndarray  # (4, 3) base velocity implied by each leg if its foot is still
+    foot_rel_world: np.ndarray  # (4, 3) R · foot_body (foot centre − base, world axes)
+    jacobians: np.ndarray  # (4, 3, 12) foot-centre Jacobians, body frame
+    velocity_world: np.ndarray  # (4, 3) base velocity implied by each leg if its contact point is still
     foot_height: np.ndarray  # (4,) foot height above the lowest foot [m] (world z)
+    gyro: np.ndarray  # (3,) body angular velocity [rad/s] at the joints' instant (``LegOdometry``)
 
 
-def leg_measurement(kinematics, state: RobotState) -> LegMeasurement:
-    """Kinematics (one Pinocchio pass) rotated by the IMU: per-leg base velocity
-    v = −R (J q̇ + ω × r), the stance-foot velocity constraint with the base rotating at ω."""
-    pos, jdq, jac = kinematics.foot_kinematics_body(state.q, state.dq)
-    rot = quat_to_rot(state.quat_wxyz)
-    # rows 0:4 the feet, rows 4:8 the feet's velocity J q̇ + ω × r, both rotated to the world
-    world = np.concatenate((pos, jdq + pos @ skew(state.gyro).T)) @ rot.T
-    rel = world[:4]
-    z = rel[:, 2]
-    return LegMeasurement(rot, pos, rel, jac, np.negative(world[4:]), z - z.min())
+class LegOdometry:
+    """Leg kinematics of each reading (one Pinocchio pass) rotated by the IMU: per leg the base
+    velocity that a still contact point implies,
+
+        v_i = −R (J_i q̇ + ω × (r_i + c) + (J_ω,i q̇) × c),   c = −ρ Rᵀ e_z,
+
+    with r_i the foot-sphere centre and J_i, J_ω,i its linear and shank angular Jacobians (body
+    frame), ρ the foot radius. A round foot rolls over the ground in stance: its centre moves at
+    ω_foot × ρ e_z (≈ 0.07 m/s at 1 m/s) while the material point touching the ground (c below
+    the centre) stands still, so that point, not the centre, carries the no-slip constraint.
+
+    ω is the gyro aligned in time with the joint readings: an IMU whose output lags by
+    ``gyro_delay`` (a mean over the control period: half of it) is extrapolated linearly over
+    its last two readings, ω ≈ ω_k + (delay / dt)(ω_k − ω_{k−1}); ``reset`` forgets ω_{k−1}.
+    """
+
+    def __init__(self, kinematics, foot_radius: float, gyro_delay: float = 0.0) -> None:
+        self.kin = kinematics
+        self.foot_radius = float(foot_radius)
+        self.gyro_delay = float(gyro_delay)
+        self._prev_gyro: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the previous gyro reading (after a gap in usable readings)."""
+        self._prev_gyro = None
+
+    def aligned_gyro(self, gyro: np.ndarray, dt: float | None) -> np.ndarray:
+        """ω [rad/s] (3,) at the joints' sampling instant from this and the previous gyro reading."""
+        gyro = np.asarray(gyro, dtype=float)
+        prev, self._prev_gyro = self._prev_gyro, gyro
+        if prev is None or not dt or not self.gyro_delay:
+            return gyro
+        return gyro + min(self.gyro_delay / dt, 1.0) * (gyro - prev)
+
+    def measure(self, state: RobotState, dt: float | None = None) -> LegMeasurement:
+        """One reading's leg measurement; ``dt`` [s] since the previous one (None: no gyro
+        extrapolation)."""
+        pos, jac = self.kin.foot_frame_kinematics_body(state.q)
+        rot = quat_to_rot(state.quat_wxyz)
+        w = self.aligned_gyro(state.gyro, dt)
+        v6 = jac @ state.dq  # (4, 6): foot-centre velocity and shank angular velocity, relative to the trunk
+        c = rot[2] * -self.foot_radius  # contact point − foot centre, body frame (Rᵀ (0, 0, −ρ))
+        # rows 0:4 the foot centres, rows 4:8 the contact points' velocity relative to the ground
+        rows = np.concatenate((pos, v6[:, :3] + (pos + c) @ skew(w).T + v6[:, 3:] @ skew(c))) @ rot.T
+        rel = rows[:4]
+        z = rel[:, 2]
+        return LegMeasurement(rot, pos, rel, jac[:, :3], np.negative(rows[4:]), z - z.min(), w)
 
 
 # --- the baseline ----------------------------------------------------------------------------
 class NaiveEstimator(Estimator):
-    """The baseline: the mean of the stance legs' velocities −R(J q̇ + ω × r), no filter.
+    """The baseline: the mean of the stance legs' velocities (``LegOdometry``), no filter.
 
-    Same inputs, contact estimator and input checks as the KF. Height: mean over stance feet of
+    Same inputs, leg odometry, contact estimator and input checks as the KF. Height: mean over stance feet of
     the base height above each foot (plus the foot radius); position: the velocity integrated.
     No stance leg (flight, all feet lifted): the last velocity is held and the estimate is invalid.
     """
@@ -252,11 +293,13 @@ class NaiveEstimator(Estimator):
 
         self.config = config or EstimatorConfig()
         self.kin = kinematics or Kinematics()
+        self.legs = LegOdometry(self.kin, self.config.foot_radius, self.config.input.gyro_delay)
         self.contact = ContactEstimator(self.config.contact, self.config.kalman.default_stance_time)
         self.reset()
 
     def reset(self, state: RobotState | None = None) -> None:
         self.contact.reset()
+        self.legs.reset()
         self.velocity = np.zeros(3)
         self.position = np.zeros(3)
         self.height = float("nan")
@@ -278,7 +321,7 @@ class NaiveEstimator(Estimator):
         elif dt > cfg.input.max_dt:
             reasons.append(f"tick of {dt * 1e3:.0f} ms exceeds {cfg.input.max_dt * 1e3:.0f} ms")
         if chk.ok and dt_ok:
-            m = leg_measurement(self.kin, state)
+            m = self.legs.measure(state, dt)
             self._rot = m.rot
             c = self.contact.update(m.jacobians, state.tau, m.rot, m.foot_height, gait, dt)
             stance = c.contact & chk.leg_fresh
@@ -297,6 +340,7 @@ class NaiveEstimator(Estimator):
                 self.position[2] = cfg.kalman.ground_height + self.height
         elif dt_ok:
             self.contact.hold(dt)
+            self.legs.reset()
             if chk.imu_ok:
                 self._rot = quat_to_rot(state.quat_wxyz)
             self._stance = np.zeros(N_LEGS)

@@ -187,13 +187,18 @@ class InputConfig:
     use_unfresh_motors: bool = True
     """A motor that missed one reply (fresh False, not stale) holds its last value; use it for
     the kinematics, but its leg gets no trust that tick. False: treat it like stale."""
+    gyro_delay: float = 0.005
+    """[s] how much older the gyro reading is than the joint readings; the leg odometry
+    extrapolates the gyro by this much (``LegOdometry``). Default: half the 10 ms control period,
+    the lag of an IMU output averaged over the period (sim2sim's ``LockstepRobot``) (*assumed* for
+    the real IMU: measure it); 0 turns it off."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
             if f.type == "bool":
                 continue
             v = getattr(self, f.name)
-            if not (math.isfinite(v) and v > 0):
+            if not (math.isfinite(v) and (v > 0 or (f.name == "gyro_delay" and v == 0))):
                 raise EstimatorConfigError(f"input.{f.name} must be a positive number, got {v}")
 
 

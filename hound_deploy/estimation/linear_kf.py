@@ -14,12 +14,17 @@ F[3:6, b] = −R dt. Without the bias state a constant accelerometer bias (or th
 tilt error, which looks the same: g·δθ) is integrated into the velocity and only pulled back by
 the leg measurements: a standing robot's velocity is off by ≈ b·dt/K (K the velocity gain).
 
-Measurements z (28, column), from one Pinocchio pass (``Kinematics.foot_kinematics_body``)
-rotated by the IMU orientation R, r_i the foot relative to the trunk (body frame)::
+Measurements z (28, column), from one Pinocchio pass rotated by the IMU orientation R
+(``LegOdometry``), r_i the foot-sphere centre relative to the trunk (body frame)::
 
     z[3i:3i+3]     = p − p_f,i = −R r_i                      (every leg)
-    z[12+3i:15+3i] = v = −R (J_i q̇ + ω × r_i)                (stance legs; blended to v̂ by trust)
+    z[12+3i:15+3i] = v = −R (J_i q̇ + ω × (r_i + c) + ω_f,i × c)
+                                                             (stance legs; blended to v̂ by trust)
     z[24+i]        = p_f,i,z = ground + foot radius          (stance legs; blended by trust)
+
+with c = −ρ Rᵀ e_z the contact point below the foot centre and ω_f,i the shank's angular
+velocity relative to the trunk: a rolling round foot's contact point, not its centre, stands
+still; ω the gyro aligned with the joint readings.
 
 Each leg's trust t ∈ [0, 1] (contact confidence × the touchdown / lift-off ramp) inflates its
 foot process noise and its velocity and height measurement noise by 1 + (1 − t)·100 and blends
@@ -42,10 +47,9 @@ from scipy.linalg.lapack import dgetrf as _getrf, dgetri as _getri
 from hound_deploy.gait import GaitState
 from hound_deploy.interface import RobotState
 from hound_deploy.kinematics import Kinematics
-from hound_deploy.estimation.base import (N_LEGS, Estimate, Estimator, check_inputs, leg_measurement,
-                                          quat_to_rot)
+from hound_deploy.estimation.base import N_LEGS, Estimate, Estimator, LegOdometry, check_inputs, quat_to_rot
 from hound_deploy.estimation.config import EstimatorConfig
-from hound_deploy.estimation.contact import ContactEstimate, ContactEstimator, leg_trust
+from hound_deploy.estimation.contact import ContactEstimator, leg_trust
 
 DIM_X, DIM_Z, DIM_U = 21, 28, 3
 STATE_LAYOUT = {"position": slice(0, 3), "velocity": slice(3, 6), "feet": slice(6, 18),
@@ -83,22 +87,25 @@ class LinearKalmanEstimator(Estimator):
         self.config = config or EstimatorConfig()
         self.kin = kinematics or Kinematics()
         k = self.config.kalman
+        self.legs = LegOdometry(self.kin, self.config.foot_radius, self.config.input.gyro_delay)
         self.contact = ContactEstimator(self.config.contact, k.default_stance_time)
         self.kf = KalmanFilter(dim_x=DIM_X, dim_z=DIM_Z, dim_u=DIM_U)
-        self.kf.H = _measurement_matrix()
+        self.kf.H = self._H = _measurement_matrix()
+        self.kf.inv = _inverse
+        self.kf.Q = np.zeros((DIM_X, DIM_X))
+        self.kf.R = np.diag(np.full(DIM_Z, k.sensor_position))
+        # preallocated inputs and views written in place each tick (filterpy reads them)
         self._z = np.zeros((DIM_Z, 1))
         self._zp = self._z[0:12, 0].reshape(N_LEGS, 3)
         self._zv = self._z[12:24, 0].reshape(N_LEGS, 3)
         self._zh = self._z[24:28, 0]
-        self.kf.Q = np.zeros((DIM_X, DIM_X))
-        self.kf.R = np.diag(np.full(DIM_Z, k.sensor_position))
-        self._q_view = self.kf.Q.reshape(-1)[::DIM_X + 1]  # diagonal views, written in place
-        self._q_feet = self._q_view[6:18]
-        self._r_view = self.kf.R.reshape(-1)[::DIM_Z + 1]
-        self._leg_of_row = np.repeat(np.arange(N_LEGS), 3)
-        self.kf.inv = _inverse
+        q = self.kf.Q.reshape(-1)[::DIM_X + 1]  # diagonal views
+        self._q_pos, self._q_vel, self._q_feet, self._q_bias = q[0:3], q[3:6], q[6:18].reshape(N_LEGS, 3), q[18:21]
+        r = self.kf.R.reshape(-1)[::DIM_Z + 1]
+        self._r_pos, self._r_vel, self._r_height = r[0:12].reshape(N_LEGS, 3), r[12:24].reshape(N_LEGS, 3), r[24:28]
         self._u = np.zeros((DIM_U, 1))
         self._gravity = np.array([0.0, 0.0, k.gravity])
+        self._foot_ground = k.ground_height + self.config.foot_radius  # foot-centre height in stance
         self._dt = None
         self.reset()
 
@@ -108,6 +115,7 @@ class LinearKalmanEstimator(Estimator):
         self.kf.x = np.zeros((DIM_X, 1))
         self.kf.P = np.eye(DIM_X)
         self.contact.reset()
+        self.legs.reset()
         self._rot = np.eye(3)
         self._ground = self.config.kalman.ground_height
         self._trust = np.zeros(N_LEGS)
@@ -118,9 +126,9 @@ class LinearKalmanEstimator(Estimator):
     def _initialise(self, state: RobotState) -> None:
         """Zero velocity, base xy at the origin, every foot on the ground."""
         k = self.config.kalman
-        m = leg_measurement(self.kin, state)
+        m = self.legs.measure(state)
         x = np.zeros((DIM_X, 1))
-        x[2, 0] = k.ground_height + self.config.foot_radius - m.foot_rel_world[:, 2].mean()
+        x[2, 0] = self._foot_ground - m.foot_rel_world[:, 2].mean()
         x[6:18, 0] = (x[0:3, 0] + m.foot_rel_world).reshape(-1)
         self.kf.x = x
         self.kf.P = np.diag(np.r_[np.full(3, k.initial_position_var), np.full(3, k.initial_velocity_var),
@@ -129,6 +137,22 @@ class LinearKalmanEstimator(Estimator):
         self._ground = k.ground_height
         self.contact.reset()
         self.initialised = True
+
+    def _set_dt(self, dt: float) -> None:
+        """The parts of F, B and Q that depend on dt only (the bias columns of F are set per tick)."""
+        k, kf = self.config.kalman, self.kf
+        kf.F = np.eye(DIM_X)
+        kf.F[0:3, 3:6] = dt * np.eye(3)
+        self._fp, self._fv = kf.F[0:3, 18:21], kf.F[3:6, 18:21]
+        kf.B = np.zeros((DIM_X, DIM_U))
+        kf.B[0:3] = 0.5 * dt * dt * np.eye(3)
+        kf.B[3:6] = dt * np.eye(3)
+        self._q_pos[:] = dt / 20.0 * k.process_position
+        self._q_vel_nominal = dt * 9.8 / 20.0 * k.process_velocity
+        self._q_vel_outage = self._q_vel_nominal + (k.outage_accel_std * dt) ** 2
+        self._q_foot = dt * k.process_foot
+        self._q_bias[:] = dt * k.process_accel_bias
+        self._dt = dt
 
     # --- one tick -----------------------------------------------------------------------------
     def update(self, state: RobotState, dt: float, gait: GaitState | None = None) -> Estimate:
@@ -140,73 +164,67 @@ class LinearKalmanEstimator(Estimator):
             dt = float(dt)
         except (TypeError, ValueError):
             dt = float("nan")
-        if not (np.isfinite(dt) and dt > 0):
+        if not (dt > 0 and math.isfinite(dt)):
             return self._held(stamp, reasons + [f"bad dt {dt!r}: nothing done"])
         if not self.initialised:
             if not chk.ok:
                 return self._held(stamp, ["not initialised (waiting for a usable reading)"] + reasons)
             self._initialise(state)  # then this reading's update as usual (consistent with it)
 
-        contact: ContactEstimate
         if chk.ok:
-            m = leg_measurement(self.kin, state)
+            m = self.legs.measure(state, dt)
             rot = m.rot
             contact = self.contact.update(m.jacobians, state.tau, rot, m.foot_height, gait, dt)
             trust = leg_trust(contact, k.trust_probability_low, k.trust_probability_high, k.trust_ramp)
-            trust = trust * chk.leg_fresh
+            if not chk.all_fresh:
+                trust *= chk.leg_fresh
         else:
             m = None
             rot = quat_to_rot(state.quat_wxyz) if chk.imu_ok else self._rot
-            contact = self.contact.hold(dt)
+            self.contact.hold(dt)
+            self.legs.reset()
             trust = np.zeros(N_LEGS)
         self._rot, self._trust = rot, trust
         inflate = (1.0 + k.untrusted_scale) - k.untrusted_scale * trust
+        inflate3 = inflate[:, None]
 
         # predict
         kf = self.kf
         if dt != self._dt:
-            kf.F = np.eye(DIM_X)
-            kf.F[0:3, 3:6] = dt * np.eye(3)
-            self._fp, self._fv = kf.F[0:3, 18:21], kf.F[3:6, 18:21]  # bias columns, set per tick
-            kf.B = np.zeros((DIM_X, DIM_U))
-            kf.B[0:3] = 0.5 * dt * dt * np.eye(3)
-            kf.B[3:6] = dt * np.eye(3)
-            self._dt = dt
-        q = self._q_view
-        q[0:3] = dt / 20.0 * k.process_position
-        q[3:6] = dt * 9.8 / 20.0 * k.process_velocity
-        np.multiply(inflate[self._leg_of_row], dt * k.process_foot, out=self._q_feet)
-        q[18:21] = dt * k.process_accel_bias
+            self._set_dt(dt)
+        np.multiply(inflate3, self._q_foot, out=self._q_feet)
         if chk.imu_ok:
-            self._u[:, 0] = rot @ np.asarray(state.accel, dtype=float) - self._gravity
+            self._q_vel[:] = self._q_vel_nominal
+            np.subtract(rot @ state.accel, self._gravity, out=self._u[:, 0])
             np.multiply(rot, -dt, out=self._fv)
             np.multiply(rot, -0.5 * dt * dt, out=self._fp)
         else:  # constant velocity: the accelerometer (and its bias) is not used
-            self._u[:, 0] = 0.0
+            self._q_vel[:] = self._q_vel_outage
+            self._u[:] = 0.0
             self._fv[:] = 0.0
             self._fp[:] = 0.0
-            q[3:6] += (k.outage_accel_std * dt) ** 2
         kf.predict(u=self._u)
 
-        # measurement update
+        # measurement update: untrusted legs' velocity and height blended towards the prediction
         if m is not None:
-            x = kf.x
-            zp, zv, zh = self._zp, self._zv, self._zh  # views into self._z
-            np.negative(m.foot_rel_world, out=zp)
+            x = kf.x[:, 0]
             tc = trust[:, None]
-            np.multiply(1.0 - tc, x[3:6, 0], out=zv)
-            zv += tc * m.velocity_world
-            foot_z = m.foot_rel_world[:, 2] + x[2, 0]  # blend: (1 − t) kinematics + t ground
-            np.add(foot_z, trust * ((k.ground_height + cfg.foot_radius) - foot_z), out=zh)
-            r = self._r_view
+            np.negative(m.foot_rel_world, out=self._zp)
+            zv = self._zv
+            np.subtract(m.velocity_world, x[3:6], out=zv)
+            zv *= tc
+            zv += x[3:6]
+            foot_z = m.foot_rel_world[:, 2] + x[2]  # (1 − t) kinematics + t ground
+            np.add(foot_z, trust * (self._foot_ground - foot_z), out=self._zh)
             if k.inflate_position_noise:
-                r[0:12] = k.sensor_position * inflate[self._leg_of_row]
-            r[12:24] = k.sensor_velocity * inflate[self._leg_of_row]
-            r[24:28] = k.sensor_foot_height * inflate
-            kf.update(self._z)
+                np.multiply(inflate3, k.sensor_position, out=self._r_pos)
+            np.multiply(inflate3, k.sensor_velocity, out=self._r_vel)
+            np.multiply(inflate, k.sensor_foot_height, out=self._r_height)
+            kf.update(self._z, H=self._H)  # H given: filterpy takes z as the column it is
 
-        if kf.x.shape != (DIM_X, 1) or not math.isfinite(float(kf.x.sum()) + float(kf.P.sum())):
-            reasons.append(f"filter reset: {'non-finite' if kf.x.shape == (DIM_X, 1) else 'mis-shaped'} state")
+        x = kf.x
+        if x.shape != (DIM_X, 1) or not math.isfinite(float(x.sum()) + float(kf.P.sum())):
+            reasons.append(f"filter reset: {'non-finite' if x.shape == (DIM_X, 1) else 'mis-shaped'} state")
             if chk.ok:
                 self._initialise(state)
             else:

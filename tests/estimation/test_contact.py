@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from hound_deploy import robot
-from hound_deploy.estimation import ContactEstimator, leg_measurement
+from hound_deploy.estimation import ContactEstimator, LegOdometry
 from hound_deploy.gait import PRESETS, GaitClock
 from hound_deploy.kinematics import Kinematics
 from tests.estimation.helpers import WEIGHT_PER_LEG, reading, stance_torques, expm_so3
@@ -24,7 +24,7 @@ def test_force_from_torques_round_trip(kin):
         q = robot.NOMINAL_POSE + rng.uniform(-0.3, 0.3, 12)
         rot = expm_so3(rng.normal(0, 0.2, 3))
         f = rng.uniform([-30, -30, 0], [30, 30, 250], (4, 3))
-        m = leg_measurement(kin, reading(q, np.zeros(12), stance_torques(kin, q, rot, f), rot))
+        m = LegOdometry(kin, robot.FOOT_RADIUS).measure(reading(q, np.zeros(12), stance_torques(kin, q, rot, f), rot))
         np.testing.assert_allclose(c.foot_forces_body(m.jacobians, stance_torques(kin, q, rot, f)) @ rot.T, f,
                                    rtol=1e-4, atol=0.02)  # the damping λ = 1 mm costs < 0.01 %
 
@@ -34,7 +34,7 @@ def _step(c, kin, fz, height=None, gait=None):
     f = np.zeros((4, 3))
     f[:, 2] = fz
     s = reading(q, np.zeros(12), stance_torques(kin, q, np.eye(3), f))
-    m = leg_measurement(kin, s)
+    m = LegOdometry(kin, robot.FOOT_RADIUS).measure(s)
     h = np.zeros(4) if height is None else np.asarray(height, float)
     return c.update(m.jacobians, s.tau, m.rot, h, gait, 0.01)
 

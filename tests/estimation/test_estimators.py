@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from hound_deploy import robot
-from hound_deploy.estimation import (ESTIMATORS, STATE_LAYOUT, Estimate, Estimator, LinearKalmanEstimator,
-                                     leg_measurement)
+from hound_deploy.estimation import (ESTIMATORS, STATE_LAYOUT, Estimate, Estimator, EstimatorConfig,
+                                     LegOdometry, LinearKalmanEstimator)
 from hound_deploy.estimation.base import skew
 from hound_deploy.kinematics import Kinematics
 from tests.estimation.helpers import G, WEIGHT_PER_LEG, expm_so3, reading, stance_torques, standing_reading
@@ -110,47 +110,62 @@ def test_imu_outage_leaves_the_bias_alone(kin):
     assert e.valid and np.abs(e.velocity_world).max() < 0.01
 
 
-# --- pure rotation: the base turns in place, the feet stay put -------------------------------
-def _rotate_in_place(kin, omega_body, seconds=0.3, sub=10):
-    """Readings of a base spinning at ω (body) about its origin with all four feet fixed in the
-    world: q̇ = J⁻¹(−ω × r) per leg keeps each foot still (integrated at dt/sub)."""
+# --- stance motions: all four feet on the ground, rolling without slipping ------------------
+def _contact_rates(kin, q, rot, omega_body, v_world):
+    """Joint rates (12,) that keep each foot's contact point still while the base moves at
+    v_world (world) and ω (body): per leg (J − S(c) J_ω) q̇ = −Rᵀ v − ω × (r + c), c = −ρ Rᵀ e_z."""
+    p, jac = kin.foot_frame_kinematics_body(q)
+    c = -robot.FOOT_RADIUS * rot[2]
+    rhs = -rot.T @ v_world - np.cross(omega_body, p + c)
+    dq = np.zeros(12)
+    for i in range(4):
+        s = slice(3 * i, 3 * i + 3)
+        dq[s] = np.linalg.solve(jac[i, :3, s] - skew(c) @ jac[i, 3:, s], rhs[i])
+    return dq
+
+
+def _stance_motion(kin, omega_body, accel_world=(0.0, 0.0, 0.0), seconds=0.3, sub=10):
+    """Readings of a base starting at rest, turning at ω (body) about its origin and accelerating
+    at accel_world, all four feet rolling on flat ground (contact points still), integrated at
+    dt/sub. The accelerometer reads Rᵀ(a + g); the gyro ω."""
+    omega_body, accel_world = np.asarray(omega_body, float), np.asarray(accel_world, float)
     q = robot.NOMINAL_POSE.copy()
     rot = np.eye(3)
+    v = np.zeros(3)
     out = []
     force = np.tile([0.0, 0.0, WEIGHT_PER_LEG], (4, 1))
     h = DT / sub
-
-    def rates(q):
-        p, _, jac = kin.foot_kinematics_body(q, np.zeros(12))
-        dq = np.zeros(12)
-        w_cross_r = p @ skew(omega_body).T
-        for i in range(4):
-            s = slice(3 * i, 3 * i + 3)
-            dq[s] = np.linalg.solve(jac[i][:, s], -w_cross_r[i])
-        return dq
-
     for k in range(int(round(seconds / DT))):
-        dq = rates(q)
-        out.append(reading(q, dq, stance_torques(kin, q, rot, force), rot, gyro=omega_body, stamp=k * DT))
+        dq = _contact_rates(kin, q, rot, omega_body, v)
+        out.append((reading(q, dq, stance_torques(kin, q, rot, force), rot, gyro=omega_body,
+                            accel=rot.T @ (accel_world + [0.0, 0.0, G]), stamp=k * DT), v.copy()))
         for _ in range(sub):  # midpoint steps
-            qm = q + 0.5 * h * rates(q)
-            q = q + h * rates(qm)
+            rot_m = rot @ expm_so3(omega_body * h / 2)
+            qm = q + 0.5 * h * _contact_rates(kin, q, rot, omega_body, v)
+            q = q + h * _contact_rates(kin, qm, rot_m, omega_body, v + 0.5 * h * accel_world)
             rot = rot @ expm_so3(omega_body * h)
+            v = v + h * accel_world
     return out
+
+
+def _no_gyro_delay(est_cls, kin):
+    """The synthetic gyro has no lag: the estimator without the gyro extrapolation."""
+    return est_cls(EstimatorConfig().replace(input={"gyro_delay": 0.0}), kinematics=kin)
 
 
 @pytest.mark.parametrize("omega", [(0.0, 0.8, 0.0), (0.6, 0.0, 0.5), (0.4, -0.6, 0.8)])
 def test_pure_rotation_needs_omega_cross_r(est, kin, omega):
-    """Feet fixed, base rotating: each stance leg's −R(J q̇ + ω × r) is 0; without ω × r it
-    would read R(ω × r), whose mean over the legs is ω × r̄ (r̄ ≈ 0.54 m below the trunk):
-    ≥ 0.27 m/s here, so the bound below fails if the term is missing. (Pure yaw would not
-    catch it: the feet's ω × r cancel in the mean.)"""
+    """Feet on the ground, base rotating in place: each stance leg's velocity is 0; without
+    ω × r it would read R(ω × r), whose mean over the legs is ω × r̄ (r̄ ≈ 0.54 m below the
+    trunk): ≥ 0.25 m/s here, so the bound below fails if the term is missing. (Pure yaw would
+    not catch it: the feet's ω × r cancel in the mean.)"""
     omega = np.asarray(omega)
-    states = _rotate_in_place(kin, omega)
+    states = [s for s, _ in _stance_motion(kin, omega)]
     for s in states:
-        m = leg_measurement(kin, s)
+        m = LegOdometry(kin, robot.FOOT_RADIUS).measure(s)
         missing = (m.foot_body @ skew(omega).T) @ m.rot.T  # what each leg would add without ω × r
         assert np.linalg.norm(missing.mean(axis=0)) > 0.25
+    est = _no_gyro_delay(type(est), kin)
     est.reset(states[0])
     worst = 0.0
     for s in states:
@@ -158,6 +173,67 @@ def test_pure_rotation_needs_omega_cross_r(est, kin, omega):
         assert e.valid, e.reason
         worst = max(worst, np.abs(e.velocity_world).max())
     assert worst < 0.02, worst
+
+
+def test_rolling_feet_contact_point_not_centre(est, kin):
+    """Base accelerating forward (2 m/s², to 0.8 m/s) over four rolling feet: a leg's velocity
+    measurement is the base velocity to < 5 mm/s. The feet's centres move in stance (the shank
+    turns, the sphere rolls): taking the centre as the still point would be off by ω_f × ρ,
+    > 0.02 m/s here (checked), and the estimate bound below would fail."""
+    motion = _stance_motion(kin, np.zeros(3), accel_world=(2.0, 0.0, 0.0), seconds=0.4)
+    odo = LegOdometry(kin, robot.FOOT_RADIUS)
+    est = _no_gyro_delay(type(est), kin)
+    est.reset(motion[0][0])
+    worst = 0.0
+    for k, (s, v_true) in enumerate(motion[1:], start=1):
+        m = odo.measure(s)
+        np.testing.assert_allclose(m.velocity_world, np.tile(v_true, (4, 1)), atol=5e-3)
+        _, jac = kin.foot_frame_kinematics_body(s.q)
+        centre = -(jac[:, :3] @ s.dq) @ m.rot.T  # base velocity if the foot centre were the still point
+        if k > 20:
+            assert np.abs(centre - v_true).max(axis=1).min() > 0.02
+        e = est.update(s, DT, None)
+        assert e.valid, e.reason
+        worst = max(worst, float(np.abs(e.velocity_world - v_true).max()))
+    assert worst < 0.01, worst
+
+
+def test_foot_frame_jacobians_match_mujoco(kin):
+    """The Jacobians the leg odometry uses (foot-centre linear rows, shank angular rows, body
+    frame) against MuJoCo's site Jacobians at random poses (the rolling test's motion is built
+    with the same Jacobians, so it cannot catch a wrong angular part by itself)."""
+    import mujoco
+
+    m = robot.load_mujoco(scene=False)
+    d = mujoco.MjData(m)
+    iq, iv = robot.qpos_indices(m), robot.dof_indices(m)
+    rng = np.random.default_rng(2)
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    for _ in range(20):
+        q = rng.uniform(robot.JOINT_LOWER, robot.JOINT_UPPER)
+        quat = rng.normal(size=4)
+        d.qpos[3:7], d.qpos[iq] = quat / np.linalg.norm(quat), q
+        mujoco.mj_forward(m, d)
+        rot = d.xmat[m.body(robot.TRUNK_BODY).id].reshape(3, 3)
+        p, jac = kin.foot_frame_kinematics_body(q)
+        for leg, site in enumerate(robot.FOOT_SITES):
+            sid = m.site(site).id
+            mujoco.mj_jacSite(m, d, jacp, jacr, sid)
+            np.testing.assert_allclose(p[leg], rot.T @ (d.site_xpos[sid] - d.qpos[0:3]), atol=1e-9)
+            np.testing.assert_allclose(jac[leg, :3], rot.T @ jacp[:, iv], atol=1e-9)
+            np.testing.assert_allclose(jac[leg, 3:], rot.T @ jacr[:, iv], atol=1e-9)
+
+
+def test_gyro_delay_extrapolates_the_gyro(kin):
+    """An IMU whose gyro is the mean over the last period lags by dt/2: with gyro_delay = dt/2
+    a ramp ω(t) = α t, read as α (t − dt/2), comes back as α t; the first reading is taken as is."""
+    odo = LegOdometry(kin, robot.FOOT_RADIUS, gyro_delay=DT / 2)
+    alpha = np.array([3.0, -2.0, 1.0])
+    assert np.array_equal(odo.aligned_gyro(alpha * (0.0 - DT / 2), DT), alpha * -DT / 2)
+    for t in (DT, 2 * DT, 3 * DT):
+        np.testing.assert_allclose(odo.aligned_gyro(alpha * (t - DT / 2), DT), alpha * t, atol=1e-12)
+    odo.reset()
+    np.testing.assert_allclose(odo.aligned_gyro(alpha, DT), alpha)
 
 
 # --- standing still in MuJoCo ----------------------------------------------------------------
