@@ -40,9 +40,10 @@ class Fidelity:
     seed: int = 0
 
 
-IDEAL = Fidelity(transmission=True)
-"""Training-like: motor-space PD through the coupled transmission, as ``trainer.env`` simulates it;
-no latency, quantisation, noise or motor operating region."""
+IDEAL = Fidelity(transmission=True, action_delay=7)
+"""Training-like: motor-space PD through the coupled transmission and a fixed 7 ms action latency,
+the middle of what ``trainer.env`` randomises (1–2 physics steps of 5 ms); no jitter, drops,
+quantisation, noise or motor operating region."""
 FAITHFUL = Fidelity(transmission=True, motor_region=MotorRegion(), quantise=True, obs_delay=2, obs_jitter=1, action_delay=3,
                     action_jitter=1, drop=0.01, imu_noise=ImuNoise(), encoder_noise=0.001)
 """Every model on: ~2 ms sensing + ~3 ms actuation latency, as measured on a 1 Mbit/s bus."""
