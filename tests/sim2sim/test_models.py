@@ -97,3 +97,15 @@ def test_faithful_robot_still_stands():
     res = c.run(4.0)
     assert not res.faults
     assert 0.50 <= c.truth_stats["roll_height_min_m"] and c.truth_stats["roll_height_max_m"] <= 0.66
+
+
+def test_motor_region_tells_current_from_voltage_saturation():
+    m = MotorRegion()
+    zero, fast = np.zeros(12), np.full(12, 60.0)
+    current, voltage = m.saturation(np.tile(m.tau_peak, 4), zero)  # peak torque at standstill
+    assert current.all() and not voltage.any()
+    _, hi = m.bounds(fast)
+    current, voltage = m.saturation(hi, fast)  # the back-EMF edge at speed, below the peak
+    assert voltage.all() and not current.any()
+    current, voltage = m.saturation(0.5 * hi, fast)
+    assert not current.any() and not voltage.any()

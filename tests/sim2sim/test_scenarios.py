@@ -96,6 +96,20 @@ def test_analyze_a_run_log(tmp_path):
     (["treadmill", "--policy", "README.md"], 2),
     (["push", "--phases", "1.5"], 2),
     (["analyze", "README.md", "--policy", "policies/stand.pt"], 2),
+    (["track", "--episodes", "0"], 2),
+    (["track", "--vx", "1,0"], 2),
+    (["track", "--wz", "0.5"], 2),
+    (["track", "--terrain", "lava"], 2),
+    (["track", "--payload", "-3"], 2),
+    (["track", "--policy", "README.md"], 2),
+    (["steps", "--heights", "-0.1"], 2),
+    (["steps", "--speeds", "0"], 2),
+    (["steps", "--trials", "0"], 2),
+    (["sweep", "--policy", "policies/stand.pt", "--fidelity", "perfect"], 2),
+    (["sweep", "--policy", "policies/stand.pt", "--policy", "nope.pt"], 2),
+    (["scorecard", "--gates", "README.md"], 2),
+    (["scorecard", "--policy", "policies/none.pt"], 2),
+    (["push", "--workers", "0"], 2),
 ])
 def test_bad_input(argv, code, capsys):
     try:
@@ -104,3 +118,31 @@ def test_bad_input(argv, code, capsys):
         rc = e.code
     assert rc == code
     assert capsys.readouterr().err.strip()
+
+
+def test_track_cli_writes_json_and_png(tmp_path):
+    assert hound_eval(["track", "--episodes", "1", "--duration", "1.5", "--vx", "0.2,0.2", "--workers", "1",
+                       "--out", str(tmp_path)]) == 0
+    rep = json.loads((tmp_path / "track.json").read_text())
+    for name in ("ideal", "faithful"):
+        run = rep["runs"][name]
+        assert run["survival"] == 1.0 and run["runs"][0]["command"][0] == 0.2
+        assert run["error"]["vx"]["mean"] == pytest.approx(0.2, abs=0.02)  # the stand policy stands
+    assert rep["transfer"]["error"]["vx"] == pytest.approx(1.0, abs=0.1)
+    assert (tmp_path / "track.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("scenario", ["track", "steps", "scorecard", "push"])
+def test_a_bundle_that_does_not_fit_is_one_error_line(tmp_path, scenario, capsys):
+    import torch
+
+    from hound_deploy.stand import StandPolicy, stand_manifest
+
+    d = stand_manifest().to_dict()
+    d["joint_names"] = d["joint_names"][::-1]
+    p = tmp_path / "mismatch.pt"
+    torch.jit.save(torch.jit.script(StandPolicy(d["observation_size"])), str(p),
+                   _extra_files={"manifest.json": json.dumps(d)})
+    assert hound_eval([scenario, "--policy", str(p), "--out", str(tmp_path)]) == 2
+    lines = [x for x in capsys.readouterr().err.splitlines() if x.strip()]
+    assert len(lines) == 1 and "joint_names differ" in lines[0]

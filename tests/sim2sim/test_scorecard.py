@@ -1,0 +1,57 @@
+"""Gates from TOML and the scorecard report."""
+
+import dataclasses
+import json
+import tomllib
+
+import pytest
+
+from sim2sim.gates import DEFAULTS, Gates, GatesError, check
+from sim2sim.scorecard import ScorecardConfig, run
+from sim2sim.steps import StepsConfig
+from sim2sim.sweep import Runner
+from sim2sim.track import TrackConfig
+
+
+def test_defaults_are_the_shipped_file_and_a_user_file_overrides_them(tmp_path):
+    shipped = tomllib.loads(DEFAULTS.read_text())["gates"]
+    assert dataclasses.asdict(Gates.load()) == shipped
+    user = tmp_path / "gates.toml"
+    user.write_text("[gates]\npush_survival_min = 0.9\n")
+    g = Gates.load(user)
+    assert g.push_survival_min == 0.9 and g.track_vx_error_max == shipped["track_vx_error_max"]
+
+
+@pytest.mark.parametrize("text", ["[gates]\npush_survival = 0.9\n", "[gates]\npush_survival_min = 'high'\n",
+                                  "[gates]\npush_survival_min = true\n", "push_survival_min = 0.9\n", "[gates\n"])
+def test_bad_gates_files(tmp_path, text):
+    path = tmp_path / "gates.toml"
+    path.write_text(text)
+    with pytest.raises(GatesError):
+        Gates.load(path)
+
+
+def test_min_and_max_gates_and_missing_measures():
+    rows = {r["gate"]: r for r in check(Gates.load(), {"push_survival_min": 0.5, "track_vx_error_max": 0.3,
+                                                       "track_vy_error_max": 0.25})}
+    assert rows["push_survival_min"]["passed"]  # at the threshold passes
+    assert not rows["track_vx_error_max"]["passed"] and rows["track_vy_error_max"]["passed"]
+    assert not rows["steps_max_height_min"]["passed"]  # not measured: fails
+
+
+def test_scorecard_writes_the_report(tmp_path):
+    tiny = ScorecardConfig(treadmill_speeds=(0.0,), treadmill_segment=3.0, push_impulses=(10.0,),
+                           push_directions=(0.0,), track=TrackConfig(episodes=2, duration=2.0),
+                           steps=StepsConfig(heights=(0.05,), speeds=(1.0,), trials=1, time_factor=1.0))
+    card = run("policies/stand.pt", tmp_path, Gates.load(), tiny, Runner(workers=1))
+    verdict = {g["gate"]: g["passed"] for g in card["gates"]}
+    assert verdict["push_survival_min"] and verdict["treadmill_survival_min"]  # it stands through a small push
+    assert not verdict["track_vx_error_max"] and not verdict["steps_max_height_min"]  # but does not walk
+    assert not card["passed"]
+    page = (tmp_path / "index.html").read_text()
+    assert "FAIL" in page and all(g in page for g in verdict)
+    for png in ("treadmill_ideal.png", "treadmill_faithful.png", "push_ideal.png", "push_faithful.png",
+                "track.png", "steps.png"):
+        assert f"src='{png}'" in page and (tmp_path / png).stat().st_size > 5_000
+    saved = json.loads((tmp_path / "scorecard.json").read_text())
+    assert saved["gates"] == card["gates"] and set(saved["reports"]) == {"treadmill", "push", "track", "steps"}
