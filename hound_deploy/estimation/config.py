@@ -60,6 +60,10 @@ class KalmanConfig:
     trust_ramp: float = 0.2
     """Fraction of the expected stance time over which trust ramps up after touchdown and down
     before the gait clock's lift-off (MIT Cheetah: 20 %)."""
+    slip_gate: float = 0.1
+    """[m/s] slip gate: a stance leg whose velocity differs from the predicted base velocity by
+    |ν| > g has its trust scaled by (g/|ν|)², g² = slip_gate² + 9 σ²_v (*assumed*: 3–5× the
+    leg-velocity noise of a foot that stands still, ≈ 0.03 m/s in simulation); 0 turns it off."""
     trust_probability_low: float = 0.5
     """Contact probability at and below which a leg gets no trust (*assumed*)."""
     trust_probability_high: float = 0.9
@@ -100,8 +104,8 @@ class KalmanConfig:
                 raise EstimatorConfigError(f"kalman.{name} must be > 0, got {getattr(self, name)}")
         if self.untrusted_scale < 0 or self.outage_accel_std < 0:
             raise EstimatorConfigError("kalman.untrusted_scale and kalman.outage_accel_std must be >= 0")
-        if self.process_accel_bias < 0:
-            raise EstimatorConfigError(f"kalman.process_accel_bias must be >= 0, got {self.process_accel_bias}")
+        if self.process_accel_bias < 0 or self.slip_gate < 0:
+            raise EstimatorConfigError("kalman.process_accel_bias and kalman.slip_gate must be >= 0")
         if not 0 < self.trust_ramp <= 0.5:
             raise EstimatorConfigError(f"kalman.trust_ramp must be in (0, 0.5], got {self.trust_ramp}")
         if not 0 <= self.trust_probability_low < self.trust_probability_high <= 1:
@@ -121,8 +125,10 @@ class ContactConfig:
     - prior: gait clock, e = clip(g / prior_saturation, −1, 1); stand mode +1; no gait 0.
     """
 
-    force_on: float = 90.0
-    """[N] vertical force for touchdown (45 kg robot; ANYmal-C, 50 kg, uses 90 N)."""
+    force_on: float = 60.0
+    """[N] vertical force for touchdown (*assumed*: ANYmal-C, 50 kg, uses 90 N; 60 N detects a
+    touchdown one tick earlier in half the cases, the height and gait cues keep swing feet out:
+    scripted-trot F1 0.949 → 0.955 with precision 1.0)."""
     force_off: float = 20.0
     """[N] vertical force below which a foot in contact lifts off."""
     force_width: float = 20.0

@@ -208,6 +208,10 @@ class LinearKalmanEstimator(Estimator):
         # measurement update: untrusted legs' velocity and height blended towards the prediction
         if m is not None:
             x = kf.x[:, 0]
+            if k.slip_gate > 0:
+                trust = self._slip_weighted(trust, m.velocity_world, x[3:6])
+                inflate = (1.0 + k.untrusted_scale) - k.untrusted_scale * trust
+                inflate3 = inflate[:, None]
             tc = trust[:, None]
             np.negative(m.foot_rel_world, out=self._zp)
             zv = self._zv
@@ -235,6 +239,20 @@ class LinearKalmanEstimator(Estimator):
         if s > 0.5:  # the ground under the trusted feet
             self._ground = float(trust @ kf.x[8:18:3, 0]) / s - cfg.foot_radius
         return self._estimate(stamp, reasons)
+
+    def _slip_weighted(self, trust: np.ndarray, leg_velocity: np.ndarray, v_pred: np.ndarray) -> np.ndarray:
+        """Trust (4,) scaled by min(1, (g / |ν_i|)²), ν_i = leg velocity − predicted velocity [m/s],
+        g² = slip_gate² + 9 σ²_v (σ²_v the mean predicted velocity variance): a stance foot that
+        slides, bounces or is lifting off while still trusted disagrees with the IMU-propagated
+        velocity by more than the gate and is weighted down; a filter that lost track (σ_v large)
+        widens the gate and re-acquires."""
+        p = self.kf.P
+        g2 = self.config.kalman.slip_gate ** 2 + 3.0 * (p[3, 3] + p[4, 4] + p[5, 5])
+        nu = leg_velocity - v_pred
+        n2 = np.einsum("ij,ij->i", nu, nu)
+        self._slip_weight = w = np.minimum(1.0, g2 / np.maximum(n2, 1e-12))
+        self._trust = trust = trust * w
+        return trust
 
     # --- outputs ------------------------------------------------------------------------------
     @property

@@ -13,7 +13,7 @@ def test_defaults_are_the_cheetah_values():
     assert k.untrusted_scale == 100.0 and k.trust_ramp == 0.2
     assert k.process_accel_bias > 0 and k.initial_accel_bias_var > 0  # the bias state (not in the Cheetah)
     c = EstimatorConfig().contact
-    assert (c.force_on, c.force_off) == (90.0, 20.0)
+    assert (c.force_on, c.force_off) == (60.0, 20.0)  # REFERENCE §5's ~90 N lowered (measured: ContactConfig)
     assert EstimatorConfig().foot_radius == FOOT_RADIUS
 
 

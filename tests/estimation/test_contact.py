@@ -40,11 +40,13 @@ def _step(c, kin, fz, height=None, gait=None):
 
 
 def test_force_hysteresis(kin):
-    """Out of contact a foot needs ≈ 90 N; in contact it stays down to ≈ 20 N (no other cue)."""
+    """Out of contact a foot needs ≈ force_on (60 N); in contact it stays down to ≈ force_off
+    (20 N) (no other cue)."""
     c = ContactEstimator()
     c.reset(False)
+    on, off = c.config.force_on, c.config.force_off
     mid = 0.5 * (c.config.height_stance + c.config.height_swing)  # height evidence neutral
-    seq = [0, 60, 80, 110, 60, 30, 25, 10, 60]
+    seq = [0, on - 20, on - 5, on + 10, 0.5 * (on + off), off + 5, off, off - 10, on - 5]
     out = [bool(_step(c, kin, np.full(4, f), np.full(4, mid)).contact[0]) for f in seq]
     assert out == [False, False, False, True, True, True, True, False, False]
 
