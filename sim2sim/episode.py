@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+import numpy as np
+
 from hound_deploy import bundle as bundle_mod
 from hound_deploy.bundle import Bundle
 from hound_deploy.clock import SimClock
@@ -51,6 +53,7 @@ class Episode:
     robot: LockstepRobot
     ring: TelemetryRing
     controller: Controller
+    foot_geoms: np.ndarray  # MuJoCo geom ids of the feet, LEG_NAMES order
 
     def elapsed(self) -> float:
         """Seconds since the controller's first tick."""
@@ -79,7 +82,8 @@ def make_episode(policy: str | Path, duration: float, fidelity: Fidelity = IDEAL
         est = default_estimator()
     c = Controller(robot_if, b, clock, estimator=est, truth=robot_if.truth, telemetry=ring,
                    supervisor_config=SupervisorConfig(stand_up_time=STAND_UP))
-    return Episode(b, clock, robot_if, ring, c)
+    m = robot_if.physics.model
+    return Episode(b, clock, robot_if, ring, c, np.array([m.geom(f"{leg}_foot_geom").id for leg in LEG_NAMES]))
 
 
 FALL_HEIGHT = 0.25  # m: trunk this close to its feet is a fall (the nominal stance is ~0.55 m)
@@ -91,11 +95,8 @@ def fall_reason(ep: Episode) -> str | None:
     if ep.controller.supervisor.latched:
         return "fault"
     ph = ep.robot.physics
-    feet = ph.data.geom_xpos[_foot_geoms(ph.model), 2]
+    feet = ph.data.geom_xpos[ep.foot_geoms, 2]
     if ph.data.qpos[2] - feet.mean() < FALL_HEIGHT:
         return "fell"
     return None
 
-
-def _foot_geoms(model) -> list[int]:
-    return [model.geom(f"{leg}_foot_geom").id for leg in LEG_NAMES]

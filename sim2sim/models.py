@@ -30,11 +30,18 @@ class MotorRegion:
     k_t: tuple[float, float, float] = (0.9, 0.9, 1.2)  # N·m/A at the output
     k_v: tuple[float, float, float] = (1.8, 1.8, 1.4)  # rad/s per V at the output
 
+    def __post_init__(self) -> None:
+        # per-motor (12,) figures, computed once: bounds() runs at every physics step
+        peak, r, kt, kv = (np.tile(np.asarray(x, float), 4) for x in (self.tau_peak, self.resistance, self.k_t, self.k_v))
+        object.__setattr__(self, "_peak", peak)
+        object.__setattr__(self, "_kt_r", kt / r)
+        object.__setattr__(self, "_inv_kv", 1.0 / kv)
+
     def bounds(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Allowed motor torque interval (lo, hi) (12,) at motor speeds ω (12,) [rad/s]."""
-        peak, r, kt, kv = (np.tile(np.asarray(x, float), 4) for x in (self.tau_peak, self.resistance, self.k_t, self.k_v))
-        lo = np.clip((-self.v_bus - omega / kv) * kt / r, -peak, peak)
-        hi = np.clip((self.v_bus - omega / kv) * kt / r, -peak, peak)
+        peak, emf = self._peak, omega * self._inv_kv
+        lo = np.minimum(np.maximum((-self.v_bus - emf) * self._kt_r, -peak), peak)
+        hi = np.minimum(np.maximum((self.v_bus - emf) * self._kt_r, -peak), peak)
         return lo, np.maximum(hi, lo)  # beyond the no-load speed only the current limit is left
 
     def limit(self, tau: np.ndarray, omega: np.ndarray) -> np.ndarray:
@@ -45,7 +52,7 @@ class MotorRegion:
         """Where motor torques τ (..., 12) at speeds ω are at (or past) the region's edge, as bool
         arrays: (at the current limit |τ| = τ_peak, at the voltage limit, i.e. speed-limited by back-EMF)."""
         lo, hi = self.bounds(omega)
-        peak = np.tile(np.asarray(self.tau_peak, float), 4)
+        peak = self._peak
         up, down = tau >= hi - tol, tau <= lo + tol
         current = (up & (hi >= peak - tol)) | (down & (lo <= -peak + tol))
         voltage = (up & (hi < peak - tol)) | (down & (lo > -peak + tol))

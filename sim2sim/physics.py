@@ -84,7 +84,7 @@ class HoundPhysics:
         self._roll = np.array([m.body(b).id for b in robot.ROLL_BODIES])
         self._feet = np.array([m.geom(f"{leg}_foot_geom").id for leg in robot.LEG_NAMES])
         belt_body = m.body("belt").id if belt_length > 0 else 0
-        self._ground = np.flatnonzero(np.isin(m.geom_bodyid, (0, belt_body)))  # floor or belt, terrain
+        self._is_ground = np.isin(m.geom_bodyid, (0, belt_body))  # (ngeom,) floor or belt, terrain
         self._belt = m.actuator("belt").id if belt_length > 0 else None
         self._belt_dof = m.jnt_dofadr[m.joint("belt").id] if belt_length > 0 else None
         n = len(robot.JOINT_NAMES)
@@ -167,8 +167,10 @@ class HoundPhysics:
         """(4,) bool: foot sphere touching the ground (floor, belt or terrain)."""
         with self.lock:
             g1, g2 = self.data.contact.geom1.copy(), self.data.contact.geom2.copy()
-        other = np.where(np.isin(g1, self._ground), g2, np.where(np.isin(g2, self._ground), g1, -1))
-        return np.isin(self._feet, other)
+        other = np.where(self._is_ground[g1], g2, np.where(self._is_ground[g2], g1, -1))
+        touching = np.zeros(len(self._is_ground) + 1, bool)
+        touching[other] = True  # -1 (no ground in the pair) marks the spare last entry
+        return touching[self._feet]
 
     def truth(self) -> dict:
         """Ground truth for reports: body-frame base velocity, base height, foot contacts."""

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from hound_deploy.bundle import read_manifest
 from sim2sim import push, steps, track, treadmill
@@ -40,12 +41,18 @@ def run(policy: str, out: Path, gates: Gates, config: ScorecardConfig = Scorecar
     """Every scenario, the gates, JSON + PNGs + ``index.html`` under ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    reports = {"treadmill": treadmill.evaluate(policy, list(config.treadmill_speeds), config.treadmill_segment, out,
-                                               seed=seed)}
-    reports["push"] = push.evaluate(policy, config.push_impulses, config.push_directions, config.push_phases, out,
-                                    runner)
-    reports["track"] = track.evaluate(policy, config.track, out, Scene(), seed, runner)
-    reports["steps"] = steps.evaluate(policy, config.steps, out, seed, runner=runner)
+    scenarios = {
+        "treadmill": lambda: treadmill.evaluate(policy, list(config.treadmill_speeds), config.treadmill_segment, out,
+                                                seed=seed),
+        "push": lambda: push.evaluate(policy, config.push_impulses, config.push_directions, config.push_phases, out,
+                                      runner),
+        "track": lambda: track.evaluate(policy, config.track, out, Scene(), seed, runner),
+        "steps": lambda: steps.evaluate(policy, config.steps, out, seed, runner=runner),
+    }
+    reports = {}
+    for name in (bar := tqdm(scenarios, desc="scorecard", unit="scenario", disable=None)):
+        bar.set_postfix_str(name)
+        reports[name] = scenarios[name]()
     for name, rep in reports.items():
         (out / f"{name}.json").write_text(json.dumps(rep, indent=2))
     verdicts = check(gates, measures(reports))

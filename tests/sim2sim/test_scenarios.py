@@ -146,3 +146,15 @@ def test_a_bundle_that_does_not_fit_is_one_error_line(tmp_path, scenario, capsys
     assert hound_eval([scenario, "--policy", str(p), "--out", str(tmp_path)]) == 2
     lines = [x for x in capsys.readouterr().err.splitlines() if x.strip()]
     assert len(lines) == 1 and "joint_names differ" in lines[0]
+
+
+def test_sweep_cli_one_row_per_condition(tmp_path):
+    assert hound_eval(["sweep", "--policy", "policies/stand.pt", "--fidelity", "ideal", "--terrain", "flat,slope:5",
+                       "--payload", "0,5", "--episodes", "1", "--duration", "1.5", "--workers", "1",
+                       "--out", str(tmp_path)]) == 0
+    rows = (tmp_path / "sweep.csv").read_text().splitlines()
+    assert rows[0].startswith("policy,fidelity,terrain,payload_kg,seed,survival")
+    assert [r.split(",")[2:4] for r in rows[1:]] == [["flat", "0.0"], ["flat", "5.0"], ["slope:5", "0.0"],
+                                                      ["slope:5", "5.0"]]
+    rep = json.loads((tmp_path / "sweep.json").read_text())
+    assert all(c["survival"] == 1.0 and len(c["runs"]) == 1 for c in rep["conditions"])
