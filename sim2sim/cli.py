@@ -182,12 +182,16 @@ def _runner(args):
     return Runner(args.workers, args.ray)
 
 
-def _policies(paths: list[str]) -> None:
-    """Load each bundle once here: a clear error before any worker starts."""
+def _policies(paths: list[str]) -> list[str]:
+    """Load each bundle once here (a clear error before any worker starts); absolute paths, which
+    workers in another directory (Ray) also find."""
+    from pathlib import Path
+
     from hound_deploy.bundle import load
 
     for p in paths:
         load(p)
+    return [str(Path(p).resolve()) for p in paths]
 
 
 def _write(out, name: str, report: dict):
@@ -205,12 +209,12 @@ def _push(args) -> int:
 
     from sim2sim.push import evaluate
 
-    _policies([args.policy])
+    (policy,) = _policies([args.policy])
     imps, dirs, phases = (_numbers(args.impulses, "impulses"), _numbers(args.directions, "directions"),
                           _numbers(args.phases, "phases"))
     if any(i < 0 for i in imps) or any(not 0 <= p < 1 for p in phases):
         raise ValueError("impulses must be >= 0 N·s and phases in [0, 1)")
-    report = evaluate(args.policy, imps, dirs, phases, Path(args.out), _runner(args))
+    report = evaluate(policy, imps, dirs, phases, Path(args.out), _runner(args))
     for name, run in report["runs"].items():
         print(f"hound-eval: push {name}: survival {run['survival']:.0%} over {len(run['cells'])} cells")
     print(f"hound-eval: wrote {_write(args.out, 'push', report)} and heatmaps")
@@ -239,8 +243,8 @@ def _track(args) -> int:
 
     config = _track_config(args)
     scene = Scene(parse_terrain(args.terrain), payload=args.payload)
-    _policies([args.policy])
-    report = evaluate(args.policy, config, Path(args.out), scene, args.seed, _runner(args))
+    (policy,) = _policies([args.policy])
+    report = evaluate(policy, config, Path(args.out), scene, args.seed, _runner(args))
     for name, run in report["runs"].items():
         err = ", ".join(f"{k} {run['error'][k]['mean']:.3f}" if run["error"][k] else f"{k} -" for k in AXES)
         print(f"hound-eval: track {name}: survival {run['survival']:.0%} of {run['episodes']}, "
@@ -261,8 +265,8 @@ def _steps(args) -> int:
     config = StepsConfig(heights=tuple(_numbers(args.heights, "heights")), speeds=tuple(_numbers(args.speeds, "speeds")),
                          trials=args.trials, time_factor=args.time_factor)
     Scene(payload=args.payload)  # validates the payload
-    _policies([args.policy])
-    report = evaluate(args.policy, config, Path(args.out), args.seed, args.payload, _runner(args))
+    (policy,) = _policies([args.policy])
+    report = evaluate(policy, config, Path(args.out), args.seed, args.payload, _runner(args))
     for name, run in report["runs"].items():
         mh = {v: r["max_height"] for v, r in run["per_speed"].items()}
         print(f"hound-eval: steps {name}: Max-Height [m] per speed [m/s] {mh}")
@@ -287,8 +291,8 @@ def _sweep(args) -> int:
         raise ValueError(f"unknown --fidelity {unknown}; known: {sorted(FIDELITIES)}")
     scenes = [Scene(parse_terrain(t), payload=m) for t in args.terrain.split(",")
               for m in _numbers(args.payload, "payload")]
-    _policies(args.policy)
-    conditions = [Condition(p, f, sc, sd) for p, sd, f, sc in itertools.product(args.policy, seeds, fids, scenes)]
+    policies = _policies(args.policy)
+    conditions = [Condition(p, f, sc, sd) for p, sd, f, sc in itertools.product(policies, seeds, fids, scenes)]
     rows = battery(conditions, config, _runner(args))
     out = Path(args.out)
     path = _write(out, "sweep", {"scenario": "sweep", "episodes": config.episodes, "duration_s": config.duration,
@@ -311,8 +315,8 @@ def _scorecard(args) -> int:
     from sim2sim.scorecard import run
 
     gates = Gates.load(args.gates)
-    _policies([args.policy])
-    card = run(args.policy, Path(args.out), gates, runner=_runner(args), seed=args.seed)
+    (policy,) = _policies([args.policy])
+    card = run(policy, Path(args.out), gates, runner=_runner(args), seed=args.seed)
     for g in card["gates"]:
         print(f"hound-eval: gate {g['gate']}: {g['value']} vs {g['threshold']}: {'pass' if g['passed'] else 'FAIL'}")
     print(f"hound-eval: scorecard {'PASS' if card['passed'] else 'FAIL'}; wrote {Path(args.out) / 'index.html'}")

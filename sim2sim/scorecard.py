@@ -31,9 +31,9 @@ class ScorecardConfig:
     push_impulses: tuple[float, ...] = (20.0, 40.0, 60.0)  # N·s
     push_directions: tuple[float, ...] = (0.0, 90.0, 180.0, 270.0)  # deg
     push_phases: tuple[float, ...] = (0.0,)
-    track: track.TrackConfig = field(default_factory=lambda: track.TrackConfig(episodes=8, duration=6.0))
+    track: track.TrackConfig = field(default_factory=lambda: track.TrackConfig(episodes=16, duration=8.0))
     steps: steps.StepsConfig = field(default_factory=lambda: steps.StepsConfig(
-        heights=(0.05, 0.10, 0.15), speeds=(0.5,), trials=2))
+        heights=(0.03, 0.06, 0.10, 0.15), speeds=(0.5, 1.0), trials=3))
 
 
 def run(policy: str, out: Path, gates: Gates, config: ScorecardConfig = ScorecardConfig(),

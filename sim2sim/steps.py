@@ -136,12 +136,14 @@ def plot(runs: dict, path: Path, title: str) -> None:
     speeds = sorted(runs["ideal"]["per_speed"])
     colours = plt.cm.viridis(np.linspace(0, 0.85, len(speeds)))
     width = 0.8 / len(runs)
+    top = 0.0
     for k, (name, r) in enumerate(runs.items()):
         for v, col in zip(speeds, colours):
             rates = r["per_speed"][v]["success_rate"]
             ax.plot([h * 100 for h in rates], list(rates.values()), "-o" if k == 0 else "--x", color=col,
                     label=f"{v:g} m/s ({name})")
         mh = [(r["per_speed"][v]["max_height"] or 0.0) * 100 for v in speeds]
+        top = max(top, *mh)
         axm.bar(np.arange(len(speeds)) + (k - (len(runs) - 1) / 2) * width, mh, width, label=name)
     ax.axhline(0.5, color="0.5", lw=0.8)
     ax.set_xlabel("step height [cm]")
@@ -150,7 +152,8 @@ def plot(runs: dict, path: Path, title: str) -> None:
     ax.legend(fontsize=7)
     axm.set_xticks(range(len(speeds)), [f"{v:g}" for v in speeds])
     axm.set_xlabel("command speed [m/s]")
-    axm.set_ylabel("Max-Height [cm]")
+    axm.set_ylabel("Max-Height [cm] (0: no height above 50 %)")
+    axm.set_ylim(0, 1.2 * top if top > 0 else 5.0)
     axm.legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()

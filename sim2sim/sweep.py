@@ -5,7 +5,8 @@ runs them, so a sweep gives the same numbers everywhere (each episode is seeded 
 ``fn`` must be a module-level function (it is pickled by reference). The pool uses ``spawn``:
 torch's thread pools do not survive ``fork``. Ray is optional (``pip install -e ".[ray]"``):
 ``address`` as for ``ray.init`` ("local" starts a local instance, "auto" or "HOST:PORT" joins a
-cluster whose nodes have this package installed).
+cluster whose nodes have this package installed; policies go by absolute path, so each node needs
+the file there, e.g. on a shared filesystem).
 """
 
 from __future__ import annotations

@@ -38,7 +38,7 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
     if not segment > SETTLE:
         raise ValueError(f"segment must be longer than {SETTLE} s")
     duration = WARMUP + len(speeds) * segment
-    ep = make_episode(policy, duration, fidelity, belt_length=2 * sum(speeds) * segment + 10.0)
+    ep = make_episode(policy, duration, fidelity, seed=seed, belt_length=2 * sum(speeds) * segment + 10.0)
     b, clock, robot_if, c = ep.bundle, ep.clock, ep.robot, ep.controller
     times = np.concatenate([[0.0], WARMUP + segment * np.arange(len(speeds))])
     schedule = CommandSchedule(times, np.array([[0.0, 0.0, 0.0]] + [[v, 0.0, 0.0] for v in speeds]))
