@@ -9,9 +9,10 @@
    0.5 m/s; then the same with the IDEAL robot and without the estimator, to show what each costs.
    Per-tick stage medians (read, estimate, policy, supervise, write = 10 physics steps + models).
 2. Throughput: velocity-tracking batteries (``sim2sim.track``: faithful + estimator, faithful,
-   ideal) of ``--episodes`` episodes × ``--episode-s`` s on the local process pool (2 workers,
-   spawn start-up included), as episodes per minute, simulated seconds per wall second, and the
-   time a 1000-episode × 20 s battery would take, EXTRAPOLATED from that measured rate (said so).
+   ideal) of ``--episodes`` episodes × ``--episode-s`` s on the local process pool (2 workers), as
+   episodes per minute and simulated seconds per wall second, with and without the pool's start-up
+   (spawn, imports, bundle; measured on its own), and the time a 1000-episode × 20 s battery would
+   take, EXTRAPOLATED from the measured steady rate plus one start-up (said so).
 
 Targets (issue 6): lockstep ≥ 10× real time on one core with every model on; the 1000 × 20 s
 battery in ≤ 15 min on 2 cores. Other processes show up in every figure: the load average is printed.
@@ -31,7 +32,7 @@ from hound_deploy.controller import STAGES
 from sim2sim import track
 from sim2sim.episode import make_episode
 from sim2sim.lockstep import FAITHFUL, IDEAL
-from sim2sim.sweep import Runner
+from sim2sim.sweep import Runner, run_all
 
 LOCKSTEP_TARGET = 10.0  # × real time, one core
 BATTERY = (1000, 20.0)  # episodes, s each
@@ -52,18 +53,35 @@ def lockstep_speed(policy: str, duration: float, fidelity, estimator: bool) -> d
             "other_ms_per_tick": wall / res.ticks * 1e3 - stages["tick"]}
 
 
+def _start(policy: str, estimator: bool) -> int:
+    """What a fresh worker does before its first episode: imports, bundle load, one set-up."""
+    make_episode(policy, 1.0, estimator=estimator)
+    return os.getpid()
+
+
+def pool_start_up(policy: str, workers: int, estimator: bool) -> float:
+    """Wall seconds for a fresh process pool to be ready to run episodes (spawn, imports, bundle)."""
+    t0 = time.perf_counter()
+    run_all(_start, [{"policy": policy, "estimator": estimator}] * workers, Runner(workers=workers))
+    return time.perf_counter() - t0
+
+
 def throughput(policy: str, episodes: int, episode_s: float, workers: int, fidelity: str, estimator: bool) -> dict:
-    """A tracking battery (one fidelity) on the process pool: rates and the extrapolation."""
+    """A tracking battery (one fidelity) on the process pool: rates with and without the pool's
+    start-up, and the 1000-episode extrapolation (start-up once + episodes at the steady rate)."""
+    start_up = pool_start_up(policy, workers, estimator)
     config = track.TrackConfig(episodes=episodes, duration=episode_s, estimator=estimator)
     t0 = time.perf_counter()
     rows = track.battery([track.Condition(policy, fidelity)], config, Runner(workers=workers))
     wall = time.perf_counter() - t0
     sim = episodes * (track.WARMUP + episode_s)
-    rate = sim / wall  # simulated s per wall s, all workers
+    steady = sim / max(wall - start_up, 1e-9)  # simulated s per wall s, all workers, pool running
     n, d = BATTERY
     return {"fidelity": fidelity, "estimator": estimator, "episodes": episodes, "episode_s": episode_s,
-            "workers": workers, "wall_s": wall, "episodes_per_min": episodes / wall * 60, "sim_s_per_wall_s": rate,
-            "battery_extrapolated_min": n * (track.WARMUP + d) / rate / 60, "survival": rows[0]["survival"]}
+            "workers": workers, "wall_s": wall, "pool_start_up_s": start_up, "episodes_per_min": episodes / wall * 60,
+            "sim_s_per_wall_s": sim / wall, "steady_sim_s_per_wall_s": steady,
+            "battery_extrapolated_min": (start_up + n * (track.WARMUP + d) / steady) / 60,
+            "survival": rows[0]["survival"]}
 
 
 def main() -> None:
@@ -98,11 +116,11 @@ def main() -> None:
         out["throughput"].append(r)
         label = fidelity + ("+estimator" if estimator else "")
         print(f"throughput {label:18s}: {r['episodes']} episodes x ({track.WARMUP:g} + {r['episode_s']:g}) s on "
-              f"{r['workers']} workers in {r['wall_s']:.1f} s (pool start-up included): {r['episodes_per_min']:.1f} "
-              f"episodes/min at this length, {r['sim_s_per_wall_s']:.1f} simulated s per wall s "
-              f"(survival {r['survival']:.0%})")
+              f"{r['workers']} workers in {r['wall_s']:.1f} s: {r['episodes_per_min']:.1f} episodes/min at this "
+              f"length, {r['sim_s_per_wall_s']:.1f} simulated s per wall s with the pool's start-up "
+              f"({r['pool_start_up_s']:.1f} s), {r['steady_sim_s_per_wall_s']:.1f} without (survival {r['survival']:.0%})")
         n, d = BATTERY
-        print(f"  {n} x {d:g} s battery EXTRAPOLATED from that rate: {r['battery_extrapolated_min']:.1f} min vs "
+        print(f"  {n} x {d:g} s battery EXTRAPOLATED (start-up + episodes at the steady rate): {r['battery_extrapolated_min']:.1f} min vs "
               f"target {BATTERY_TARGET_MIN:g} min ({BATTERY_TARGET_MIN / r['battery_extrapolated_min']:.2f} of the "
               f"needed rate: {'met' if r['battery_extrapolated_min'] <= BATTERY_TARGET_MIN else 'NOT met'}), "
               f"i.e. {n / r['battery_extrapolated_min']:.1f} episodes/min of {d:g} s")

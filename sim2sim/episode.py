@@ -92,8 +92,9 @@ FALL_HEIGHT = 0.25  # m: trunk this close to its feet is a fall (the nominal sta
 def fall_reason(ep: Episode) -> str | None:
     """Why the episode counts as fallen, or None: a latched supervisor fault (tilt, joint limits, ...)
     or the trunk within ``FALL_HEIGHT`` of its mean foot height (works on any terrain)."""
-    if ep.controller.supervisor.latched:
-        return "fault"
+    sup = ep.controller.supervisor
+    if sup.latched:
+        return f"fault: {sup.faults[0]['reason']}" if sup.faults else "fault"
     ph = ep.robot.physics
     feet = ph.data.geom_xpos[ep.foot_geoms, 2]
     if ph.data.qpos[2] - feet.mean() < FALL_HEIGHT:
