@@ -6,9 +6,9 @@
 Readings come from MuJoCo (``sim2sim.estimator_eval`` with a scripted trot, IMU noise on), so the
 contact estimator and the KF see real stance / swing switching. Prints, per estimator, the update
 cost p50 / p99 / max [µs] of a clean run, then an instrumented run's split into Pinocchio
-(``Kinematics.foot_kinematics_body``), filterpy (``KalmanFilter.predict`` + ``update``), contact
-fusion (``ContactEstimator.update`` + ``leg_trust``), input checks, and the rest (measurement
-assembly, outputs), as medians per tick. The split's timers add a little overhead of their own;
+(``Kinematics.foot_frame_kinematics_body``), filterpy (``KalmanFilter.predict`` + ``update``), contact
+fusion (``ContactEstimator.update`` + ``leg_trust`` + the KF's slip gate), input checks, and the rest
+(leg odometry around Pinocchio, measurement assembly, outputs), as medians per tick. The split's timers add a little overhead of their own;
 the clean run has none. p5 is close to what an otherwise idle machine gives.
 Target (issue 5): p99 ≤ 150 µs. Other processes on the machine show up in p99: the load average
 is printed with the figures.
@@ -68,10 +68,11 @@ def _split(readings, replays: int) -> dict:
     (medians: robust to the preemptions a busy machine adds to single ticks)."""
     est = LinearKalmanEstimator(kinematics=Kinematics())
     parts = {k: _Timer() for k in ("pinocchio", "filterpy", "contact_fusion", "input_checks")}
-    est.kin.foot_kinematics_body = parts["pinocchio"].wrap(est.kin.foot_kinematics_body)
+    est.kin.foot_frame_kinematics_body = parts["pinocchio"].wrap(est.kin.foot_frame_kinematics_body)
     est.kf.predict = parts["filterpy"].wrap(est.kf.predict)
     est.kf.update = parts["filterpy"].wrap(est.kf.update)
     est.contact.update = parts["contact_fusion"].wrap(est.contact.update)
+    est._slip_weight = parts["contact_fusion"].wrap(est._slip_weight)
     saved = est_kf.leg_trust, est_kf.check_inputs
     est_kf.leg_trust = parts["contact_fusion"].wrap(est_kf.leg_trust)
     est_kf.check_inputs = parts["input_checks"].wrap(est_kf.check_inputs)

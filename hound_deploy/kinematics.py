@@ -17,6 +17,13 @@ import pinocchio as pin
 from hound_deploy import robot
 
 
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """The same selection as a slice when the indices are consecutive (cheaper to apply)."""
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return slice(int(index[0]), int(index[0]) + len(index))
+    return index
+
+
 class Kinematics:
     """Foot positions, velocities and Jacobians of the four feet (LEG_NAMES order)."""
 
@@ -27,6 +34,12 @@ class Kinematics:
         self._iv = np.array([self.model.joints[self.model.getJointId(n)].idx_v for n in robot.JOINT_NAMES])
         self._feet = [self.model.getFrameId(s) for s in robot.FOOT_SITES]
         self._q = pin.neutral(self.model)
+        # for foot_frame_kinematics_body (the estimator's per-tick pass): the joint slots as slices
+        # where contiguous, and live views of the feet's translations in data.oMf (stable for this
+        # Data's lifetime; np.array copies them on every read)
+        self._iq_fast, self._iv_fast = _as_slice(self._iq), _as_slice(self._iv)
+        self._q_body = pin.neutral(self.model)
+        self._foot_translations = [self.data.oMf[f].translation for f in self._feet]
 
     # --- conversions -------------------------------------------------------------------------
     def pin_q(self, q_joint: np.ndarray, base_pos=None, base_quat_wxyz=None) -> np.ndarray:
@@ -79,9 +92,12 @@ class Kinematics:
         3:6 to the angular velocity [rad/s] of the body the foot is fixed to (its shank), both
         relative to the trunk in trunk axes; columns in JOINT_NAMES order. The estimator needs the
         angular part for the velocity of a rolling foot's contact point."""
-        self._update(q_joint)
-        jac = np.array([pin.getFrameJacobian(self.model, self.data, f, pin.LOCAL_WORLD_ALIGNED) for f in self._feet])
-        return self._positions(), jac[:, :, self._iv]
+        model, data, q = self.model, self.data, self._q_body
+        q[self._iq_fast] = q_joint
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        jac = np.array([pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED) for f in self._feet])
+        return np.array(self._foot_translations), jac[:, :, self._iv_fast]
 
     # --- world frame, MuJoCo's conventions ------------------------------------------------------
     def foot_positions_world(self, q_joint, base_pos, base_quat_wxyz) -> np.ndarray:

@@ -86,14 +86,14 @@ class Estimator(ABC):
 
 
 # --- input checks ----------------------------------------------------------------------------
-@dataclass(slots=True)
+@dataclass(frozen=True, slots=True)
 class InputCheck:
     """What of one reading is usable."""
 
     imu_ok: bool
     motors_ok: bool
-    leg_fresh: np.ndarray  # (4,) every motor of the leg answered the last exchange
-    reasons: list[str]
+    leg_fresh: np.ndarray  # (4,) every motor of the leg answered the last exchange (read-only)
+    reasons: tuple[str, ...]
 
     @property
     def ok(self) -> bool:
@@ -113,6 +113,10 @@ def _finite(a, n: int) -> bool:
 
 
 _BIG = 1e9
+_ALL_FRESH = np.ones(N_LEGS, dtype=bool)
+_ALL_FRESH.setflags(write=False)
+_ALL_OK = InputCheck(True, True, _ALL_FRESH, ())
+"""The common case, shared (immutable)."""
 
 
 def _limits(cfg: InputConfig) -> np.ndarray:
@@ -135,15 +139,18 @@ def check_inputs(state: RobotState, cfg: InputConfig) -> InputCheck:
         cached = _LIMITS_CACHE[id(cfg)] = (cfg, _limits(cfg))
     try:
         buf = np.concatenate((state.q, state.dq, state.tau, state.quat_wxyz, state.gyro, state.accel))
-        fresh, stale = state.motor_fresh, state.motor_stale
-        if bool(state.imu_fresh) and buf.shape == (46,) \
-                and len(state.q) == 12 and len(state.dq) == 12 and len(state.quat_wxyz) == 4 \
-                and bool((np.abs(buf) <= cached[1]).all()) and fresh.shape == (12,) and not stale.any():
-            qv = buf[36:40]
-            if abs(float(qv @ qv) - 1.0) <= 2.0 * cfg.max_quat_norm_error:
-                leg_fresh = fresh.reshape(N_LEGS, 3).all(axis=1)
-                if cfg.use_unfresh_motors or leg_fresh.all():
-                    return InputCheck(True, True, leg_fresh, [])
+        fresh = state.motor_fresh
+        if bool(state.imu_fresh) and buf.shape == (46,) and len(state.q) == 12 and len(state.dq) == 12 \
+                and len(state.quat_wxyz) == 4 and fresh.shape == (12,) and not np.count_nonzero(state.motor_stale):
+            np.abs(buf, out=buf)
+            if np.count_nonzero(buf <= cached[1]) == 46:  # NaN compares False
+                qv = buf[36:40]
+                if abs(float(qv @ qv) - 1.0) <= 2.0 * cfg.max_quat_norm_error:
+                    if np.count_nonzero(fresh) == 12:
+                        return _ALL_OK
+                    leg_fresh = fresh.reshape(N_LEGS, 3).all(axis=1)
+                    if cfg.use_unfresh_motors:
+                        return InputCheck(True, True, leg_fresh, ())
     except (AttributeError, TypeError, ValueError):
         pass
     return _check_inputs_detailed(state, cfg)
@@ -193,7 +200,7 @@ def _check_inputs_detailed(state: RobotState, cfg: InputConfig) -> InputCheck:
     if not cfg.use_unfresh_motors and not leg_fresh.all():
         motors_ok = False
         reasons.append("motors: missed replies")
-    return InputCheck(imu_ok, motors_ok, leg_fresh, reasons)
+    return InputCheck(imu_ok, motors_ok, leg_fresh, tuple(reasons))
 
 
 # --- shared geometry -------------------------------------------------------------------------
@@ -247,19 +254,21 @@ class LegOdometry:
         self.kin = kinematics
         self.foot_radius = float(foot_radius)
         self.gyro_delay = float(gyro_delay)
-        self._prev_gyro: np.ndarray | None = None
+        self._prev_gyro: list[float] | None = None
 
     def reset(self) -> None:
         """Forget the previous gyro reading (after a gap in usable readings)."""
         self._prev_gyro = None
 
-    def aligned_gyro(self, gyro: np.ndarray, dt: float | None) -> np.ndarray:
-        """ω [rad/s] (3,) at the joints' sampling instant from this and the previous gyro reading."""
-        gyro = np.asarray(gyro, dtype=float)
-        prev, self._prev_gyro = self._prev_gyro, gyro
+    def aligned_gyro(self, gyro: np.ndarray, dt: float | None) -> list[float]:
+        """ω [rad/s] (3 floats) at the joints' sampling instant from this and the previous gyro
+        reading."""
+        g = [float(v) for v in gyro]
+        prev, self._prev_gyro = self._prev_gyro, g
         if prev is None or not dt or not self.gyro_delay:
-            return gyro
-        return gyro + min(self.gyro_delay / dt, 1.0) * (gyro - prev)
+            return g
+        k = min(self.gyro_delay / dt, 1.0)
+        return [a + k * (a - b) for a, b in zip(g, prev)]
 
     def measure(self, state: RobotState, dt: float | None = None) -> LegMeasurement:
         """One reading's leg measurement; ``dt`` [s] since the previous one (None: no gyro
@@ -268,12 +277,22 @@ class LegOdometry:
         rot = quat_to_rot(state.quat_wxyz)
         w = self.aligned_gyro(state.gyro, dt)
         v6 = jac @ state.dq  # (4, 6): foot-centre velocity and shank angular velocity, relative to the trunk
-        c = rot[2] * -self.foot_radius  # contact point − foot centre, body frame (Rᵀ (0, 0, −ρ))
-        # rows 0:4 the foot centres, rows 4:8 the contact points' velocity relative to the ground
-        rows = np.concatenate((pos, v6[:, :3] + (pos + c) @ skew(w).T + v6[:, 3:] @ skew(c))) @ rot.T
-        rel = rows[:4]
+        rho = self.foot_radius
+        cx, cy, cz = (-rho * v for v in rot[2].tolist())  # contact point − foot centre, body frame: Rᵀ (0, 0, −ρ)
+        wx, wy, wz = w
+        # contact-point velocity over the ground, body frame, row-wise: v + r × S(ω)ᵀ + (ω_f + ω) S(c)
+        rows = np.empty((2 * N_LEGS, 3))
+        rows[:N_LEGS] = pos
+        vel = rows[N_LEGS:]
+        np.add(v6[:, 3:], w, out=vel)
+        vel @= np.array([[0.0, -cz, cy], [cz, 0.0, -cx], [-cy, cx, 0.0]])  # a × c = a · S(c) for rows a
+        vel += pos @ np.array([[0.0, wz, -wy], [-wz, 0.0, wx], [wy, -wx, 0.0]])  # ω × r = r · S(ω)ᵀ
+        vel += v6[:, :3]
+        rows = rows @ rot.T  # rows 0:4 foot centre − base, rows 4:8 the contact points' velocity, world axes
+        rel, vel = rows[:N_LEGS], rows[N_LEGS:]
         z = rel[:, 2]
-        return LegMeasurement(rot, pos, rel, jac[:, :3], np.negative(rows[4:]), z - z.min(), w)
+        return LegMeasurement(rot, pos, rel, jac[:, :3], np.negative(vel, out=vel), z - min(z.tolist()),
+                              np.array(w))
 
 
 # --- the baseline ----------------------------------------------------------------------------

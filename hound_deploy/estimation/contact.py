@@ -18,13 +18,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dgesv as _gesv
 from scipy.special import expit
 
 from hound_deploy.gait import GaitState
 from hound_deploy.estimation.config import ContactConfig
 
 N_LEGS = 4
-_LEGS = np.arange(N_LEGS)
 
 
 @dataclass(slots=True)
@@ -40,27 +40,27 @@ class ContactEstimate:
 
 
 def gait_prior(gait: GaitState | None) -> tuple[np.ndarray, np.ndarray, float | None]:
-    """(g (4,) with +1 in stand mode and 0 without a gait, stance_remaining (4,), period or None).
+    """(g (4,) with +1 in stand mode and 0 without a gait, stance_remaining (4,), period or None)
+    of the first (usually only) clock in ``gait``.
 
     stance_remaining: the fraction of the clock's stance (g ≥ 0) still to come; 0 where the clock
     says swing (a foot in contact there is about to lift or off schedule: not trusted).
     """
     if gait is None:
         return _ZEROS, _ONES, None
-    stand = np.asarray(gait.stand)
-    if stand.ndim:
-        stand = stand[0]
-    if stand:
+    stand = gait.stand
+    if bool(stand[0] if getattr(stand, "ndim", 0) else stand):
         return _ONES, _ONES, None
-    g, offsets = np.asarray(gait.g, dtype=float), np.asarray(gait.offsets, dtype=float)
-    phase, period = np.asarray(gait.phase), np.asarray(gait.period)
-    if g.ndim == 2:
+    g, offsets, phase, period = gait.g, gait.offsets, gait.phase, gait.period
+    if getattr(g, "ndim", 1) == 2:
         g, offsets = g[0], offsets[0]
-    if phase.ndim:
+    if getattr(phase, "ndim", 0):
         phase, period = phase[0], period[0]
-    u = np.mod(offsets + float(phase), 1.0)  # g = sin(2πu) ≥ 0 for u ∈ [0, 0.5]: the clock's stance
-    remaining = np.maximum(1.0 - 2.0 * u, 0.0)
-    return g, remaining, float(period)
+    u = offsets + float(phase)  # g = sin(2πu) ≥ 0 for u mod 1 ∈ [0, 0.5]: the clock's stance
+    u %= 1.0
+    remaining = 1.0 - 2.0 * u
+    np.maximum(remaining, 0.0, out=remaining)
+    return np.asarray(g, dtype=float), remaining, float(period)
 
 
 _ZEROS = np.zeros(N_LEGS)
@@ -76,13 +76,14 @@ class ContactEstimator:
         self.config = config or ContactConfig()
         self.default_stance_time = default_stance_time
         c = self.config
-        self._damping = np.eye(3) * c.jacobian_damping ** 2
+        self._damping = np.eye(3 * N_LEGS) * c.jacobian_damping ** 2
+        self._force_threshold = np.array([c.force_on, c.force_off])  # indexed by "in contact"
+        self._prob_threshold = np.array([c.probability_on, np.nextafter(c.probability_off, 1.0)])  # on while p > off
         self._h_mid = 0.5 * (c.height_stance + c.height_swing)
         self._ev = np.zeros((3, N_LEGS))
         self._ev_gain = np.array([[1.0 / c.force_width], [-2.0 / (c.height_swing - c.height_stance)],
                                   [1.0 / c.prior_saturation]])
         self._weights = np.array([c.force_weight, c.height_weight, c.prior_weight])
-        self._p_off = np.nextafter(c.probability_off, 1.0)  # stays on while p > probability_off
         self.reset()
 
     def reset(self, contact: bool | np.ndarray = True) -> None:
@@ -95,11 +96,15 @@ class ContactEstimator:
 
     def foot_forces_body(self, jacobians: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Ground reaction on each foot (4, 3) [N], body frame: f = −(Jᵀ)⁺ τ per leg, with the
-        damped pseudo-inverse (Jᵀ)⁺ ≈ (J Jᵀ + λ² I)⁻¹ J of each leg's own 3×3 Jacobian."""
-        jac = np.asarray(jacobians).reshape(N_LEGS, 3, N_LEGS, 3)[_LEGS, :, _LEGS, :]  # (4, 3, 3)
-        a = jac @ jac.transpose(0, 2, 1) + self._damping
-        b = jac @ np.asarray(tau, dtype=float).reshape(N_LEGS, 3, 1)
-        return -np.linalg.solve(a, b)[..., 0]
+        damped pseudo-inverse (Jᵀ)⁺ ≈ (J Jᵀ + λ² I)⁻¹ J. The feet's Jacobians (4, 3, 12) stacked
+        are a block-diagonal 12×12 (foot i moves with leg i's joints only): one 12×12 solve."""
+        jac = np.reshape(jacobians, (3 * N_LEGS, 3 * N_LEGS))
+        a = jac @ jac.T
+        a += self._damping
+        _, _, f, info = _gesv(a, jac @ tau)
+        if info:  # not reachable with λ > 0; numpy raises a clear error if it were
+            f = np.linalg.solve(a, jac @ tau)
+        return np.negative(f.reshape(N_LEGS, 3), out=f.reshape(N_LEGS, 3))
 
     def update(self, jacobians: np.ndarray, tau: np.ndarray, rot: np.ndarray, foot_height: np.ndarray,
                gait: GaitState | None, dt: float) -> ContactEstimate:
@@ -110,19 +115,19 @@ class ContactEstimator:
         was = self.contact
         g, remaining, period = gait_prior(gait)
         ev = self._ev  # (3, 4) evidence: force (with hysteresis), height, prior; each clipped to ±1
-        ev[0] = fz - np.where(was, c.force_off, c.force_on)
-        ev[1] = foot_height - self._h_mid
+        np.subtract(fz, self._force_threshold[was.view(np.int8)], out=ev[0])
+        np.subtract(foot_height, self._h_mid, out=ev[1])
         ev[2] = g
         ev *= self._ev_gain
         np.minimum(np.maximum(ev, -1.0, out=ev), 1.0, out=ev)
         p = expit(self._weights @ ev + c.bias)
-        new = p >= np.where(was, self._p_off, c.probability_on)
-        touchdown = new > was
-        self.time_in_contact = (self.time_in_contact + dt) * (new & was)  # 0 at touchdown and in swing
+        new = p >= self._prob_threshold[was.view(np.int8)]
+        stay = new & was
+        self.time_in_contact = (self.time_in_contact + dt) * stay  # 0 at touchdown and in swing
         self.contact, self.probability, self.force_z = new, p, fz
         stance_time = 0.5 * period if period is not None else self.default_stance_time
-        self._last = ContactEstimate(p, new, fz, touchdown, was > new, self.time_in_contact,
-                                     remaining, stance_time)
+        self._last = ContactEstimate(p, new, fz, new ^ stay, was ^ stay, self.time_in_contact, remaining,
+                                     stance_time)
         return self._last
 
     def hold(self, dt: float) -> ContactEstimate:

@@ -158,7 +158,7 @@ class LinearKalmanEstimator(Estimator):
     def update(self, state: RobotState, dt: float, gait: GaitState | None = None) -> Estimate:
         cfg, k = self.config, self.config.kalman
         chk = check_inputs(state, cfg.input)
-        reasons = chk.reasons
+        reasons = list(chk.reasons)
         stamp = float(getattr(state, "stamp", np.nan))
         try:
             dt = float(dt)
@@ -170,56 +170,60 @@ class LinearKalmanEstimator(Estimator):
             if not chk.ok:
                 return self._held(stamp, ["not initialised (waiting for a usable reading)"] + reasons)
             self._initialise(state)  # then this reading's update as usual (consistent with it)
-
-        if chk.ok:
-            m = self.legs.measure(state, dt)
-            rot = m.rot
-            contact = self.contact.update(m.jacobians, state.tau, rot, m.foot_height, gait, dt)
-            trust = leg_trust(contact, k.trust_probability_low, k.trust_probability_high, k.trust_ramp)
-            if not chk.all_fresh:
-                trust *= chk.leg_fresh
-        else:
-            m = None
-            rot = quat_to_rot(state.quat_wxyz) if chk.imu_ok else self._rot
-            self.contact.hold(dt)
-            self.legs.reset()
-            trust = np.zeros(N_LEGS)
-        self._rot, self._trust = rot, trust
-        inflate = (1.0 + k.untrusted_scale) - k.untrusted_scale * trust
-        inflate3 = inflate[:, None]
-
-        # predict
         kf = self.kf
         if dt != self._dt:
             self._set_dt(dt)
-        np.multiply(inflate3, self._q_foot, out=self._q_feet)
+
+        # process input: u = R·accel − g and the bias columns of F, or constant velocity
         if chk.imu_ok:
+            if chk.motors_ok:
+                m = self.legs.measure(state, dt)
+                rot = m.rot
+            else:
+                m, rot = None, quat_to_rot(state.quat_wxyz)
             self._q_vel[:] = self._q_vel_nominal
             np.subtract(rot @ state.accel, self._gravity, out=self._u[:, 0])
             np.multiply(rot, -dt, out=self._fv)
             np.multiply(rot, -0.5 * dt * dt, out=self._fp)
-        else:  # constant velocity: the accelerometer (and its bias) is not used
+        else:  # the accelerometer (and its bias) is not used
+            m, rot = None, self._rot
             self._q_vel[:] = self._q_vel_outage
             self._u[:] = 0.0
             self._fv[:] = 0.0
             self._fp[:] = 0.0
+
+        # leg trust: contact confidence × stance ramp × slip gate
+        if m is not None:
+            contact = self.contact.update(m.jacobians, state.tau, rot, m.foot_height, gait, dt)
+            trust = leg_trust(contact, k.trust_probability_low, k.trust_probability_high, k.trust_ramp)
+            if not chk.all_fresh:
+                trust *= chk.leg_fresh
+            if k.slip_gate > 0:
+                self._slip_weight(trust, m.velocity_world)
+        else:
+            self.contact.hold(dt)
+            self.legs.reset()
+            trust = np.zeros(N_LEGS)
+        self._rot, self._trust = rot, trust
+        inflate = trust * -k.untrusted_scale
+        inflate += 1.0 + k.untrusted_scale
+        inflate3 = inflate[:, None]
+
+        np.multiply(inflate3, self._q_foot, out=self._q_feet)
         kf.predict(u=self._u)
 
         # measurement update: untrusted legs' velocity and height blended towards the prediction
         if m is not None:
             x = kf.x[:, 0]
-            if k.slip_gate > 0:
-                trust = self._slip_weighted(trust, m.velocity_world, x[3:6])
-                inflate = (1.0 + k.untrusted_scale) - k.untrusted_scale * trust
-                inflate3 = inflate[:, None]
-            tc = trust[:, None]
             np.negative(m.foot_rel_world, out=self._zp)
             zv = self._zv
             np.subtract(m.velocity_world, x[3:6], out=zv)
-            zv *= tc
+            zv *= trust[:, None]
             zv += x[3:6]
             foot_z = m.foot_rel_world[:, 2] + x[2]  # (1 − t) kinematics + t ground
-            np.add(foot_z, trust * (self._foot_ground - foot_z), out=self._zh)
+            np.subtract(self._foot_ground, foot_z, out=self._zh)
+            self._zh *= trust
+            self._zh += foot_z
             if k.inflate_position_noise:
                 np.multiply(inflate3, k.sensor_position, out=self._r_pos)
             np.multiply(inflate3, k.sensor_velocity, out=self._r_vel)
@@ -235,24 +239,25 @@ class LinearKalmanEstimator(Estimator):
                 self.initialised = False
         if dt > cfg.input.max_dt:
             reasons.append(f"tick of {dt * 1e3:.0f} ms exceeds {cfg.input.max_dt * 1e3:.0f} ms")
-        s = float(trust.sum())
+        ts = trust.tolist()
+        s = sum(ts)
         if s > 0.5:  # the ground under the trusted feet
-            self._ground = float(trust @ kf.x[8:18:3, 0]) / s - cfg.foot_radius
+            self._ground = sum(t * z for t, z in zip(ts, kf.x[8:18:3, 0].tolist())) / s - cfg.foot_radius
         return self._estimate(stamp, reasons)
 
-    def _slip_weighted(self, trust: np.ndarray, leg_velocity: np.ndarray, v_pred: np.ndarray) -> np.ndarray:
-        """Trust (4,) scaled by min(1, (g / |ν_i|)²), ν_i = leg velocity − predicted velocity [m/s],
-        g² = slip_gate² + 9 σ²_v (σ²_v the mean predicted velocity variance): a stance foot that
-        slides, bounces or is lifting off while still trusted disagrees with the IMU-propagated
-        velocity by more than the gate and is weighted down; a filter that lost track (σ_v large)
-        widens the gate and re-acquires."""
-        p = self.kf.P
+    def _slip_weight(self, trust: np.ndarray, leg_velocity: np.ndarray) -> None:
+        """Scale trust (4,) in place by min(1, (g / |ν_i|)²): ν_i = leg velocity − predicted
+        velocity [m/s] (F·x + B·u of the velocity rows, before ``predict``), g² = slip_gate² +
+        9 σ²_v (σ²_v the mean velocity variance). A stance foot that slides, bounces or lifts off
+        while still trusted disagrees with the IMU-propagated velocity by more than the gate and
+        is weighted down; a filter that lost track (σ_v large) widens the gate and re-acquires."""
+        kf, dt = self.kf, self._dt
+        p = kf.P
+        nu = leg_velocity - (kf.x[3:6, 0] + self._u[:, 0] * dt)  # the bias term of F·x (≲ 1e-3 m/s) left out
+        n2 = np.add.reduce(nu * nu, axis=1)
+        n2 += 1e-12
         g2 = self.config.kalman.slip_gate ** 2 + 3.0 * (p[3, 3] + p[4, 4] + p[5, 5])
-        nu = leg_velocity - v_pred
-        n2 = np.einsum("ij,ij->i", nu, nu)
-        self._slip_weight = w = np.minimum(1.0, g2 / np.maximum(n2, 1e-12))
-        self._trust = trust = trust * w
-        return trust
+        trust *= np.minimum(np.divide(g2, n2, out=n2), 1.0, out=n2)
 
     # --- outputs ------------------------------------------------------------------------------
     @property
@@ -272,14 +277,16 @@ class LinearKalmanEstimator(Estimator):
         reasons = list(reasons)
         if self.initialised and std > self.config.kalman.max_velocity_std:
             reasons.append(f"velocity std {std:.2f} m/s exceeds {self.config.kalman.max_velocity_std} m/s")
-        v = x[3:6].copy()
+        pv = x[0:6].copy()
+        v = pv[3:6]
         c = self.contact
+        # the contact estimator's and the trust arrays are new every tick and never changed after
         self._last = Estimate(
             stamp=stamp, valid=self.initialised and not reasons, reason="; ".join(reasons),
-            velocity_body=self._rot.T @ v, velocity_world=v, position=x[0:3].copy(),
-            height=float(x[2] - self._ground), contact_probability=c.probability.copy(),
+            velocity_body=self._rot.T @ v, velocity_world=v, position=pv[0:3],
+            height=float(x[2] - self._ground), contact_probability=c.probability,
             contact=c.contact.copy(), covariance=p, velocity_covariance=vcov,
-            foot_force_z=c.force_z.copy(), trust=self._trust.copy(), source=self.name)
+            foot_force_z=c.force_z, trust=self._trust, source=self.name)
         return self._last
 
     def _held(self, stamp: float, reasons: list[str]) -> Estimate:
