@@ -31,7 +31,7 @@ N_LEGS = 4
 
 @dataclass
 class Estimate:
-    """One tick's estimate. Arrays are fresh copies (safe to keep)."""
+    """One tick's estimate. Its arrays are never changed by the estimator afterwards (safe to keep)."""
 
     stamp: float
     """The reading's stamp [s]."""
@@ -230,6 +230,7 @@ class LegMeasurement:
     foot_rel_world: np.ndarray  # (4, 3) R · foot_body (foot centre − base, world axes)
     jacobians: np.ndarray  # (4, 3, 12) foot-centre Jacobians, body frame
     velocity_world: np.ndarray  # (4, 3) base velocity implied by each leg if its contact point is still
+    rolling_world: np.ndarray  # (4, 3) velocity of each foot centre over the ground then (rolling), world
     foot_height: np.ndarray  # (4,) foot height above the lowest foot [m] (world z)
     gyro: np.ndarray  # (3,) body angular velocity [rad/s] at the joints' instant (``LegOdometry``)
 
@@ -243,7 +244,8 @@ class LegOdometry:
     with r_i the foot-sphere centre and J_i, J_ω,i its linear and shank angular Jacobians (body
     frame), ρ the foot radius. A round foot rolls over the ground in stance: its centre moves at
     ω_foot × ρ e_z (≈ 0.07 m/s at 1 m/s) while the material point touching the ground (c below
-    the centre) stands still, so that point, not the centre, carries the no-slip constraint.
+    the centre) stands still, so that point, not the centre, carries the no-slip constraint;
+    the centre itself then moves at −R((J_ω,i q̇ + ω) × c) (``rolling_world``).
 
     ω is the gyro aligned in time with the joint readings: an IMU whose output lags by
     ``gyro_delay`` (a mean over the control period: half of it) is extrapolated linearly over
@@ -280,19 +282,22 @@ class LegOdometry:
         rho = self.foot_radius
         cx, cy, cz = (-rho * v for v in rot[2].tolist())  # contact point − foot centre, body frame: Rᵀ (0, 0, −ρ)
         wx, wy, wz = w
-        # contact-point velocity over the ground, body frame, row-wise: v + r × S(ω)ᵀ + (ω_f + ω) S(c)
-        rows = np.empty((2 * N_LEGS, 3))
+        # body frame, row-wise (a × b = a · S(b)): rows 8:12 (ω_f + ω) × c, the contact point's velocity
+        # relative to the foot centre; rows 4:8 the contact point's velocity v + ω × r + (ω_f + ω) × c
+        rows = np.empty((3 * N_LEGS, 3))
         rows[:N_LEGS] = pos
-        vel = rows[N_LEGS:]
-        np.add(v6[:, 3:], w, out=vel)
-        vel @= np.array([[0.0, -cz, cy], [cz, 0.0, -cx], [-cy, cx, 0.0]])  # a × c = a · S(c) for rows a
-        vel += pos @ np.array([[0.0, wz, -wy], [-wz, 0.0, wx], [wy, -wx, 0.0]])  # ω × r = r · S(ω)ᵀ
+        vel, roll = rows[N_LEGS:2 * N_LEGS], rows[2 * N_LEGS:]
+        np.add(v6[:, 3:], w, out=roll)
+        roll @= np.array([[0.0, -cz, cy], [cz, 0.0, -cx], [-cy, cx, 0.0]])
+        np.matmul(pos, np.array([[0.0, wz, -wy], [-wz, 0.0, wx], [wy, -wx, 0.0]]), out=vel)  # ω × r
         vel += v6[:, :3]
-        rows = rows @ rot.T  # rows 0:4 foot centre − base, rows 4:8 the contact points' velocity, world axes
-        rel, vel = rows[:N_LEGS], rows[N_LEGS:]
+        vel += roll
+        rows = rows @ rot.T  # world axes
+        rel = rows[:N_LEGS]
         z = rel[:, 2]
-        return LegMeasurement(rot, pos, rel, jac[:, :3], np.negative(vel, out=vel), z - min(z.tolist()),
-                              np.array(w))
+        np.negative(rows[N_LEGS:], out=rows[N_LEGS:])  # a still contact point: base −R·vel, foot centre −R·roll
+        return LegMeasurement(rot, pos, rel, jac[:, :3], rows[N_LEGS:2 * N_LEGS], rows[2 * N_LEGS:],
+                              z - min(z.tolist()), np.array(w))
 
 
 # --- the baseline ----------------------------------------------------------------------------

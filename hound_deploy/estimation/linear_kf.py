@@ -7,10 +7,13 @@ accelerometer bias b (18:21, body frame; a random walk, ``KalmanConfig.process_a
 Process (dt per tick; a = R·(accel − b) − (0, 0, g), the IMU's world-frame acceleration; R is
 the measured orientation, so the model stays linear in x with a time-varying F)::
 
-    p ← p + v dt + ½ a dt²,   v ← v + a dt,   p_f,i ← p_f,i,   b ← b
+    p ← p + v dt + ½ a dt²,   v ← v + a dt,   p_f,i ← p_f,i + ṙ_i dt,   b ← b
 
-i.e. u = R·accel − (0, 0, g) through B as before, and the columns F[0:3, b] = −½ R dt²,
-F[3:6, b] = −R dt. Without the bias state a constant accelerometer bias (or the IMU filter's
+i.e. u = [R·accel − (0, 0, g), ṙ_1..4] (15) through B, and the columns F[0:3, b] = −½ R dt²,
+F[3:6, b] = −R dt. ṙ_i is the foot-sphere centre's velocity over the ground while its contact
+point is still (``LegMeasurement.rolling_world``): a round foot rolls ≈ 2 cm over a stance, and a
+foot state held still would pull the base back through the base − foot measurement (−0.01 m/s of
+forward velocity at 1 m/s). Without the bias state a constant accelerometer bias (or the IMU filter's
 tilt error, which looks the same: g·δθ) is integrated into the velocity and only pulled back by
 the leg measurements: a standing robot's velocity is off by ≈ b·dt/K (K the velocity gain).
 
@@ -26,10 +29,12 @@ with c = −ρ Rᵀ e_z the contact point below the foot centre and ω_f,i the s
 velocity relative to the trunk: a rolling round foot's contact point, not its centre, stands
 still; ω the gyro aligned with the joint readings.
 
-Each leg's trust t ∈ [0, 1] (contact confidence × the touchdown / lift-off ramp) inflates its
-foot process noise and its velocity and height measurement noise by 1 + (1 − t)·100 and blends
-its velocity / height measurement towards the prediction, as in the Cheetah code. Noise values:
-``KalmanConfig``.
+Each leg's trust t ∈ [0, 1] (contact confidence × the touchdown / lift-off ramp × the slip gate:
+a leg whose velocity disagrees with the IMU-propagated one by more than ``slip_gate`` is weighted
+down) inflates its foot process noise and its velocity and height measurement noise by
+1 + (1 − t)·100 and blends its velocity / height measurement towards the prediction, as in the
+Cheetah code. The vertical component of the leg velocity gets ``sensor_velocity_vertical_scale``
+times the noise (foot / ground compliance). Noise values: ``KalmanConfig``.
 
 Bad input (``check_inputs``): IMU unusable → predict at constant velocity with extra process
 noise, no measurement update; motors unusable → predict with the IMU, no update; either way
@@ -51,7 +56,7 @@ from hound_deploy.estimation.base import N_LEGS, Estimate, Estimator, LegOdometr
 from hound_deploy.estimation.config import EstimatorConfig
 from hound_deploy.estimation.contact import ContactEstimator, leg_trust
 
-DIM_X, DIM_Z, DIM_U = 21, 28, 3
+DIM_X, DIM_Z, DIM_U = 21, 28, 15
 STATE_LAYOUT = {"position": slice(0, 3), "velocity": slice(3, 6), "feet": slice(6, 18),
                 "accel_bias": slice(18, 21)}
 """Where each quantity sits in the KF state (and in ``Estimate.covariance``)."""
@@ -103,7 +108,9 @@ class LinearKalmanEstimator(Estimator):
         self._q_pos, self._q_vel, self._q_feet, self._q_bias = q[0:3], q[3:6], q[6:18].reshape(N_LEGS, 3), q[18:21]
         r = self.kf.R.reshape(-1)[::DIM_Z + 1]
         self._r_pos, self._r_vel, self._r_height = r[0:12].reshape(N_LEGS, 3), r[12:24].reshape(N_LEGS, 3), r[24:28]
-        self._u = np.zeros((DIM_U, 1))
+        self._r_vel_axes = k.sensor_velocity * np.array([1.0, 1.0, k.sensor_velocity_vertical_scale])
+        self._u = np.zeros((DIM_U, 1))  # [world acceleration (3), foot-centre rolling velocities (12)]
+        self._u_accel, self._u_roll = self._u[0:3, 0], self._u[3:15, 0].reshape(N_LEGS, 3)
         self._gravity = np.array([0.0, 0.0, k.gravity])
         self._foot_ground = k.ground_height + self.config.foot_radius  # foot-centre height in stance
         self._dt = None
@@ -145,8 +152,9 @@ class LinearKalmanEstimator(Estimator):
         kf.F[0:3, 3:6] = dt * np.eye(3)
         self._fp, self._fv = kf.F[0:3, 18:21], kf.F[3:6, 18:21]
         kf.B = np.zeros((DIM_X, DIM_U))
-        kf.B[0:3] = 0.5 * dt * dt * np.eye(3)
-        kf.B[3:6] = dt * np.eye(3)
+        kf.B[0:3, 0:3] = 0.5 * dt * dt * np.eye(3)
+        kf.B[3:6, 0:3] = dt * np.eye(3)
+        kf.B[6:18, 3:15] = dt * np.eye(12)
         self._q_pos[:] = dt / 20.0 * k.process_position
         self._q_vel_nominal = dt * 9.8 / 20.0 * k.process_velocity
         self._q_vel_outage = self._q_vel_nominal + (k.outage_accel_std * dt) ** 2
@@ -182,18 +190,19 @@ class LinearKalmanEstimator(Estimator):
             else:
                 m, rot = None, quat_to_rot(state.quat_wxyz)
             self._q_vel[:] = self._q_vel_nominal
-            np.subtract(rot @ state.accel, self._gravity, out=self._u[:, 0])
+            np.subtract(rot @ state.accel, self._gravity, out=self._u_accel)
             np.multiply(rot, -dt, out=self._fv)
             np.multiply(rot, -0.5 * dt * dt, out=self._fp)
         else:  # the accelerometer (and its bias) is not used
             m, rot = None, self._rot
             self._q_vel[:] = self._q_vel_outage
-            self._u[:] = 0.0
+            self._u_accel[:] = 0.0
             self._fv[:] = 0.0
             self._fp[:] = 0.0
 
         # leg trust: contact confidence × stance ramp × slip gate
         if m is not None:
+            self._u_roll[:] = m.rolling_world
             contact = self.contact.update(m.jacobians, state.tau, rot, m.foot_height, gait, dt)
             trust = leg_trust(contact, k.trust_probability_low, k.trust_probability_high, k.trust_ramp)
             if not chk.all_fresh:
@@ -201,6 +210,7 @@ class LinearKalmanEstimator(Estimator):
             if k.slip_gate > 0:
                 self._slip_weight(trust, m.velocity_world)
         else:
+            self._u_roll[:] = 0.0
             self.contact.hold(dt)
             self.legs.reset()
             trust = np.zeros(N_LEGS)
@@ -226,7 +236,7 @@ class LinearKalmanEstimator(Estimator):
             self._zh += foot_z
             if k.inflate_position_noise:
                 np.multiply(inflate3, k.sensor_position, out=self._r_pos)
-            np.multiply(inflate3, k.sensor_velocity, out=self._r_vel)
+            np.multiply(inflate3, self._r_vel_axes, out=self._r_vel)
             np.multiply(inflate, k.sensor_foot_height, out=self._r_height)
             kf.update(self._z, H=self._H)  # H given: filterpy takes z as the column it is
 
@@ -253,7 +263,7 @@ class LinearKalmanEstimator(Estimator):
         is weighted down; a filter that lost track (σ_v large) widens the gate and re-acquires."""
         kf, dt = self.kf, self._dt
         p = kf.P
-        nu = leg_velocity - (kf.x[3:6, 0] + self._u[:, 0] * dt)  # the bias term of F·x (≲ 1e-3 m/s) left out
+        nu = leg_velocity - (kf.x[3:6, 0] + self._u_accel * dt)  # the bias term of F·x (≲ 1e-3 m/s) left out
         n2 = np.add.reduce(nu * nu, axis=1)
         n2 += 1e-12
         g2 = self.config.kalman.slip_gate ** 2 + 3.0 * (p[3, 3] + p[4, 4] + p[5, 5])

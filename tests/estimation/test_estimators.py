@@ -305,8 +305,8 @@ def test_bad_input_marks_invalid_and_recovers(est, kin, fault):
 
 def test_long_imu_outage_grows_uncertainty_then_recovers(kin):
     est = LinearKalmanEstimator(kinematics=kin)
-    est.update(standing_reading(kin), DT, None)
-    std0 = est.update(standing_reading(kin), DT, None).velocity_std.max()
+    for k in range(100):  # 1 s standing: the velocity std settles
+        std0 = est.update(standing_reading(kin), DT, None).velocity_std.max()
     for k in range(200):  # 2 s without an IMU
         e = est.update(standing_reading(kin, imu_fresh=False), DT, None)
     assert not e.valid and e.velocity_std.max() > 5 * std0 and "velocity std" in e.reason
