@@ -94,14 +94,12 @@ class InputCheck:
     motors_ok: bool
     leg_fresh: np.ndarray  # (4,) every motor of the leg answered the last exchange (read-only)
     reasons: tuple[str, ...]
+    all_fresh: bool  # leg_fresh.all()
 
     @property
     def ok(self) -> bool:
         return self.imu_ok and self.motors_ok
 
-    @property
-    def all_fresh(self) -> bool:
-        return bool(self.leg_fresh.all())
 
 
 def _finite(a, n: int) -> bool:
@@ -115,7 +113,7 @@ def _finite(a, n: int) -> bool:
 _BIG = 1e9
 _ALL_FRESH = np.ones(N_LEGS, dtype=bool)
 _ALL_FRESH.setflags(write=False)
-_ALL_OK = InputCheck(True, True, _ALL_FRESH, ())
+_ALL_OK = InputCheck(True, True, _ALL_FRESH, (), True)
 """The common case, shared (immutable)."""
 
 
@@ -150,7 +148,7 @@ def check_inputs(state: RobotState, cfg: InputConfig) -> InputCheck:
                         return _ALL_OK
                     leg_fresh = fresh.reshape(N_LEGS, 3).all(axis=1)
                     if cfg.use_unfresh_motors:
-                        return InputCheck(True, True, leg_fresh, ())
+                        return InputCheck(True, True, leg_fresh, (), False)
     except (AttributeError, TypeError, ValueError):
         pass
     return _check_inputs_detailed(state, cfg)
@@ -200,7 +198,7 @@ def _check_inputs_detailed(state: RobotState, cfg: InputConfig) -> InputCheck:
     if not cfg.use_unfresh_motors and not leg_fresh.all():
         motors_ok = False
         reasons.append("motors: missed replies")
-    return InputCheck(imu_ok, motors_ok, leg_fresh, tuple(reasons))
+    return InputCheck(imu_ok, motors_ok, leg_fresh, tuple(reasons), bool(leg_fresh.all()))
 
 
 # --- shared geometry -------------------------------------------------------------------------
@@ -232,7 +230,6 @@ class LegMeasurement:
     velocity_world: np.ndarray  # (4, 3) base velocity implied by each leg if its contact point is still
     rolling_world: np.ndarray  # (4, 3) velocity of each foot centre over the ground then (rolling), world
     foot_height: np.ndarray  # (4,) foot height above the lowest foot [m] (world z)
-    gyro: np.ndarray  # (3,) body angular velocity [rad/s] at the joints' instant (``LegOdometry``)
 
 
 class LegOdometry:
@@ -297,7 +294,7 @@ class LegOdometry:
         z = rel[:, 2]
         np.negative(rows[N_LEGS:], out=rows[N_LEGS:])  # a still contact point: base −R·vel, foot centre −R·roll
         return LegMeasurement(rot, pos, rel, jac[:, :3], rows[N_LEGS:2 * N_LEGS], rows[2 * N_LEGS:],
-                              z - min(z.tolist()), np.array(w))
+                              z - min(z.tolist()))
 
 
 # --- the baseline ----------------------------------------------------------------------------

@@ -148,9 +148,9 @@ def leg_trust(contact: ContactEstimate, p_low: float, p_high: float, ramp: float
     the first ``ramp`` fraction of the expected stance time after touchdown and falls over the
     last ``ramp`` fraction of the gait clock's stance (MIT Cheetah's 20 % windows).
     """
-    conf = (contact.probability - p_low) * (contact.contact * (1.0 / (p_high - p_low)))
-    t_ramp = ramp * contact.expected_stance_time
-    out = np.minimum(contact.time_in_contact * (1.0 / t_ramp), contact.stance_remaining * (1.0 / ramp))
-    np.minimum(np.maximum(out, 0.0, out=out), 1.0, out=out)
-    np.minimum(np.maximum(conf, 0.0, out=conf), 1.0, out=conf)
-    return np.multiply(out, conf, out=out)
+    k = 1.0 / (p_high - p_low)
+    k_time, k_left = 1.0 / (ramp * contact.expected_stance_time), 1.0 / ramp
+    # four legs: Python scalars cost less than a dozen numpy calls on 4-vectors
+    return np.array([max(min((p - p_low) * k, 1.0) * min(t * k_time, r * k_left, 1.0), 0.0) if c else 0.0
+                     for p, c, t, r in zip(contact.probability.tolist(), contact.contact.tolist(),
+                                           contact.time_in_contact.tolist(), contact.stance_remaining.tolist())])

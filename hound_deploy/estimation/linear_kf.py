@@ -150,13 +150,15 @@ class LinearKalmanEstimator(Estimator):
         k, kf = self.config.kalman, self.kf
         kf.F = np.eye(DIM_X)
         kf.F[0:3, 3:6] = dt * np.eye(3)
-        self._fp, self._fv = kf.F[0:3, 18:21], kf.F[3:6, 18:21]
+        self._f_bias = kf.F[0:6, 18:21].reshape(2, 3, 3)  # view: −½ R dt² (position), −R dt (velocity)
+        self._f_bias_dt = np.array([-0.5 * dt * dt, -dt]).reshape(2, 1, 1)
         kf.B = np.zeros((DIM_X, DIM_U))
         kf.B[0:3, 0:3] = 0.5 * dt * dt * np.eye(3)
         kf.B[3:6, 0:3] = dt * np.eye(3)
         kf.B[6:18, 3:15] = dt * np.eye(12)
         self._q_pos[:] = dt / 20.0 * k.process_position
-        self._q_vel_nominal = dt * 9.8 / 20.0 * k.process_velocity
+        self._q_vel[:] = self._q_vel_nominal = dt * 9.8 / 20.0 * k.process_velocity
+        self._imu_outage = False
         self._q_vel_outage = self._q_vel_nominal + (k.outage_accel_std * dt) ** 2
         self._q_foot = dt * k.process_foot
         self._q_bias[:] = dt * k.process_accel_bias
@@ -189,16 +191,17 @@ class LinearKalmanEstimator(Estimator):
                 rot = m.rot
             else:
                 m, rot = None, quat_to_rot(state.quat_wxyz)
-            self._q_vel[:] = self._q_vel_nominal
+            if self._imu_outage:
+                self._q_vel[:] = self._q_vel_nominal
+                self._imu_outage = False
             np.subtract(rot @ state.accel, self._gravity, out=self._u_accel)
-            np.multiply(rot, -dt, out=self._fv)
-            np.multiply(rot, -0.5 * dt * dt, out=self._fp)
+            np.multiply(rot, self._f_bias_dt, out=self._f_bias)
         else:  # the accelerometer (and its bias) is not used
             m, rot = None, self._rot
             self._q_vel[:] = self._q_vel_outage
+            self._imu_outage = True
             self._u_accel[:] = 0.0
-            self._fv[:] = 0.0
-            self._fp[:] = 0.0
+            self._f_bias[:] = 0.0
 
         # leg trust: contact confidence × stance ramp × slip gate
         if m is not None:
@@ -264,10 +267,8 @@ class LinearKalmanEstimator(Estimator):
         kf, dt = self.kf, self._dt
         p = kf.P
         nu = leg_velocity - (kf.x[3:6, 0] + self._u_accel * dt)  # the bias term of F·x (≲ 1e-3 m/s) left out
-        n2 = np.add.reduce(nu * nu, axis=1)
-        n2 += 1e-12
-        g2 = self.config.kalman.slip_gate ** 2 + 3.0 * (p[3, 3] + p[4, 4] + p[5, 5])
-        trust *= np.minimum(np.divide(g2, n2, out=n2), 1.0, out=n2)
+        g2 = self.config.kalman.slip_gate ** 2 + 3.0 * float(p[3, 3] + p[4, 4] + p[5, 5])
+        trust *= [min(1.0, g2 / (a * a + b * b + c * c + 1e-12)) for a, b, c in nu.tolist()]
 
     # --- outputs ------------------------------------------------------------------------------
     @property
