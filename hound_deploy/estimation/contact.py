@@ -10,16 +10,17 @@ Three cues per foot, each an evidence value in [−1, 1] (``ContactConfig`` has 
 - **prior**: the gait clock: g_i ≥ 0 → stance expected (stand mode: every foot; no gait: none).
 
 Fusion: logit = Σ wₖ eₖ + bias, probability = sigmoid(logit); the boolean switches on at
-``probability_on`` and off at ``probability_off``.
+``probability_on`` and off at ``probability_off``. The force solve is one 12×12 system for all
+legs; the per-leg fusion runs on Python scalars (cheaper than numpy calls on 4-vectors).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg.lapack import dgesv as _gesv
-from scipy.special import expit
 
 from hound_deploy.gait import GaitState
 from hound_deploy.estimation.config import ContactConfig
@@ -39,34 +40,26 @@ class ContactEstimate:
     expected_stance_time: float  # [s] half the gait period, or the config default without a cyclic gait
 
 
-def gait_prior(gait: GaitState | None) -> tuple[np.ndarray, np.ndarray, float | None]:
-    """(g (4,) with +1 in stand mode and 0 without a gait, stance_remaining (4,), period or None)
-    of the first (usually only) clock in ``gait``.
+def gait_prior(gait: GaitState | None) -> tuple[list[float], list[float], float | None]:
+    """(g (4 floats) with +1 in stand mode and 0 without a gait, stance_remaining (4 floats),
+    period or None) of the first (usually only) clock in ``gait``.
 
     stance_remaining: the fraction of the clock's stance (g ≥ 0) still to come; 0 where the clock
     says swing (a foot in contact there is about to lift or off schedule: not trusted).
     """
     if gait is None:
-        return _ZEROS, _ONES, None
+        return [0.0] * N_LEGS, [1.0] * N_LEGS, None
     stand = gait.stand
     if bool(stand[0] if getattr(stand, "ndim", 0) else stand):
-        return _ONES, _ONES, None
+        return [1.0] * N_LEGS, [1.0] * N_LEGS, None
     g, offsets, phase, period = gait.g, gait.offsets, gait.phase, gait.period
     if getattr(g, "ndim", 1) == 2:
         g, offsets = g[0], offsets[0]
     if getattr(phase, "ndim", 0):
         phase, period = phase[0], period[0]
-    u = offsets + float(phase)  # g = sin(2πu) ≥ 0 for u mod 1 ∈ [0, 0.5]: the clock's stance
-    u %= 1.0
-    remaining = 1.0 - 2.0 * u
-    np.maximum(remaining, 0.0, out=remaining)
-    return np.asarray(g, dtype=float), remaining, float(period)
-
-
-_ZEROS = np.zeros(N_LEGS)
-_ONES = np.ones(N_LEGS)
-_ZEROS.setflags(write=False)
-_ONES.setflags(write=False)
+    phase = float(phase)  # g = sin(2πu) ≥ 0 for u = (offset + phase) mod 1 ∈ [0, 0.5]: the clock's stance
+    return ([float(v) for v in g], [max(1.0 - 2.0 * ((float(o) + phase) % 1.0), 0.0) for o in offsets],
+            float(period))
 
 
 class ContactEstimator:
@@ -77,13 +70,11 @@ class ContactEstimator:
         self.default_stance_time = default_stance_time
         c = self.config
         self._damping = np.eye(3 * N_LEGS) * c.jacobian_damping ** 2
-        self._force_threshold = np.array([c.force_on, c.force_off])  # indexed by "in contact"
-        self._prob_threshold = np.array([c.probability_on, np.nextafter(c.probability_off, 1.0)])  # on while p > off
-        self._h_mid = 0.5 * (c.height_stance + c.height_swing)
-        self._ev = np.zeros((3, N_LEGS))
-        self._ev_gain = np.array([[1.0 / c.force_width], [-2.0 / (c.height_swing - c.height_stance)],
-                                  [1.0 / c.prior_saturation]])
-        self._weights = np.array([c.force_weight, c.height_weight, c.prior_weight])
+        # per cue: thresholds, evidence gain, weight; then bias; then the boolean's hysteresis
+        self._fusion = ((c.force_on, c.force_off, 1.0 / c.force_width, c.force_weight),
+                        (0.5 * (c.height_stance + c.height_swing), -2.0 / (c.height_swing - c.height_stance),
+                         c.height_weight),
+                        (1.0 / c.prior_saturation, c.prior_weight), c.bias, (c.probability_on, c.probability_off))
         self.reset()
 
     def reset(self, contact: bool | np.ndarray = True) -> None:
@@ -110,24 +101,27 @@ class ContactEstimator:
                gait: GaitState | None, dt: float) -> ContactEstimate:
         """jacobians (4, 3, 12) body frame; tau (12,) [N·m]; rot (3, 3) body -> world;
         foot_height (4,) [m] above the ground (or the lowest foot); dt [s]."""
-        c = self.config
         fz = self.foot_forces_body(jacobians, tau) @ rot[2]  # world vertical component
-        was = self.contact
         g, remaining, period = gait_prior(gait)
-        ev = self._ev  # (3, 4) evidence: force (with hysteresis), height, prior; each clipped to ±1
-        np.subtract(fz, self._force_threshold[was.view(np.int8)], out=ev[0])
-        np.subtract(foot_height, self._h_mid, out=ev[1])
-        ev[2] = g
-        ev *= self._ev_gain
-        np.minimum(np.maximum(ev, -1.0, out=ev), 1.0, out=ev)
-        p = expit(self._weights @ ev + c.bias)
-        new = p >= self._prob_threshold[was.view(np.int8)]
-        stay = new & was
-        self.time_in_contact = (self.time_in_contact + dt) * stay  # 0 at touchdown and in swing
-        self.contact, self.probability, self.force_z = new, p, fz
+        (f_on, f_off, k_f, w_f), (h_mid, k_h, w_h), (k_p, w_p), bias, (p_on, p_off) = self._fusion
+        prob, new, tic = [], [], []
+        # four legs: Python scalars cost less than a dozen numpy calls on 4-vectors
+        for f, h, gi, was, t in zip(fz.tolist(), foot_height.tolist(), g, self.contact.tolist(),
+                                    self.time_in_contact.tolist()):
+            logit = (w_f * min(max((f - (f_off if was else f_on)) * k_f, -1.0), 1.0)
+                     + w_h * min(max((h - h_mid) * k_h, -1.0), 1.0) + w_p * min(max(gi * k_p, -1.0), 1.0) + bias)
+            p = 1.0 / (1.0 + math.exp(-logit))  # |logit| ≤ Σw + |bias|: no overflow
+            on = p > p_off if was else p >= p_on
+            prob.append(p)
+            new.append(on)
+            tic.append(t + dt if on and was else 0.0)  # 0 at touchdown and in swing
+        was = self.contact
+        self.contact, self.probability, self.force_z = np.array(new), np.array(prob), fz
+        self.time_in_contact = np.array(tic)
+        stay = self.contact & was
         stance_time = 0.5 * period if period is not None else self.default_stance_time
-        self._last = ContactEstimate(p, new, fz, new ^ stay, was ^ stay, self.time_in_contact, remaining,
-                                     stance_time)
+        self._last = ContactEstimate(self.probability, self.contact, fz, self.contact ^ stay, was ^ stay,
+                                     self.time_in_contact, np.array(remaining), stance_time)
         return self._last
 
     def hold(self, dt: float) -> ContactEstimate:
