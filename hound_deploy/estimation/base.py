@@ -316,6 +316,7 @@ class NaiveEstimator(Estimator):
         self.kin = kinematics or Kinematics()
         self.legs = LegOdometry(self.kin, self.config.foot_radius, self.config.input.gyro_delay)
         self.contact = ContactEstimator(self.config.contact, self.config.kalman.default_stance_time)
+        self._sensor_cov = np.eye(3) * self.config.kalman.sensor_velocity
         self.reset()
 
     def reset(self, state: RobotState | None = None) -> None:
@@ -351,8 +352,8 @@ class NaiveEstimator(Estimator):
             if n:
                 vs = m.velocity_world[stance]
                 self.velocity = vs.mean(axis=0)
-                spread = np.cov(vs.T, bias=True) if n > 1 else np.zeros((3, 3))
-                self.vcov = (spread + np.eye(3) * cfg.kalman.sensor_velocity) / n
+                dev = vs - self.velocity
+                self.vcov = (dev.T @ dev / n + self._sensor_cov) / n  # (spread of the legs + sensor noise) / n
                 self.height = float(cfg.foot_radius - m.foot_rel_world[stance, 2].mean())
             else:
                 reasons.append("no stance leg: velocity held")
