@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from hound_deploy.commands import CommandSchedule
+from hound_deploy.robot import TRUNK_BODY
 from hound_deploy.supervisor import Mode
 from sim2sim.episode import FIDELITIES, fall_reason, make_episode
 from sim2sim.lockstep import Fidelity
@@ -82,7 +83,7 @@ def run_episode(policy: str, command: tuple[float, float, float], fidelity: Fide
     ph, c, period = ep.robot.physics, ep.controller, ep.bundle.manifest.control_period
     region = fidelity.motor_region or MotorRegion()
     t_lo, t_hi = ph.ranges.t_min, ph.ranges.t_max
-    mass = float(ph.model.body_subtreemass[ph.model.body("trunk").id])
+    mass = float(ph.model.body_subtreemass[ph.model.body(TRUNK_BODY).id])  # robot + payload [kg]
     rows: list[tuple] = []  # vx, vy, wz, speed over ground, power, at current limit, at voltage limit
     fell: list[str] = []
 
@@ -105,8 +106,8 @@ def run_episode(policy: str, command: tuple[float, float, float], fidelity: Fide
     out = {"command": list(command), "seed": seed, "survived": not fell, "fall": fell[0] if fell else None,
            "fall_s": ep.elapsed() - WARMUP if fell else None, "measured_s": len(rows) * period}
     if not rows:
-        return out | {"error": None, "rmse": None, "cost_of_transport": None, "torque_limit_time": None,
-                      "speed_limit_time": None}
+        return out | {"error": None, "rmse": None, "distance_m": 0.0, "cost_of_transport": None,
+                      "torque_limit_time": None, "speed_limit_time": None}
     a = np.array(rows, float)
     err = a[:, :3] - np.asarray(command)
     distance = float(a[:, 3].sum() * period)
