@@ -16,7 +16,6 @@ estimator recovers by itself when good readings return.
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
@@ -211,12 +210,6 @@ def quat_to_rot(q_wxyz: np.ndarray) -> np.ndarray:
         n * (x * y + w * z), 1 - n * (x * x + z * z), n * (y * z - w * x),
         n * (x * z - w * y), n * (y * z + w * x), 1 - n * (x * x + y * y),
     ]).reshape(3, 3)
-
-
-def skew(w: np.ndarray) -> np.ndarray:
-    """S(w) with S(w) r = w × r."""
-    a, b, c = np.asarray(w, dtype=float).tolist()
-    return np.array([0.0, -c, b, c, 0.0, -a, -b, a, 0.0]).reshape(3, 3)
 
 
 @dataclass(slots=True)

@@ -1,4 +1,4 @@
-"""Contact estimation without foot sensors, vectorised over the four legs.
+"""Contact estimation without foot sensors, for the four legs at once.
 
 Three cues per foot, each an evidence value in [−1, 1] (``ContactConfig`` has the numbers):
 

@@ -28,6 +28,12 @@ def expm_so3(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * kx @ kx
 
 
+def skew(w: np.ndarray) -> np.ndarray:
+    """S(w) with S(w) r = w × r."""
+    a, b, c = np.asarray(w, dtype=float)
+    return np.array([[0.0, -c, b], [c, 0.0, -a], [-b, a, 0.0]])
+
+
 def stance_torques(kin: Kinematics, q: np.ndarray, rot: np.ndarray, force_world: np.ndarray) -> np.ndarray:
     """Joint torques (12,) that hold ground forces force_world (4, 3) on the feet: τ = −Jᵀ f."""
     jac = kin.foot_jacobians_body(q)

@@ -10,9 +10,8 @@ import pytest
 from hound_deploy import robot
 from hound_deploy.estimation import (ESTIMATORS, STATE_LAYOUT, Estimate, Estimator, EstimatorConfig,
                                      LegOdometry, LinearKalmanEstimator)
-from hound_deploy.estimation.base import skew
 from hound_deploy.kinematics import Kinematics
-from tests.estimation.helpers import G, WEIGHT_PER_LEG, expm_so3, reading, stance_torques, standing_reading
+from tests.estimation.helpers import G, WEIGHT_PER_LEG, expm_so3, reading, skew, stance_torques, standing_reading
 
 DT = 0.01
 
