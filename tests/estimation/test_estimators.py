@@ -178,7 +178,9 @@ def test_rolling_feet_contact_point_not_centre(est, kin):
     """Base accelerating forward (2 m/s², to 0.8 m/s) over four rolling feet: a leg's velocity
     measurement is the base velocity to < 5 mm/s. The feet's centres move in stance (the shank
     turns, the sphere rolls): taking the centre as the still point would be off by ω_f × ρ,
-    > 0.02 m/s here (checked), and the estimate bound below would fail."""
+    > 0.02 m/s here (checked; the estimate is then off by ≥ 0.05 m/s). The KF also moves its
+    foot states with the rolling centre: held still they pull the velocity off by ≈ 5 mm/s,
+    which the 2 mm/s bound catches (exact: ≈ 1e-4)."""
     motion = _stance_motion(kin, np.zeros(3), accel_world=(2.0, 0.0, 0.0), seconds=0.4)
     odo = LegOdometry(kin, robot.FOOT_RADIUS)
     est = _no_gyro_delay(type(est), kin)
@@ -194,7 +196,7 @@ def test_rolling_feet_contact_point_not_centre(est, kin):
         e = est.update(s, DT, None)
         assert e.valid, e.reason
         worst = max(worst, float(np.abs(e.velocity_world - v_true).max()))
-    assert worst < 0.01, worst
+    assert worst < 0.002, worst
 
 
 def test_foot_frame_jacobians_match_mujoco(kin):
@@ -221,6 +223,28 @@ def test_foot_frame_jacobians_match_mujoco(kin):
             np.testing.assert_allclose(p[leg], rot.T @ (d.site_xpos[sid] - d.qpos[0:3]), atol=1e-9)
             np.testing.assert_allclose(jac[leg, :3], rot.T @ jacp[:, iv], atol=1e-9)
             np.testing.assert_allclose(jac[leg, 3:], rot.T @ jacr[:, iv], atol=1e-9)
+
+
+@pytest.mark.parametrize("gate", [0.1, 0.0])
+def test_slip_gate_weights_a_sliding_foot_down(kin, gate):
+    """Standing still, then the RH foot slides at 0.5 m/s (its joints move, the others hold) while
+    its contact cues still say stance: the slip gate (default 0.1 m/s) weights that leg down and
+    the velocity stays < 5 mm/s; without the gate (0) the slide pulls it off by > 0.05 m/s."""
+    est = LinearKalmanEstimator(EstimatorConfig().replace(kalman={"slip_gate": gate}), kinematics=kin)
+    for k in range(100):
+        est.update(standing_reading(kin, stamp=k * DT), DT, None)
+    _, jac = kin.foot_frame_kinematics_body(robot.NOMINAL_POSE)
+    dq = np.zeros(12)
+    dq[0:3] = np.linalg.solve(jac[0, :3, 0:3], [0.5, 0.0, 0.0])  # the foot moves at +0.5 m/s (body x)
+    worst = 0.0
+    for k in range(20):
+        e = est.update(standing_reading(kin, stamp=(100 + k) * DT, dq=dq), DT, None)
+        assert e.valid, e.reason
+        worst = max(worst, float(np.abs(e.velocity_world).max()))
+    if gate:
+        assert worst < 0.005 and e.trust[0] < 0.2 and (e.trust[1:] > 0.9).all(), (worst, e.trust)
+    else:
+        assert worst > 0.05, worst
 
 
 def test_gyro_delay_extrapolates_the_gyro(kin):

@@ -36,8 +36,8 @@ def test_report_fields_and_json(trot, tmp_path):
 
 def test_kf_beats_the_naive_baseline_walking(trot):
     kf, naive = trot["estimators"]["linear_kf"], trot["estimators"]["naive"]
-    assert kf["velocity_rmse"] < 0.8 * naive["velocity_rmse"], (kf["velocity_rmse"], naive["velocity_rmse"])
-    assert kf["velocity_rmse"] < 0.08
+    assert kf["velocity_rmse"] < 0.5 * naive["velocity_rmse"], (kf["velocity_rmse"], naive["velocity_rmse"])
+    assert kf["velocity_rmse"] < 0.05  # issue 5's bound, here on the scripted trot
 
 
 def test_plot_writes_a_png(trot, tmp_path):
