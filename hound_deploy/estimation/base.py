@@ -277,8 +277,8 @@ class LegOdometry:
         rows = np.empty((3 * N_LEGS, 3))
         rows[:N_LEGS] = pos
         vel, roll = rows[N_LEGS:2 * N_LEGS], rows[2 * N_LEGS:]
-        np.add(v6[:, 3:], w, out=roll)
-        roll @= np.array([[0.0, -cz, cy], [cz, 0.0, -cx], [-cy, cx, 0.0]])
+        np.matmul(v6[:, 3:], np.array([[0.0, -cz, cy], [cz, 0.0, -cx], [-cy, cx, 0.0]]), out=roll)
+        roll += (wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx)  # + ω × c
         np.matmul(pos, np.array([[0.0, wz, -wy], [-wz, 0.0, wx], [wy, -wx, 0.0]]), out=vel)  # ω × r
         vel += v6[:, :3]
         vel += roll
