@@ -218,8 +218,8 @@ class LinearKalmanEstimator(Estimator):
             self.legs.reset()
             trust = np.zeros(N_LEGS)
         self._rot, self._trust = rot, trust
-        inflate = trust * -k.untrusted_scale
-        inflate += 1.0 + k.untrusted_scale
+        ts = trust.tolist()
+        inflate = np.array([1.0 + k.untrusted_scale * (1.0 - t) for t in ts])
         inflate3 = inflate[:, None]
 
         np.multiply(inflate3, self._q_foot, out=self._q_feet)
@@ -233,10 +233,8 @@ class LinearKalmanEstimator(Estimator):
             np.subtract(m.velocity_world, x[3:6], out=zv)
             zv *= trust[:, None]
             zv += x[3:6]
-            foot_z = m.foot_rel_world[:, 2] + x[2]  # (1 − t) kinematics + t ground
-            np.subtract(self._foot_ground, foot_z, out=self._zh)
-            self._zh *= trust
-            self._zh += foot_z
+            z0, ground = float(x[2]), self._foot_ground  # foot heights: (1 − t) kinematics + t ground
+            self._zh[:] = [f + t * (ground - f) for f, t in zip((m.foot_rel_world[:, 2] + z0).tolist(), ts)]
             if k.inflate_position_noise:
                 np.multiply(inflate3, k.sensor_position, out=self._r_pos)
             np.multiply(inflate3, self._r_vel_axes, out=self._r_vel)
@@ -252,7 +250,6 @@ class LinearKalmanEstimator(Estimator):
                 self.initialised = False
         if dt > cfg.input.max_dt:
             reasons.append(f"tick of {dt * 1e3:.0f} ms exceeds {cfg.input.max_dt * 1e3:.0f} ms")
-        ts = trust.tolist()
         s = sum(ts)
         if s > 0.5:  # the ground under the trusted feet
             self._ground = sum(t * z for t, z in zip(ts, kf.x[8:18:3, 0].tolist())) / s - cfg.foot_radius
