@@ -257,7 +257,7 @@ class LinearKalmanEstimator(Estimator):
 
     def _slip_weight(self, trust: np.ndarray, leg_velocity: np.ndarray) -> None:
         """Scale trust (4,) in place by min(1, (g / |ν_i|)²): ν_i = leg velocity − predicted
-        velocity [m/s] (F·x + B·u of the velocity rows, before ``predict``), g² = slip_gate² +
+        velocity [m/s] (v + a dt, before ``predict``), g² = slip_gate² +
         9 σ²_v (σ²_v the mean velocity variance). A stance foot that slides, bounces or lifts off
         while still trusted disagrees with the IMU-propagated velocity by more than the gate and
         is weighted down; a filter that lost track (σ_v large) widens the gate and re-acquires."""
