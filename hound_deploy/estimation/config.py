@@ -211,8 +211,10 @@ class InputConfig:
             if f.type == "bool":
                 continue
             v = getattr(self, f.name)
-            if not (math.isfinite(v) and (v > 0 or (f.name == "gyro_delay" and v == 0))):
-                raise EstimatorConfigError(f"input.{f.name} must be a positive number, got {v}")
+            zero_ok = f.name == "gyro_delay"
+            if not (math.isfinite(v) and (v > 0 or (zero_ok and v == 0))):
+                raise EstimatorConfigError(f"input.{f.name} must be a {'non-negative' if zero_ok else 'positive'} "
+                                           f"number, got {v}")
 
 
 _SECTIONS = {"kalman": KalmanConfig, "contact": ContactConfig, "input": InputConfig}
