@@ -2,6 +2,8 @@
 joint torques and the IMU (no foot sensors, no vision).
 
 - ``Estimator`` / ``Estimate`` (``base``): the interface every estimator implements;
+- ``LegOdometry`` (``base``): per-reading leg kinematics, the stance velocity at a rolling foot's
+  contact point, the gyro aligned to the joint readings;
 - ``LinearKalmanEstimator`` (``linear_kf``): the MIT Cheetah linear KF on filterpy;
 - ``NaiveEstimator`` (``base``): the baseline, mean of the stance legs' velocities, no filter;
 - ``ContactEstimator`` (``contact``): gait prior + joint-torque force + foot height, hysteresis;
