@@ -7,7 +7,8 @@
    ``Controller`` with the state estimator and the policy on a FAITHFUL ``LockstepRobot`` (motor
    region, CAN quantisation, latency with jitter and drops, IMU and encoder noise), walking at
    0.5 m/s; then the same with the IDEAL robot and without the estimator, to show what each costs.
-   Per-tick stage medians (read, estimate, policy, supervise, write = 10 physics steps + models).
+   Per-tick stage medians (read, estimate, policy, supervise, write = 10 physics steps + models);
+   each configuration runs ``--repeats`` times and the fastest (least disturbed) is shown.
 2. Throughput: velocity-tracking batteries (``sim2sim.track``: faithful + estimator, faithful,
    ideal) of ``--episodes`` episodes × ``--episode-s`` s on the local process pool (2 workers), as
    episodes per minute and simulated seconds per wall second, with and without the pool's start-up
@@ -88,6 +89,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--policy", default="policies/trot.pt")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated s of the lockstep runs")
+    ap.add_argument("--repeats", type=int, default=2, help="lockstep runs per configuration (the best is shown)")
     ap.add_argument("--episodes", type=int, default=16, help="episodes of the throughput run")
     ap.add_argument("--episode-s", type=float, default=5.0, help="command seconds per throughput episode")
     ap.add_argument("--workers", type=int, default=2)
@@ -99,9 +101,12 @@ def main() -> None:
     out = {"policy": args.policy, "load_before": os.getloadavg(), "lockstep": {}}
     for name, fid, est in (("faithful+estimator", FAITHFUL, True), ("faithful", FAITHFUL, False),
                            ("ideal", IDEAL, False)):
-        r = out["lockstep"][name] = lockstep_speed(args.policy, args.duration, fid, est)
+        runs = [lockstep_speed(args.policy, args.duration, fid, est) for _ in range(args.repeats)]
+        r = out["lockstep"][name] = max(runs, key=lambda x: x["x_real_time"])  # the least disturbed run
+        r["x_real_time_all"] = [x["x_real_time"] for x in runs]
         st = r["stage_median_ms"]
-        print(f"lockstep {name:18s}: {r['x_real_time']:5.1f}x real time (wall), {r['x_real_time_cpu']:5.1f}x "
+        print(f"lockstep {name:18s}: {r['x_real_time']:5.1f}x real time (wall; best of {args.repeats}: "
+              f"{', '.join(f'{x:.1f}' for x in r['x_real_time_all'])}), {r['x_real_time_cpu']:5.1f}x "
               f"(process CPU) over {r['sim_s']:.0f} s; per tick [ms] read {st['read']:.2f} estimate "
               f"{st['estimate']:.2f} policy {st['policy']:.2f} supervise {st['supervise']:.2f} write+physics "
               f"{st['write']:.2f}, outside the stages {r['other_ms_per_tick']:.2f}"
