@@ -288,8 +288,11 @@ def float_to_uint(x, lo, hi, bits):
     return int(u) if u.ndim == 0 else u
 
 
-def uint_to_float(u, lo, hi, bits):
-    """Map an n-bit unsigned integer back to [lo, hi]: x = u·(hi−lo)/(2ⁿ−1) + lo.
+def uint_to_float(u, lo, hi, bits, centre: bool = False):
+    """Map an n-bit unsigned integer back to [lo, hi]: x = u·(hi−lo)/(2ⁿ−1) + lo (the bin's lower
+    edge, as the firmware decodes commands), or with ``centre`` the middle of the bin that a
+    truncating encoder filled, x = (u + ½)·(hi−lo)/(2ⁿ−1) + lo clipped to [lo, hi] — unbiased for
+    replies, whose firmware truncates (the lower edge reads half a step low, e.g. −0.016 rad/s).
 
     Broadcasts; returns a float64 array (a Python float for scalar inputs).
     """
@@ -297,7 +300,9 @@ def uint_to_float(u, lo, hi, bits):
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
     full = (np.int64(1) << np.asarray(bits, dtype=np.int64)).astype(np.float64) - 1.0
-    x = u * (hi - lo) / full + lo
+    x = (u + 0.5) * (hi - lo) / full + lo if centre else u * (hi - lo) / full + lo
+    if centre:
+        x = np.minimum(x, hi)
     return float(x) if x.ndim == 0 else x
 
 
@@ -584,7 +589,7 @@ def decode_replies(frames, lengths, ranges_by_id: Mapping[int, MotorRange]) -> R
     u[:, 0] = (b[:, 1] << 8) | b[:, 2]
     u[:, 1] = (b[:, 3] << 4) | (b[:, 4] >> 4)
     u[:, 2] = ((b[:, 4] & 0xF) << 8) | b[:, 5]
-    x = uint_to_float(u, lo_t[ids], hi_t[ids], _BITS_ROW[_REPLY_COLS])
+    x = uint_to_float(u, lo_t[ids], hi_t[ids], _BITS_ROW[_REPLY_COLS], centre=True)
     if f.shape[1] >= 8:
         temp = np.where(lengths >= 7, b[:, 6], np.nan).astype(np.float64)
         err = np.where(lengths >= 8, b[:, 7], -1)
@@ -612,9 +617,9 @@ def decode_reply(data: bytes, ranges_by_id: Mapping[int, MotorRange]) -> Reply:
     ut = ((b[4] & 0xF) << 8) | b[5]
     return Reply(
         motor_id=mid,
-        position=uint_to_float(up, rng.p_min, rng.p_max, 16),
-        velocity=uint_to_float(uv, rng.v_min, rng.v_max, 12),
-        torque=uint_to_float(ut, rng.t_min, rng.t_max, 12),
+        position=uint_to_float(up, rng.p_min, rng.p_max, 16, centre=True),
+        velocity=uint_to_float(uv, rng.v_min, rng.v_max, 12, centre=True),
+        torque=uint_to_float(ut, rng.t_min, rng.t_max, 12, centre=True),
         temperature=float(b[6]) if len(b) >= 7 else None,
         error=int(b[7]) if len(b) >= 8 else None,
     )

@@ -197,8 +197,21 @@ def test_reply_bit_layout_by_hand():
     assert encode_reply(5, 0.0, 65.0, -18.0, DEFAULT, temperature=42, error=3) == bytes.fromhex("057FFFFFF0002A03")
     r = decode_reply(bytes.fromhex("057FFFFFF0002A03"), {5: DEFAULT})
     assert r.motor_id == 5 and r.temperature == 42 and r.error == 3
-    assert r.velocity == pytest.approx(65.0) and r.torque == pytest.approx(-18.0)
-    assert r.position == pytest.approx(32767 * 25 / 65535 - 12.5)
+    # replies decode at the centre of the bin the truncating encoder filled (clipped at the top)
+    assert r.velocity == 65.0 and r.torque == pytest.approx(-18.0 + 0.5 * 36 / 4095)
+    assert r.position == pytest.approx(32767.5 * 25 / 65535 - 12.5)
+
+
+def test_reply_decoding_is_unbiased():
+    """Truncating encoder + bin-centre decoder: error within half a step, mean ≈ 0 (the lower
+    edge would read half a step low: −0.016 rad/s on every velocity)."""
+    rng = np.random.default_rng(0)
+    v = rng.uniform(-60.0, 60.0, 4000)
+    frames = np.array([np.frombuffer(encode_reply(5, 0.0, x, 0.0, DEFAULT), np.uint8) for x in v])
+    got = decode_replies(frames, np.full(len(v), 6), {5: DEFAULT}).velocity
+    step = 130.0 / 4095
+    assert np.max(np.abs(got - v)) <= 0.5 * step + 1e-12
+    assert abs(np.mean(got - v)) < 0.05 * step
 
 
 # --------------------------------------------------------------------------- clamping
