@@ -112,7 +112,8 @@ def _runner_args(p: argparse.ArgumentParser) -> None:
 def _track_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes", type=int, default=20, help="episodes per condition (default %(default)s)")
     p.add_argument("--duration", type=float, default=20.0, help="seconds of command per episode (default %(default)s)")
-    p.add_argument("--vx", default="-0.6,1.2", metavar="LO,HI", help="vx range [m/s] (default %(default)s)")
+    p.add_argument("--vx", default="-0.6,1.2", metavar="LO,HI",
+                   help="vx range [m/s] (default %(default)s; a negative LO needs the = form: --vx=-0.5,1)")
     p.add_argument("--vy", default="-0.4,0.4", metavar="LO,HI", help="vy range [m/s] (default %(default)s)")
     p.add_argument("--wz", default="-0.8,0.8", metavar="LO,HI", help="wz range [rad/s] (default %(default)s)")
     p.add_argument("--estimator", action="store_true", help="the deploy loop's state estimator in the loop")
