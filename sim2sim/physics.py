@@ -22,6 +22,9 @@ from hw.transmission import Transmission
 from sim2sim.terrain import Scene, add_to_spec
 
 WATCHDOG_S = 0.025
+BELT_HALF_WIDTH = 10.0
+"""m: the treadmill belt is 20 m wide, so a heading drift of a few degrees (no operator steers in
+simulation) does not walk the robot off its side within a run (0.5 °/s drift at 1 m/s: ~1.2 m in 15 s)."""
 
 
 def load_sim_model(fixed_base: bool = False, base_height: float = 1.0, belt_length: float = 0.0,
@@ -44,7 +47,7 @@ def load_sim_model(fixed_base: bool = False, base_height: float = 1.0, belt_leng
         spec.delete(floor)
         belt = spec.worldbody.add_body(name="belt", pos=[belt_length / 2 - 3.0, 0.0, -0.05])
         belt.add_joint(name="belt", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
-        belt.add_geom(name="belt_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=[belt_length / 2, 1.5, 0.05],
+        belt.add_geom(name="belt_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=[belt_length / 2, BELT_HALF_WIDTH, 0.05],
                       contype=1, conaffinity=2, mass=2000.0, friction=friction, rgba=[0.3, 0.3, 0.3, 1])
         servo = spec.add_actuator(name="belt", target="belt", trntype=mujoco.mjtTrn.mjTRN_JOINT)
         servo.set_to_velocity(kv=1e6)
