@@ -52,6 +52,9 @@ def deploy_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-dashboard", action="store_true", help="do not start the browser dashboard")
     p.add_argument("--dashboard-port", type=int, default=8080, help="dashboard port (default %(default)s)")
     p.add_argument("--dashboard-host", default="127.0.0.1", help="dashboard bind address (default %(default)s)")
+    p.add_argument("--dashboard-rate", type=float, default=30.0, metavar="HZ",
+                   help="dashboard redraws per second, at most 30 (default %(default)s); lower it when a browser "
+                        "on the robot's own computer costs the loop time")
     p.add_argument("--allow-control", action="store_true",
                    help="dashboard control panel: velocity command, stand / walk / damping (e-stop is always there)")
     return p
@@ -70,6 +73,8 @@ def deploy_main(argv: list[str] | None = None) -> int:
     # --- validate everything before touching a bus --------------------------------------------
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         return _fail(f"--duration must be a positive number of seconds, got {args.duration}")
+    if not (math.isfinite(args.dashboard_rate) and args.dashboard_rate > 0):
+        return _fail(f"--dashboard-rate must be a positive number of redraws per second, got {args.dashboard_rate}")
     try:
         schedule = CommandSchedule.from_file(args.command_file) if args.command_file \
             else CommandSchedule.constant(parse_command(args.command))
@@ -237,4 +242,4 @@ def _start_dashboard(args, controller, ring, config):
               file=sys.stderr)
         return None
     return start_live_dashboard(controller, ring, host=args.dashboard_host, port=args.dashboard_port,
-                                allow_control=args.allow_control)
+                                allow_control=args.allow_control, rate_hz=args.dashboard_rate)

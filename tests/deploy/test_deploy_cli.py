@@ -108,6 +108,7 @@ def test_sigint_damps_then_switches_off(tmp_path):
     (["--hw", "sim", "--command-file", "README.md"], "header t,vx,vy,wz"),
     (["--hw", "sim", "--config", "README.md"], "not valid TOML"),
     (["--hw", "sim", "--duration", "-1"], "--duration"),
+    (["--hw", "sim", "--dashboard-rate", "0"], "--dashboard-rate"),
     (["--hw", "sim", "--sim-fault", "explode@1"], "bad fault"),
     (["--hw", "vcan0", "--sim-fault", "drop=0.1@1"], "--sim-fault needs --hw sim"),
 ])
