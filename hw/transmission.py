@@ -25,8 +25,9 @@ class Transmission:
 
     def __init__(self, config: TransmissionConfig | None = None) -> None:
         config = config or TransmissionConfig()
-        c = np.asarray(config.coupling, dtype=float)
-        m = np.kron(np.eye(4), c) * np.asarray(config.sign, dtype=float)[:, None]
+        self.coupling = np.kron(np.eye(4), np.asarray(config.coupling, dtype=float))
+        """C (12, 12): the per-leg coupling without signs (unsigned motor angles C q)."""
+        m = self.coupling * np.asarray(config.sign, dtype=float)[:, None]
         self.matrix = m
         """M (12, 12): motor = M @ joint (rates); see module docstring."""
         self.inverse = np.linalg.inv(m)

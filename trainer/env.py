@@ -45,7 +45,7 @@ _STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 
 def motor_coupling() -> np.ndarray:
     """C (12, 12): unsigned motor angles θ_m = C q (JOINT_NAMES order) of the configured transmission."""
-    return np.kron(np.eye(4), np.asarray(load_config().transmission.coupling, dtype=float))
+    return Transmission(load_config().transmission).coupling
 
 
 def build_model(terrain: str = "flat", physics_dt: float = 0.005, kp=DEFAULT_KP, kd=DEFAULT_KD) -> mujoco.MjModel:
@@ -55,7 +55,9 @@ def build_model(terrain: str = "flat", physics_dt: float = 0.005, kp=DEFAULT_KP,
     if terrain == "steps":
         spec.worldbody.add_geom(name="step_box", type=mujoco.mjtGeom.mjGEOM_BOX, size=[1.5, 2.0, 0.1],
                                 pos=[3.0, 0.0, -0.2], contype=1, conaffinity=2, friction=[0.9, 0.02, 0.01])
-    coupling = motor_coupling()
+    hw = load_config()
+    transmission = Transmission(hw.transmission)
+    coupling = transmission.coupling
     for i, joint in enumerate(robot.JOINT_NAMES):
         tendon = spec.add_tendon(name=f"{joint}_motor")
         for j in np.flatnonzero(coupling[i]):
@@ -66,8 +68,6 @@ def build_model(terrain: str = "flat", physics_dt: float = 0.005, kp=DEFAULT_KP,
     robot._check_names(model)
     model.opt.timestep = physics_dt
     act = robot.actuator_indices(model)
-    hw = load_config()
-    transmission = Transmission(hw.transmission)
     kp_m, kd_m = transmission.gains_to_motor(kp), transmission.gains_to_motor(kd)
     effort = RangeTable(hw.ranges).t_max
     model.actuator_gaintype[act] = mujoco.mjtGain.mjGAIN_FIXED
@@ -81,6 +81,7 @@ def build_model(terrain: str = "flat", physics_dt: float = 0.005, kp=DEFAULT_KP,
     model.actuator_forcelimited[act] = 1
     model.actuator_forcerange[act] = np.stack([-effort, effort], axis=-1)
     return model
+
 
 def quat_to_mat(q: np.ndarray) -> np.ndarray:
     """(n, 4) wxyz -> (n, 3, 3) body-to-world rotation."""

@@ -100,7 +100,6 @@ class InputCheck:
         return self.imu_ok and self.motors_ok
 
 
-
 def _finite(a, n: int) -> bool:
     try:
         a = np.asarray(a, dtype=float)
