@@ -96,11 +96,12 @@ def run(duration: float, dashboard: bool, browser: bool, rt: bool = False) -> di
                               reply_timeout=SIM_REPLY_TIMEOUT)
     ring = TelemetryRing()
     out: dict = {}
+    if rt:  # as hound-deploy --rt, before the simulated robot's threads start (they inherit it);
+        # the dashboard process drops it
+        for w in configure(80, False, None):
+            print(f"warning: {w}", file=sys.stderr)
     with SimulatedHound(cfg) as sim:
         c = Controller(CanRobot(cfg), b, WallClock(), estimator=_make_estimator(), telemetry=ring, truth=sim.truth)
-        if rt:  # as hound-deploy --rt: the loop thread SCHED_FIFO 80 (the dashboard drops it for its threads)
-            for w in configure(80, False, None):
-                print(f"warning: {w}", file=sys.stderr)
         dash = viewer = static = None
         port = _free_port()
         if dashboard:

@@ -47,7 +47,12 @@ def deploy_parser() -> argparse.ArgumentParser:
                    help="with --hw sim: inject a fault at T s, e.g. silent=RH_knee@5, drop=0.5@3, error=LF_hip:3@4, "
                         "imu-stale@6, bus-off@2, tilt=70@5 (repeatable)")
     p.add_argument("--stand-up-time", type=float, default=2.0, help="seconds to interpolate to the default pose")
-    p.add_argument("--rt", action="store_true", help="SCHED_FIFO 80 + mlockall for the loop (warns if not permitted)")
+    p.add_argument("--rt", action=argparse.BooleanOptionalAction, default=True,
+                   help="SCHED_FIFO 80 for the loop and the simulated robot's threads, when permitted (a warning "
+                        "when not; default on: a browser or build on the same CPUs then cannot delay the loop); "
+                        "--no-rt: the default scheduler")
+    p.add_argument("--mlock", action="store_true",
+                   help="lock the process's memory (mlockall), so no page of it is ever paged out")
     p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the browser dashboard")
     p.add_argument("--dashboard-port", type=int, default=8080, help="dashboard port (default %(default)s)")
@@ -124,6 +129,11 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
     from hound_deploy.telemetry import TelemetryRing
     from hw.can_robot import CanRobot
 
+    # before any thread starts: the simulated robot's threads inherit the loop's scheduling, so a
+    # browser or build on the same CPUs cannot starve them while they hold the GIL (CPU pinning
+    # comes later, for the loop alone)
+    for w in configure(80 if args.rt else None, args.mlock):
+        print(f"hound-deploy: warning: {w}", file=sys.stderr)
     sim = None
     if args.hw == "sim":
         from sim2sim.bus_robot import SimulatedHound
@@ -162,7 +172,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
 
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, on_signal)
-        for w in configure(80 if args.rt else None, args.rt, args.cpu):
+        for w in configure(cpu=args.cpu):
             print(f"hound-deploy: warning: {w}", file=sys.stderr)
         dashboard = None
         if not args.no_dashboard:
@@ -190,7 +200,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
         report = {
             "policy": str(policy.path), "hw": args.hw, "interface": config.interface,
             "control_period_s": policy.manifest.control_period, "ticks": result.ticks,
-            "overruns": result.overruns, "final_state": result.final_mode, "stopped_by": result.stopped_by,
+            "overruns": result.overruns, "skipped_ticks": result.skipped, "final_state": result.final_mode, "stopped_by": result.stopped_by,
             "faults": result.faults, "transitions": result.transitions, "injected_sim_faults": injected,
             "timing_ms": timing_summary(result),
             "supervisor": {"clamped_target_ticks": controller.supervisor.clamped_targets,
@@ -212,7 +222,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
             log.close(report)
             log = None
         tm = report["timing_ms"]
-        print(f"hound-deploy: {result.ticks} ticks, {result.overruns} overruns, compute p99 "
+        print(f"hound-deploy: {result.ticks} ticks, {result.overruns} overruns, {result.skipped} skipped, compute p99 "
               f"{tm['compute'].get('p99', float('nan')):.3f} ms, period error p99 "
               f"{tm['period_error'].get('p99', float('nan')):.3f} ms, final {result.final_mode}, "
               f"{len(result.faults)} faults" + "".join(f"\n  fault at tick {f['tick']}: {f['reason']}"

@@ -3,13 +3,16 @@
 The same ``Controller`` runs on the robot (``WallClock``, ``hw.CanRobot``) and in lockstep
 simulation (``SimClock``, ``sim2sim.LockstepRobot``): the clock and the ``RobotInterface`` are
 injected. Deadlines are absolute (tick k at t0 + k·period), so compute never accumulates into
-drift; the garbage collector is kept out of the tick (frozen at start, collected in slack).
+drift; after a stall longer than half a period the deadlines already missed are skipped (counted
+in ``RunResult.skipped``), not run back to back. The garbage collector is kept out of the tick
+(frozen at start, collected in slack).
 """
 
 from __future__ import annotations
 
 import gc
 import queue
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -25,6 +28,10 @@ from hound_deploy.kinematics import Kinematics
 from hound_deploy.observation import ObservationBuilder, raw_inputs
 from hound_deploy.supervisor import Mode, SafetySupervisor, SupervisorConfig
 from hound_deploy.telemetry import TelemetryRing
+
+SWITCH_INTERVAL_S = 0.0005
+"""While the loop runs, another Python thread (log writer, dashboard bridge, simulated robot)
+hands the interpreter lock back within 0.5 ms of the loop asking for it (CPython's default: 5 ms)."""
 
 STAGES = ("read", "estimate", "policy", "supervise", "write", "compute", "tick")
 """Per-tick timings: the five stages; compute = read..supervise (CPU work); tick = all (with bus I/O)."""
@@ -58,6 +65,7 @@ class RunResult:
     transitions: list = field(default_factory=list)
     faults: list = field(default_factory=list)
     stopped_by: str = "duration"
+    skipped: int = 0  # deadlines skipped after stalls (no tick ran for them)
 
 
 class Controller:
@@ -96,6 +104,7 @@ class Controller:
         self.kin.foot_positions_body(m.default_pose)
         self._perr = _Series(1)
         self.overruns = 0
+        self.skipped = 0
         self._overrun = False
         self.truth_stats: dict[str, float] = {}
         """In simulation: min/max of the true roll-joint heights [m] while in POLICY."""
@@ -225,6 +234,8 @@ class Controller:
         gc.collect()
         gc.freeze()
         gc.disable()
+        switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         t0 = self.t0 = self.clock.now()  # after the collection above: tick 0 is on time
         sup.enable(0, t0)
         stopped_by = "duration"
@@ -245,8 +256,14 @@ class Controller:
                 if first and np.all(np.isfinite(state.q)):
                     first = not sup.stand_up(self.tick_index, self.clock.now(), state.q)
                 k += 1
-                if deadline + self.period - self.clock.now() > 0.002:
-                    gc.collect(0)  # in the slack, never inside a tick
+                late = self.clock.now() - (t0 + k * self.period)
+                if late > 0.5 * self.period:  # a stall: resume at the next deadline still ahead
+                    skip = int(late // self.period) + 1
+                    k += skip
+                    self.skipped += skip
+                if t0 + k * self.period - self.clock.now() > 0.002:  # in the slack, never inside a tick
+                    self.robot.idle()
+                    gc.collect(0)
             sup.damp(self.tick_index, self.clock.now(), f"stop: {stopped_by}")
             zero = np.zeros(3)
             for j in range(int(round(damp_time / self.period))):
@@ -254,13 +271,14 @@ class Controller:
                 self.tick(zero, self.clock.now())
                 self.clock.sleep_until(deadline)
         finally:
+            sys.setswitchinterval(switch_interval)
             gc.enable()
             gc.unfreeze()
             self.robot.stop()
             sup.disable(self.tick_index, self.clock.now(), "motors off")
         return RunResult(self.tick_index, self.overruns, sup.mode.name, self._times.values.copy(),
                          self._perr.values[:, 0].copy(), [x.to_dict() for x in sup.transitions], list(sup.faults),
-                         stopped_by)
+                         stopped_by, self.skipped)
 
 
 def timing_summary(result: RunResult) -> dict:

@@ -68,11 +68,15 @@ class RobotInterface(ABC):
 
     @abstractmethod
     def write(self, command: JointCommand) -> None:
-        """Send a command; on a bus this also collects the replies that the next read returns."""
+        """Send a command; on a bus, its replies are what the next ``read`` returns."""
 
     @abstractmethod
     def stop(self) -> None:
         """Damp, then switch the actuators off. Safe to call twice."""
+
+    def idle(self) -> None:
+        """Housekeeping that must stay out of a tick (e.g. writing logs); the loop calls it in
+        its slack. Default: nothing."""
 
     def health(self) -> dict:
         """Counters per actuator / sensor (misses, late, malformed, ...), for reports."""

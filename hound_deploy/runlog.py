@@ -32,6 +32,10 @@ EVENT_SCHEMA = {"type": "object", "title": "hound.Event",
 SUMMARY_SCHEMA = {"type": "object", "title": "hound.RunReport"}
 
 
+DRAIN_PERIOD_S = 0.02
+"""The writer takes the ring's new rows this often: two rows (~0.5 ms of JSON) per wake-up, so
+it never holds the interpreter long while the loop waits for it."""
+
 def _jsonable(row: dict[str, np.ndarray], i: int) -> dict:
     out = {}
     for k, v in row.items():
@@ -87,7 +91,7 @@ class RunLog:
             self._put("/telemetry", rec, t=rec["t"] if rec["t"] is not None else None)
 
     def _loop(self) -> None:
-        while not self._stop.wait(0.1):
+        while not self._stop.wait(DRAIN_PERIOD_S):
             self._drain()
 
     def event(self, kind: str, payload: dict) -> None:

@@ -1,21 +1,29 @@
 """The motor bus: twelve MIT-style drivers and the IMU over one or more python-can buses.
 
-Per exchange (one control tick): drain what arrived since the last one (late replies, IMU
-frames, error frames), send every motor its command, then collect replies until all motors
-answered or ``reply_timeout`` passed. Replies are demultiplexed by byte 0 (motor id). Nothing
+Per exchange (one control tick): ``send`` every motor its command; ``collect`` later (the loop:
+at its next tick) takes everything that arrived since (replies, IMU frames, error frames) and
+waits only for replies still missing before the reply deadline, ``reply_timeout`` after the
+send. A reply counts as fresh when its receive timestamp lies between its command's send and
+that deadline, so the loop never waits on the bus inside a tick, yet a reply is judged by when
+it arrived, not by when it was read. Replies are demultiplexed by byte 0 (motor id). Nothing
 that arrives on the bus raises out of an exchange: misses, late, malformed and foreign frames,
 driver error codes and bus errors are counted per motor (``MotorBus.stats``) and reported as
 ``faults`` strings on the readings.
+
+Frames are received in the caller's thread (``_Receiver``), not by reader threads: between
+exchanges they wait in the interface's own queue (the kernel's socket buffer on SocketCAN), and
+in a Python process every extra thread's wake-up (~4,000 frames/s here) would compete with the
+control loop for the interpreter lock. Frame times are the interface's receive timestamps.
 
 The protocol code (``hw.protocol``) never sees a bus; this module never sees joint space.
 """
 
 from __future__ import annotations
 
-import queue
-from collections import deque
+import select
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import can
@@ -53,45 +61,118 @@ class MotorReadings:
 
 
 class FrameLog:
-    """Thread-safe raw-frame recorder (e.g. ``can.CanutilsLogWriter`` for a candump .log)."""
+    """Raw-frame recorder (e.g. ``can.CanutilsLogWriter`` for a candump .log).
+
+    Recording only appends to a buffer; ``flush`` formats and writes it, so that the bus's caller
+    can do that outside its deadline (the control loop does it in the slack after a tick)."""
+
+    MAX_PENDING = 50_000  # frames (~10 s at 100 Hz): flushed on the spot beyond this
 
     def __init__(self, writer: can.Listener) -> None:
         self.writer = writer
+        self._pending: list[tuple[can.Message, str]] = []
         self._lock = threading.Lock()
 
     def __call__(self, msg: can.Message, channel: str) -> None:
-        if msg.channel is None:
-            msg.channel = channel
+        self._pending.append((msg, channel))
+        if len(self._pending) >= self.MAX_PENDING:
+            self.flush()
+
+    def flush(self) -> None:
         with self._lock:
-            self.writer.on_message_received(msg)
+            pending, self._pending = self._pending, []
+            for msg, channel in pending:
+                if msg.channel is None:
+                    msg.channel = channel
+                self.writer.on_message_received(msg)
 
     def close(self) -> None:
+        self.flush()
         with self._lock:
             self.writer.stop()
 
 
-class _Reader(threading.Thread):
-    """Moves received frames of one bus into the shared queue with a monotonic receive time."""
+Received = tuple  # (bus index, monotonic receive time [s], can.Message or the receive error)
 
-    def __init__(self, index: int, bus: can.BusABC, out: queue.SimpleQueue, channel: str,
-                 frame_log: FrameLog | None) -> None:
-        super().__init__(daemon=True, name=f"can-reader-{index}")
-        self.index, self.bus, self.out = index, bus, out
-        self.channel, self.frame_log = channel, frame_log
-        self.running = True
 
-    def run(self) -> None:
-        while self.running:
+class _Receiver:
+    """Frames from every bus, received in the calling thread.
+
+    ``drain`` returns what is queued now; ``wait`` blocks until something arrives or the timeout
+    passes: on the bus itself when there is one, with ``select`` over the sockets when every bus
+    has a file descriptor (SocketCAN), else by polling every 0.2 ms. Receive times are the
+    interface's timestamps on the monotonic clock."""
+
+    MAX_DRAIN = 4096  # frames per bus per call: a flooding bus cannot hold the caller forever
+    POLL_S = 2e-4
+
+    def __init__(self, buses: list[can.BusABC], channels: list[str], frame_log: FrameLog | None) -> None:
+        self.buses, self.channels, self.frame_log = buses, channels, frame_log
+        self._fds = None
+        if len(buses) > 1:
             try:
-                msg = self.bus.recv(timeout=0.05)
+                self._fds = [b.fileno() for b in buses]
+            except (NotImplementedError, OSError, AttributeError):
+                self._fds = None
+
+    def _take(self, i: int, timeout: float, out: list) -> None:
+        """Receive from bus i into ``out``: the first frame waits up to ``timeout``, the rest not."""
+        bus = self.buses[i]
+        offset = time.monotonic() - time.time()  # the interfaces stamp frames with time.time()
+        for _ in range(self.MAX_DRAIN):
+            try:
+                msg = bus.recv(timeout=timeout)
             except (can.CanError, OSError, ValueError) as e:  # a broken bus is reported, not raised
-                self.out.put((self.index, time.monotonic(), e))
-                time.sleep(0.01)
-                continue
-            if msg is not None:
-                self.out.put((self.index, time.monotonic(), msg))
-                if self.frame_log is not None:
-                    self.frame_log(msg, self.channel)
+                out.append((i, time.monotonic(), e))
+                return
+            if msg is None:
+                return
+            stamp = msg.timestamp + offset if msg.timestamp else time.monotonic()
+            out.append((i, stamp, msg))
+            if self.frame_log is not None:
+                self.frame_log(msg, self.channels[i])
+            timeout = 0.0
+
+    def drain(self) -> list[Received]:
+        out: list[Received] = []
+        for i in range(len(self.buses)):
+            self._take(i, 0.0, out)
+        return out
+
+    def wait(self, timeout: float) -> list[Received]:
+        if len(self.buses) == 1:
+            out: list[Received] = []
+            self._take(0, max(timeout, 0.0), out)
+            return out
+        deadline = time.monotonic() + timeout
+        while True:
+            if self._fds is not None:
+                try:
+                    ready = select.select(self._fds, [], [], max(deadline - time.monotonic(), 0.0))[0]
+                except (OSError, ValueError):
+                    ready = self._fds
+                out = []
+                for i, fd in enumerate(self._fds):
+                    if fd in ready:
+                        self._take(i, 0.0, out)
+            else:
+                out = self.drain()
+            remaining = deadline - time.monotonic()
+            if out or remaining <= 0:
+                return out
+            if self._fds is None:
+                time.sleep(min(self.POLL_S, remaining))
+
+
+@dataclass
+class _Pending:
+    """A sent exchange whose replies are being collected."""
+
+    motors: np.ndarray  # motor indices asked
+    sent_at: np.ndarray  # (12,) monotonic send time per motor [s], NaN if not sent
+    deadline: float  # monotonic [s]: replies stamped later are late
+    faults: list[str]
+    replies: dict[int, tuple[float, bytes]] = field(default_factory=dict)
 
 
 class MotorBus:
@@ -126,10 +207,8 @@ class MotorBus:
                           "error_frames": np.zeros(len(self.channels), dtype=np.int64)}
         self.consecutive_misses = np.zeros(len(self.ids), dtype=np.int64)
         self.latencies: deque[float] = deque(maxlen=360_000)  # s, worst motor per exchange (1 h at 100 Hz)
-        self._rx: queue.SimpleQueue = queue.SimpleQueue()
-        self._readers = [_Reader(i, b, self._rx, self.channels[i], frame_log) for i, b in enumerate(self._bus_list)]
-        for r in self._readers:
-            r.start()
+        self._rx = _Receiver(self._bus_list, self.channels, frame_log)
+        self._pending: _Pending | None = None
         self._last = None
         self._closed = False
 
@@ -163,7 +242,7 @@ class MotorBus:
         return sent_at
 
     # --- receiving ---------------------------------------------------------------------------
-    def _handle(self, item, replies: dict[int, tuple[float, bytes]] | None, faults: list[str]) -> None:
+    def _handle(self, item, faults: list[str]) -> None:
         bus_index, stamp, msg = item
         if isinstance(msg, Exception):
             self.stats["bus_errors"][self.bus_of_motor == bus_index] += 1
@@ -199,40 +278,53 @@ class MotorBus:
             else:
                 self.bus_stats["foreign_frames"] += 1
             return
-        if replies is None:  # arrived between exchanges: a late reply
+        p = self._pending
+        if p is None or not p.sent_at[idx] <= stamp <= p.deadline:  # outside its window (NaN: not asked)
             self.stats["late"][idx] += 1
-        else:
-            if idx in replies:  # a second reply in one exchange: the first was late
-                self.stats["late"][idx] += 1
-            replies[int(idx)] = (stamp, data)
+            return
+        if idx in p.replies:  # a second reply in one window: the first was late
+            self.stats["late"][idx] += 1
+        p.replies[int(idx)] = (stamp, data)
+
+    @property
+    def pending(self) -> bool:
+        """An exchange was sent and its readings not yet collected."""
+        return self._pending is not None
+
+    def send_frames(self, frames: np.ndarray, motors: np.ndarray | None = None, timeout: float | None = None) -> None:
+        """Send (k, 8) frames to motors (default: all 12 in order); ``collect`` returns the
+        replies that arrive within ``timeout`` (default ``reply_timeout``). An exchange not yet
+        collected is collected first."""
+        if self._pending is not None:
+            self.collect()
+        motors = np.arange(len(self.ids)) if motors is None else np.asarray(motors)
+        timeout = self.config.reply_timeout if timeout is None else timeout
+        self._send_error = None
+        sent_at = self._send(motors, frames)
+        faults = [f"bus {self._send_error}"] if self._send_error else []
+        self._pending = _Pending(motors, sent_at, time.monotonic() + timeout, faults)
+
+    def collect(self) -> MotorReadings:
+        """Readings of the last send: what arrived since, then waiting for replies still missing
+        until its deadline (no wait once the deadline passed). The IMU sample is the latest."""
+        p = self._pending or _Pending(np.empty(0, dtype=np.intp), np.full(len(self.ids), np.nan), -np.inf, [])
+        for item in self._rx.drain():
+            self._handle(item, p.faults)
+        expected = set(int(i) for i in p.motors if np.isfinite(p.sent_at[i]))
+        while not expected.issubset(p.replies):
+            remaining = p.deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            for item in self._rx.wait(remaining):
+                self._handle(item, p.faults)
+        self._pending = None
+        return self._readings(p.motors, p.sent_at, p.replies, p.faults)
 
     def exchange_frames(self, frames: np.ndarray, motors: np.ndarray | None = None,
                         timeout: float | None = None) -> MotorReadings:
         """Send (k, 8) frames to motors (default: all 12 in order) and collect their replies."""
-        motors = np.arange(len(self.ids)) if motors is None else np.asarray(motors)
-        timeout = self.config.reply_timeout if timeout is None else timeout
-        faults: list[str] = []
-        self._send_error = None
-        while True:  # drain: late replies, IMU frames, error frames
-            try:
-                self._handle(self._rx.get_nowait(), None, faults)
-            except queue.Empty:
-                break
-        sent_at = self._send(motors, frames)
-        if self._send_error:
-            faults.append(f"bus {self._send_error}")
-        replies: dict[int, tuple[float, bytes]] = {}
-        expected = set(int(i) for i in motors if np.isfinite(sent_at[i]))
-        deadline = time.monotonic() + timeout
-        while not expected.issubset(replies):
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                break
-            try:
-                self._handle(self._rx.get(timeout=remaining), replies, faults)
-            except queue.Empty:
-                break
-        return self._readings(motors, sent_at, replies, faults)
+        self.send_frames(frames, motors, timeout)
+        return self.collect()
 
     def _readings(self, motors, sent_at, replies, faults) -> MotorReadings:
         n = len(self.ids)
@@ -283,10 +375,15 @@ class MotorBus:
         return self._last
 
     # --- commands ----------------------------------------------------------------------------
+    def send(self, p, v, kp, kd, t, timeout: float | None = None) -> None:
+        """Send one command per motor in motor space: arrays (12,) in JOINT_NAMES order; clamps
+        counted. ``collect`` returns the replies."""
+        self.send_frames(protocol.encode_commands(p, v, kp, kd, t, self.ranges, clamps=self.clamps), timeout=timeout)
+
     def exchange(self, p, v, kp, kd, t, timeout: float | None = None) -> MotorReadings:
-        """One tick in motor space: arrays (12,) in JOINT_NAMES order; clamps counted."""
-        frames = protocol.encode_commands(p, v, kp, kd, t, self.ranges, clamps=self.clamps)
-        return self.exchange_frames(frames, timeout=timeout)
+        """``send`` then ``collect``."""
+        self.send(p, v, kp, kd, t, timeout)
+        return self.collect()
 
     def special(self, frame: bytes, motors: np.ndarray | None = None, timeout: float = 0.01) -> MotorReadings:
         """Send a special frame (enter/exit motor mode, set zero) to the given motors (default all)."""
@@ -319,10 +416,8 @@ class MotorBus:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return False
-            try:
-                self._handle(self._rx.get(timeout=remaining), None, faults)
-            except queue.Empty:
-                return False
+            for item in self._rx.wait(remaining):
+                self._handle(item, faults)
         return True
 
     def shutdown(self, kd: np.ndarray | float = 1.0, damp_time: float = 0.1, period: float = 0.01) -> None:
@@ -340,14 +435,15 @@ class MotorBus:
         finally:
             self.close()
 
+    def flush_log(self) -> None:
+        """Write the frames recorded so far to the frame log (call it outside deadlines)."""
+        if self.frame_log is not None:
+            self.frame_log.flush()
+
     def close(self) -> None:
         if self._closed:
             return
         self._closed = True
-        for r in self._readers:
-            r.running = False
-        for r in self._readers:
-            r.join(timeout=0.5)
         if self._owned:
             for b in self.buses.values():
                 b.shutdown()

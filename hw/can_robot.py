@@ -42,9 +42,13 @@ class CanRobot(RobotInterface):
         self._readings = self.bus.exchange(zeros, zeros, zeros, kd, zeros)
 
     def read(self) -> RobotState:
-        r = self._readings
-        if r is None:
+        """The replies to the last ``write`` (collected now; waits only while a reply is missing
+        and its deadline has not passed) with the latest IMU sample."""
+        if self._readings is None:
             raise RuntimeError("CanRobot.read() before start()")
+        if self.bus.pending:
+            self._readings = self.bus.collect()
+        r = self._readings
         tr = self.transmission
         imu = r.imu
         imu_fresh = imu is not None and r.imu_age <= self.config.imu.stale_after
@@ -60,10 +64,15 @@ class CanRobot(RobotInterface):
         )
 
     def write(self, command: JointCommand) -> None:
+        """Send the command; its replies are collected by the next ``read``."""
         tr = self.transmission
-        self._readings = self.bus.exchange(
+        self.bus.send(
             tr.to_motor_position(command.q), tr.to_motor_velocity(command.dq),
             tr.gains_to_motor(command.kp), tr.gains_to_motor(command.kd), tr.to_motor_torque(command.tau))
+
+    def idle(self) -> None:
+        """Write the frames of the candump log recorded since the last call."""
+        self.bus.flush_log()
 
     def stop(self) -> None:
         """Damping for 0.1 s, then exit motor mode; closes the buses it opened."""

@@ -35,6 +35,9 @@ from hw.imu_frames import STATUS_VALID, ImuSample, encode_imu
 from sim2sim.physics import HoundPhysics
 
 SET_ZERO_SILENCE_S = 1.0
+WAKE_PERIOD_S = 0.002
+"""The physics thread wakes every 2 ms and runs the steps due (each wake-up of a Python thread
+costs the host loop interpreter-lock time); a command takes effect at the next wake-up."""
 
 
 @dataclass
@@ -115,6 +118,7 @@ class SimulatedHound:
         self.index_of_id = {int(i): k for k, i in enumerate(self.ids)}
         self.reply_bytes = reply_bytes
         self.imu_period = 1.0 / imu_rate
+        self.steps_per_wake = max(1, int(round(WAKE_PERIOD_S / self.physics.dt)))
         self.silent_until = np.full(len(self.ids), -np.inf)
         self.commands_received = 0
         self._rng = np.random.default_rng(seed)
@@ -147,14 +151,18 @@ class SimulatedHound:
         return ImuSample(quat_wxyz=quat, gyro=gyro, accel=accel, seq=seq % 256, status=STATUS_VALID)
 
     def _physics_loop(self) -> None:
-        dt = self.physics.dt / self.realtime_factor  # wall time per physics step
+        """Physics in real time, ``steps_per_wake`` steps per wake-up (``WAKE_PERIOD_S``); the IMU
+        sends at ``imu_rate`` from here."""
+        n = self.steps_per_wake
+        dt = n * self.physics.dt / self.realtime_factor  # wall time per wake-up
         next_t = time.monotonic()
         next_imu, seq = next_t, 0
         while self._running:
-            self.physics.step()
+            for _ in range(n):
+                self.physics.step()
             now = time.monotonic()
             if now >= next_imu:
-                next_imu += self.imu_period
+                next_imu = max(next_imu + self.imu_period, now - self.imu_period)
                 if not self.faults.imu_stale and not self.faults.bus_off:
                     for aid, data in encode_imu(self.imu_sample(seq), self.config.imu.base_id):
                         self._send(self._imu_bus, can.Message(arbitration_id=aid, data=data, is_extended_id=False))

@@ -45,6 +45,16 @@ def test_stands_up_and_holds_the_pose():
     assert np.all(tele["state"][:, 0] == int(Mode.DAMPING))
 
 
+def test_a_stall_skips_the_missed_deadlines_instead_of_catching_up():
+    c, r, clock = _controller()
+    res = c.run(3.0, should_stop=_at(clock, 2.0, lambda: clock.advance(0.035)))  # 35 ms lost before a tick
+    assert res.overruns == 1 and res.skipped == 4  # that tick ended 45 ms after its deadline
+    assert not res.faults and res.final_mode == "DISABLED"  # one late tick is no overrun streak
+    late = np.flatnonzero(res.period_error > 1e-9)
+    assert len(late) == 1 and res.period_error[late[0]] == pytest.approx(0.035)
+    assert res.ticks == 350 - 4  # the 4 missed deadlines never ran; the rest kept the 10 ms grid
+
+
 def test_nan_policy_damps_on_its_first_policy_tick(nan_bundle):
     c, r, clock = _controller(nan_bundle)
     res = c.run(3.0)
