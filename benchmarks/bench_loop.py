@@ -7,13 +7,18 @@ compute p50 / p99 / max, period error p50 / p99 and overruns. Targets (issue 4, 
 tick compute p99 <= 1.0 ms (stand) / 1.5 ms (trained + estimator), period error p99 <= 0.5 ms,
 zero overruns.
 
-    python benchmarks/bench_loop.py --duration 60
+As ``hound-deploy``, the loop and the simulated robot's threads run SCHED_FIFO when permitted
+(``--no-rt``: the default scheduler). ``benchmarks/bench_wakeup.py`` measures the machine's own
+wake-up latency, the floor under the period error and overruns printed here.
+
+    python benchmarks/bench_loop.py --duration 60 [--no-rt]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import time
 from pathlib import Path
 
@@ -23,6 +28,7 @@ from hound_deploy import bundle
 from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
 from hound_deploy.clock import WallClock
 from hound_deploy.controller import STAGES, Controller
+from hound_deploy.realtime import configure
 from hw.can_robot import CanRobot
 from hw.config import load_config
 from sim2sim.bus_robot import SimulatedHound
@@ -45,21 +51,26 @@ class SleepAfterComputeClock(WallClock):
         time.sleep(self.period)
 
 
-def run(policy: Path, duration: float, naive: bool, estimator: bool) -> dict:
+def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = True) -> dict:
     b = bundle.load(policy)
     cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench"], "virtual"),
                               reply_timeout=SIM_REPLY_TIMEOUT)
-    with SimulatedHound(cfg):
-        robot_if = CanRobot(cfg)
-        clock = SleepAfterComputeClock(b.manifest.control_period) if naive else WallClock()
-        c = Controller(robot_if, b, clock, estimator=_make_estimator() if estimator else None)
-        res = c.run(duration)
+    warnings = configure(80) if rt else []  # before the simulated robot's threads start: they inherit it
+    try:
+        with SimulatedHound(cfg):
+            robot_if = CanRobot(cfg)
+            clock = SleepAfterComputeClock(b.manifest.control_period) if naive else WallClock()
+            c = Controller(robot_if, b, clock, estimator=_make_estimator() if estimator else None)
+            res = c.run(duration)
+    finally:
+        if rt and not warnings:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     pe = np.abs(res.period_error) * 1e3
     st = res.stage_times * 1e3
     return {"stages": {s: (np.percentile(st[:, i], 50), np.percentile(st[:, i], 99), st[:, i].max())
                        for i, s in enumerate(STAGES)},
             "period_error": (np.percentile(pe, 50), np.percentile(pe, 99), pe.max()),
-            "overruns": res.overruns, "ticks": res.ticks, "faults": len(res.faults),
+            "warnings": warnings, "overruns": res.overruns, "skipped": res.skipped, "ticks": res.ticks, "faults": len(res.faults),
             "drift_s": float(res.period_error[-1])}
 
 
@@ -68,12 +79,16 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--policies", nargs="*", default=[str(p) for p in (ROOT / "policies/stand.pt",
                                                                       ROOT / "policies/trot.pt") if p.exists()])
+    ap.add_argument("--rt", action=argparse.BooleanOptionalAction, default=True,
+                    help="SCHED_FIFO 80 when permitted, as hound-deploy (default on)")
     args = ap.parse_args()
     for p in args.policies:
         for naive in (False, True):
-            r = run(Path(p), args.duration, naive, estimator=True)
+            r = run(Path(p), args.duration, naive, estimator=True, rt=args.rt)
             name = f"{Path(p).name}, {'sleep-after-compute' if naive else 'absolute deadlines'}"
-            print(f"\n{name}: {r['ticks']} ticks, {r['overruns']} overruns, {r['faults']} faults, "
+            for w in r["warnings"]:
+                print(f"warning: {w}")
+            print(f"\n{name}: {r['ticks']} ticks, {r['overruns']} overruns, {r['skipped']} skipped, {r['faults']} faults, "
                   f"final drift {r['drift_s'] * 1e3:.1f} ms")
             print("  stage        p50 ms    p99 ms    max ms")
             for s, (a, b, c) in r["stages"].items():

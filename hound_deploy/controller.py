@@ -105,6 +105,7 @@ class Controller:
         self._perr = _Series(1)
         self.overruns = 0
         self.skipped = 0
+        self._t_prev: float | None = None  # clock time of the last tick
         self._overrun = False
         self.truth_stats: dict[str, float] = {}
         """In simulation: min/max of the true roll-joint heights [m] while in POLICY."""
@@ -153,8 +154,10 @@ class Controller:
         est = None
         gait_state = self.gait.step(self.period, command[None]) if sup.mode == Mode.POLICY else \
             self.gait.state(np.zeros((1, 3)))
-        if self.estimator is not None:
-            est = self.estimator.update(state, self.period, gait_state)
+        if self.estimator is not None:  # the time since the last tick, as measured (a stall shows)
+            dt = self.period if self._t_prev is None else t - self._t_prev
+            est = self.estimator.update(state, dt, gait_state)
+        self._t_prev = t
         c2 = pc()
         action = targets = None
         finite = np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.dq)) and np.all(np.isfinite(state.quat_wxyz))

@@ -21,6 +21,7 @@ The protocol code (``hw.protocol``) never sees a bus; this module never sees joi
 from __future__ import annotations
 
 import select
+import socket
 import threading
 import time
 from collections import deque
@@ -32,7 +33,7 @@ import numpy as np
 from hound_deploy.robot import JOINT_NAMES
 from hw import protocol
 from hw.config import HardwareConfig
-from hw.imu_frames import ImuDecoder, ImuSample, imu_ids
+from hw.imu_frames import ImuDecoder, ImuSample, ImuSampleLost, imu_ids
 
 FIELDS_PER_MOTOR = ("replies", "misses", "late", "malformed", "driver_errors", "bus_errors", "send_failures")
 
@@ -105,9 +106,19 @@ class _Receiver:
 
     MAX_DRAIN = 4096  # frames per bus per call: a flooding bus cannot hold the caller forever
     POLL_S = 2e-4
+    RCVBUF_BYTES = 1 << 22  # a socket's receive buffer: about a second of this bus's traffic
 
     def __init__(self, buses: list[can.BusABC], channels: list[str], frame_log: FrameLog | None) -> None:
         self.buses, self.channels, self.frame_log = buses, channels, frame_log
+        for b in buses:  # frames wait in the kernel between reads: room for a start-up pause
+            sock = getattr(b, "socket", None)
+            if isinstance(sock, socket.socket):
+                for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+                    try:
+                        sock.setsockopt(socket.SOL_SOCKET, opt, self.RCVBUF_BYTES)
+                        break
+                    except (OSError, TypeError):
+                        continue
         self._fds = None
         if len(buses) > 1:
             try:
@@ -203,7 +214,7 @@ class MotorBus:
         self.imu_stamp = -np.inf
         self.clamps = protocol.ClampCounter(len(self.ids))
         self.stats = {k: np.zeros(len(self.ids), dtype=np.int64) for k in FIELDS_PER_MOTOR}
-        self.bus_stats = {"foreign_frames": 0, "imu_malformed": 0, "imu_samples": 0,
+        self.bus_stats = {"foreign_frames": 0, "imu_malformed": 0, "imu_lost": 0, "imu_samples": 0,
                           "error_frames": np.zeros(len(self.channels), dtype=np.int64)}
         self.consecutive_misses = np.zeros(len(self.ids), dtype=np.int64)
         self.latencies: deque[float] = deque(maxlen=360_000)  # s, worst motor per exchange (1 h at 100 Hz)
@@ -260,6 +271,9 @@ class MotorBus:
         if aid in self._imu_ids and bus_index == self._imu_bus:
             try:
                 sample = self.imu_decoder.feed(aid, bytes(msg.data))
+            except ImuSampleLost:  # a frame of the cycle went missing
+                self.bus_stats["imu_lost"] += 1
+                return
             except protocol.ProtocolError:
                 self.bus_stats["imu_malformed"] += 1
                 return
@@ -458,7 +472,7 @@ class MotorBus:
         return {
             "motors": per_motor,
             "bus": {"foreign_frames": self.bus_stats["foreign_frames"], "imu_malformed": self.bus_stats["imu_malformed"],
-                    "imu_samples": self.bus_stats["imu_samples"],
+                    "imu_lost": self.bus_stats["imu_lost"], "imu_samples": self.bus_stats["imu_samples"],
                     "error_frames": dict(zip(self.channels, map(int, self.bus_stats["error_frames"])))},
             "latency_ms": {q: float(np.percentile(lat, p)) if len(lat) else None
                            for q, p in (("p50", 50), ("p99", 99), ("max", 100))},

@@ -39,8 +39,9 @@ order (A has the lowest id, so priority order equals sending order), and A
 belongs to the B/C pair that follows it.  :class:`ImuDecoder` returns a sample
 when A then B and C with equal ``seq`` arrived.  Anything else (wrong length,
 foreign id, B/C sequence mismatch, B/C without A, duplicated frame, a new A
-while a cycle is incomplete) raises :class:`~hw.protocol.ProtocolError`; the
-decoder has then already dropped the broken cycle (keeping a new A as the start
+while a cycle is incomplete) raises :class:`~hw.protocol.ProtocolError` — the
+subclass :class:`ImuSampleLost` where a frame of the cycle is missing, as a lost
+frame on the bus leaves it; the decoder has then already dropped the broken cycle (keeping a new A as the start
 of the next one), so the bus layer catches, counts and carries on feeding.
 """
 
@@ -65,6 +66,7 @@ __all__ = [
     "STATUS_STALE",
     "STATUS_SELFTEST_FAIL",
     "ImuSample",
+    "ImuSampleLost",
     "imu_ids",
     "imu_steps",
     "encode_imu",
@@ -86,6 +88,12 @@ STATUS_STALE = 0x04
 STATUS_SELFTEST_FAIL = 0x08
 
 _BE_I16 = np.dtype(">i2")
+
+
+class ImuSampleLost(ProtocolError):
+    """Frames that cannot make a sample because another frame of the cycle is missing (an
+    orphan, a duplicate, a sequence mismatch): what a lost frame on the bus looks like, as
+    opposed to a frame that is malformed in itself."""
 
 
 @dataclass(eq=False)
@@ -207,7 +215,7 @@ class ImuDecoder:
                 raise ProtocolError("IMU quaternion frame: zero quaternion")
             self._quat = q / norm
             if was_pending:
-                raise ProtocolError("IMU: incomplete sample dropped (new quaternion frame before gyro+accel)")
+                raise ImuSampleLost("IMU: incomplete sample dropped (new quaternion frame before gyro+accel)")
             return None
 
         vals = np.frombuffer(data[:6], dtype=_BE_I16).astype(np.float64)
@@ -215,15 +223,15 @@ class ImuDecoder:
         name = "gyro" if kind == 1 else "accel"
         if self._quat is None:
             self._reset()
-            raise ProtocolError(f"IMU {name} frame seq {seq}: no quaternion frame before it; dropped")
+            raise ImuSampleLost(f"IMU {name} frame seq {seq}: no quaternion frame before it; dropped")
         mine = self._gyro if kind == 1 else self._accel
         other = self._accel if kind == 1 else self._gyro
         if mine is not None:
             self._reset()
-            raise ProtocolError(f"IMU {name} frame seq {seq}: duplicate within one sample; sample dropped")
+            raise ImuSampleLost(f"IMU {name} frame seq {seq}: duplicate within one sample; sample dropped")
         if other is not None and other[0] != seq:
             self._reset()
-            raise ProtocolError(f"IMU sequence mismatch: {name} seq {seq} vs {other[0]}; sample dropped")
+            raise ImuSampleLost(f"IMU sequence mismatch: {name} seq {seq} vs {other[0]}; sample dropped")
         entry = (seq, vals * (GYRO_LSB if kind == 1 else ACCEL_LSB), status)
         if kind == 1:
             self._gyro = entry

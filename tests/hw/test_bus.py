@@ -165,7 +165,7 @@ def test_malformed_and_foreign_frames_are_counted(rig, can_channel):
     h = r.health()
     assert h["motors"]["RH_knee"]["malformed"] == 3
     assert h["bus"]["foreign_frames"] == 9
-    assert h["bus"]["imu_malformed"] >= 3
+    assert h["bus"]["imu_lost"] >= 3  # a B frame without its A is what a lost A looks like
     assert not s.motor_stale.any()
 
 

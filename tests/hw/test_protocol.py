@@ -17,6 +17,7 @@ from hw.imu_frames import (
     STATUS_VALID,
     ImuDecoder,
     ImuSample,
+    ImuSampleLost,
     encode_imu,
 )
 from hw.protocol import (
@@ -486,19 +487,19 @@ def test_imu_incomplete_and_orphan_frames_raise():
     a = encode_imu(ImuSample([1, 0, 0, 0], [0, 0, 0], [0, 0, 0], seq=1))
     b = encode_imu(ImuSample([1, 0, 0, 0], [0, 0, 0], [0, 0, 0], seq=2))
     # gyro/accel without a preceding quaternion
-    with pytest.raises(ProtocolError, match="no quaternion"):
+    with pytest.raises(ImuSampleLost, match="no quaternion"):
         dec.feed(*a[1])
     # lost accel: next quaternion arrives while the cycle is incomplete; new A is kept
     dec.feed(*a[0])
     dec.feed(*a[1])
-    with pytest.raises(ProtocolError, match="incomplete"):
+    with pytest.raises(ImuSampleLost, match="incomplete"):
         dec.feed(*b[0])
     dec.feed(*b[1])
     assert dec.feed(*b[2]).seq == 2
     # duplicate gyro
     dec.feed(*a[0])
     dec.feed(*a[1])
-    with pytest.raises(ProtocolError, match="duplicate"):
+    with pytest.raises(ImuSampleLost, match="duplicate"):
         dec.feed(*a[1])
 
 
@@ -510,6 +511,9 @@ def test_imu_short_frame_and_foreign_id_raise():
         dec.feed(0x123, b"\x00" * 8)
     with pytest.raises(ProtocolError, match="zero quaternion"):
         dec.feed(0x700, b"\x00" * 8)
+    with pytest.raises(ProtocolError) as e:  # malformed in itself, not a lost frame
+        dec.feed(0x701, b"\x00" * 7)
+    assert not isinstance(e.value, ImuSampleLost)
 
 
 def test_imu_saturation_and_non_finite():
