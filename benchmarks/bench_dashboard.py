@@ -96,9 +96,9 @@ def run(duration: float, dashboard: bool, browser: bool, rt: bool = False) -> di
                               reply_timeout=SIM_REPLY_TIMEOUT)
     ring = TelemetryRing()
     out: dict = {}
-    if rt:  # as hound-deploy --rt, before the simulated robot's threads start (they inherit it);
-        # the dashboard process drops it
-        for w in configure(80, False, None):
+    if rt:  # as hound-deploy --rt, before any thread starts (the simulated robot's threads and the
+        # dashboard process drop it)
+        for w in configure(80, True, None):
             print(f"warning: {w}", file=sys.stderr)
     with SimulatedHound(cfg) as sim:
         c = Controller(CanRobot(cfg), b, WallClock(), estimator=_make_estimator(), telemetry=ring, truth=sim.truth)
@@ -148,7 +148,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--no-browser", action="store_true", help="skip the configuration with a browser")
-    ap.add_argument("--rt", action="store_true", help="loop thread SCHED_FIFO 80, as hound-deploy --rt")
+    ap.add_argument("--rt", action="store_true", help="SCHED_FIFO 80 + mlockall for the loop, as hound-deploy --rt")
     args = ap.parse_args()
     configs = {"no dashboard": (False, False), "dashboard": (True, False)}
     if not args.no_browser and Path("/usr/bin/chromium").exists():

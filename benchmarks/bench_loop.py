@@ -7,11 +7,10 @@ compute p50 / p99 / max, period error p50 / p99 and overruns. Targets (issue 4, 
 tick compute p99 <= 1.0 ms (stand) / 1.5 ms (trained + estimator), period error p99 <= 0.5 ms,
 zero overruns.
 
-As ``hound-deploy``, the loop and the simulated robot's threads run SCHED_FIFO when permitted
-(``--no-rt``: the default scheduler). ``benchmarks/bench_wakeup.py`` measures the machine's own
+``--rt``: as ``hound-deploy --rt``, the loop SCHED_FIFO with its memory locked. ``benchmarks/bench_wakeup.py`` measures the machine's own
 wake-up latency, the floor under the period error and overruns printed here.
 
-    python benchmarks/bench_loop.py --duration 60 [--no-rt]
+    python benchmarks/bench_loop.py --duration 60 [--rt]
 """
 
 from __future__ import annotations
@@ -51,11 +50,11 @@ class SleepAfterComputeClock(WallClock):
         time.sleep(self.period)
 
 
-def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = True) -> dict:
+def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = False) -> dict:
     b = bundle.load(policy)
     cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench"], "virtual"),
                               reply_timeout=SIM_REPLY_TIMEOUT)
-    warnings = configure(80) if rt else []  # before the simulated robot's threads start: they inherit it
+    warnings = configure(80, True) if rt else []  # as hound-deploy --rt: before any thread starts
     try:
         with SimulatedHound(cfg):
             robot_if = CanRobot(cfg)
@@ -79,8 +78,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--policies", nargs="*", default=[str(p) for p in (ROOT / "policies/stand.pt",
                                                                       ROOT / "policies/trot.pt") if p.exists()])
-    ap.add_argument("--rt", action=argparse.BooleanOptionalAction, default=True,
-                    help="SCHED_FIFO 80 when permitted, as hound-deploy (default on)")
+    ap.add_argument("--rt", action="store_true", help="SCHED_FIFO 80 + mlockall, as hound-deploy --rt")
     args = ap.parse_args()
     for p in args.policies:
         for naive in (False, True):

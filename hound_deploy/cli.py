@@ -47,12 +47,9 @@ def deploy_parser() -> argparse.ArgumentParser:
                    help="with --hw sim: inject a fault at T s, e.g. silent=RH_knee@5, drop=0.5@3, error=LF_hip:3@4, "
                         "imu-stale@6, bus-off@2, tilt=70@5 (repeatable)")
     p.add_argument("--stand-up-time", type=float, default=2.0, help="seconds to interpolate to the default pose")
-    p.add_argument("--rt", action=argparse.BooleanOptionalAction, default=True,
-                   help="SCHED_FIFO 80 for the loop and the simulated robot's threads, when permitted (a warning "
-                        "when not; default on: a browser or build on the same CPUs then cannot delay the loop); "
-                        "--no-rt: the default scheduler")
-    p.add_argument("--mlock", action="store_true",
-                   help="lock the process's memory (mlockall), so no page of it is ever paged out")
+    p.add_argument("--rt", action="store_true",
+                   help="SCHED_FIFO 80 + mlockall for the loop (and its log and dashboard threads), warning when not "
+                        "permitted: a browser or build on the same CPUs then cannot delay the loop")
     p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the browser dashboard")
     p.add_argument("--dashboard-port", type=int, default=8080, help="dashboard port (default %(default)s)")
@@ -129,10 +126,10 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
     from hound_deploy.telemetry import TelemetryRing
     from hw.can_robot import CanRobot
 
-    # before any thread starts: the simulated robot's threads inherit the loop's scheduling, so a
-    # browser or build on the same CPUs cannot starve them while they hold the GIL (CPU pinning
-    # comes later, for the loop alone)
-    for w in configure(80 if args.rt else None, args.mlock):
+    # --rt before any thread starts, so that the log writer and dashboard bridge threads inherit it
+    # (they hold the GIL the loop needs); the simulated robot's threads set themselves back to
+    # normal priority. CPU pinning comes later, for the loop alone.
+    for w in configure(80 if args.rt else None, args.rt):
         print(f"hound-deploy: warning: {w}", file=sys.stderr)
     sim = None
     if args.hw == "sim":

@@ -154,9 +154,9 @@ class Controller:
         est = None
         gait_state = self.gait.step(self.period, command[None]) if sup.mode == Mode.POLICY else \
             self.gait.state(np.zeros((1, 3)))
-        if self.estimator is not None:  # the time since the last tick, as measured (a stall shows)
-            dt = self.period if self._t_prev is None else t - self._t_prev
-            est = self.estimator.update(state, dt, gait_state)
+        if self.estimator is not None:  # the period; after a stall, the time since the last tick
+            elapsed = self.period if self._t_prev is None else t - self._t_prev
+            est = self.estimator.update(state, elapsed if elapsed > 1.5 * self.period else self.period, gait_state)
         self._t_prev = t
         c2 = pc()
         action = targets = None

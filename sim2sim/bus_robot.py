@@ -18,8 +18,10 @@ silent motors, driver error codes, a stale IMU, and bus-off.
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import math
+import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -94,6 +96,14 @@ def validate_fault(spec: str) -> None:
         SimFaults().apply(spec)
 
 
+def _normal_priority() -> None:
+    """The simulated robot's threads run at normal priority even when started by a SCHED_FIFO
+    loop (threads inherit it): they are the robot, not the loop, and a physics thread catching up
+    at FIFO priority would keep the drivers' thread off its CPU."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
 def _joint(name: str) -> str:
     if name not in robot.JOINT_NAMES:
         raise ValueError(f"unknown joint {name!r}")
@@ -153,6 +163,7 @@ class SimulatedHound:
     def _physics_loop(self) -> None:
         """Physics in real time, ``steps_per_wake`` steps per wake-up (``WAKE_PERIOD_S``); the IMU
         sends at ``imu_rate`` from here."""
+        _normal_priority()
         n = self.steps_per_wake
         dt = n * self.physics.dt / self.realtime_factor  # wall time per wake-up
         next_t = time.monotonic()
@@ -220,6 +231,7 @@ class SimulatedHound:
         return can.Message(arbitration_id=self.config.master_id, data=reply, is_extended_id=False)
 
     def _driver_loop(self, bus: can.BusABC) -> None:
+        _normal_priority()
         pending: list[tuple[float, int, can.Message]] = []  # delayed replies
         counter = 0
         while self._running:

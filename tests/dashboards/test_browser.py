@@ -92,10 +92,7 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
     report, log = tmp_path / "r.json", tmp_path / "run.mcap"
     out, err = tmp_path / "deploy.out", tmp_path / "deploy.err"
     with open(out, "w") as fo, open(err, "w") as fe:
-        # --no-rt: here the browser renders in software on the loop's own two cores; a SCHED_FIFO
-        # loop and simulated robot preempting it make the page too slow to click (the loop's side
-        # of that set-up is measured by benchmarks/bench_dashboard.py --rt)
-        proc = subprocess.Popen([*DEPLOY, "--hw", "sim", "--no-rt", "--allow-control", "--dashboard-port", str(port),
+        proc = subprocess.Popen([*DEPLOY, "--hw", "sim", "--allow-control", "--dashboard-port", str(port),
                                  "--stand-up-time", "1", "--duration", "300", "--report", str(report), "--log", str(log)],
                                 stdout=fo, stderr=fe, text=True, cwd=ROOT)
     try:
