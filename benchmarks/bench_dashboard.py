@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import shutil
 import socket
 import subprocess
@@ -34,7 +33,7 @@ from hound_deploy import bundle
 from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
 from hound_deploy.clock import WallClock
 from hound_deploy.controller import Controller
-from hound_deploy.realtime import configure
+from hound_deploy.realtime import configure, normal_priority
 from hound_deploy.telemetry import TelemetryRing
 from hw.can_robot import CanRobot
 from hw.config import load_config
@@ -124,7 +123,7 @@ def run(duration: float, dashboard: bool, browser: bool, rt: bool = False) -> di
         finally:
             cpu = time.process_time() - cpu0
             if rt:
-                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+                normal_priority()
             if dash is not None:
                 out["bridge_cpu"] = dash.thread_cpu()
                 out["updates"] = np.array(dash.update_times)

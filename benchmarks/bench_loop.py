@@ -7,8 +7,9 @@ compute p50 / p99 / max, period error p50 / p99 and overruns. Targets (issue 4, 
 tick compute p99 <= 1.0 ms (stand) / 1.5 ms (trained + estimator), period error p99 <= 0.5 ms,
 zero overruns.
 
-``--rt``: as ``hound-deploy --rt``, the loop SCHED_FIFO with its memory locked. ``benchmarks/bench_wakeup.py`` measures the machine's own
-wake-up latency, the floor under the period error and overruns printed here.
+``--rt``: as ``hound-deploy --rt``, the loop SCHED_FIFO with its memory locked.
+``benchmarks/bench_wakeup.py`` measures the machine's own wake-up latency, the floor under the
+period error and overruns printed here.
 
     python benchmarks/bench_loop.py --duration 60 [--rt]
 """
@@ -17,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import time
 from pathlib import Path
 
@@ -27,7 +27,7 @@ from hound_deploy import bundle
 from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
 from hound_deploy.clock import WallClock
 from hound_deploy.controller import STAGES, Controller
-from hound_deploy.realtime import configure
+from hound_deploy.realtime import configure, normal_priority
 from hw.can_robot import CanRobot
 from hw.config import load_config
 from sim2sim.bus_robot import SimulatedHound
@@ -62,14 +62,15 @@ def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = 
             c = Controller(robot_if, b, clock, estimator=_make_estimator() if estimator else None)
             res = c.run(duration)
     finally:
-        if rt and not warnings:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        if rt:
+            normal_priority()
     pe = np.abs(res.period_error) * 1e3
     st = res.stage_times * 1e3
     return {"stages": {s: (np.percentile(st[:, i], 50), np.percentile(st[:, i], 99), st[:, i].max())
                        for i, s in enumerate(STAGES)},
             "period_error": (np.percentile(pe, 50), np.percentile(pe, 99), pe.max()),
-            "warnings": warnings, "overruns": res.overruns, "skipped": res.skipped, "ticks": res.ticks, "faults": len(res.faults),
+            "warnings": warnings, "overruns": res.overruns, "skipped": res.skipped, "ticks": res.ticks,
+            "faults": len(res.faults),
             "drift_s": float(res.period_error[-1])}
 
 
@@ -86,7 +87,8 @@ def main() -> None:
             name = f"{Path(p).name}, {'sleep-after-compute' if naive else 'absolute deadlines'}"
             for w in r["warnings"]:
                 print(f"warning: {w}")
-            print(f"\n{name}: {r['ticks']} ticks, {r['overruns']} overruns, {r['skipped']} skipped, {r['faults']} faults, "
+            print(f"\n{name}: {r['ticks']} ticks, {r['overruns']} overruns, {r['skipped']} skipped, "
+                  f"{r['faults']} faults, "
                   f"final drift {r['drift_s'] * 1e3:.1f} ms")
             print("  stage        p50 ms    p99 ms    max ms")
             for s, (a, b, c) in r["stages"].items():

@@ -62,7 +62,8 @@ def main() -> None:
           f"{', cpu_dma_latency 0' if qos is not None else ''}: lateness p50 {np.percentile(late, 50):.3f}, "
           f"p99 {np.percentile(late, 99):.3f}, max {late.max():.2f} ms")
     for limit in (1, 2, 5, 8):
-        print(f"  later than {limit} ms: {int((late > limit).sum()):4d}  ({(late > limit).sum() / minutes:.1f} per minute)")
+        n = int((late > limit).sum())
+        print(f"  later than {limit} ms: {n:4d}  ({n / minutes:.1f} per minute)")
 
 
 if __name__ == "__main__":

@@ -38,6 +38,7 @@ import viser
 
 from dashboards.panels import FIELDS_USED, Panels, Rows, window
 from dashboards.scene import RobotScene
+from hound_deploy.realtime import normal_priority
 from hound_deploy.supervisor import Mode
 from hound_deploy.telemetry import FIELDS, TelemetryRing
 
@@ -105,8 +106,7 @@ def loop_cpus() -> list[int]:
 def leave_the_loop_alone(avoid: list[int]) -> None:
     """Run the calling thread (or new process) at normal priority and off the loop's CPUs: both
     are inherited from the loop thread, which may be SCHED_FIFO and pinned (hound-deploy --rt --cpu)."""
-    with contextlib.suppress(OSError, AttributeError):
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    normal_priority()
     others = set(range(os.cpu_count() or 1)) - set(avoid)
     if avoid and others:
         with contextlib.suppress(OSError):

@@ -197,7 +197,8 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
         report = {
             "policy": str(policy.path), "hw": args.hw, "interface": config.interface,
             "control_period_s": policy.manifest.control_period, "ticks": result.ticks,
-            "overruns": result.overruns, "skipped_ticks": result.skipped, "final_state": result.final_mode, "stopped_by": result.stopped_by,
+            "overruns": result.overruns, "skipped_ticks": result.skipped, "final_state": result.final_mode,
+            "stopped_by": result.stopped_by,
             "faults": result.faults, "transitions": result.transitions, "injected_sim_faults": injected,
             "timing_ms": timing_summary(result),
             "supervisor": {"clamped_target_ticks": controller.supervisor.clamped_targets,

@@ -30,3 +30,12 @@ def configure(fifo_priority: int | None = None, lock_memory: bool = False, cpu: 
         except (OSError, ValueError) as e:
             warnings.append(f"CPU affinity {cpu} not set ({e})")
     return warnings
+
+
+def normal_priority() -> None:
+    """Put the calling thread back on the default scheduler (threads inherit SCHED_FIFO from the
+    thread that started them); silently nothing where that is not possible."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass

@@ -36,6 +36,7 @@ DRAIN_PERIOD_S = 0.02
 """The writer takes the ring's new rows this often: two rows (~0.5 ms of JSON) per wake-up, so
 it never holds the interpreter long while the loop waits for it."""
 
+
 def _jsonable(row: dict[str, np.ndarray], i: int) -> dict:
     out = {}
     for k, v in row.items():

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import select
 import socket
-import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -71,8 +70,7 @@ class FrameLog:
 
     def __init__(self, writer: can.Listener) -> None:
         self.writer = writer
-        self._pending: list[tuple[can.Message, str]] = []
-        self._lock = threading.Lock()
+        self._pending: list[tuple[can.Message, str]] = []  # recorded and flushed by the bus's caller
 
     def __call__(self, msg: can.Message, channel: str) -> None:
         self._pending.append((msg, channel))
@@ -80,17 +78,15 @@ class FrameLog:
             self.flush()
 
     def flush(self) -> None:
-        with self._lock:
-            pending, self._pending = self._pending, []
-            for msg, channel in pending:
-                if msg.channel is None:
-                    msg.channel = channel
-                self.writer.on_message_received(msg)
+        pending, self._pending = self._pending, []
+        for msg, channel in pending:
+            if msg.channel is None:
+                msg.channel = channel
+            self.writer.on_message_received(msg)
 
     def close(self) -> None:
         self.flush()
-        with self._lock:
-            self.writer.stop()
+        self.writer.stop()
 
 
 Received = tuple  # (bus index, monotonic receive time [s], can.Message or the receive error)

@@ -41,8 +41,9 @@ when A then B and C with equal ``seq`` arrived.  Anything else (wrong length,
 foreign id, B/C sequence mismatch, B/C without A, duplicated frame, a new A
 while a cycle is incomplete) raises :class:`~hw.protocol.ProtocolError` — the
 subclass :class:`ImuSampleLost` where a frame of the cycle is missing, as a lost
-frame on the bus leaves it; the decoder has then already dropped the broken cycle (keeping a new A as the start
-of the next one), so the bus layer catches, counts and carries on feeding.
+frame on the bus leaves it; the decoder has then already dropped the broken
+cycle (keeping a new A as the start of the next one), so the bus layer catches,
+counts and carries on feeding.
 """
 
 from __future__ import annotations

@@ -300,7 +300,7 @@ def uint_to_float(u, lo, hi, bits, centre: bool = False):
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
     full = (np.int64(1) << np.asarray(bits, dtype=np.int64)).astype(np.float64) - 1.0
-    x = (u + 0.5) * (hi - lo) / full + lo if centre else u * (hi - lo) / full + lo
+    x = (u + (0.5 if centre else 0.0)) * (hi - lo) / full + lo
     if centre:
         x = np.minimum(x, hi)
     return float(x) if x.ndim == 0 else x

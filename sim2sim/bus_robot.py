@@ -18,10 +18,8 @@ silent motors, driver error codes, a stale IMU, and bus-off.
 
 from __future__ import annotations
 
-import contextlib
 import heapq
 import math
-import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -31,6 +29,7 @@ from can.interfaces.virtual import VirtualBus
 import numpy as np
 
 from hound_deploy import robot
+from hound_deploy.realtime import normal_priority
 from hw import protocol
 from hw.config import HardwareConfig
 from hw.imu_frames import STATUS_VALID, ImuSample, encode_imu
@@ -96,14 +95,6 @@ def validate_fault(spec: str) -> None:
         SimFaults().apply(spec)
 
 
-def _normal_priority() -> None:
-    """The simulated robot's threads run at normal priority even when started by a SCHED_FIFO
-    loop (threads inherit it): they are the robot, not the loop, and a physics thread catching up
-    at FIFO priority would keep the drivers' thread off its CPU."""
-    with contextlib.suppress(OSError, AttributeError):
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-
-
 def _joint(name: str) -> str:
     if name not in robot.JOINT_NAMES:
         raise ValueError(f"unknown joint {name!r}")
@@ -162,8 +153,10 @@ class SimulatedHound:
 
     def _physics_loop(self) -> None:
         """Physics in real time, ``steps_per_wake`` steps per wake-up (``WAKE_PERIOD_S``); the IMU
-        sends at ``imu_rate`` from here."""
-        _normal_priority()
+        sends at ``imu_rate`` from here. The simulated robot's threads run at normal priority even
+        when a SCHED_FIFO loop starts them: they are the robot, not the loop, and a physics thread
+        catching up at FIFO priority would keep the drivers' thread off its CPU."""
+        normal_priority()
         n = self.steps_per_wake
         dt = n * self.physics.dt / self.realtime_factor  # wall time per wake-up
         next_t = time.monotonic()
@@ -231,7 +224,7 @@ class SimulatedHound:
         return can.Message(arbitration_id=self.config.master_id, data=reply, is_extended_id=False)
 
     def _driver_loop(self, bus: can.BusABC) -> None:
-        _normal_priority()
+        normal_priority()
         pending: list[tuple[float, int, can.Message]] = []  # delayed replies
         counter = 0
         while self._running:

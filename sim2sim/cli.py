@@ -9,9 +9,6 @@ import sys
 import threading
 import time
 
-import numpy as np
-
-
 
 def eval_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hound-eval", description="Sim-to-sim evaluations in MuJoCo, with reports.")

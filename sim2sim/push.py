@@ -4,7 +4,8 @@ Each cell: the deploy controller in lockstep stands up, settles, then at ``2 s +
 horizontal force of ``magnitude / duration`` pushes the trunk for ``duration`` (0.08 s, as in
 public harnesses). Measures per cell: survival (no supervisor fault, trunk above 0.3 m, for
 ``after`` s), recovery time (until the body speed stays under 0.1 m/s), peak horizontal
-speed (the largest horizontal trunk speed after the push, m/s). Cells run on a ``sweep.Runner`` (a local process pool by default, or Ray).
+speed (the largest horizontal trunk speed after the push, m/s). Cells run on a ``sweep.Runner``
+(a local process pool by default, or Ray).
 """
 
 from __future__ import annotations
