@@ -209,7 +209,14 @@ def test_six_byte_replies(can_channel):
 
 def test_non_finite_command_is_refused_before_the_bus(rig):
     r, sim = rig
-    before = sim.status()["commands_received"]
+    # start-up's last exchange may still be in the simulator's queue (the emulated VM is slow):
+    # count from when the count has stopped moving
+    counts = [sim.status()["commands_received"]]
+    while len(counts) < 3 or counts[-1] != counts[-3]:
+        assert len(counts) < 50, f"the simulator keeps receiving commands nobody sent: {counts}"
+        time.sleep(0.1)
+        counts.append(sim.status()["commands_received"])
+    before = counts[-1]
     q = robot.NOMINAL_POSE.copy()
     q[4] = np.nan
     with pytest.raises(protocol.ProtocolError, match="non-finite"):
