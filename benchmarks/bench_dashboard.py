@@ -11,7 +11,8 @@ ring, send the new rows to the dashboard process) wall and thread-CPU time (p50 
 and all CPU the dashboard's threads used in the loop's process (bridge + action listener, from
 their thread CPU clocks) over the number of updates — and, for reference, one redraw in the
 dashboard process (viser), which is not the loop's process. Targets (issue 8): ≤ 2 ms of the loop process's CPU per
-update; period error p99 within 0.2 ms of the run without the dashboard.
+update; period error p99 within 0.2 ms of the run without the dashboard. As ``hound-deploy``, idle CPUs
+are held polling (``/dev/cpu_dma_latency`` = 0) unless ``--cpu-latency-off``.
 
     python benchmarks/bench_dashboard.py --duration 20 --repeat 2 [--rt]
 """
@@ -33,7 +34,7 @@ from hound_deploy import bundle
 from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
 from hound_deploy.clock import WallClock
 from hound_deploy.controller import Controller
-from hound_deploy.realtime import configure, normal_priority
+from hound_deploy.realtime import CpuLatencyHold, configure, normal_priority
 from hound_deploy.telemetry import TelemetryRing
 from hw.can_robot import CanRobot
 from hw.config import load_config
@@ -148,7 +149,12 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--no-browser", action="store_true", help="skip the configuration with a browser")
     ap.add_argument("--rt", action="store_true", help="SCHED_FIFO 80 + mlockall for the loop, as hound-deploy --rt")
+    ap.add_argument("--cpu-latency-off", action="store_true",
+                    help="let idle CPUs sleep (hound-deploy --cpu-latency off); by default they poll, as hound-deploy")
     args = ap.parse_args()
+    hold = None if args.cpu_latency_off else CpuLatencyHold(0)
+    if hold is not None and hold.warning:
+        print(f"warning: {hold.warning}")
     configs = {"no dashboard": (False, False), "dashboard": (True, False)}
     if not args.no_browser and Path("/usr/bin/chromium").exists():
         configs["dashboard + browser"] = (True, True)

@@ -7,7 +7,8 @@ compute p50 / p99 / max, period error p50 / p99 and overruns. Targets (issue 4, 
 tick compute p99 <= 1.0 ms (stand) / 1.5 ms (trained + estimator), period error p99 <= 0.5 ms,
 zero overruns.
 
-``--rt``: as ``hound-deploy --rt``, the loop SCHED_FIFO with its memory locked.
+``--rt``: as ``hound-deploy --rt``, the loop SCHED_FIFO with its memory locked. As ``hound-deploy``,
+idle CPUs are held polling (``/dev/cpu_dma_latency`` = 0) unless ``--cpu-latency-off``.
 ``benchmarks/bench_wakeup.py`` measures the machine's own wake-up latency, the floor under the
 period error and overruns printed here.
 
@@ -27,7 +28,7 @@ from hound_deploy import bundle
 from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
 from hound_deploy.clock import WallClock
 from hound_deploy.controller import STAGES, Controller
-from hound_deploy.realtime import configure, normal_priority
+from hound_deploy.realtime import CpuLatencyHold, configure, normal_priority
 from hw.can_robot import CanRobot
 from hw.config import load_config
 from sim2sim.bus_robot import SimulatedHound
@@ -80,7 +81,12 @@ def main() -> None:
     ap.add_argument("--policies", nargs="*", default=[str(p) for p in (ROOT / "policies/stand.pt",
                                                                       ROOT / "policies/trot.pt") if p.exists()])
     ap.add_argument("--rt", action="store_true", help="SCHED_FIFO 80 + mlockall, as hound-deploy --rt")
+    ap.add_argument("--cpu-latency-off", action="store_true",
+                    help="let idle CPUs sleep (hound-deploy --cpu-latency off); by default they poll, as hound-deploy")
     args = ap.parse_args()
+    hold = None if args.cpu_latency_off else CpuLatencyHold(0)
+    if hold is not None and hold.warning:
+        print(f"warning: {hold.warning}")
     for p in args.policies:
         for naive in (False, True):
             r = run(Path(p), args.duration, naive, estimator=True, rt=args.rt)

@@ -5,7 +5,8 @@ late it woke, with nothing else running — no simulator, no GIL contention. Run
 ``bench_loop.py``: a loop that sleeps between ticks cannot start a tick more punctually than
 this, and a wake-up later than (period − tick time) is an overrun whatever the loop does. With
 ``--rt`` the thread is SCHED_FIFO 80 (as ``hound-deploy``); ``--qos`` also holds
-``/dev/cpu_dma_latency`` at 0 (idle CPUs poll instead of halting), as cyclictest does.
+``/dev/cpu_dma_latency`` at 0 (idle CPUs poll instead of halting), as cyclictest does and as
+``hound-deploy`` does by default (``--cpu-latency``).
 
     python benchmarks/bench_wakeup.py --duration 30 [--period 0.01] [--rt] [--qos]
 """
@@ -13,13 +14,11 @@ this, and a wake-up later than (period − tick time) is an overrun whatever the
 from __future__ import annotations
 
 import argparse
-import os
-import struct
 import time
 
 import numpy as np
 
-from hound_deploy.realtime import configure
+from hound_deploy.realtime import CpuLatencyHold, configure
 
 
 def measure(duration: float, period: float) -> np.ndarray:
@@ -45,21 +44,17 @@ def main() -> None:
     args = ap.parse_args()
     for w in configure(80 if args.rt else None, args.rt):
         print(f"warning: {w}")
-    qos = None
-    if args.qos:
-        try:
-            qos = os.open("/dev/cpu_dma_latency", os.O_WRONLY)
-            os.write(qos, struct.pack("i", 0))
-        except OSError as e:
-            print(f"warning: /dev/cpu_dma_latency not held ({e})")
+    qos = CpuLatencyHold(0) if args.qos else None
+    if qos is not None and qos.warning:
+        print(f"warning: {qos.warning}")
     try:
         late = measure(args.duration, args.period) * 1e3
     finally:
         if qos is not None:
-            os.close(qos)
+            qos.close()
     minutes = args.duration / 60
     print(f"{len(late)} wake-ups every {args.period * 1e3:g} ms{', SCHED_FIFO' if args.rt else ''}"
-          f"{', cpu_dma_latency 0' if qos is not None else ''}: lateness p50 {np.percentile(late, 50):.3f}, "
+          f"{', cpu_dma_latency 0' if qos is not None and qos.held else ''}: lateness p50 {np.percentile(late, 50):.3f}, "
           f"p99 {np.percentile(late, 99):.3f}, max {late.max():.2f} ms")
     for limit in (1, 2, 5, 8):
         n = int((late > limit).sum())

@@ -51,6 +51,10 @@ def deploy_parser() -> argparse.ArgumentParser:
                    help="SCHED_FIFO 80 + mlockall for the loop (and its log and dashboard threads), warning when not "
                         "permitted: a browser or build on the same CPUs then cannot delay the loop")
     p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
+    p.add_argument("--cpu-latency", default="0", metavar="US|off",
+                   help="hold the CPU wake-up latency limit (/dev/cpu_dma_latency) at US µs while running, warning "
+                        "when not permitted: idle CPUs then poll instead of sleeping and the loop wakes on time "
+                        "(default %(default)s; 'off' leaves the system's idle states alone)")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the browser dashboard")
     p.add_argument("--dashboard-port", type=int, default=8080, help="dashboard port (default %(default)s)")
     p.add_argument("--dashboard-host", default="127.0.0.1", help="dashboard bind address (default %(default)s)")
@@ -77,6 +81,12 @@ def deploy_main(argv: list[str] | None = None) -> int:
         return _fail(f"--duration must be a positive number of seconds, got {args.duration}")
     if not (math.isfinite(args.dashboard_rate) and args.dashboard_rate > 0):
         return _fail(f"--dashboard-rate must be a positive number of redraws per second, got {args.dashboard_rate}")
+    if args.cpu_latency == "off":
+        args.cpu_latency = None
+    elif not args.cpu_latency.isdigit():
+        return _fail(f"--cpu-latency must be microseconds >= 0 or 'off', got {args.cpu_latency!r}")
+    else:
+        args.cpu_latency = int(args.cpu_latency)
     try:
         schedule = CommandSchedule.from_file(args.command_file) if args.command_file \
             else CommandSchedule.constant(parse_command(args.command))
@@ -121,7 +131,7 @@ def deploy_main(argv: list[str] | None = None) -> int:
 def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
     from hound_deploy.clock import WallClock
     from hound_deploy.controller import Controller, timing_summary
-    from hound_deploy.realtime import configure
+    from hound_deploy.realtime import CpuLatencyHold, configure
     from hound_deploy.supervisor import SupervisorConfig
     from hound_deploy.telemetry import TelemetryRing
     from hw.can_robot import CanRobot
@@ -131,6 +141,9 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
     # normal priority. CPU pinning comes later, for the loop alone.
     for w in configure(80 if args.rt else None, args.rt):
         print(f"hound-deploy: warning: {w}", file=sys.stderr)
+    latency = CpuLatencyHold(args.cpu_latency) if args.cpu_latency is not None else None
+    if latency is not None and latency.warning:
+        print(f"hound-deploy: warning: {latency.warning}", file=sys.stderr)
     sim = None
     if args.hw == "sim":
         from sim2sim.bus_robot import SimulatedHound
@@ -204,6 +217,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
             "supervisor": {"clamped_target_ticks": controller.supervisor.clamped_targets,
                            "rate_limited_ticks": controller.supervisor.rate_limited},
             "bus": robot_if.health(),
+            "cpu_latency_us": latency.limit_us if latency is not None and latency.held else None,
         }
         if controller.truth_stats:
             report["sim_truth_in_policy"] = controller.truth_stats
@@ -231,6 +245,8 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
             log.close()
         if sim is not None:
             sim.stop()
+        if latency is not None:
+            latency.close()
 
 
 def _make_estimator():

@@ -1,4 +1,5 @@
-"""Optional real-time settings for the loop thread: SCHED_FIFO, mlockall, CPU affinity.
+"""Real-time settings for the loop: SCHED_FIFO, mlockall, CPU affinity, and a CPU wake-up
+latency hold.
 
 Each is tried on request and, when the system refuses, reported as a clear warning (the loop
 still runs, with more jitter)."""
@@ -8,8 +9,10 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+import struct
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 
 
 def configure(fifo_priority: int | None = None, lock_memory: bool = False, cpu: int | None = None) -> list[str]:
@@ -39,3 +42,56 @@ def normal_priority() -> None:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     except (OSError, AttributeError):
         pass
+
+
+class CpuLatencyHold:
+    """Hold the kernel's PM QoS CPU latency limit (``/dev/cpu_dma_latency``) at ``limit_us`` µs
+    while open, as cyclictest and real-time robot computers do.
+
+    With 0, idle CPUs poll instead of entering sleep states, so a sleeping loop is woken without
+    the idle-exit delay; under a hypervisor that is the delay of rescheduling a halted vCPU
+    (measured on the 2-core CI VM: wake-up lateness max 5.5–27 ms without, 0.4–2.4 ms with; see
+    ``benchmarks/bench_wakeup.py --qos``). The cost is idle CPUs kept busy. The kernel drops the
+    request when the file is closed (``close()``, or the process ending): nothing outlives the
+    run. ``warning`` says why it is not held (e.g. not permitted), else None."""
+
+    def __init__(self, limit_us: int = 0, path: str = CPU_LATENCY_DEVICE) -> None:
+        if limit_us < 0:
+            raise ValueError(f"CPU latency limit must be >= 0 µs, got {limit_us}")
+        self.limit_us = limit_us
+        self.warning: str | None = None
+        self._fd: int | None = None
+        fd = None
+        try:
+            fd = os.open(path, os.O_WRONLY)
+            os.write(fd, struct.pack("i", limit_us))
+        except OSError as e:
+            if fd is not None:
+                os.close(fd)
+            self.warning = f"CPU latency not held at {limit_us} µs ({path}: {e.strerror}); wake-ups may come late"
+            return
+        self._fd = fd
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> "CpuLatencyHold":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def cpu_latency_limit_us(path: str = CPU_LATENCY_DEVICE) -> int | None:
+    """The kernel's current CPU latency limit [µs] (the strictest request held), or None."""
+    try:
+        with open(path, "rb") as f:
+            return struct.unpack("i", f.read(4))[0]
+    except (OSError, struct.error):
+        return None

@@ -2,6 +2,7 @@
 the supervisor, reports and logs; faults injected on the simulated robot; bad input."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -9,6 +10,7 @@ import time
 
 import pytest
 
+from hound_deploy.realtime import CPU_LATENCY_DEVICE
 from hound_deploy.runlog import read_log
 
 DEPLOY = [sys.executable, "-c", "import sys; from hound_deploy.cli import deploy_main; sys.exit(deploy_main())"]
@@ -36,6 +38,10 @@ def test_stand_bundle_30s_holds_the_pose(tmp_path):
         h = rep["sim_truth_in_policy"]
         assert 0.52 <= h["roll_height_min_m"] and h["roll_height_max_m"] <= 0.66
     assert rep["ticks"] >= 3000
+    # the run held idle CPUs awake where the system lets it (root, as in CI), and let go after
+    writable = os.access(CPU_LATENCY_DEVICE, os.W_OK)
+    assert rep["cpu_latency_us"] == (0 if writable else None)
+    assert ("CPU latency not held" in r.stderr) == (not writable)
 
 
 # fault spec, expected reason prefix, ticks allowed from injection to DAMPING
@@ -109,6 +115,7 @@ def test_sigint_damps_then_switches_off(tmp_path):
     (["--hw", "sim", "--config", "README.md"], "not valid TOML"),
     (["--hw", "sim", "--duration", "-1"], "--duration"),
     (["--hw", "sim", "--dashboard-rate", "0"], "--dashboard-rate"),
+    (["--hw", "sim", "--cpu-latency", "-5"], "--cpu-latency"),
     (["--hw", "sim", "--sim-fault", "explode@1"], "bad fault"),
     (["--hw", "vcan0", "--sim-fault", "drop=0.1@1"], "--sim-fault needs --hw sim"),
 ])

@@ -1,0 +1,34 @@
+"""hound_deploy.realtime: the CPU wake-up latency hold, against the running kernel."""
+
+import os
+
+import pytest
+
+from hound_deploy.realtime import CPU_LATENCY_DEVICE, CpuLatencyHold, cpu_latency_limit_us
+
+writable = pytest.mark.skipif(not os.access(CPU_LATENCY_DEVICE, os.W_OK),
+                              reason=f"{CPU_LATENCY_DEVICE} not writable here (needs root)")
+
+
+@writable
+def test_the_hold_sets_the_kernel_limit_and_releases_it_on_close():
+    before = cpu_latency_limit_us()
+    assert before is not None and before > 0
+    with CpuLatencyHold(0) as hold:
+        assert hold.held and hold.warning is None
+        assert cpu_latency_limit_us() == 0  # the kernel's aggregate: our request is the strictest
+    assert not hold.held
+    assert cpu_latency_limit_us() == before
+    hold.close()  # twice is harmless
+
+
+def test_an_unusable_device_is_a_warning_not_an_error(tmp_path):
+    hold = CpuLatencyHold(0, path=str(tmp_path / "missing"))
+    assert not hold.held
+    assert "CPU latency not held at 0 µs" in hold.warning and "No such file" in hold.warning
+    hold.close()
+
+
+def test_a_negative_limit_is_refused():
+    with pytest.raises(ValueError, match=">= 0"):
+        CpuLatencyHold(-1)
