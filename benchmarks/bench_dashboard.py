@@ -88,7 +88,7 @@ STATIC_PAGE = "import sys, time, viser; s = viser.ViserServer(port=int(sys.argv[
               "s.scene.add_grid('/ground'); print('up', flush=True); sys.stdin.read()"
 
 
-def run(duration: float, dashboard: bool, browser: bool, rt: bool = False) -> dict:
+def run(duration: float, dashboard: bool, browser: bool, rt: bool = False, rate_hz: float = 30.0) -> dict:
     """One run; ``browser`` without ``dashboard`` opens a static viser page served by another
     process (the control: what the software-rendered browser alone costs the loop)."""
     b = bundle.load(ROOT / "policies" / "stand.pt")
@@ -107,7 +107,7 @@ def run(duration: float, dashboard: bool, browser: bool, rt: bool = False) -> di
         if dashboard:
             from dashboards.live import start_live_dashboard
 
-            dash = start_live_dashboard(c, ring, host="127.0.0.1", port=port)
+            dash = start_live_dashboard(c, ring, host="127.0.0.1", port=port, rate_hz=rate_hz)
         elif browser:
             static = subprocess.Popen([sys.executable, "-c", STATIC_PAGE, str(port)], stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE, text=True)
@@ -148,6 +148,8 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--no-browser", action="store_true", help="skip the configuration with a browser")
+    ap.add_argument("--rate", type=float, default=30.0, metavar="HZ",
+                    help="dashboard redraws per second (hound-deploy --dashboard-rate; default %(default)s)")
     ap.add_argument("--rt", action="store_true", help="SCHED_FIFO 80 + mlockall for the loop, as hound-deploy --rt")
     ap.add_argument("--cpu-latency-off", action="store_true",
                     help="let idle CPUs sleep (hound-deploy --cpu-latency off); by default they poll, as hound-deploy")
@@ -162,7 +164,7 @@ def main() -> None:
     results: dict[str, list[dict]] = {k: [] for k in configs}
     for rep in range(args.repeat):
         for name, (d, br) in configs.items():
-            r = run(args.duration, d, br, args.rt)
+            r = run(args.duration, d, br, args.rt, args.rate)
             results[name].append(r)
             print(f"[{rep + 1}/{args.repeat}] {name:20s} period error p99 {r['pe99']:.3f} ms, overruns {r['overruns']}, "
                   f"faults {r['faults']}", flush=True)
