@@ -14,7 +14,7 @@ dashboard process (viser), which is not the loop's process. Targets (issue 8): â
 update; period error p99 within 0.2 ms of the run without the dashboard. As ``hound-deploy``, idle CPUs
 are held polling (``/dev/cpu_dma_latency`` = 0) unless ``--cpu-latency-off``.
 
-    python benchmarks/bench_dashboard.py --duration 20 --repeat 2 [--rt]
+    python benchmarks/bench_dashboard.py --duration 20 --repeat 2 [--no-rt] [--cpu-latency-off]
 """
 
 from __future__ import annotations
@@ -150,7 +150,8 @@ def main() -> None:
     ap.add_argument("--no-browser", action="store_true", help="skip the configuration with a browser")
     ap.add_argument("--rate", type=float, default=30.0, metavar="HZ",
                     help="dashboard redraws per second (hound-deploy --dashboard-rate; default %(default)s)")
-    ap.add_argument("--rt", action="store_true", help="SCHED_FIFO 80 + mlockall for the loop, as hound-deploy --rt")
+    ap.add_argument("--rt", action=argparse.BooleanOptionalAction, default=True,
+                    help="SCHED_FIFO 80 + mlockall for the loop where permitted, as hound-deploy (default on)")
     ap.add_argument("--cpu-latency-off", action="store_true",
                     help="let idle CPUs sleep (hound-deploy --cpu-latency off); by default they poll, as hound-deploy")
     args = ap.parse_args()

@@ -7,12 +7,13 @@ compute p50 / p99 / max, period error p50 / p99 and overruns. Targets (issue 4, 
 tick compute p99 <= 1.0 ms (stand) / 1.5 ms (trained + estimator), period error p99 <= 0.5 ms,
 zero overruns.
 
-``--rt``: as ``hound-deploy --rt``, the loop SCHED_FIFO with its memory locked. As ``hound-deploy``,
-idle CPUs are held polling (``/dev/cpu_dma_latency`` = 0) unless ``--cpu-latency-off``.
+As ``hound-deploy``, the loop runs SCHED_FIFO with its memory locked where permitted (``--no-rt``:
+the default scheduler) and idle CPUs are held polling (``/dev/cpu_dma_latency`` = 0) unless
+``--cpu-latency-off``.
 ``benchmarks/bench_wakeup.py`` measures the machine's own wake-up latency, the floor under the
 period error and overruns printed here.
 
-    python benchmarks/bench_loop.py --duration 60 [--rt]
+    python benchmarks/bench_loop.py --duration 60 [--no-rt] [--cpu-latency-off]
 """
 
 from __future__ import annotations
@@ -80,7 +81,8 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--policies", nargs="*", default=[str(p) for p in (ROOT / "policies/stand.pt",
                                                                       ROOT / "policies/trot.pt") if p.exists()])
-    ap.add_argument("--rt", action="store_true", help="SCHED_FIFO 80 + mlockall, as hound-deploy --rt")
+    ap.add_argument("--rt", action=argparse.BooleanOptionalAction, default=True,
+                    help="SCHED_FIFO 80 + mlockall where permitted, as hound-deploy (default on)")
     ap.add_argument("--cpu-latency-off", action="store_true",
                     help="let idle CPUs sleep (hound-deploy --cpu-latency off); by default they poll, as hound-deploy")
     args = ap.parse_args()

@@ -47,9 +47,10 @@ def deploy_parser() -> argparse.ArgumentParser:
                    help="with --hw sim: inject a fault at T s, e.g. silent=RH_knee@5, drop=0.5@3, error=LF_hip:3@4, "
                         "imu-stale@6, bus-off@2, tilt=70@5 (repeatable)")
     p.add_argument("--stand-up-time", type=float, default=2.0, help="seconds to interpolate to the default pose")
-    p.add_argument("--rt", action="store_true",
-                   help="SCHED_FIFO 80 + mlockall for the loop (and its log and dashboard threads), warning when not "
-                        "permitted: a browser or build on the same CPUs then cannot delay the loop")
+    p.add_argument("--rt", action=argparse.BooleanOptionalAction, default=None,
+                   help="SCHED_FIFO 80 + mlockall for the loop (and its log and dashboard threads; the simulated "
+                        "robot's threads just below it). Default: on where permitted (root or an rtprio limit), "
+                        "else the default scheduler, as the start line and report say; --rt warns when refused")
     p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
     p.add_argument("--cpu-latency", default="0", metavar="US|off",
                    help="hold the CPU wake-up latency limit (/dev/cpu_dma_latency) at US µs while running, warning "
@@ -131,16 +132,19 @@ def deploy_main(argv: list[str] | None = None) -> int:
 def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
     from hound_deploy.clock import WallClock
     from hound_deploy.controller import Controller, timing_summary
-    from hound_deploy.realtime import CpuLatencyHold, configure
+    from hound_deploy.realtime import CpuLatencyHold, configure, scheduler_name
     from hound_deploy.supervisor import SupervisorConfig
     from hound_deploy.telemetry import TelemetryRing
     from hw.can_robot import CanRobot
 
-    # --rt before any thread starts, so that the log writer and dashboard bridge threads inherit it
-    # (they hold the GIL the loop needs); the simulated robot's threads set themselves back to
-    # normal priority. CPU pinning comes later, for the loop alone.
-    for w in configure(80 if args.rt else None, args.rt):
+    # RT before any thread starts, so that the log writer and dashboard bridge threads inherit it
+    # (they hold the GIL the loop needs); the simulated robot's threads go just below it and the
+    # dashboard process back to normal. CPU pinning comes later, for the loop alone.
+    rt = args.rt is not False
+    rt_warnings = configure(80 if rt else None, rt)
+    for w in rt_warnings if args.rt else []:
         print(f"hound-deploy: warning: {w}", file=sys.stderr)
+    scheduler = scheduler_name()
     latency = CpuLatencyHold(args.cpu_latency) if args.cpu_latency is not None else None
     if latency is not None and latency.warning:
         print(f"hound-deploy: warning: {latency.warning}", file=sys.stderr)
@@ -194,8 +198,8 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
         if log:
             log.start()
         print(f"hound-deploy: {policy.path.name} on {args.hw} ({config.interface}), "
-              f"{1 / policy.manifest.control_period:.0f} Hz" + (f" for {args.duration} s" if args.duration else ""),
-              flush=True)
+              f"{1 / policy.manifest.control_period:.0f} Hz" + (f" for {args.duration} s" if args.duration else "")
+              + f", {scheduler}", flush=True)
         try:
             result = controller.run(args.duration if args.duration else math.inf, schedule,
                                     should_stop=between_ticks)
@@ -218,6 +222,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
                            "rate_limited_ticks": controller.supervisor.rate_limited},
             "bus": robot_if.health(),
             "cpu_latency_us": latency.limit_us if latency is not None and latency.held else None,
+            "scheduler": scheduler, "realtime_refused": rt_warnings,
         }
         if controller.truth_stats:
             report["sim_truth_in_policy"] = controller.truth_stats

@@ -35,6 +35,31 @@ def configure(fifo_priority: int | None = None, lock_memory: bool = False, cpu: 
     return warnings
 
 
+def scheduler_name() -> str:
+    """The calling thread's scheduling policy, e.g. ``SCHED_FIFO 80`` or ``SCHED_OTHER``."""
+    try:
+        policy = os.sched_getscheduler(0)
+    except (OSError, AttributeError):
+        return "unknown scheduler"
+    if policy in (os.SCHED_FIFO, os.SCHED_RR):
+        return f"{'SCHED_FIFO' if policy == os.SCHED_FIFO else 'SCHED_RR'} {os.sched_getparam(0).sched_priority}"
+    return {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_BATCH: "SCHED_BATCH", os.SCHED_IDLE: "SCHED_IDLE"}.get(
+        policy, f"policy {policy}")
+
+
+def below_creator(levels: int) -> None:
+    """For a thread that inherited SCHED_FIFO priority P from the thread that started it: run at
+    FIFO P − ``levels`` (at least 1), so it is never delayed by normal-priority work (on kernels
+    that preempt normal tasks only at the scheduler tick, a wake-up behind one waits up to a tick)
+    yet never delays its creator. A thread that inherited the default scheduler keeps it."""
+    try:
+        if os.sched_getscheduler(0) == os.SCHED_FIFO:
+            p = os.sched_getparam(0).sched_priority
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, p - levels)))
+    except (OSError, AttributeError):
+        pass
+
+
 def normal_priority() -> None:
     """Put the calling thread back on the default scheduler (threads inherit SCHED_FIFO from the
     thread that started them); silently nothing where that is not possible."""

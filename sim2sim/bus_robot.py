@@ -29,7 +29,7 @@ from can.interfaces.virtual import VirtualBus
 import numpy as np
 
 from hound_deploy import robot
-from hound_deploy.realtime import normal_priority
+from hound_deploy.realtime import below_creator
 from hw import protocol
 from hw.config import HardwareConfig
 from hw.imu_frames import STATUS_VALID, ImuSample, encode_imu
@@ -153,10 +153,11 @@ class SimulatedHound:
 
     def _physics_loop(self) -> None:
         """Physics in real time, ``steps_per_wake`` steps per wake-up (``WAKE_PERIOD_S``); the IMU
-        sends at ``imu_rate`` from here. The simulated robot's threads run at normal priority even
-        when a SCHED_FIFO loop starts them: they are the robot, not the loop, and a physics thread
-        catching up at FIFO priority would keep the drivers' thread off its CPU."""
-        normal_priority()
+        sends at ``imu_rate`` from here. Started by a SCHED_FIFO loop (``hound-deploy --rt``), the
+        simulated robot's threads run just below it — drivers one level, physics two (a physics
+        thread catching up must not keep the drivers off their CPU) — as a real robot's own
+        hardware is never delayed by the host's other work; otherwise at normal priority."""
+        below_creator(2)
         n = self.steps_per_wake
         dt = n * self.physics.dt / self.realtime_factor  # wall time per wake-up
         next_t = time.monotonic()
@@ -224,7 +225,7 @@ class SimulatedHound:
         return can.Message(arbitration_id=self.config.master_id, data=reply, is_extended_id=False)
 
     def _driver_loop(self, bus: can.BusABC) -> None:
-        normal_priority()
+        below_creator(1)
         pending: list[tuple[float, int, can.Message]] = []  # delayed replies
         counter = 0
         while self._running:

@@ -92,7 +92,10 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
     report, log = tmp_path / "r.json", tmp_path / "run.mcap"
     out, err = tmp_path / "deploy.out", tmp_path / "deploy.err"
     with open(out, "w") as fo, open(err, "w") as fe:
-        proc = subprocess.Popen([*DEPLOY, "--hw", "sim", "--allow-control", "--dashboard-port", str(port),
+        # --no-rt: this page renders in software on the robot's own two cores; behind a SCHED_FIFO
+        # loop and simulated robot it answered clicks too late (30 s timeouts in 2 of 3 runs), which
+        # an operator's browser on another machine never meets
+        proc = subprocess.Popen([*DEPLOY, "--hw", "sim", "--no-rt", "--allow-control", "--dashboard-port", str(port),
                                  "--stand-up-time", "1", "--duration", "300", "--report", str(report), "--log", str(log)],
                                 stdout=fo, stderr=fe, text=True, cwd=ROOT)
     try:
