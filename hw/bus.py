@@ -190,6 +190,8 @@ class MotorBus:
         self.config = config
         self.frame_log = frame_log
         self.ids = config.motor_ids
+        self._all_motors = np.arange(len(self.ids))  # (12,) JOINT_NAMES order, for a send to all
+        self._all_motors.setflags(write=False)
         self.ranges = protocol.RangeTable(config.ranges)
         self.ranges_by_id = {int(i): r for i, r in zip(self.ids, config.ranges)}
         self.index_of_id = np.full(2048, -1, dtype=np.intp)
@@ -307,7 +309,7 @@ class MotorBus:
         collected is collected first."""
         if self._pending is not None:
             self.collect()
-        motors = np.arange(len(self.ids)) if motors is None else np.asarray(motors)
+        motors = self._all_motors if motors is None else np.asarray(motors)
         timeout = self.config.reply_timeout if timeout is None else timeout
         self._send_error = None
         sent_at = self._send(motors, frames)

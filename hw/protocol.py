@@ -575,7 +575,7 @@ def decode_replies(frames, lengths, ranges_by_id: Mapping[int, MotorRange]) -> R
     f = _as_frames(frames, 6, "decode_replies")
     n = f.shape[0]
     lengths = np.broadcast_to(np.asarray(lengths, dtype=np.int64), (n,))
-    bad = ~np.isin(lengths, (6, 7, 8)) | (lengths > f.shape[1])
+    bad = (lengths < 6) | (lengths > 8) | (lengths > f.shape[1])
     if bad.any():
         m = int(np.flatnonzero(bad)[0])
         raise ProtocolError(f"row {m}: reply must be 6, 7 or 8 bytes, got {int(lengths[m])}")
