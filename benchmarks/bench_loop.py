@@ -72,7 +72,7 @@ def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = 
                        for i, s in enumerate(STAGES)},
             "period_error": (np.percentile(pe, 50), np.percentile(pe, 99), pe.max()),
             "warnings": warnings, "overruns": res.overruns, "skipped": res.skipped, "ticks": res.ticks,
-            "faults": len(res.faults),
+            "faults": [f"tick {f['tick']}: {f['reason']}" for f in res.faults],
             "drift_s": float(res.period_error[-1])}
 
 
@@ -96,7 +96,7 @@ def main() -> None:
             for w in r["warnings"]:
                 print(f"warning: {w}")
             print(f"\n{name}: {r['ticks']} ticks, {r['overruns']} overruns, {r['skipped']} skipped, "
-                  f"{r['faults']} faults, "
+                  f"{len(r['faults'])} faults{''.join(f' ({x})' for x in r['faults'])}, "
                   f"final drift {r['drift_s'] * 1e3:.1f} ms")
             print("  stage        p50 ms    p99 ms    max ms")
             for s, (a, b, c) in r["stages"].items():

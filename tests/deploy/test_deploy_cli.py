@@ -42,6 +42,10 @@ def test_stand_bundle_30s_holds_the_pose(tmp_path):
     writable = os.access(CPU_LATENCY_DEVICE, os.W_OK)
     assert rep["cpu_latency_us"] == (0 if writable else None)
     assert ("CPU latency not held" in r.stderr) == (not writable)
+    # the loop ran SCHED_FIFO unless the system refused it (then quietly: --rt was not given)
+    refused = any("SCHED_FIFO" in w for w in rep["realtime_refused"])
+    assert rep["scheduler"] == ("SCHED_OTHER" if refused else "SCHED_FIFO 80")
+    assert rep["scheduler"] in r.stdout and "SCHED_FIFO" not in r.stderr
 
 
 # fault spec, expected reason prefix, ticks allowed from injection to DAMPING

@@ -32,3 +32,44 @@ def test_an_unusable_device_is_a_warning_not_an_error(tmp_path):
 def test_a_negative_limit_is_refused():
     with pytest.raises(ValueError, match=">= 0"):
         CpuLatencyHold(-1)
+
+
+def _fifo_permitted() -> bool:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+@pytest.mark.skipif(not _fifo_permitted(), reason="SCHED_FIFO not permitted here (needs root or an rtprio limit)")
+def test_threads_started_by_a_fifo_loop_run_just_below_it():
+    import threading
+
+    from hound_deploy.realtime import below_creator, configure, normal_priority, scheduler_name
+
+    seen = {}
+
+    def child(levels):
+        below_creator(levels)
+        seen[levels] = scheduler_name()
+
+    def loop():
+        assert configure(80) == []
+        seen["loop"] = scheduler_name()
+        for levels in (1, 2, 90):
+            t = threading.Thread(target=child, args=(levels,))
+            t.start()
+            t.join()
+        normal_priority()
+
+    t = threading.Thread(target=loop)
+    t.start()
+    t.join()
+    assert seen == {"loop": "SCHED_FIFO 80", 1: "SCHED_FIFO 79", 2: "SCHED_FIFO 78", 90: "SCHED_FIFO 1"}
+    # started by a normal thread, a thread keeps the default scheduler
+    t = threading.Thread(target=child, args=(1,))
+    t.start()
+    t.join()
+    assert seen[1] == "SCHED_OTHER"
