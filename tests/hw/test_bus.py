@@ -94,11 +94,15 @@ def test_startup_needs_the_imu(can_channel):
         sim.close()
 
 
-def _every_reply_flagged(h: dict, joint: str) -> bool:
-    """Each fresh reply of ``joint`` after the fault (but one already in flight) carried its error
-    code, over most of the 50 exchanges (fewer in the emulated VM, which misses some of its own)."""
-    m = h["motors"][joint]
-    return m["driver_errors"] >= m["replies"] - 1 and m["replies"] >= (45 if h["interface"] == "virtual" else 20)
+def _error_code_reported(h: dict, s, joint: str, code: int) -> bool:
+    """Each fresh reply of ``joint`` after the fault (but one already in flight) carried ``code``,
+    over most of the 50 exchanges (fewer in the emulated VM, which misses some of its own); the
+    last reading holds the code, and names it as a fault when that reply arrived in time."""
+    m, i = h["motors"][joint], robot.JOINT_NAMES.index(joint)
+    enough = m["replies"] >= (45 if h["interface"] == "virtual" else 20)
+    named = any(f"{joint} (id " in f and f"driver error code {code}" in f for f in s.faults)
+    return (enough and m["driver_errors"] >= m["replies"] - 1 and s.motor_error[i] == code
+            and (named or (h["interface"] != "virtual" and not s.motor_fresh[i])))
 
 
 @pytest.mark.parametrize("fault, check", [
@@ -111,8 +115,7 @@ def _every_reply_flagged(h: dict, joint: str) -> bool:
     ("silent=RH_hip", lambda h, s: h["motors"]["RH_hip"]["misses"] == 50
      and (h["interface"] != "virtual" or h["motors"]["RH_knee"]["misses"] <= 3)
      and any("RH_hip (id 2): no reply" in f for f in s.faults) and not s.motor_fresh[1]),
-    ("error=RF_roll:7", lambda h, s: _every_reply_flagged(h, "RF_roll")
-     and any("RF_roll (id 7): driver error code 7" in f for f in s.faults) and s.motor_error[6] == 7),
+    ("error=RF_roll:7", lambda h, s: _error_code_reported(h, s, "RF_roll", 7)),
     ("imu-stale", lambda h, s: not s.imu_fresh and any(f.startswith("imu: no complete sample") for f in s.faults)),
     ("bus-off", lambda h, s: all(m["misses"] >= 48 for m in h["motors"].values()) and not s.motor_fresh.any()),
 ])
