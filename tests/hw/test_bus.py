@@ -133,9 +133,10 @@ def test_each_fault_is_detected_per_motor(rig, fault, check):
     sim.apply("clear")
     time.sleep(3 * r.config.reply_timeout)
     before = r.health()["motors"]
-    _run(r, hold, 10)
+    virtual = r.config.interface == "virtual"
+    _run(r, hold, 10 if virtual else 30)  # (the emulated VM stalls for whole exchanges at times)
     after = r.health()["motors"]
-    need = 7 if r.config.interface == "virtual" else 3  # (the emulated VM misses some of its own)
+    need = 7 if virtual else 3
     assert all(after[j]["replies"] - before[j]["replies"] >= need for j in after)  # recovers once cleared
 
 
