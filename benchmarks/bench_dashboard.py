@@ -96,8 +96,8 @@ def run(duration: float, dashboard: bool, browser: bool, rt: bool = False, rate_
                               reply_timeout=SIM_REPLY_TIMEOUT)
     ring = TelemetryRing()
     out: dict = {}
-    if rt:  # as hound-deploy --rt, before any thread starts (the simulated robot's threads and the
-        # dashboard process drop it)
+    if rt:  # as hound-deploy, before any thread starts (the simulated robot's threads go just below
+        # the loop, the dashboard process back to normal)
         for w in configure(80, True, None):
             print(f"warning: {w}", file=sys.stderr)
     with SimulatedHound(cfg) as sim:

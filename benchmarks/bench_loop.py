@@ -56,7 +56,7 @@ def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = 
     b = bundle.load(policy)
     cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench"], "virtual"),
                               reply_timeout=SIM_REPLY_TIMEOUT)
-    warnings = configure(80, True) if rt else []  # as hound-deploy --rt: before any thread starts
+    warnings = configure(80, True) if rt else []  # as hound-deploy: before any thread starts
     try:
         with SimulatedHound(cfg):
             robot_if = CanRobot(cfg)

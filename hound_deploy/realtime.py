@@ -1,8 +1,8 @@
 """Real-time settings for the loop: SCHED_FIFO, mlockall, CPU affinity, and a CPU wake-up
 latency hold.
 
-Each is tried on request and, when the system refuses, reported as a clear warning (the loop
-still runs, with more jitter)."""
+Each is tried on request; what the system refuses comes back as a warning string for the caller
+to print or record (the loop still runs, with more jitter)."""
 
 from __future__ import annotations
 
