@@ -34,7 +34,7 @@ from hound_deploy import bundle
 from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
 from hound_deploy.clock import WallClock
 from hound_deploy.controller import Controller
-from hound_deploy.realtime import CpuLatencyHold, configure, normal_priority
+from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, normal_priority
 from hound_deploy.telemetry import TelemetryRing
 from hw.can_robot import CanRobot
 from hw.config import load_config
@@ -120,7 +120,8 @@ def run(duration: float, dashboard: bool, browser: bool, rt: bool = False, rate_
             time.sleep(3.0)  # the page builds its scene before the measured run
         cpu0 = time.process_time()
         try:
-            res = c.run(duration)
+            with LoopCpu("auto" if rt else None):  # as hound-deploy: the loop's own CPU, once every thread runs
+                res = c.run(duration)
         finally:
             cpu = time.process_time() - cpu0
             if rt:

@@ -8,12 +8,13 @@ tick compute p99 <= 1.0 ms (stand) / 1.5 ms (trained + estimator), period error 
 zero overruns.
 
 As ``hound-deploy``, the loop runs SCHED_FIFO with its memory locked where permitted (``--no-rt``:
-the default scheduler) and idle CPUs are held polling (``/dev/cpu_dma_latency`` = 0) unless
+the default scheduler), on a CPU of its own (``--cpu``), with the state estimator
+(``--no-estimator``: without), and idle CPUs are held polling (``/dev/cpu_dma_latency`` = 0) unless
 ``--cpu-latency-off``.
 ``benchmarks/bench_wakeup.py`` measures the machine's own wake-up latency, the floor under the
 period error and overruns printed here.
 
-    python benchmarks/bench_loop.py --duration 60 [--no-rt] [--cpu-latency-off]
+    python benchmarks/bench_loop.py --duration 60 [--no-rt] [--cpu off] [--no-estimator] [--cpu-latency-off]
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from hound_deploy import bundle
 from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
 from hound_deploy.clock import WallClock
 from hound_deploy.controller import STAGES, Controller
-from hound_deploy.realtime import CpuLatencyHold, configure, normal_priority
+from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, normal_priority, parse_cpu
 from hw.can_robot import CanRobot
 from hw.config import load_config
 from sim2sim.bus_robot import SimulatedHound
@@ -52,7 +53,8 @@ class SleepAfterComputeClock(WallClock):
         time.sleep(self.period)
 
 
-def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = False) -> dict:
+def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = False,
+        cpu: int | str | None = "auto") -> dict:
     b = bundle.load(policy)
     cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench"], "virtual"),
                               reply_timeout=SIM_REPLY_TIMEOUT)
@@ -62,7 +64,8 @@ def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = 
             robot_if = CanRobot(cfg)
             clock = SleepAfterComputeClock(b.manifest.control_period) if naive else WallClock()
             c = Controller(robot_if, b, clock, estimator=_make_estimator() if estimator else None)
-            res = c.run(duration)
+            with LoopCpu(cpu):  # as hound-deploy: the loop's own CPU, once every thread runs
+                res = c.run(duration)
     finally:
         if rt:
             normal_priority()
@@ -85,13 +88,17 @@ def main() -> None:
                     help="SCHED_FIFO 80 + mlockall where permitted, as hound-deploy (default on)")
     ap.add_argument("--cpu-latency-off", action="store_true",
                     help="let idle CPUs sleep (hound-deploy --cpu-latency off); by default they poll, as hound-deploy")
+    ap.add_argument("--cpu", default="auto", metavar="N|auto|off",
+                    help="the loop's own CPU, as hound-deploy --cpu (default auto: the last of two or more)")
+    ap.add_argument("--no-estimator", action="store_true", help="run without the state estimator")
     args = ap.parse_args()
+    cpu = parse_cpu(args.cpu)
     hold = None if args.cpu_latency_off else CpuLatencyHold(0)
     if hold is not None and hold.warning:
         print(f"warning: {hold.warning}")
     for p in args.policies:
         for naive in (False, True):
-            r = run(Path(p), args.duration, naive, estimator=True, rt=args.rt)
+            r = run(Path(p), args.duration, naive, estimator=not args.no_estimator, rt=args.rt, cpu=cpu)
             name = f"{Path(p).name}, {'sleep-after-compute' if naive else 'absolute deadlines'}"
             for w in r["warnings"]:
                 print(f"warning: {w}")

@@ -51,7 +51,10 @@ def deploy_parser() -> argparse.ArgumentParser:
                    help="SCHED_FIFO 80 + mlockall for the loop (and its log and dashboard threads; the simulated "
                         "robot's threads just below it). Default: on where permitted (root or an rtprio limit), "
                         "else the default scheduler, as the start line and report say; --rt warns when refused")
-    p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
+    p.add_argument("--cpu", default="auto", metavar="N|auto|off",
+                   help="a CPU of the loop's own: the loop is pinned to CPU N and the process's other threads "
+                        "(log, dashboard bridge, simulated robot) to the rest, so its caches stay warm; "
+                        "'auto' (default): the last CPU when there are two or more; 'off': no pinning")
     p.add_argument("--cpu-latency", default="0", metavar="US|off",
                    help="hold the CPU wake-up latency limit (/dev/cpu_dma_latency) at US µs while running, warning "
                         "when not permitted: idle CPUs then poll instead of sleeping and the loop wakes on time "
@@ -88,6 +91,12 @@ def deploy_main(argv: list[str] | None = None) -> int:
         return _fail(f"--cpu-latency must be microseconds >= 0 or 'off', got {args.cpu_latency!r}")
     else:
         args.cpu_latency = int(args.cpu_latency)
+    from hound_deploy.realtime import parse_cpu
+
+    try:
+        args.cpu = parse_cpu(args.cpu)
+    except ValueError as e:
+        return _fail(str(e))
     try:
         schedule = CommandSchedule.from_file(args.command_file) if args.command_file \
             else CommandSchedule.constant(parse_command(args.command))
@@ -132,14 +141,14 @@ def deploy_main(argv: list[str] | None = None) -> int:
 def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
     from hound_deploy.clock import WallClock
     from hound_deploy.controller import Controller, timing_summary
-    from hound_deploy.realtime import CpuLatencyHold, configure, scheduler_name
+    from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, scheduler_name
     from hound_deploy.supervisor import SupervisorConfig
     from hound_deploy.telemetry import TelemetryRing
     from hw.can_robot import CanRobot
 
     # RT before any thread starts, so that the log writer and dashboard bridge threads inherit it
     # (they hold the GIL the loop needs); the simulated robot's threads go just below it and the
-    # dashboard process back to normal. CPU pinning comes later, for the loop alone.
+    # dashboard process back to normal. The loop's CPU is reserved last, once every thread runs.
     rt = args.rt is not False
     rt_warnings = configure(80 if rt else None, rt)
     for w in rt_warnings if args.rt else []:
@@ -149,6 +158,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
     if latency is not None and latency.warning:
         print(f"hound-deploy: warning: {latency.warning}", file=sys.stderr)
     sim = None
+    loop_cpu = LoopCpu(None)
     if args.hw == "sim":
         from sim2sim.bus_robot import SimulatedHound
 
@@ -186,8 +196,6 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
 
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, on_signal)
-        for w in configure(cpu=args.cpu):
-            print(f"hound-deploy: warning: {w}", file=sys.stderr)
         dashboard = None
         if not args.no_dashboard:
             try:
@@ -197,9 +205,12 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
                 return _fail(str(e))
         if log:
             log.start()
+        loop_cpu = LoopCpu(args.cpu)
+        if loop_cpu.warning:
+            print(f"hound-deploy: warning: {loop_cpu.warning}", file=sys.stderr)
         print(f"hound-deploy: {policy.path.name} on {args.hw} ({config.interface}), "
               f"{1 / policy.manifest.control_period:.0f} Hz" + (f" for {args.duration} s" if args.duration else "")
-              + f", {scheduler}", flush=True)
+              + f", {scheduler}" + (f", CPU {loop_cpu.cpu}" if loop_cpu.cpu is not None else ""), flush=True)
         try:
             result = controller.run(args.duration if args.duration else math.inf, schedule,
                                     should_stop=between_ticks)
@@ -222,7 +233,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
                            "rate_limited_ticks": controller.supervisor.rate_limited},
             "bus": robot_if.health(),
             "cpu_latency_us": latency.limit_us if latency is not None and latency.held else None,
-            "scheduler": scheduler, "realtime_refused": rt_warnings,
+            "scheduler": scheduler, "realtime_refused": rt_warnings, "loop_cpu": loop_cpu.cpu,
         }
         if controller.truth_stats:
             report["sim_truth_in_policy"] = controller.truth_stats
@@ -252,6 +263,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
             sim.stop()
         if latency is not None:
             latency.close()
+        loop_cpu.release()
 
 
 def _make_estimator():

@@ -33,6 +33,11 @@ SWITCH_INTERVAL_S = 0.0005
 """While the loop runs, another Python thread (log writer, dashboard bridge, simulated robot)
 hands the interpreter lock back within 0.5 ms of the loop asking for it (CPython's default: 5 ms)."""
 
+IDLE_LEAD_S = 0.001
+"""Besides right after each tick, ``RobotInterface.idle`` runs once more this long before the next
+deadline (when the slack allows), so that frames that arrived in the meantime (motor replies,
+IMU samples) are handled outside the tick and the tick reads only the newest."""
+
 STAGES = ("read", "estimate", "policy", "supervise", "write", "compute", "tick")
 """Per-tick timings: the five stages; compute = read..supervise (CPU work); tick = all (with bus I/O)."""
 
@@ -160,7 +165,7 @@ class Controller:
         self._t_prev = t
         c2 = pc()
         action = targets = None
-        finite = np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.dq)) and np.all(np.isfinite(state.quat_wxyz))
+        finite = np.isfinite(state.q).all() and np.isfinite(state.dq).all() and np.isfinite(state.quat_wxyz).all()
         if finite:
             feet = self.kin.foot_positions_body(state.q)
             raw = raw_inputs(quat_wxyz=state.quat_wxyz[None], gyro=state.gyro[None], q=state.q[None],
@@ -247,6 +252,9 @@ class Controller:
             k = 0
             while True:
                 deadline = t0 + k * self.period
+                if k and deadline - self.clock.now() > IDLE_LEAD_S:
+                    self.clock.sleep_until(deadline - IDLE_LEAD_S)
+                    self.robot.idle()
                 self.clock.sleep_until(deadline)
                 elapsed = self.clock.now() - t0
                 reason = should_stop()

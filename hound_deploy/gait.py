@@ -173,17 +173,20 @@ class GaitClock:
     def state(self, command: np.ndarray) -> GaitState:
         """The clock's outputs at the current phase for commands (n, 3)."""
         command = np.asarray(command, dtype=float).reshape(self.num_envs, 3)
+        return self._state(command, *self.timing(command))
+
+    def step(self, dt: float, command: np.ndarray) -> GaitState:
+        """Advance the phase by dt [s] at the command's period; return the new state."""
+        command = np.asarray(command, dtype=float).reshape(self.num_envs, 3)
         period, offsets = self.timing(command)
+        self.phase = np.mod(self.phase + dt / period, 1.0)
+        return self._state(command, period, offsets)
+
+    def _state(self, command: np.ndarray, period: np.ndarray, offsets: np.ndarray) -> GaitState:
         stand = np.zeros(self.num_envs, dtype=bool)
         if self.spec.stand_mode:
             stand = np.linalg.norm(command, axis=-1) < STAND_COMMAND_NORM
         return GaitState(self.phase.copy(), gait_cycle(self.phase, offsets), stand, period, offsets)
-
-    def step(self, dt: float, command: np.ndarray) -> GaitState:
-        """Advance the phase by dt [s] at the command's period; return the new state."""
-        period, _ = self.timing(np.asarray(command, dtype=float).reshape(self.num_envs, 3))
-        self.phase = np.mod(self.phase + dt / period, 1.0)
-        return self.state(command)
 
     def constraints(self, state: GaitState, contact: np.ndarray, foot_height: np.ndarray,
                     terrain_max: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:

@@ -95,9 +95,14 @@ DEFAULT_TERMS: tuple[ObsTerm, ...] = (
 
 def gravity_in_body(quat_wxyz: np.ndarray) -> np.ndarray:
     """World gravity direction (0, 0, −1) expressed in the body frame; quat (n, 4) wxyz -> (n, 3)."""
-    w, x, y, z = np.moveaxis(np.asarray(quat_wxyz, dtype=float), -1, 0)
+    q = np.asarray(quat_wxyz, dtype=float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     # third row of R(q) (body->world) is the world z axis in body coordinates; negate it.
-    return -np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1)
+    g = np.empty(q.shape[:-1] + (3,))
+    g[..., 0] = 2 * (w * y - x * z)
+    g[..., 1] = -2 * (y * z + w * x)
+    g[..., 2] = 2 * (x * x + y * y) - 1
+    return g
 
 
 def raw_inputs(*, quat_wxyz, gyro, q, dq, q_target_prev, foot_pos_body, prev_action, command,
@@ -125,7 +130,11 @@ def raw_inputs(*, quat_wxyz, gyro, q, dq, q_target_prev, foot_pos_body, prev_act
 
 
 class ObservationBuilder:
-    """Builds (n, size) float32 observations from raw inputs, keeping per-term histories."""
+    """Builds (n, size) float32 observations from raw inputs, keeping per-term histories.
+
+    Per build, a few whole-vector operations whatever the number of terms: the current frames of
+    every term are concatenated, scaled and clipped at once, the history columns shift by one
+    frame and the current frame goes into each term's newest columns."""
 
     def __init__(self, terms: Sequence[ObsTerm], num_envs: int = 1) -> None:
         names = [t.name for t in terms]
@@ -139,7 +148,20 @@ class ObservationBuilder:
             self.slices[t.name] = slice(start, start + t.width)
             start += t.width
         self.size = start
-        self._hist = {t.name: np.zeros((num_envs, t.history, t.size)) for t in self.terms if t.history > 1}
+        # the current frame (n, frame width): terms' frames in term order, and per column its scale / clip
+        self._frame_scale = np.concatenate([np.full(t.size, t.scale) for t in self.terms])
+        self._frame_clip = np.concatenate([np.full(t.size, np.inf if t.clip is None else t.clip) for t in self.terms])
+        frame_start = np.cumsum([0] + [t.size for t in self.terms])
+        # observation columns of each term's newest frame, and, for history terms, of every frame
+        self._newest = np.concatenate([np.arange(self.slices[t.name].start, self.slices[t.name].start + t.size)
+                                       for t in self.terms])
+        hist = [t for t in self.terms if t.history > 1]
+        self._shift = [(self.slices[t.name], t.size) for t in hist]
+        self._all_cols = np.concatenate([np.arange(self.slices[t.name].start, self.slices[t.name].stop)
+                                         for t in hist]) if hist else np.empty(0, np.intp)
+        self._all_src = np.concatenate([np.tile(np.arange(frame_start[i], frame_start[i] + t.size), t.history)
+                                        for i, t in enumerate(self.terms) if t.history > 1]) if hist else np.empty(0, np.intp)
+        self._values = np.zeros((num_envs, self.size))  # scaled, clipped, float64: history kept here
         self._fresh = np.ones(num_envs, dtype=bool)
         self._out = np.zeros((num_envs, self.size), dtype=np.float32)
 
@@ -149,26 +171,25 @@ class ObservationBuilder:
 
     def build(self, inputs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Observation (n, size) float32 from raw inputs {term: (n, size)}; a view reused per call."""
-        out = self._out
-        for t in self.terms:
-            try:
-                x = np.asarray(inputs[t.name], dtype=float).reshape(self.num_envs, t.size)
-            except KeyError:
-                raise KeyError(f"observation input {t.name!r} missing") from None
-            if t.history > 1:
-                h = self._hist[t.name]
-                h[:, 1:] = h[:, :-1].copy()
-                h[:, 0] = x
-                fresh = self._fresh
-                if fresh.any():
-                    h[fresh] = x[fresh, None, :]
-                x = h.reshape(self.num_envs, t.width)
-            x = x * t.scale
-            if t.clip is not None:
-                x = np.clip(x, -t.clip, t.clip)
-            out[:, self.slices[t.name]] = x
-        self._fresh[:] = False
-        return out
+        n = self.num_envs
+        try:
+            frame = np.concatenate([np.asarray(inputs[t.name], dtype=float).reshape(n, t.size) for t in self.terms],
+                                   axis=1)
+        except KeyError as e:
+            raise KeyError(f"observation input {e.args[0]!r} missing") from None
+        frame *= self._frame_scale
+        np.clip(frame, -self._frame_clip, self._frame_clip, out=frame)
+        v = self._values
+        for sl, size in self._shift:  # older frames move one frame back (newest first)
+            v[:, sl.start + size:sl.stop] = v[:, sl.start:sl.stop - size]
+        v[:, self._newest] = frame
+        fresh = self._fresh
+        if fresh.any() and len(self._all_cols):
+            rows = np.flatnonzero(fresh)
+            v[np.ix_(rows, self._all_cols)] = frame[np.ix_(rows, self._all_src)]
+        fresh[:] = False
+        self._out[:] = v
+        return self._out
 
     def split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         """Inverse view: {term: (n, history, size)} scaled values, for checks and logs."""

@@ -77,6 +77,8 @@ class SafetySupervisor:
         self._overruns = 0
         self.lo = robot.JOINT_LOWER + self.config.target_margin
         self.hi = robot.JOINT_UPPER - self.config.target_margin
+        self._near_lo = robot.JOINT_LOWER + self.config.joint_limit_margin  # measured joint below: fault
+        self._near_hi = robot.JOINT_UPPER - self.config.joint_limit_margin
         self.clamped_targets = 0
         self.rate_limited = 0
         self._seen: set[str] = set()
@@ -125,30 +127,28 @@ class SafetySupervisor:
     def check(self, tick: int, t: float, state: RobotState, overrun: bool, estimate=None) -> None:
         """Raise faults for what the reading shows (sensors, limits, timing)."""
         reasons = []
-        if not (np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.dq))):
+        q_finite = bool(np.isfinite(state.q).all())
+        if not (q_finite and np.isfinite(state.dq).all()):
             reasons.append("non-finite joint reading")
-        stale = np.flatnonzero(state.motor_stale)
-        if len(stale) > self.config.stale_motors_allowed:
-            names = [robot.JOINT_NAMES[i] for i in stale]
+        if state.motor_stale.sum() > self.config.stale_motors_allowed:
+            names = [robot.JOINT_NAMES[i] for i in np.flatnonzero(state.motor_stale)]
             reasons.append(f"missing motor replies past budget: {', '.join(names)}")
-        bad = np.flatnonzero(state.motor_error > 0)
-        if len(bad):
+        if (state.motor_error > 0).any():
             reasons.append("motor error code: " + ", ".join(f"{robot.JOINT_NAMES[i]}={int(state.motor_error[i])}"
-                                                            for i in bad))
+                                                            for i in np.flatnonzero(state.motor_error > 0)))
         if state.bus_error:
             reasons.append("bus error")
-        if not state.imu_fresh or not np.all(np.isfinite(state.quat_wxyz)):
+        if not state.imu_fresh or not np.isfinite(state.quat_wxyz).all():
             reasons.append("stale IMU")
         else:
             g = gravity_in_body(state.quat_wxyz[None])[0]
-            tilt = math.acos(float(np.clip(-g[2], -1.0, 1.0)))
+            tilt = math.acos(min(1.0, max(-1.0, -float(g[2]))))
             if tilt > self.config.max_tilt:
                 reasons.append(f"tilt beyond {math.degrees(self.config.max_tilt):.0f} deg: {math.degrees(tilt):.0f} deg")
-        if self.mode == Mode.POLICY and np.all(np.isfinite(state.q)):
-            m = self.config.joint_limit_margin
-            near = np.flatnonzero((state.q < robot.JOINT_LOWER + m) | (state.q > robot.JOINT_UPPER - m))
-            if len(near):
-                reasons.append("joint limit approach: " + ", ".join(robot.JOINT_NAMES[i] for i in near))
+        if self.mode == Mode.POLICY and q_finite:
+            near = (state.q < self._near_lo) | (state.q > self._near_hi)
+            if near.any():
+                reasons.append("joint limit approach: " + ", ".join(robot.JOINT_NAMES[i] for i in np.flatnonzero(near)))
         if estimate is not None and self.mode == Mode.POLICY and getattr(estimate, "valid", False):
             lo, hi = self.config.height_range
             if not lo <= estimate.height <= hi:
@@ -169,13 +169,14 @@ class SafetySupervisor:
                 policy_targets: np.ndarray | None, dt: float) -> JointCommand:
         """The joint command for this tick in the current mode (after ``check``)."""
         if self.mode == Mode.POLICY and action is not None:
-            if not np.all(np.isfinite(action)):
+            peak = float(np.abs(action).max())  # NaN if any action is NaN
+            if not math.isfinite(peak):
                 self.fault(tick, t, "non-finite action from the policy")
-            elif np.abs(action).max() > self.config.action_bound:
-                self.fault(tick, t, f"action out of range: |a| = {np.abs(action).max():.1f}")
+            elif peak > self.config.action_bound:
+                self.fault(tick, t, f"action out of range: |a| = {peak:.1f}")
         if self.mode in (Mode.DISABLED, Mode.DAMPING):
             self._last_target = None
-            q = state.q if np.all(np.isfinite(state.q)) else self.default_pose
+            q = state.q if np.isfinite(state.q).all() else self.default_pose
             return JointCommand.damping(self.config.damping_kd, q=q)
         if self.mode == Mode.STAND_UP:
             s = self._stand_progress(t)
@@ -186,10 +187,10 @@ class SafetySupervisor:
             if self._last_target is not None:
                 step = self.config.max_target_rate * dt
                 limited = np.clip(target, self._last_target - step, self._last_target + step)
-                self.rate_limited += int(np.any(limited != target))
+                self.rate_limited += bool((limited != target).any())
                 target = limited
         clamped = np.clip(target, self.lo, self.hi)
-        self.clamped_targets += int(np.any(clamped != target))
+        self.clamped_targets += bool((clamped != target).any())
         self._last_target = clamped
         return JointCommand(q=clamped, kp=self.kp.copy(), kd=self.kd.copy())
 

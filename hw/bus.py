@@ -194,6 +194,7 @@ class MotorBus:
         self._all_motors.setflags(write=False)
         self.ranges = protocol.RangeTable(config.ranges)
         self.ranges_by_id = {int(i): r for i, r in zip(self.ids, config.ranges)}
+        self._reply_ranges = protocol.ReplyRanges(self.ranges_by_id)
         self.index_of_id = np.full(2048, -1, dtype=np.intp)
         self.index_of_id[self.ids] = np.arange(len(self.ids))
         self.channels = list(dict.fromkeys(b.channel for b in config.buses))
@@ -205,6 +206,9 @@ class MotorBus:
         self._bus_list = [self.buses[c] for c in self.channels]
         joint_channel = {j: b.channel for b in config.buses for j in b.joints}
         self.bus_of_motor = np.array([self.channels.index(joint_channel[j]) for j in JOINT_NAMES])
+        self._motor_bus = [self._bus_list[b] for b in self.bus_of_motor]  # per motor, for sending
+        self._motor_channel = [self.channels[b] for b in self.bus_of_motor]
+        self._motor_ids = [int(i) for i in self.ids]
         self._imu_bus = self.channels.index(config.imu.channel)
         self._imu_ids = set(imu_ids(config.imu.base_id))
         self.imu_decoder = ImuDecoder(config.imu.base_id)
@@ -237,17 +241,20 @@ class MotorBus:
     def _send(self, motors: np.ndarray, frames: np.ndarray) -> np.ndarray:
         """Send frames[k] to motor motors[k]; returns the send time per motor (NaN if failed)."""
         sent_at = np.full(len(self.ids), np.nan)
-        for k, i in enumerate(motors):
-            msg = can.Message(arbitration_id=int(self.ids[i]), data=bytes(frames[k]), is_extended_id=False,
-                              timestamp=time.time())
+        data = np.ascontiguousarray(frames, dtype=np.uint8).tobytes()
+        width = len(data) // max(len(motors), 1)
+        log = self.frame_log
+        for k, i in enumerate(motors.tolist()):
+            msg = can.Message(arbitration_id=self._motor_ids[i], data=data[k * width:(k + 1) * width],
+                              is_extended_id=False, timestamp=time.time(), check=False)
             try:
-                self._bus_list[self.bus_of_motor[i]].send(msg, timeout=0.001)
+                self._motor_bus[i].send(msg, timeout=0.001)
                 sent_at[i] = time.monotonic()
-                if self.frame_log is not None:
-                    self.frame_log(msg, self.channels[self.bus_of_motor[i]])
+                if log is not None:
+                    log(msg, self._motor_channel[i])
             except (can.CanError, OSError) as e:
                 self.stats["send_failures"][i] += 1
-                self._send_error = f"{self.channels[self.bus_of_motor[i]]}: {e}"
+                self._send_error = f"{self._motor_channel[i]}: {e}"
         return sent_at
 
     # --- receiving ---------------------------------------------------------------------------
@@ -316,13 +323,22 @@ class MotorBus:
         faults = [f"bus {self._send_error}"] if self._send_error else []
         self._pending = _Pending(motors, sent_at, time.monotonic() + timeout, faults)
 
+    def poll(self) -> None:
+        """Handle the frames queued now (replies into the exchange being collected, IMU samples)
+        without waiting, so that the next ``collect`` has only the latest frames left; the
+        loop calls it in its slack. Nothing happens when no exchange is pending."""
+        p = self._pending
+        if p is not None:
+            for item in self._rx.drain():
+                self._handle(item, p.faults)
+
     def collect(self) -> MotorReadings:
         """Readings of the last send: what arrived since, then waiting for replies still missing
         until its deadline (no wait once the deadline passed). The IMU sample is the latest."""
         p = self._pending or _Pending(np.empty(0, dtype=np.intp), np.full(len(self.ids), np.nan), -np.inf, [])
         for item in self._rx.drain():
             self._handle(item, p.faults)
-        expected = set(int(i) for i in p.motors if np.isfinite(p.sent_at[i]))
+        expected = set(np.flatnonzero(np.isfinite(p.sent_at)).tolist())  # asked, and sent
         while not expected.issubset(p.replies):
             remaining = p.deadline - time.monotonic()
             if remaining <= 0:
@@ -341,42 +357,42 @@ class MotorBus:
     def _readings(self, motors, sent_at, replies, faults) -> MotorReadings:
         n = len(self.ids)
         last = self._last
-        pos = last.position.copy() if last else np.full(n, np.nan)
-        vel = last.velocity.copy() if last else np.full(n, np.nan)
-        tau = last.torque.copy() if last else np.full(n, np.nan)
-        temp = last.temperature.copy() if last else np.full(n, np.nan)
-        err = last.error.copy() if last else np.full(n, -1)
+        if last is not None:
+            pos, vel, tau = last.position.copy(), last.velocity.copy(), last.torque.copy()
+            temp, err = last.temperature.copy(), last.error.copy()
+        else:
+            pos, vel, tau, temp = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
+            err = np.full(n, -1)
         latency = np.full(n, np.nan)
         fresh = np.zeros(n, dtype=bool)
         if replies:
-            idx = np.fromiter(replies, dtype=np.intp)
-            frames = np.zeros((len(idx), 8), dtype=np.uint8)
-            lengths = np.empty(len(idx), dtype=np.int64)
-            for k, i in enumerate(idx):
-                data = replies[i][1]
-                frames[k, :len(data)] = np.frombuffer(data, dtype=np.uint8)
-                lengths[k] = len(data)
-            batch = protocol.decode_replies(frames, lengths, self.ranges_by_id)
+            idx = np.fromiter(replies, dtype=np.intp, count=len(replies))
+            stamps, datas = zip(*replies.values())
+            frames = np.frombuffer(b"".join(d.ljust(8, b"\0") for d in datas), dtype=np.uint8).reshape(-1, 8)
+            batch = protocol.decode_replies(frames, [len(d) for d in datas], self._reply_ranges)
             pos[idx], vel[idx], tau[idx] = batch.position, batch.velocity, batch.torque
             temp[idx] = batch.temperature
             err[idx] = batch.error
-            latency[idx] = np.array([replies[i][0] for i in idx]) - sent_at[idx]
+            latency[idx] = np.array(stamps) - sent_at[idx]
             fresh[idx] = True
-            self.latencies.append(float(np.nanmax(latency)))
+            self.latencies.append(float(latency[idx].max()))
         asked = np.zeros(n, dtype=bool)
         asked[motors] = True
         missed = asked & ~fresh
-        self.stats["replies"][fresh] += 1
-        self.stats["misses"][missed] += 1
-        self.consecutive_misses[missed] += 1
-        self.consecutive_misses[fresh] = 0
+        self.stats["replies"] += fresh
+        self.stats["misses"] += missed
+        misses = self.consecutive_misses
+        misses += missed
+        misses[fresh] = 0
         bad_code = fresh & (err > 0)
-        self.stats["driver_errors"][bad_code] += 1
-        stale = self.consecutive_misses >= self.config.miss_budget
-        for i in np.flatnonzero(stale):
-            faults.append(f"motor {JOINT_NAMES[i]} (id {self.ids[i]}): no reply for {self.consecutive_misses[i]} exchanges")
-        for i in np.flatnonzero(bad_code):
-            faults.append(f"motor {JOINT_NAMES[i]} (id {self.ids[i]}): driver error code {err[i]}")
+        self.stats["driver_errors"] += bad_code
+        stale = misses >= self.config.miss_budget
+        if stale.any():
+            faults.extend(f"motor {JOINT_NAMES[i]} (id {self.ids[i]}): no reply for {misses[i]} exchanges"
+                          for i in np.flatnonzero(stale))
+        if bad_code.any():
+            faults.extend(f"motor {JOINT_NAMES[i]} (id {self.ids[i]}): driver error code {err[i]}"
+                          for i in np.flatnonzero(bad_code))
         now = time.monotonic()
         imu_age = now - self.imu_stamp
         if imu_age > self.config.imu.stale_after:

@@ -71,7 +71,10 @@ class CanRobot(RobotInterface):
             tr.gains_to_motor(command.kp), tr.gains_to_motor(command.kd), tr.to_motor_torque(command.tau))
 
     def idle(self) -> None:
-        """Write the frames of the candump log recorded since the last call."""
+        """In the loop's slack: handle the replies and IMU frames that arrived since the last
+        ``write`` (the next ``read`` then has only the newest left), and write the frames of the
+        candump log recorded since the last call."""
+        self.bus.poll()
         self.bus.flush_log()
 
     def stop(self) -> None:

@@ -456,6 +456,7 @@ def decode_command(data: bytes, rng: MotorRange) -> tuple[float, float, float, f
 # --------------------------------------------------------------------------- replies
 
 _REPLY_COLS = np.array([0, 1, 4])  # p, v, t columns of the range table
+_REPLY_BITS = _BITS_ROW[_REPLY_COLS]
 
 
 def encode_replies(motor_ids, p, v, t, ranges: RangesLike, temperature=None, error=None,
@@ -553,22 +554,25 @@ class ReplyBatch:
     error: np.ndarray
 
 
-def _reply_lookup(ranges_by_id: Mapping[int, MotorRange]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(256,) known mask and (256, 3) lo/hi for p, v, t, indexed by motor id."""
-    known = np.zeros(256, dtype=bool)
-    lo = np.zeros((256, 3))
-    hi = np.ones((256, 3))
-    for mid, r in ranges_by_id.items():
-        if not 0 <= int(mid) <= 255:
-            raise ProtocolError(f"motor id {mid} outside 0..255")
-        known[mid] = True
-        lo[mid] = [r.p_min, r.v_min, r.t_min]
-        hi[mid] = [r.p_max, r.v_max, r.t_max]
-    return known, lo, hi
+class ReplyRanges:
+    """Per-motor-id ranges of p, v, t for decoding replies, built once: (256,) ``known`` mask and
+    (256, 3) ``lo`` / ``hi``, indexed by motor id."""
+
+    def __init__(self, ranges_by_id: Mapping[int, MotorRange]) -> None:
+        self.known = np.zeros(256, dtype=bool)
+        self.lo = np.zeros((256, 3))
+        self.hi = np.ones((256, 3))
+        for mid, r in ranges_by_id.items():
+            if not 0 <= int(mid) <= 255:
+                raise ProtocolError(f"motor id {mid} outside 0..255")
+            self.known[mid] = True
+            self.lo[mid] = [r.p_min, r.v_min, r.t_min]
+            self.hi[mid] = [r.p_max, r.v_max, r.t_max]
 
 
-def decode_replies(frames, lengths, ranges_by_id: Mapping[int, MotorRange]) -> ReplyBatch:
-    """Host side, vectorised: (n, 8) uint8 frames (bytes past each length ignored), (n,) lengths.
+def decode_replies(frames, lengths, ranges_by_id: Mapping[int, MotorRange] | ReplyRanges) -> ReplyBatch:
+    """Host side, vectorised: (n, 8) uint8 frames (bytes past each length ignored), (n,) lengths;
+    ranges by motor id (a ``ReplyRanges`` when called per tick).
 
     Raises :class:`ProtocolError` for a length not in {6, 7, 8} or an unknown motor id.
     """
@@ -579,26 +583,22 @@ def decode_replies(frames, lengths, ranges_by_id: Mapping[int, MotorRange]) -> R
     if bad.any():
         m = int(np.flatnonzero(bad)[0])
         raise ProtocolError(f"row {m}: reply must be 6, 7 or 8 bytes, got {int(lengths[m])}")
-    known, lo_t, hi_t = _reply_lookup(ranges_by_id)
+    table = ranges_by_id if isinstance(ranges_by_id, ReplyRanges) else ReplyRanges(ranges_by_id)
     b = f.astype(np.int64)
     ids = b[:, 0]
-    if not known[ids].all():
-        m = int(np.flatnonzero(~known[ids])[0])
+    if not table.known[ids].all():
+        m = int(np.flatnonzero(~table.known[ids])[0])
         raise ProtocolError(f"row {m}: reply from unknown motor id {int(ids[m])}")
-    u = np.empty((n, 3), dtype=np.int64)
+    u = np.empty((n, 3), dtype=np.float64)
     u[:, 0] = (b[:, 1] << 8) | b[:, 2]
     u[:, 1] = (b[:, 3] << 4) | (b[:, 4] >> 4)
     u[:, 2] = ((b[:, 4] & 0xF) << 8) | b[:, 5]
-    x = uint_to_float(u, lo_t[ids], hi_t[ids], _BITS_ROW[_REPLY_COLS], centre=True)
-    if f.shape[1] >= 8:
+    x = uint_to_float(u, table.lo[ids], table.hi[ids], _REPLY_BITS, centre=True)
+    if f.shape[1] >= 7:
         temp = np.where(lengths >= 7, b[:, 6], np.nan).astype(np.float64)
-        err = np.where(lengths >= 8, b[:, 7], -1)
-    elif f.shape[1] == 7:
-        temp = np.where(lengths >= 7, b[:, 6], np.nan).astype(np.float64)
-        err = np.full(n, -1, dtype=np.int64)
     else:
         temp = np.full(n, np.nan)
-        err = np.full(n, -1, dtype=np.int64)
+    err = np.where(lengths >= 8, b[:, 7], -1) if f.shape[1] >= 8 else np.full(n, -1, dtype=np.int64)
     return ReplyBatch(ids, x[:, 0].copy(), x[:, 1].copy(), x[:, 2].copy(), temp, err)
 
 

@@ -46,6 +46,10 @@ def test_stand_bundle_30s_holds_the_pose(tmp_path):
     refused = any("SCHED_FIFO" in w for w in rep["realtime_refused"])
     assert rep["scheduler"] == ("SCHED_OTHER" if refused else "SCHED_FIFO 80")
     assert rep["scheduler"] in r.stdout and "SCHED_FIFO" not in r.stderr
+    # on two or more CPUs the loop had the last one to itself
+    cpus = os.sched_getaffinity(0)
+    assert rep["loop_cpu"] == (max(cpus) if len(cpus) > 1 else None)
+    assert (f"CPU {rep['loop_cpu']}" in r.stdout) == (len(cpus) > 1)
 
 
 # fault spec, expected reason prefix, ticks allowed from injection to DAMPING
@@ -120,6 +124,7 @@ def test_sigint_damps_then_switches_off(tmp_path):
     (["--hw", "sim", "--duration", "-1"], "--duration"),
     (["--hw", "sim", "--dashboard-rate", "0"], "--dashboard-rate"),
     (["--hw", "sim", "--cpu-latency", "-5"], "--cpu-latency"),
+    (["--hw", "sim", "--cpu", "first"], "--cpu must be a CPU number"),
     (["--hw", "sim", "--sim-fault", "explode@1"], "bad fault"),
     (["--hw", "vcan0", "--sim-fault", "drop=0.1@1"], "--sim-fault needs --hw sim"),
 ])

@@ -73,3 +73,39 @@ def test_threads_started_by_a_fifo_loop_run_just_below_it():
     t.start()
     t.join()
     assert seen[1] == "SCHED_OTHER"
+
+
+two_cpus = pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
+
+
+@two_cpus
+def test_the_loop_gets_a_cpu_of_its_own_and_gives_it_back():
+    import threading
+
+    from hound_deploy.realtime import LoopCpu
+
+    allowed = os.sched_getaffinity(0)
+    started, done = threading.Event(), threading.Event()
+    other = threading.Thread(target=lambda: (started.set(), done.wait(10)))
+    other.start()
+    started.wait()
+    try:
+        with LoopCpu("auto") as reserved:
+            assert reserved.cpu == max(allowed) and reserved.warning is None
+            assert os.sched_getaffinity(0) == {max(allowed)}
+            assert os.sched_getaffinity(other.native_id) == allowed - {max(allowed)}
+        assert reserved.cpu is None
+        assert os.sched_getaffinity(0) == allowed and os.sched_getaffinity(other.native_id) == allowed
+    finally:
+        done.set()
+        other.join()
+
+
+def test_a_cpu_the_process_may_not_use_is_a_warning():
+    from hound_deploy.realtime import LoopCpu
+
+    allowed = os.sched_getaffinity(0)
+    reserved = LoopCpu(max(allowed) + 1)
+    assert reserved.cpu is None and "not one this process may use" in reserved.warning
+    assert os.sched_getaffinity(0) == allowed
+    assert LoopCpu(None).cpu is None and LoopCpu(None).warning is None

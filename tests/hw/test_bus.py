@@ -66,6 +66,26 @@ def test_moves_all_twelve_joints_to_targets(rig, can_channel):
     assert h["latency_ms"]["p50"] is not None
 
 
+def test_frames_handled_in_the_slack_are_judged_by_their_arrival(rig, can_channel):
+    """``idle()`` (the loop's slack) handles the replies that have arrived; the next ``read`` counts
+    them fresh, judged by their receive time, though they were handled after the reply deadline."""
+    r, sim = rig
+    timeout = r.config.reply_timeout
+    command = JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD)
+    fresh = 0
+    for _ in range(20):
+        r.write(command)
+        sent = time.monotonic()
+        time.sleep(1.5 * timeout)  # past the reply deadline
+        r.idle()
+        assert r.bus.pending and r.bus.imu_stamp > sent  # IMU frames handled, replies not yet collected
+        s = r.read()
+        fresh += int(s.motor_fresh.sum())
+    allowed = 0.05 if can_channel[0] == "virtual" else 0.25  # the emulated VM misses some of its own
+    assert fresh >= (1 - allowed) * 12 * 20
+    assert r.health()["latency_ms"]["p50"] < timeout * 1e3
+
+
 def test_startup_names_silent_motors(can_channel):
     cfg = _config(can_channel)
     sim = start_sim(cfg)
