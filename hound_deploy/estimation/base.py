@@ -200,6 +200,11 @@ def _check_inputs_detailed(state: RobotState, cfg: InputConfig) -> InputCheck:
 
 
 # --- shared geometry -------------------------------------------------------------------------
+def as_floats(a) -> list[float]:
+    """A 1-D sequence as Python floats (``tolist`` for a float64 array: no numpy scalars)."""
+    return a.tolist() if isinstance(a, np.ndarray) and a.dtype == np.float64 else [float(v) for v in a]
+
+
 def quat_to_rot(q_wxyz: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3), body -> world, of a unit quaternion wxyz (normalised here)."""
     w, x, y, z = q_wxyz.tolist() if isinstance(q_wxyz, np.ndarray) else (float(v) for v in q_wxyz)
@@ -246,6 +251,17 @@ class LegOdometry:
         self.foot_radius = float(foot_radius)
         self.gyro_delay = float(gyro_delay)
         self._prev_gyro: list[float] | None = None
+        # scratch (body axes), rotated to the world in one product: rows 0:12 are per leg
+        # [r_i, J_i q̇, J_ω,i q̇ + ω] (the (4, 9) view), row 12 is ω
+        self._rows = np.zeros((3 * N_LEGS + 1, 3))
+        self._legs = self._rows[:3 * N_LEGS].reshape(N_LEGS, 9)
+        # world [r_i, R J_i q̇, Ω_i] @ _combine = [base velocity, rolling velocity]; rows 0:3 of
+        # column block 0 hold −S(R ω) (a @ that = −(R ω) × a), written per reading
+        rho = self.foot_radius
+        roll = np.array([[0.0, -rho, 0.0], [rho, 0.0, 0.0], [0.0, 0.0, 0.0]])  # a @ roll = ρ a × e_z
+        self._combine = np.zeros((9, 6))
+        self._combine[3:6, 0:3] = -np.eye(3)
+        self._combine[6:9, 0:3] = self._combine[6:9, 3:6] = roll
 
     def reset(self) -> None:
         """Forget the previous gyro reading (after a gap in usable readings)."""
@@ -254,7 +270,7 @@ class LegOdometry:
     def aligned_gyro(self, gyro: np.ndarray, dt: float | None) -> list[float]:
         """ω [rad/s] (3 floats) at the joints' sampling instant from this and the previous gyro
         reading."""
-        g = [float(v) for v in gyro]
+        g = as_floats(gyro)
         prev, self._prev_gyro = self._prev_gyro, g
         if prev is None or not dt or not self.gyro_delay:
             return g
@@ -263,30 +279,27 @@ class LegOdometry:
 
     def measure(self, state: RobotState, dt: float | None = None) -> LegMeasurement:
         """One reading's leg measurement; ``dt`` [s] since the previous one (None: no gyro
-        extrapolation)."""
+        extrapolation).
+
+        Computed in world axes (R (a × b) = R a × R b, and R c = −ρ e_z): with Ω_i = R (J_ω,i q̇ + ω)
+        the foot centre rolls at ρ Ω_i × e_z and the base moves at that − R J_i q̇ − (R ω) × (R r_i)."""
         pos, jac = self.kin.foot_frame_kinematics_body(state.q)
         rot = quat_to_rot(state.quat_wxyz)
+        legs = self._legs
+        legs[:, 0:3] = pos
+        np.matmul(jac, state.dq, out=legs[:, 3:9])  # foot-centre and shank angular velocity, relative to the trunk
         w = self.aligned_gyro(state.gyro, dt)
-        v6 = jac @ state.dq  # (4, 6): foot-centre velocity and shank angular velocity, relative to the trunk
-        rho = self.foot_radius
-        cx, cy, cz = (-rho * v for v in rot[2].tolist())  # contact point − foot centre, body frame: Rᵀ (0, 0, −ρ)
-        wx, wy, wz = w
-        # body frame, row-wise (a × b = a · S(b)): rows 8:12 (ω_f + ω) × c, the contact point's velocity
-        # relative to the foot centre; rows 4:8 the contact point's velocity v + ω × r + (ω_f + ω) × c
-        rows = np.empty((3 * N_LEGS, 3))
-        rows[:N_LEGS] = pos
-        vel, roll = rows[N_LEGS:2 * N_LEGS], rows[2 * N_LEGS:]
-        np.matmul(v6[:, 3:], np.array([[0.0, -cz, cy], [cz, 0.0, -cx], [-cy, cx, 0.0]]), out=roll)
-        roll += (wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx)  # + ω × c
-        np.matmul(pos, np.array([[0.0, wz, -wy], [-wz, 0.0, wx], [wy, -wx, 0.0]]), out=vel)  # ω × r
-        vel += v6[:, :3]
-        vel += roll
-        rows = rows @ rot.T  # world axes
-        rel = rows[:N_LEGS]
+        legs[:, 6:9] += w
+        self._rows[3 * N_LEGS] = w
+        world = self._rows @ rot.T
+        wx, wy, wz = world[3 * N_LEGS].tolist()
+        c = self._combine  # −S(R ω), element-wise (cheaper than a 3 × 3 from a nested sequence)
+        c[0, 1], c[0, 2], c[1, 0], c[1, 2], c[2, 0], c[2, 1] = -wz, wy, wz, -wx, -wy, wx
+        legs_world = world[:3 * N_LEGS].reshape(N_LEGS, 9)
+        vel_roll = legs_world @ c
+        rel = legs_world[:, 0:3]
         z = rel[:, 2]
-        np.negative(rows[N_LEGS:], out=rows[N_LEGS:])  # a still contact point: base −R·vel, foot centre −R·roll
-        return LegMeasurement(rot, pos, rel, jac[:, :3], rows[N_LEGS:2 * N_LEGS], rows[2 * N_LEGS:],
-                              z - min(z.tolist()))
+        return LegMeasurement(rot, pos, rel, jac[:, :3], vel_roll[:, 0:3], vel_roll[:, 3:6], z - min(z.tolist()))
 
 
 # --- the baseline ----------------------------------------------------------------------------

@@ -23,6 +23,7 @@ import numpy as np
 from scipy.linalg.lapack import dgesv as _gesv
 
 from hound_deploy.gait import GaitState
+from hound_deploy.estimation.base import as_floats
 from hound_deploy.estimation.config import ContactConfig
 
 N_LEGS = 4
@@ -58,8 +59,7 @@ def gait_prior(gait: GaitState | None) -> tuple[list[float], list[float], float 
     if getattr(phase, "ndim", 0):
         phase, period = phase[0], period[0]
     phase = float(phase)  # g = sin(2πu) ≥ 0 for u = (offset + phase) mod 1 ∈ [0, 0.5]: the clock's stance
-    return ([float(v) for v in g], [max(1.0 - 2.0 * ((float(o) + phase) % 1.0), 0.0) for o in offsets],
-            float(period))
+    return (as_floats(g), [max(1.0 - 2.0 * ((o + phase) % 1.0), 0.0) for o in as_floats(offsets)], float(period))
 
 
 class ContactEstimator:
@@ -104,24 +104,31 @@ class ContactEstimator:
         fz = self.foot_forces_body(jacobians, tau) @ rot[2]  # world vertical component
         g, remaining, period = gait_prior(gait)
         (f_on, f_off, k_f, w_f), (h_mid, k_h, w_h), (k_p, w_p), bias, (p_on, p_off) = self._fusion
-        prob, new, tic = [], [], []
-        # four legs: Python scalars cost less than a dozen numpy calls on 4-vectors
+        prob, new, tic, td, lo = [], [], [], [], []
+        exp = math.exp
+        # four legs: Python scalars cost less than a dozen numpy calls on 4-vectors (and conditional
+        # expressions less than min / max calls)
         for f, h, gi, was, t in zip(fz.tolist(), foot_height.tolist(), g, self.contact.tolist(),
                                     self.time_in_contact.tolist()):
-            logit = (w_f * min(max((f - (f_off if was else f_on)) * k_f, -1.0), 1.0)
-                     + w_h * min(max((h - h_mid) * k_h, -1.0), 1.0) + w_p * min(max(gi * k_p, -1.0), 1.0) + bias)
-            p = 1.0 / (1.0 + math.exp(-logit))  # |logit| ≤ Σw + |bias|: no overflow
+            # evidence per cue (force, height, prior), clipped to [−1, 1] in the logit
+            e_f, e_h, e_p = (f - (f_off if was else f_on)) * k_f, (h - h_mid) * k_h, gi * k_p
+            logit = (w_f * (-1.0 if e_f < -1.0 else 1.0 if e_f > 1.0 else e_f)
+                     + w_h * (-1.0 if e_h < -1.0 else 1.0 if e_h > 1.0 else e_h)
+                     + w_p * (-1.0 if e_p < -1.0 else 1.0 if e_p > 1.0 else e_p) + bias)
+            p = 1.0 / (1.0 + exp(-logit))  # |logit| ≤ Σw + |bias|: no overflow
             on = p > p_off if was else p >= p_on
             prob.append(p)
             new.append(on)
             tic.append(t + dt if on and was else 0.0)  # 0 at touchdown and in swing
-        was = self.contact
-        self.contact, self.probability, self.force_z = np.array(new), np.array(prob), fz
-        self.time_in_contact = np.array(tic)
-        stay = self.contact & was
+            td.append(on and not was)
+            lo.append(was and not on)
+        # one array per dtype, its rows the outputs (new every tick, never changed afterwards)
+        self.contact, touchdown, liftoff = np.array((new, td, lo), dtype=bool)
+        self.probability, self.time_in_contact, stance_remaining = np.array((prob, tic, remaining))
+        self.force_z = fz
         stance_time = 0.5 * period if period is not None else self.default_stance_time
-        self._last = ContactEstimate(self.probability, self.contact, fz, self.contact ^ stay, was ^ stay,
-                                     self.time_in_contact, np.array(remaining), stance_time)
+        self._last = ContactEstimate(self.probability, self.contact, fz, touchdown, liftoff, self.time_in_contact,
+                                     stance_remaining, stance_time)
         return self._last
 
     def hold(self, dt: float) -> ContactEstimate:
@@ -144,7 +151,16 @@ def leg_trust(contact: ContactEstimate, p_low: float, p_high: float, ramp: float
     """
     k = 1.0 / (p_high - p_low)
     k_time, k_left = 1.0 / (ramp * contact.expected_stance_time), 1.0 / ramp
-    # four legs: Python scalars cost less than a dozen numpy calls on 4-vectors
-    return np.array([max(min((p - p_low) * k, 1.0) * min(t * k_time, r * k_left, 1.0), 0.0) if c else 0.0
-                     for p, c, t, r in zip(contact.probability.tolist(), contact.contact.tolist(),
-                                           contact.time_in_contact.tolist(), contact.stance_remaining.tolist())])
+    trust = []
+    # four legs: Python scalars and conditional expressions cost less than numpy calls on 4-vectors
+    # (or min / max calls)
+    for p, c, t, r in zip(contact.probability.tolist(), contact.contact.tolist(), contact.time_in_contact.tolist(),
+                          contact.stance_remaining.tolist()):
+        if c:
+            confidence, rise, fall = (p - p_low) * k, t * k_time, r * k_left
+            edge = rise if rise < fall else fall  # the nearer of touchdown and expected lift-off
+            v = (confidence if confidence < 1.0 else 1.0) * (edge if edge < 1.0 else 1.0)
+            trust.append(v if v > 0.0 else 0.0)
+        else:
+            trust.append(0.0)
+    return np.array(trust)

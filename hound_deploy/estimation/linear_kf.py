@@ -228,13 +228,14 @@ class LinearKalmanEstimator(Estimator):
         # measurement update: untrusted legs' velocity and height blended towards the prediction
         if m is not None:
             x = kf.x[:, 0]
+            v, zv = x[3:6], self._zv
             np.negative(m.foot_rel_world, out=self._zp)
-            zv = self._zv
-            np.subtract(m.velocity_world, x[3:6], out=zv)
+            np.subtract(m.velocity_world, v, out=zv)
             zv *= trust[:, None]
-            zv += x[3:6]
+            zv += v
             z0, ground = float(x[2]), self._foot_ground  # foot heights: (1 − t) kinematics + t ground
-            self._zh[:] = [f + t * (ground - f) for f, t in zip((m.foot_rel_world[:, 2] + z0).tolist(), ts)]
+            feet_z = [z0 + r for r in m.foot_rel_world[:, 2].tolist()]
+            self._zh[:] = [f + t * (ground - f) for f, t in zip(feet_z, ts)]
             if k.inflate_position_noise:
                 np.multiply(inflate3, k.sensor_position, out=self._r_pos)
             np.multiply(inflate3, self._r_vel_axes, out=self._r_vel)
@@ -262,10 +263,15 @@ class LinearKalmanEstimator(Estimator):
         while still trusted disagrees with the IMU-propagated velocity by more than the gate and
         is weighted down; a filter that lost track (σ_v large) widens the gate and re-acquires."""
         kf, dt = self.kf, self._dt
-        p = kf.P
-        nu = leg_velocity - (kf.x[3:6, 0] + self._u_accel * dt)  # the bias term of F·x (≲ 1e-3 m/s) left out
-        g2 = self.config.kalman.slip_gate ** 2 + 3.0 * float(p[3, 3] + p[4, 4] + p[5, 5])
-        trust *= [min(1.0, g2 / (a * a + b * b + c * c + 1e-12)) for a, b, c in nu.tolist()]
+        # predicted velocity v + a dt (the bias term of F·x, ≲ 1e-3 m/s, left out); Python floats for 4 legs
+        px, py, pz = [v + a * dt for v, a in zip(kf.x[3:6, 0].tolist(), self._u_accel.tolist())]
+        pxx, pyy, pzz = kf.P.diagonal()[3:6].tolist()
+        g2 = self.config.kalman.slip_gate ** 2 + 3.0 * (pxx + pyy + pzz)
+        weight = []
+        for a, b, c in leg_velocity.tolist():
+            a, b, c = a - px, b - py, c - pz
+            weight.append(min(1.0, g2 / (a * a + b * b + c * c + 1e-12)))
+        trust *= weight
 
     # --- outputs ------------------------------------------------------------------------------
     @property
