@@ -29,7 +29,7 @@ import numpy as np
 from hound_deploy import bundle
 from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
 from hound_deploy.clock import WallClock
-from hound_deploy.controller import STAGES, Controller
+from hound_deploy.controller import IDLE_LEAD_S, STAGES, Controller
 from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, normal_priority, parse_cpu
 from hw.can_robot import CanRobot
 from hw.config import load_config
@@ -63,7 +63,8 @@ def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = 
         with SimulatedHound(cfg):
             robot_if = CanRobot(cfg)
             clock = SleepAfterComputeClock(b.manifest.control_period) if naive else WallClock()
-            c = Controller(robot_if, b, clock, estimator=_make_estimator() if estimator else None)
+            c = Controller(robot_if, b, clock, estimator=_make_estimator() if estimator else None,
+                           idle_lead=None if naive else IDLE_LEAD_S)  # the naive loop sleeps once per tick
             with LoopCpu(cpu):  # as hound-deploy: the loop's own CPU, once every thread runs
                 res = c.run(duration)
     finally:

@@ -78,7 +78,9 @@ class Controller:
 
     def __init__(self, robot_if: RobotInterface, bundle: Bundle, clock: Clock, *, estimator=None,
                  supervisor_config: SupervisorConfig | None = None, telemetry: TelemetryRing | None = None,
-                 truth: Callable[[], dict] | None = None, auto_policy: bool = True) -> None:
+                 truth: Callable[[], dict] | None = None, auto_policy: bool = True,
+                 idle_lead: float | None = IDLE_LEAD_S) -> None:
+        """``idle_lead`` [s]: the extra ``robot.idle()`` before each deadline (None: none)."""
         import torch
 
         torch.set_num_threads(1)
@@ -91,6 +93,7 @@ class Controller:
         self.telemetry = telemetry or TelemetryRing()
         self.truth = truth
         self.auto_policy = auto_policy
+        self.idle_lead = idle_lead
         self.supervisor = SafetySupervisor(kp=m.kp.copy(), kd=m.kd.copy(), default_pose=m.default_pose.copy(),
                                            config=supervisor_config or SupervisorConfig())
         self.obs = ObservationBuilder(m.observation_terms, num_envs=1)
@@ -252,8 +255,8 @@ class Controller:
             k = 0
             while True:
                 deadline = t0 + k * self.period
-                if k and deadline - self.clock.now() > IDLE_LEAD_S:
-                    self.clock.sleep_until(deadline - IDLE_LEAD_S)
+                if k and self.idle_lead is not None and deadline - self.clock.now() > self.idle_lead:
+                    self.clock.sleep_until(deadline - self.idle_lead)
                     self.robot.idle()
                 self.clock.sleep_until(deadline)
                 elapsed = self.clock.now() - t0

@@ -34,7 +34,7 @@ class Kinematics:
         self._iv = np.array([self.model.joints[self.model.getJointId(n)].idx_v for n in robot.JOINT_NAMES])
         self._feet = [self.model.getFrameId(s) for s in robot.FOOT_SITES]
         self._q = pin.neutral(self.model)
-        # for foot_frame_kinematics_body (the estimator's per-tick pass): the joint slots as slices
+        # for the per-tick passes (foot_positions_body, foot_frame_kinematics_body): the joint slots as slices
         # where contiguous, and live views of the feet's translations in data.oMf (stable for this
         # Data's lifetime; np.array copies them on every read)
         self._iq_fast, self._iv_fast = _as_slice(self._iq), _as_slice(self._iv)
@@ -70,9 +70,12 @@ class Kinematics:
 
     # --- body frame (what the estimator and the observation use) -------------------------------
     def foot_positions_body(self, q_joint: np.ndarray) -> np.ndarray:
-        """Foot-centre positions (4, 3) [m] in the body frame."""
-        self._update(q_joint)
-        return self._positions()
+        """Foot-centre positions (4, 3) [m] in the body frame (forward kinematics only: the
+        observation's per-tick pass)."""
+        q = self._q_body
+        q[self._iq_fast] = q_joint
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return np.array(self._foot_translations)
 
     def foot_jacobians_body(self, q_joint: np.ndarray) -> np.ndarray:
         """d p_foot_body / d q_joint: (4, 3, 12), columns in JOINT_NAMES order."""
