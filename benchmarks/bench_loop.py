@@ -8,13 +8,13 @@ tick compute p99 <= 1.0 ms (stand) / 1.5 ms (trained + estimator), period error 
 zero overruns.
 
 As ``hound-deploy``, the loop runs SCHED_FIFO with its memory locked where permitted (``--no-rt``:
-the default scheduler), on a CPU of its own (``--cpu``), with the state estimator
-(``--no-estimator``: without), and idle CPUs are held polling (``/dev/cpu_dma_latency`` = 0) unless
-``--cpu-latency-off``.
+the default scheduler), on a CPU of its own (``--cpu``), with the state estimator (the stand
+bundle also without it: ``--estimator``), and idle CPUs are held polling
+(``/dev/cpu_dma_latency`` = 0) unless ``--cpu-latency-off``. A summary table ends the run.
 ``benchmarks/bench_wakeup.py`` measures the machine's own wake-up latency, the floor under the
 period error and overruns printed here.
 
-    python benchmarks/bench_loop.py --duration 60 [--no-rt] [--cpu off] [--no-estimator] [--cpu-latency-off]
+    python benchmarks/bench_loop.py --duration 60 [--no-rt] [--cpu off] [--estimator on|off] [--cpu-latency-off]
 """
 
 from __future__ import annotations
@@ -80,6 +80,14 @@ def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = 
             "drift_s": float(res.period_error[-1])}
 
 
+def target_ms(policy: Path, estimator: bool) -> float | None:
+    """Issue 4's compute p99 target: 1.0 ms for the stand bundle, 1.5 ms for a trained bundle with
+    the estimator (none stated for the stand bundle with the estimator)."""
+    if policy.name == "stand.pt":
+        return None if estimator else 1.0
+    return 1.5 if estimator else None
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--duration", type=float, default=60.0)
@@ -91,26 +99,43 @@ def main() -> None:
                     help="let idle CPUs sleep (hound-deploy --cpu-latency off); by default they poll, as hound-deploy")
     ap.add_argument("--cpu", default="auto", metavar="N|auto|off",
                     help="the loop's own CPU, as hound-deploy --cpu (default auto: the last of two or more)")
-    ap.add_argument("--no-estimator", action="store_true", help="run without the state estimator")
+    ap.add_argument("--estimator", choices=("auto", "on", "off"), default="auto",
+                    help="the state estimator in the loop: auto (default) runs the stand bundle without and "
+                         "with it, trained bundles with it")
     args = ap.parse_args()
     cpu = parse_cpu(args.cpu)
     hold = None if args.cpu_latency_off else CpuLatencyHold(0)
     if hold is not None and hold.warning:
         print(f"warning: {hold.warning}")
-    for p in args.policies:
-        for naive in (False, True):
-            r = run(Path(p), args.duration, naive, estimator=not args.no_estimator, rt=args.rt, cpu=cpu)
-            name = f"{Path(p).name}, {'sleep-after-compute' if naive else 'absolute deadlines'}"
-            for w in r["warnings"]:
-                print(f"warning: {w}")
-            print(f"\n{name}: {r['ticks']} ticks, {r['overruns']} overruns, {r['skipped']} skipped, "
-                  f"{len(r['faults'])} faults{''.join(f' ({x})' for x in r['faults'])}, "
-                  f"final drift {r['drift_s'] * 1e3:.1f} ms")
-            print("  stage        p50 ms    p99 ms    max ms")
-            for s, (a, b, c) in r["stages"].items():
-                print(f"  {s:10s} {a:8.3f}  {b:8.3f}  {c:8.3f}")
-            a, b, c = r["period_error"]
-            print(f"  period err {a:8.3f}  {b:8.3f}  {c:8.3f}")
+    summary = []
+    for p in map(Path, args.policies):
+        modes = {"on": (True,), "off": (False,)}.get(args.estimator, (False, True) if p.name == "stand.pt" else (True,))
+        for estimator in modes:
+            case = f"{p.name}{' + estimator' if estimator else ''}"
+            results = {}
+            for naive in (False, True):
+                r = results[naive] = run(p, args.duration, naive, estimator=estimator, rt=args.rt, cpu=cpu)
+                for w in r["warnings"]:
+                    print(f"warning: {w}")
+                print(f"\n{case}, {'sleep-after-compute' if naive else 'absolute deadlines'}: {r['ticks']} ticks, "
+                      f"{r['overruns']} overruns, {r['skipped']} skipped, "
+                      f"{len(r['faults'])} faults{''.join(f' ({x})' for x in r['faults'])}, "
+                      f"final drift {r['drift_s'] * 1e3:.1f} ms")
+                print("  stage        p50 ms    p99 ms    max ms")
+                for s, (a, b, c) in r["stages"].items():
+                    print(f"  {s:10s} {a:8.3f}  {b:8.3f}  {c:8.3f}")
+                a, b, c = r["period_error"]
+                print(f"  period err {a:8.3f}  {b:8.3f}  {c:8.3f}")
+            summary.append((case, target_ms(p, estimator), results[False], results[True]))
+    print("\nsummary (absolute deadlines; targets: compute p99 as issue 4, period error p99 <= 0.5 ms, 0 overruns)")
+    print(f"  {'case':24s} {'compute p50/p99 ms':>19s} {'target':>7s} {'period err p50/p99':>19s} {'overruns':>8s}"
+          f" {'naive period err p99':>21s}")
+    for case, target, r, naive in summary:
+        c, pe = r["stages"]["compute"], r["period_error"]
+        met = "" if target is None else (" met" if c[1] <= target else " NOT met")
+        print(f"  {case:24s} {c[0]:8.3f} / {c[1]:6.3f}   {'-' if target is None else f'{target:.1f}':>5s}{met:8s}"
+              f" {pe[0]:7.3f} / {pe[1]:6.3f} {r['overruns']:8d}   {naive['period_error'][1]:10.3f} "
+              f"({naive['overruns']} overruns)")
 
 
 if __name__ == "__main__":

@@ -17,13 +17,6 @@ import pinocchio as pin
 from hound_deploy import robot
 
 
-def _as_slice(index: np.ndarray) -> slice | np.ndarray:
-    """The same selection as a slice when the indices are consecutive (cheaper to apply)."""
-    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
-        return slice(int(index[0]), int(index[0]) + len(index))
-    return index
-
-
 class Kinematics:
     """Foot positions, velocities and Jacobians of the four feet (LEG_NAMES order)."""
 
@@ -37,7 +30,7 @@ class Kinematics:
         # for the per-tick passes (foot_positions_body, foot_frame_kinematics_body): the joint slots as slices
         # where contiguous, and live views of the feet's translations in data.oMf (stable for this
         # Data's lifetime; np.array copies them on every read)
-        self._iq_fast, self._iv_fast = _as_slice(self._iq), _as_slice(self._iv)
+        self._iq_fast, self._iv_fast = robot.as_slice(self._iq), robot.as_slice(self._iv)
         self._q_body = pin.neutral(self.model)
         self._foot_translations = [self.data.oMf[f].translation for f in self._feet]
 

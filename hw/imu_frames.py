@@ -134,13 +134,7 @@ def imu_steps() -> dict[str, float]:
     return {"quat": QUAT_SCALE, "gyro": GYRO_LSB, "accel": ACCEL_LSB}
 
 
-def _quantise(x: np.ndarray, lsb: float, name: str) -> tuple[bytes, bool]:
-    if not np.isfinite(x).all():
-        raise ProtocolError(f"IMU {name}: non-finite value {x.tolist()} refused")
-    raw = np.rint(x / lsb)
-    saturated = bool((np.abs(raw) > INT16_FULL).any())
-    raw = np.clip(raw, -INT16_FULL, INT16_FULL).astype(_BE_I16)
-    return raw.tobytes(), saturated
+_LSB = np.array([QUAT_SCALE] * 4 + [GYRO_LSB] * 3 + [ACCEL_LSB] * 3)  # quat, gyro, accel per LSB
 
 
 def encode_imu(sample: ImuSample, base_id: int = DEFAULT_BASE_ID) -> list[tuple[int, bytes]]:
@@ -150,21 +144,24 @@ def encode_imu(sample: ImuSample, base_id: int = DEFAULT_BASE_ID) -> list[tuple[
     gyro/accel saturate at ±32767 LSB and then set STATUS_SATURATED in their frame.
     """
     id_a, id_b, id_c = imu_ids(base_id)
-    q = sample.quat_wxyz
-    if not np.isfinite(q).all():
-        raise ProtocolError(f"IMU quat_wxyz: non-finite value {q.tolist()} refused")
-    norm = float(np.linalg.norm(q))
+    x = np.concatenate((sample.quat_wxyz, sample.gyro, sample.accel))
+    if not np.isfinite(x).all():
+        name, v = next((n, v) for n, v in (("quat_wxyz", sample.quat_wxyz), ("gyro", sample.gyro),
+                                            ("accel", sample.accel)) if not np.isfinite(v).all())
+        raise ProtocolError(f"IMU {name}: non-finite value {v.tolist()} refused")
+    norm = float(np.linalg.norm(x[:4]))
     if norm < 1e-6:
         raise ProtocolError(f"IMU quat_wxyz: norm {norm:g} too small to normalise")
-    qa, _ = _quantise(q / norm, QUAT_SCALE, "quat_wxyz")
-    gb, g_sat = _quantise(sample.gyro, GYRO_LSB, "gyro")
-    ab, a_sat = _quantise(sample.accel, ACCEL_LSB, "accel")
-    st_b = sample.status | (STATUS_SATURATED if g_sat else 0)
-    st_c = sample.status | (STATUS_SATURATED if a_sat else 0)
+    x[:4] /= norm
+    raw = np.rint(x / _LSB)
+    saturated = np.abs(raw) > INT16_FULL
+    data = np.clip(raw, -INT16_FULL, INT16_FULL).astype(_BE_I16).tobytes()
+    st_b = sample.status | (STATUS_SATURATED if saturated[4:7].any() else 0)
+    st_c = sample.status | (STATUS_SATURATED if saturated[7:].any() else 0)
     return [
-        (id_a, qa),
-        (id_b, gb + bytes([sample.seq, st_b])),
-        (id_c, ab + bytes([sample.seq, st_c])),
+        (id_a, data[:8]),
+        (id_b, data[8:14] + bytes([sample.seq, st_b])),
+        (id_c, data[14:20] + bytes([sample.seq, st_c])),
     ]
 
 

@@ -78,9 +78,11 @@ class HoundPhysics:
         mujoco.mj_forward(self.model, self.data)
         self.transmission = Transmission(config.transmission)
         self.ranges = RangeTable(config.ranges)
+        self._t_lo, self._t_hi = self.ranges.t_min.copy(), self.ranges.t_max.copy()
         self.dt = self.model.opt.timestep
         m = self.model
-        self._iq, self._iv, self._ia = robot.qpos_indices(m), robot.dof_indices(m), robot.actuator_indices(m)
+        self._iq, self._iv, self._ia = (robot.as_slice(i) for i in (robot.qpos_indices(m), robot.dof_indices(m),
+                                                                    robot.actuator_indices(m)))
         self._sensor = {n: slice(m.sensor_adr[m.sensor(n).id], m.sensor_adr[m.sensor(n).id] + m.sensor_dim[m.sensor(n).id])
                         for n in ("imu_quat", "imu_gyro", "imu_acc")}
         self._trunk = m.body(robot.TRUNK_BODY).id
@@ -117,7 +119,7 @@ class HoundPhysics:
             sp = self.setpoint
             alive = self.enabled & (self.sim_time - self.last_command <= WATCHDOG_S)
             tau_m = sp[:, 2] * (sp[:, 0] - self.motor_pos) + sp[:, 3] * (sp[:, 1] - self.motor_vel) + sp[:, 4]
-            tau_m = np.clip(np.where(alive, tau_m, 0.0), self.ranges.t_min, self.ranges.t_max)
+            tau_m = np.clip(np.where(alive, tau_m, 0.0), self._t_lo, self._t_hi)
             if self.motor_region is not None:
                 tau_m = self.motor_region.limit(tau_m, self.motor_vel)
             self.motor_tau = tau_m

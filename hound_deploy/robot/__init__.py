@@ -63,6 +63,13 @@ def load_pinocchio():
     return model
 
 
+def as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """The same selection as a slice when the indices are consecutive (cheaper to apply, a view)."""
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return slice(int(index[0]), int(index[0]) + len(index))
+    return index
+
+
 def qpos_indices(model: mujoco.MjModel, names: tuple[str, ...] = JOINT_NAMES) -> np.ndarray:
     """MuJoCo ``qpos`` addresses of the named hinge joints, in the given order."""
     return np.array([model.jnt_qposadr[model.joint(n).id] for n in names], dtype=np.intp)
