@@ -167,13 +167,29 @@ class Bundle:
         self.module = module
         self.manifest = manifest
         self.path = path
+        self._forward = _frozen(module)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions (n, 12) float64 from observations (n, observation_size)."""
         import torch
 
         with torch.inference_mode():
-            return self.module(torch.from_numpy(np.asarray(obs, dtype=np.float32))).numpy().astype(float)
+            return self._forward(torch.from_numpy(np.asarray(obs, dtype=np.float32))).numpy().astype(float)
+
+
+def _frozen(module):
+    """``module``'s forward frozen for inference (attributes inlined as constants: the same
+    actions, ~10 % cheaper per call once per period, ``benchmarks/bench_coldcache.py``), or the
+    module itself where TorchScript cannot freeze it (a plain ``nn.Module``, training mode)."""
+    import torch
+
+    if not isinstance(module, torch.jit.ScriptModule) or module.training:
+        return module
+    try:
+        with _quiet_jit():
+            return torch.jit.freeze(module)
+    except Exception:  # TorchScript refuses some modules (e.g. attributes changed by forward)
+        return module
 
 
 def save(module, manifest: Manifest, path: str | Path) -> Path:
