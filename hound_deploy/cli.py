@@ -53,8 +53,9 @@ def deploy_parser() -> argparse.ArgumentParser:
                         "else the default scheduler, as the start line and report say; --rt warns when refused")
     p.add_argument("--cpu", default="auto", metavar="N|auto|off",
                    help="a CPU of the loop's own: the loop is pinned to CPU N and the process's other threads "
-                        "(log, dashboard bridge, simulated robot) to the rest, so its caches stay warm; "
-                        "'auto' (default): the last CPU when there are two or more; 'off': no pinning")
+                        "(log, dashboard bridge, simulated robot) to the rest, as on a control core; "
+                        "'auto' (default): the last CPU when there are two or more and the loop runs SCHED_FIFO; "
+                        "'off': no pinning")
     p.add_argument("--cpu-latency", default="0", metavar="US|off",
                    help="hold the CPU wake-up latency limit (/dev/cpu_dma_latency) at US µs while running, warning "
                         "when not permitted: idle CPUs then poll instead of sleeping and the loop wakes on time "

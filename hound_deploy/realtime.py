@@ -50,9 +50,13 @@ class LoopCpu:
     """A CPU of the loop's own while held: the calling thread (the loop) is pinned to ``cpu`` and
     every other thread of the process (log writer, dashboard bridge, the simulated robot, library
     threads) moved to the remaining CPUs, as robot computers reserve a core for the control loop.
-    The loop's caches then stay warm between ticks: on the 2-core CI VM with ``--hw sim`` this cut
-    the tick's compute p99 from 2.9 to 1.7 ms (15 s runs, 2026-12-13). ``"auto"``: the last
-    allowed CPU when there are at least two, else none; None: none. Hold it once the process's threads have
+    The loop then never migrates and shares its core with none of the process's other work, the
+    usual set-up of a control core (with ``isolcpus`` the kernel keeps other processes off it
+    too). On the 2-core CI VM with ``--hw sim`` the gain is within the noise (compute p99 1.59
+    vs 1.62 ms, means of 6 paired 15–20 s runs, 2026-12-13): the host evicts the caches between
+    ticks whatever runs in the guest (``benchmarks/bench_coldcache.py``). ``"auto"``: the last
+    allowed CPU when there are at least two and the loop runs SCHED_FIFO (a normal-priority loop
+    pinned to one CPU would wait behind whatever else runs there), else none; None: none. Hold it once the process's threads have
     started (threads the loop starts later share its CPU); ``release()`` gives every thread its
     CPUs back. ``cpu`` is the loop's CPU (None: not pinned), ``warning`` why not, if asked for."""
 
@@ -64,7 +68,7 @@ class LoopCpu:
             return
         allowed = os.sched_getaffinity(0)
         if cpu == "auto":
-            if len(allowed) < 2:
+            if len(allowed) < 2 or not _is_fifo():
                 return
             cpu = max(allowed)
         if cpu not in allowed:
@@ -113,13 +117,20 @@ def scheduler_name() -> str:
         policy, f"policy {policy}")
 
 
+def _is_fifo() -> bool:
+    try:
+        return os.sched_getscheduler(0) == os.SCHED_FIFO
+    except (OSError, AttributeError):
+        return False
+
+
 def below_creator(levels: int) -> None:
     """For a thread that inherited SCHED_FIFO priority P from the thread that started it: run at
     FIFO P − ``levels`` (at least 1), so it is never delayed by normal-priority work (on kernels
     that preempt normal tasks only at the scheduler tick, a wake-up behind one waits up to a tick)
     yet never delays its creator. A thread that inherited the default scheduler keeps it."""
     try:
-        if os.sched_getscheduler(0) == os.SCHED_FIFO:
+        if _is_fifo():
             p = os.sched_getparam(0).sched_priority
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, p - levels)))
     except (OSError, AttributeError):

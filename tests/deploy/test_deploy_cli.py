@@ -46,10 +46,11 @@ def test_stand_bundle_30s_holds_the_pose(tmp_path):
     refused = any("SCHED_FIFO" in w for w in rep["realtime_refused"])
     assert rep["scheduler"] == ("SCHED_OTHER" if refused else "SCHED_FIFO 80")
     assert rep["scheduler"] in r.stdout and "SCHED_FIFO" not in r.stderr
-    # on two or more CPUs the loop had the last one to itself
+    # on two or more CPUs a SCHED_FIFO loop had the last one to itself
     cpus = os.sched_getaffinity(0)
-    assert rep["loop_cpu"] == (max(cpus) if len(cpus) > 1 else None)
-    assert (f"CPU {rep['loop_cpu']}" in r.stdout) == (len(cpus) > 1)
+    pinned = len(cpus) > 1 and not refused
+    assert rep["loop_cpu"] == (max(cpus) if pinned else None)
+    assert (f"CPU {rep['loop_cpu']}" in r.stdout) == pinned
 
 
 # fault spec, expected reason prefix, ticks allowed from injection to DAMPING

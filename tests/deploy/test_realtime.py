@@ -85,20 +85,45 @@ def test_the_loop_gets_a_cpu_of_its_own_and_gives_it_back():
     from hound_deploy.realtime import LoopCpu
 
     allowed = os.sched_getaffinity(0)
+    last = max(allowed)
     started, done = threading.Event(), threading.Event()
     other = threading.Thread(target=lambda: (started.set(), done.wait(10)))
     other.start()
     started.wait()
     try:
-        with LoopCpu("auto") as reserved:
-            assert reserved.cpu == max(allowed) and reserved.warning is None
-            assert os.sched_getaffinity(0) == {max(allowed)}
-            assert os.sched_getaffinity(other.native_id) == allowed - {max(allowed)}
+        with LoopCpu(last) as reserved:
+            assert reserved.cpu == last and reserved.warning is None
+            assert os.sched_getaffinity(0) == {last}
+            assert os.sched_getaffinity(other.native_id) == allowed - {last}
         assert reserved.cpu is None
         assert os.sched_getaffinity(0) == allowed and os.sched_getaffinity(other.native_id) == allowed
     finally:
         done.set()
         other.join()
+
+
+@two_cpus
+def test_auto_pins_only_a_fifo_loop():
+    import threading
+
+    from hound_deploy.realtime import LoopCpu, configure, normal_priority
+
+    with LoopCpu("auto") as reserved:  # a normal-priority loop could wait behind its one CPU's work
+        assert reserved.cpu is None and reserved.warning is None
+    if not _fifo_permitted():
+        pytest.skip("SCHED_FIFO not permitted here (needs root or an rtprio limit)")
+    seen = {}
+
+    def loop():
+        configure(80)
+        with LoopCpu("auto") as r:
+            seen["cpu"], seen["affinity"] = r.cpu, os.sched_getaffinity(0)
+        normal_priority()
+
+    t = threading.Thread(target=loop)
+    t.start()
+    t.join()
+    assert seen == {"cpu": max(os.sched_getaffinity(0)), "affinity": {max(os.sched_getaffinity(0))}}
 
 
 def test_a_cpu_the_process_may_not_use_is_a_warning():
