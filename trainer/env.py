@@ -169,7 +169,7 @@ class HoundEnv:
 
     # --- set-up ---------------------------------------------------------------------------------
     def _setup_randomisation(self) -> None:
-        b, m, cfg, n = self.batch, self.model, self.cfg, self.num_envs
+        b, m, n = self.batch, self.model, self.num_envs
         self.friction = b.expand("geom_friction")
         self.foot_geoms = np.array([m.geom(f"{leg}_foot_geom").id for leg in robot.LEG_NAMES])
         self.body_mass = b.expand("body_mass")
@@ -321,7 +321,7 @@ class HoundEnv:
 
         Envs that ended are reset inside; their returned observation is the new episode's first.
         """
-        cfg, n = self.cfg, self.num_envs
+        cfg = self.cfg
         a = np.clip(np.asarray(actions, dtype=float), -cfg.action_clip, cfg.action_clip)
         self.prev2_actions[:] = self.prev_actions
         self.prev_actions[:] = self.actions
