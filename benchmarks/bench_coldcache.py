@@ -3,10 +3,10 @@
 A control loop runs its code once every 10 ms; between ticks the CPU's caches and branch
 predictors hold whatever ran in the meantime (on a shared cloud host: other tenants). This
 prints the cost of one policy call (``Bundle.act``, the stand and trot bundles) back to back, and
-after gaps of 0.1, 1 and 10 ms spent sleeping or spinning, on the loop's own CPU with idle CPUs
-held polling, as ``hound-deploy`` runs. The ratio to the back-to-back figure is what every stage of
-the tick pays in the loop (``benchmarks/bench_loop.py``), and why the loop's stages cost several
-times their cost in a micro-benchmark.
+after gaps of 0.1, 1 and 10 ms spent sleeping or spinning, SCHED_FIFO on the loop's own CPU
+with idle CPUs held polling, as ``hound-deploy`` runs. The ratio to the back-to-back figure is
+what every stage of the tick pays in the loop (``benchmarks/bench_loop.py``), and why the loop's
+stages cost several times their cost in a micro-benchmark.
 
     python benchmarks/bench_coldcache.py [--calls 300]
 """
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from hound_deploy import bundle
-from hound_deploy.realtime import CpuLatencyHold, LoopCpu
+from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -38,6 +38,8 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
+    for w in configure(80, True):  # as hound-deploy, where permitted
+        print(f"warning: {w}")
     hold = CpuLatencyHold(0)
     if hold.warning:
         print(f"warning: {hold.warning}")
