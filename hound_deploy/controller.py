@@ -145,7 +145,10 @@ class Controller:
                 self.estop_reason = None  # an explicit stand request is the operator's reset
                 if sup.latched:
                     sup.clear()
-                sup.stand_up(k, t, state.q)
+                if sup.stand_up(k, t, state.q) and self.estimator is not None:
+                    # damped since a fault or a request, the robot may have fallen or been moved:
+                    # the estimate starts again from this reading, not from where it drifted to
+                    self.estimator.reset(state)
             elif action == "walk":
                 sup.enter_policy(k, t)
 

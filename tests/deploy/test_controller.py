@@ -127,3 +127,29 @@ def test_operator_requests_go_through_the_supervisor():
     np.testing.assert_array_equal(c.telemetry.latest(60)["command"][0], [0.5, 0, 0])
     with pytest.raises(ValueError, match="unknown request"):
         c.request("fly")
+
+
+def test_a_stand_request_restarts_the_estimate_from_the_reading():
+    """Damped after a fault, the robot may lie anywhere and the estimate drift: standing up again
+    starts the estimate from the reading (else its height check faults the new stand-up)."""
+    from hound_deploy.estimation import default_estimator
+
+    c, r, clock = _controller(estimator=default_estimator())
+
+    def drift():
+        c.estimator.kf.x[2, 0] = 40.0  # an estimate that ran away while the robot lay damped
+    script = {250: lambda: c.request("damping", "test"), 290: drift, 300: lambda: c.request("stand", "test")}
+
+    def hook():
+        f = script.pop(c.tick_index, None)
+        if f:
+            f()
+        return None
+
+    res = c.run(6.0, should_stop=hook)
+    assert not res.faults, res.faults
+    assert [x["dst"] for x in res.transitions][-3:] == ["POLICY", "DAMPING", "DISABLED"]
+    rows = c.telemetry.latest(c.telemetry.written)
+    after = (rows["tick"][:, 0] > 300) & (rows["state"][:, 0] == Mode.POLICY)
+    h = rows["height_est"][after, 0]
+    assert len(h) > 100 and np.all((0.3 < h) & (h < 0.8)), h
