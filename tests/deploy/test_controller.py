@@ -31,6 +31,16 @@ def _at(clock, t, action):
     return hook
 
 
+def _by_tick(c, script):
+    """A should_stop hook that runs ``script[tick]()`` at those ticks (never stops)."""
+    def hook():
+        f = script.pop(c.tick_index, None)
+        if f:
+            f()
+        return None
+    return hook
+
+
 def test_stands_up_and_holds_the_pose():
     c, r, clock = _controller()
     res = c.run(6.0)
@@ -112,13 +122,7 @@ def test_operator_requests_go_through_the_supervisor():
     script = {250: lambda: c.request("damping", "test"), 300: lambda: c.request("stand", "test"),
               600: lambda: c.set_command([0.5, 0, 0])}
 
-    def hook():
-        f = script.pop(c.tick_index, None)
-        if f:
-            f()
-        return None
-
-    res = c.run(6.5, should_stop=hook)
+    res = c.run(6.5, should_stop=_by_tick(c, script))
     reasons = [(x["dst"], x["reason"]) for x in res.transitions]
     assert ("DAMPING", "test: damping requested") in reasons
     i = reasons.index(("DAMPING", "test: damping requested"))
@@ -140,13 +144,7 @@ def test_a_stand_request_restarts_the_estimate_from_the_reading():
         c.estimator.kf.x[2, 0] = 40.0  # an estimate that ran away while the robot lay damped
     script = {250: lambda: c.request("damping", "test"), 290: drift, 300: lambda: c.request("stand", "test")}
 
-    def hook():
-        f = script.pop(c.tick_index, None)
-        if f:
-            f()
-        return None
-
-    res = c.run(6.0, should_stop=hook)
+    res = c.run(6.0, should_stop=_by_tick(c, script))
     assert not res.faults, res.faults
     assert [x["dst"] for x in res.transitions][-3:] == ["POLICY", "DAMPING", "DISABLED"]
     rows = c.telemetry.latest(c.telemetry.written)
