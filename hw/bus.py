@@ -5,10 +5,11 @@ at its next tick) takes everything that arrived since (replies, IMU frames, erro
 waits only for replies still missing before the reply deadline, ``reply_timeout`` after the
 send. A reply counts as fresh when its receive timestamp lies between its command's send and
 that deadline, so the loop never waits on the bus inside a tick, yet a reply is judged by when
-it arrived, not by when it was read. Replies are demultiplexed by byte 0 (motor id). Nothing
-that arrives on the bus raises out of an exchange: misses, late, malformed and foreign frames,
-driver error codes and bus errors are counted per motor (``MotorBus.stats``) and reported as
-``faults`` strings on the readings.
+it arrived, not by when it was read; ``poll`` in between (the loop's slack) handles what has
+arrived so far, leaving ``collect`` the newest frames. Replies are demultiplexed by byte 0
+(motor id). Nothing that arrives on the bus raises out of an exchange: misses, late, malformed
+and foreign frames, driver error codes and bus errors are counted per motor (``MotorBus.stats``)
+and reported as ``faults`` strings on the readings.
 
 Frames are received in the caller's thread (``_Receiver``), not by reader threads: between
 exchanges they wait in the interface's own queue (the kernel's socket buffer on SocketCAN), and
