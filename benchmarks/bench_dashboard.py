@@ -98,7 +98,7 @@ def run(duration: float, dashboard: bool, browser: bool, rt: bool = False, rate_
     out: dict = {}
     if rt:  # as hound-deploy, before any thread starts (the simulated robot's threads go just below
         # the loop, the dashboard process back to normal)
-        for w in configure(80, True, None):
+        for w in configure(80, True):
             print(f"warning: {w}", file=sys.stderr)
     with SimulatedHound(cfg) as sim:
         c = Controller(CanRobot(cfg), b, WallClock(), estimator=_make_estimator(), telemetry=ring, truth=sim.truth)

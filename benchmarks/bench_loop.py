@@ -98,7 +98,8 @@ def main() -> None:
     ap.add_argument("--cpu-latency-off", action="store_true",
                     help="let idle CPUs sleep (hound-deploy --cpu-latency off); by default they poll, as hound-deploy")
     ap.add_argument("--cpu", default="auto", metavar="N|auto|off",
-                    help="the loop's own CPU, as hound-deploy --cpu (default auto: the last of two or more)")
+                    help="the loop's own CPU, as hound-deploy --cpu (default auto: the last of two or more, "
+                         "for a SCHED_FIFO loop)")
     ap.add_argument("--estimator", choices=("auto", "on", "off"), default="auto",
                     help="the state estimator in the loop: auto (default) runs the stand bundle without and "
                          "with it, trained bundles with it")

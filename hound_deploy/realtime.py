@@ -16,9 +16,9 @@ MCL_CURRENT, MCL_FUTURE = 1, 2
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 
 
-def configure(fifo_priority: int | None = None, lock_memory: bool = False, cpu: int | None = None) -> list[str]:
-    """Apply what was asked to the calling thread/process; return warnings for what failed.
-    ``cpu`` pins the calling thread alone; ``LoopCpu`` also moves the others off it."""
+def configure(fifo_priority: int | None = None, lock_memory: bool = False) -> list[str]:
+    """Apply what was asked to the calling thread/process; return warnings for what failed. CPU
+    pinning is ``LoopCpu``'s (it also moves the process's other threads off the loop's CPU)."""
     warnings = []
     if fifo_priority is not None:
         try:
@@ -29,11 +29,6 @@ def configure(fifo_priority: int | None = None, lock_memory: bool = False, cpu: 
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
         if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
             warnings.append(f"mlockall failed ({os.strerror(ctypes.get_errno())}); pages may be swapped out")
-    if cpu is not None:
-        try:
-            os.sched_setaffinity(0, {cpu})
-        except (OSError, ValueError) as e:
-            warnings.append(f"CPU affinity {cpu} not set ({e})")
     return warnings
 
 
@@ -49,16 +44,17 @@ def parse_cpu(text: str) -> int | str | None:
 class LoopCpu:
     """A CPU of the loop's own while held: the calling thread (the loop) is pinned to ``cpu`` and
     every other thread of the process (log writer, dashboard bridge, the simulated robot, library
-    threads) moved to the remaining CPUs, as robot computers reserve a core for the control loop.
-    The loop then never migrates and shares its core with none of the process's other work, the
-    usual set-up of a control core (with ``isolcpus`` the kernel keeps other processes off it
-    too). On the 2-core CI VM with ``--hw sim`` the gain is within the noise (compute p99 1.59
-    vs 1.62 ms, means of 6 paired 15–20 s runs, 2026-12-13): the host evicts the caches between
-    ticks whatever runs in the guest (``benchmarks/bench_coldcache.py``). ``"auto"``: the last
-    allowed CPU when there are at least two and the loop runs SCHED_FIFO (a normal-priority loop
-    pinned to one CPU would wait behind whatever else runs there), else none; None: none. Hold it once the process's threads have
-    started (threads the loop starts later share its CPU); ``release()`` gives every thread its
-    CPUs back. ``cpu`` is the loop's CPU (None: not pinned), ``warning`` why not, if asked for."""
+    threads) moved to the remaining CPUs, the usual set-up of a control core (with ``isolcpus``
+    the kernel keeps other processes off it too). On the 2-core CI VM with ``--hw sim`` the gain
+    is within the noise (compute p99 1.59 vs 1.62 ms, means of 6 paired 15–20 s runs,
+    2026-12-13): the host evicts the caches between ticks whatever runs in the guest
+    (``benchmarks/bench_coldcache.py``).
+
+    ``"auto"``: the last allowed CPU when there are at least two and the loop runs SCHED_FIFO (a
+    normal-priority loop pinned to one CPU would wait behind whatever else runs there), else none;
+    None: none. Hold it once the process's threads have started (threads the loop starts later
+    share its CPU); ``release()`` gives every thread its CPUs back. ``cpu`` is the loop's CPU
+    (None: not pinned), ``warning`` why not, if one was asked for."""
 
     def __init__(self, cpu: int | str | None = "auto") -> None:
         self.cpu: int | None = None

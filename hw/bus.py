@@ -242,8 +242,8 @@ class MotorBus:
     def _send(self, motors: np.ndarray, frames: np.ndarray) -> np.ndarray:
         """Send frames[k] to motor motors[k]; returns the send time per motor (NaN if failed)."""
         sent_at = np.full(len(self.ids), np.nan)
-        data = np.ascontiguousarray(frames, dtype=np.uint8).tobytes()
-        width = len(data) // max(len(motors), 1)
+        frames = np.ascontiguousarray(frames, dtype=np.uint8)
+        data, width = frames.tobytes(), frames.shape[1]
         log = self.frame_log
         for k, i in enumerate(motors.tolist()):
             msg = can.Message(arbitration_id=self._motor_ids[i], data=data[k * width:(k + 1) * width],
