@@ -34,6 +34,7 @@ from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, normal_pri
 from hw.can_robot import CanRobot
 from hw.config import load_config
 from sim2sim.bus_robot import SimulatedHound
+from sim2sim.sim_process import SimProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,18 +55,21 @@ class SleepAfterComputeClock(WallClock):
 
 
 def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = False,
-        cpu: int | str | None = "auto") -> dict:
+        cpu: int | str | None = "auto", sim: str = "process") -> dict:
     b = bundle.load(policy)
-    cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench"], "virtual"),
+    interface = "socketpair" if sim == "process" else "virtual"
+    cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench"], interface),
                               reply_timeout=SIM_REPLY_TIMEOUT)
     warnings = configure(80, True) if rt else []  # as hound-deploy: before any thread starts
     try:
-        with SimulatedHound(cfg):
-            robot_if = CanRobot(cfg)
+        robot = SimProcess(cfg.channels) if sim == "process" else SimulatedHound(cfg)
+        with robot:
+            robot_if = CanRobot(cfg, buses=getattr(robot, "buses", None) if sim == "process" else None)
             clock = SleepAfterComputeClock(b.manifest.control_period) if naive else WallClock()
             c = Controller(robot_if, b, clock, estimator=_make_estimator() if estimator else None,
                            idle_lead=None if naive else IDLE_LEAD_S)  # the naive loop sleeps once per tick
-            with LoopCpu(cpu):  # as hound-deploy: the loop's own CPU, once every thread runs
+            # as hound-deploy: the loop's own CPU, once every thread runs
+            with LoopCpu(cpu, processes=(robot.pid,) if sim == "process" else ()):
                 res = c.run(duration)
     finally:
         if rt:
@@ -103,6 +107,9 @@ def main() -> None:
     ap.add_argument("--estimator", choices=("auto", "on", "off"), default="auto",
                     help="the state estimator in the loop: auto (default) runs the stand bundle without and "
                          "with it, trained bundles with it")
+    ap.add_argument("--sim", choices=("process", "thread"), default="process",
+                    help="the simulated robot in a process of its own, as hound-deploy --hw sim (default), or in "
+                         "the loop's process on threads (sharing its interpreter lock)")
     args = ap.parse_args()
     cpu = parse_cpu(args.cpu)
     hold = None if args.cpu_latency_off else CpuLatencyHold(0)
@@ -115,7 +122,8 @@ def main() -> None:
             case = f"{p.name}{' + estimator' if estimator else ''}"
             results = {}
             for naive in (False, True):
-                r = results[naive] = run(p, args.duration, naive, estimator=estimator, rt=args.rt, cpu=cpu)
+                r = results[naive] = run(p, args.duration, naive, estimator=estimator, rt=args.rt, cpu=cpu,
+                                         sim=args.sim)
                 for w in r["warnings"]:
                     print(f"warning: {w}")
                 print(f"\n{case}, {'sleep-after-compute' if naive else 'absolute deadlines'}: {r['ticks']} ticks, "

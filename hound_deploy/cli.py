@@ -30,10 +30,11 @@ def deploy_parser() -> argparse.ArgumentParser:
                     "safety supervisor (DISABLED → DAMPING → STAND_UP → POLICY → DAMPING).",
         epilog="Exit status: 0 clean, 2 bad input (nothing started), 3 ended on a fault.")
     p.add_argument("--hw", required=True, metavar="sim|CHANNEL[,CHANNEL...]",
-                   help="'sim': the simulated HOUND on an in-process virtual CAN bus; otherwise CAN channel(s), "
+                   help="'sim': the simulated HOUND in a process of its own, on a CAN link (a socket pair); "
+                        "otherwise CAN channel(s), "
                         "one for all motors (e.g. vcan0) or one per bus of the config (can0,can1,can2,can3)")
     p.add_argument("--interface", default=None,
-                   help="python-can interface for the channels (default socketcan; 'sim' always uses virtual)")
+                   help="python-can interface for the channels (default socketcan; 'sim' has its own link)")
     p.add_argument("--config", help="hardware TOML (default: the shipped hw/config/hound.toml)")
     p.add_argument("--policy", default=str(DEFAULT_POLICY), help="policy bundle (default: policies/stand.pt)")
     g = p.add_mutually_exclusive_group()
@@ -125,10 +126,10 @@ def deploy_main(argv: list[str] | None = None) -> int:
     try:
         base = load_config(args.config)
         if args.hw == "sim":
-            # The simulated drivers and IMU are Python threads sharing this process and its CPUs:
-            # give them 4 ms to answer, 10 misses in a row (100 ms) before a motor counts as lost,
-            # and 50 ms before the IMU counts as stale (the robot's file keeps its own, tighter values).
-            sim = base.with_channels([SIM_CHANNEL], "virtual")
+            # The simulated drivers and IMU are a Python process sharing this machine's CPUs: give
+            # them 4 ms to answer, 10 misses in a row (100 ms) before a motor counts as lost, and
+            # 50 ms before the IMU counts as stale (the robot's file keeps its own, tighter values).
+            sim = base.with_channels([SIM_CHANNEL], "socketpair")
             config = dataclasses.replace(sim, reply_timeout=max(base.reply_timeout, SIM_REPLY_TIMEOUT),
                                          miss_budget=max(base.miss_budget, 10),
                                          imu=dataclasses.replace(sim.imu, stale_after=max(sim.imu.stale_after, 0.05)))
@@ -148,8 +149,9 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
     from hw.can_robot import CanRobot
 
     # RT before any thread starts, so that the log writer and dashboard bridge threads inherit it
-    # (they hold the GIL the loop needs); the simulated robot's threads go just below it and the
-    # dashboard process back to normal. The loop's CPU is reserved last, once every thread runs.
+    # (they hold the GIL the loop needs); the simulated robot's process inherits it too (its threads
+    # go just below it) and the dashboard process goes back to normal. The loop's CPU is reserved
+    # last, once every thread and the simulated robot run.
     rt = args.rt is not False
     rt_warnings = configure(80 if rt else None, rt)
     for w in rt_warnings if args.rt else []:
@@ -161,9 +163,12 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
     sim = None
     loop_cpu = LoopCpu(None)
     if args.hw == "sim":
-        from sim2sim.bus_robot import SimulatedHound
+        from sim2sim.sim_process import SimProcess, SimProcessError
 
-        sim = SimulatedHound(config).start()
+        try:
+            sim = SimProcess(config.channels, args.config).start()
+        except SimProcessError as e:
+            return _fail(str(e))
     ring = TelemetryRing()
     log = None
     try:
@@ -172,7 +177,8 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
 
             log = RunLog(args.log, ring)
         try:
-            robot_if = CanRobot(config, can_log=str(log.can_log_path) if log else None)
+            robot_if = CanRobot(config, buses=sim.buses if sim else None,
+                                can_log=str(log.can_log_path) if log else None)
         except MotorBusError as e:
             return _fail(str(e))
         estimator = _make_estimator()
@@ -206,7 +212,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
                 return _fail(str(e))
         if log:
             log.start()
-        loop_cpu = LoopCpu(args.cpu)
+        loop_cpu = LoopCpu(args.cpu, processes=(sim.pid,) if sim else ())
         if loop_cpu.warning:
             print(f"hound-deploy: warning: {loop_cpu.warning}", file=sys.stderr)
         print(f"hound-deploy: {policy.path.name} on {args.hw} ({config.interface}), "

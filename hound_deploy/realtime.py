@@ -56,7 +56,9 @@ class LoopCpu:
     share its CPU); ``release()`` gives every thread its CPUs back. ``cpu`` is the loop's CPU
     (None: not pinned), ``warning`` why not, if one was asked for."""
 
-    def __init__(self, cpu: int | str | None = "auto") -> None:
+    def __init__(self, cpu: int | str | None = "auto", processes: tuple[int, ...] = ()) -> None:
+        """``processes``: ids of other processes (e.g. the simulated robot's) whose threads also
+        keep off the loop's CPU."""
         self.cpu: int | None = None
         self.warning: str | None = None
         self._saved: dict[int, set[int]] = {}  # thread id -> its CPUs before
@@ -71,7 +73,13 @@ class LoopCpu:
             self.warning = f"CPU {cpu} is not one this process may use ({sorted(allowed)}); the loop is not pinned"
             return
         me = threading.get_native_id()
-        for tid in [int(t) for t in os.listdir("/proc/self/task")]:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+        for pid in processes:
+            try:
+                tids += [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+            except OSError:  # that process has ended
+                pass
+        for tid in tids:
             target = {cpu} if tid == me else (allowed - {cpu} or allowed)
             try:
                 before = os.sched_getaffinity(tid)

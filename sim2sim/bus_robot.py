@@ -23,6 +23,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import can
 from can.interfaces.virtual import VirtualBus
@@ -32,6 +33,7 @@ from hound_deploy import robot
 from hound_deploy.realtime import below_creator
 from hw import protocol
 from hw.config import HardwareConfig
+from hw.socketpair_bus import SocketPairBus
 from hw.imu_frames import STATUS_VALID, ImuSample, encode_imu
 from sim2sim.physics import HoundPhysics
 
@@ -130,6 +132,8 @@ class SimulatedHound:
         self._imu_bus = self.buses[config.imu.channel]
         self._threads: list[threading.Thread] = []
         self._running = False
+        self.on_wake: Callable[[], None] | None = None
+        """Called by the physics thread after each wake-up's steps (e.g. to publish the truth)."""
 
     # the drivers' state lives in the physics (shared with the lockstep robot)
     enabled = property(lambda self: self.physics.enabled)
@@ -165,6 +169,8 @@ class SimulatedHound:
         while self._running:
             for _ in range(n):
                 self.physics.step()
+            if self.on_wake is not None:
+                self.on_wake()
             now = time.monotonic()
             if now >= next_imu:
                 next_imu = max(next_imu + self.imu_period, now - self.imu_period)
@@ -192,9 +198,10 @@ class SimulatedHound:
         if msg.is_error_frame or msg.is_extended_id or msg.arbitration_id not in self.index_of_id:
             return None
         if f.bus_off:
-            # user space cannot send error frames on SocketCAN; on virtual buses the host sees one
+            # user space cannot send error frames on SocketCAN; on virtual buses and socket pairs
+            # the host sees one
             return can.Message(is_error_frame=True, arbitration_id=0x4, is_extended_id=False) \
-                if isinstance(self._imu_bus, VirtualBus) else None
+                if isinstance(self._imu_bus, (VirtualBus, SocketPairBus)) else None
         i = self.index_of_id[msg.arbitration_id]
         joint = robot.JOINT_NAMES[i]
         if joint in f.silent or self.physics.sim_time < self.silent_until[i] or len(msg.data) != 8:

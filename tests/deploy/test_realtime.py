@@ -103,6 +103,32 @@ def test_the_loop_gets_a_cpu_of_its_own_and_gives_it_back():
 
 
 @two_cpus
+def test_another_process_keeps_off_the_loop_cpu_too():
+    import subprocess
+    import sys
+
+    from hound_deploy.realtime import LoopCpu
+
+    allowed = os.sched_getaffinity(0)
+    last = max(allowed)
+    child = subprocess.Popen([sys.executable, "-c", "import threading, time; "
+                              "threading.Thread(target=time.sleep, args=(30,)).start(); print(1, flush=True)"],
+                             stdout=subprocess.PIPE)
+    try:
+        child.stdout.readline()  # both of its threads run
+        tids = [int(t) for t in os.listdir(f"/proc/{child.pid}/task")]
+        assert len(tids) >= 2
+        with LoopCpu(last, processes=(child.pid,)):
+            assert all(os.sched_getaffinity(t) == allowed - {last} for t in tids)
+        assert all(os.sched_getaffinity(t) == allowed for t in tids)
+    finally:
+        child.kill()
+        child.wait()
+    with LoopCpu(last, processes=(child.pid,)) as reserved:  # an ended process is no error
+        assert reserved.cpu == last
+
+
+@two_cpus
 def test_auto_pins_only_a_fifo_loop():
     import threading
 

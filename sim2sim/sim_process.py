@@ -1,0 +1,270 @@
+"""The simulated HOUND in a process of its own (``hound-deploy --hw sim``).
+
+A real robot's drivers and IMU run on their own hardware. In the loop's process, the simulated
+robot's threads (physics, drivers) would share the loop's interpreter lock, and every tick
+would wait for it behind them, which never happens on the robot. ``SimProcess`` runs
+``SimulatedHound`` in a child process (``python -m sim2sim.sim_process``), connected by:
+
+- one ``hw.socketpair_bus.SocketPairBus`` per channel: the frames of ``hw.protocol`` and
+  ``hw.imu_frames``, as on the robot's CAN;
+- a control socket, JSON lines: ``{"fault": SPEC}`` (a ``SimulatedHound.apply_fault`` spec),
+  ``{"stop": true}``; the child ends when it is closed (its parent gone: no orphan robot);
+- the physics' truth (body velocity, height, foot contacts, roll-joint heights) in shared memory
+  (a memfd), published at each physics wake-up under a sequence counter and read without a round
+  trip, for reports and telemetry.
+
+    sim = SimProcess(config).start()          # config: the robot side's channels are its own
+    robot = CanRobot(config, buses=sim.buses)
+    ...
+    sim.stop()
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import mmap
+import os
+import socket
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from hw.config import HardwareConfig, load_config
+from hw.socketpair_bus import SocketPairBus, socket_pair
+
+START_TIMEOUT_S = 30.0
+STOP_TIMEOUT_S = 5.0
+_TRUTH = (("velocity_body", 3), ("height", 1), ("contact", 4), ("roll_heights", 4))
+"""Shared truth layout after the sequence counter: (name, size), float64."""
+_TRUTH_SIZE = 1 + sum(n for _, n in _TRUTH)
+
+
+class SimProcessError(RuntimeError):
+    """The simulated robot's process did not start (the message says why)."""
+
+
+class TruthBuffer:
+    """The truth record in shared memory: one writer (the child's physics thread), any readers.
+
+    Slot 0 is a sequence counter, odd while a write is in progress; a reader retries until it
+    sees the same even count before and after its copy (a seqlock)."""
+
+    def __init__(self, fd: int) -> None:
+        self._map = mmap.mmap(fd, _TRUTH_SIZE * 8)
+        self.a = np.frombuffer(self._map, dtype=np.float64)
+
+    @staticmethod
+    def create() -> int:
+        """A new zero-filled shared region; returns its file descriptor (inheritable by a child)."""
+        fd = os.memfd_create("hound-sim-truth", 0)
+        os.ftruncate(fd, _TRUTH_SIZE * 8)
+        return fd
+
+    def write(self, truth: dict) -> None:
+        a = self.a
+        a[0] += 1.0
+        i = 1
+        for name, n in _TRUTH:
+            a[i:i + n] = truth[name]
+            i += n
+        a[0] += 1.0
+
+    def read(self) -> dict | None:
+        """The latest record, or None before the first one."""
+        a = self.a
+        for _ in range(1000):
+            seq = a[0]
+            values = a[1:].copy()
+            if seq == a[0] and not seq % 2:
+                break
+        if seq == 0:
+            return None
+        out, i = {}, 0
+        for name, n in _TRUTH:
+            out[name] = values[i:i + n].copy()
+            i += n
+        out["height"] = float(out["height"][0])
+        out["contact"] = out["contact"] > 0.5
+        return out
+
+    def close(self) -> None:
+        del self.a
+        self._map.close()
+
+
+class SimProcess:
+    """``SimulatedHound`` in a child process on socket-pair links; ``start()`` / ``stop()``.
+
+    The robot side reads the same hardware config (``config_path``) with its channels renamed
+    to ``channels``' names. ``buses``: this process's end of each link, by channel name."""
+
+    def __init__(self, channels: list[str] | tuple[str, ...], config_path: str | Path | None = None, *,
+                 seed: int = 0, reply_bytes: int = 8, fixed_base: bool = False) -> None:
+        self.channels = list(channels)
+        self.config_path = config_path
+        self.seed, self.reply_bytes, self.fixed_base = seed, reply_bytes, fixed_base
+        self.buses: dict[str, SocketPairBus] = {}
+        self.proc: subprocess.Popen | None = None
+        self._control: socket.socket | None = None
+        self._truth: TruthBuffer | None = None
+
+    @property
+    def pid(self) -> int | None:
+        return self.proc.pid if self.proc is not None else None
+
+    def start(self) -> "SimProcess":
+        """Start the child and wait until its robot answers (``SimProcessError`` if it does not)."""
+        ends = {ch: socket_pair() for ch in self.channels}
+        control, child_control = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        truth_fd = TruthBuffer.create()
+        child_fds = [s.fileno() for _, s in ends.values()] + [child_control.fileno(), truth_fd]
+        cmd = [sys.executable, "-m", "sim2sim.sim_process", "--control-fd", str(child_control.fileno()),
+               "--truth-fd", str(truth_fd), "--seed", str(self.seed), "--reply-bytes", str(self.reply_bytes)]
+        cmd += [f"--bus={ch}:{s.fileno()}" for ch, (_, s) in ends.items()]
+        if self.config_path is not None:
+            cmd += ["--config", str(self.config_path)]
+        if self.fixed_base:
+            cmd.append("--fixed-base")
+        try:
+            self.proc = subprocess.Popen(cmd, pass_fds=child_fds, stdin=subprocess.DEVNULL)
+        except OSError as e:
+            raise SimProcessError(f"the simulated robot's process did not start: {e}") from None
+        finally:
+            for _, s in ends.values():
+                s.close()
+            child_control.close()
+        self._truth = TruthBuffer(truth_fd)
+        os.close(truth_fd)
+        self._control = control
+        self.buses = {ch: SocketPairBus(ch, sock=s) for ch, (s, _) in ends.items()}
+        answer = self._first_answer()
+        if not answer.get("ready"):
+            self.stop()
+            raise SimProcessError(f"the simulated robot did not start: {answer.get('error', 'no answer')}")
+        return self
+
+    def _first_answer(self) -> dict:
+        self._control.settimeout(START_TIMEOUT_S)
+        line = b""
+        try:
+            while not line.endswith(b"\n"):
+                chunk = self._control.recv(4096)
+                if not chunk:
+                    return {"error": f"its process exited with status {self.proc.wait()}"}
+                line += chunk
+        except socket.timeout:
+            return {"error": f"no answer within {START_TIMEOUT_S:.0f} s"}
+        finally:
+            self._control.settimeout(None)
+        try:
+            return json.loads(line)
+        except ValueError:
+            return {"error": f"unexpected answer {line[:200]!r}"}
+
+    def apply_fault(self, spec: str) -> None:
+        """Switch a fault on in the robot (a ``SimulatedHound.apply_fault`` spec, checked by
+        ``bus_robot.validate_fault`` beforehand): sent, not waited for, so a caller between
+        ticks never waits on the other process. A spec the robot refuses is printed by it."""
+        self._send({"fault": spec})
+
+    def _send(self, msg: dict) -> None:
+        try:
+            self._control.sendall((json.dumps(msg) + "\n").encode())
+        except OSError as e:
+            raise SimProcessError(f"the simulated robot's process is gone ({e})") from None
+
+    def truth(self) -> dict:
+        """The physics' latest truth: ``velocity_body`` (3,) [m/s, body frame, over the ground],
+        ``height`` [m], ``contact`` (4,) bool and ``roll_heights`` (4,) [m], LEG_NAMES order."""
+        out = self._truth.read() if self._truth is not None else None
+        if out is None:
+            raise SimProcessError("no truth from the simulated robot yet")
+        return out
+
+    def stop(self) -> None:
+        """Stop the robot (its buses closed, its process ended; killed if it does not end)."""
+        if self.proc is not None:
+            if self.proc.poll() is None:
+                try:
+                    self._send({"stop": True})
+                except SimProcessError:
+                    pass
+                try:
+                    self.proc.wait(timeout=STOP_TIMEOUT_S)
+                except subprocess.TimeoutExpired:
+                    self.proc.kill()
+                    self.proc.wait()
+            self.proc = None
+        for b in self.buses.values():
+            b.shutdown()
+        self.buses = {}
+        if self._control is not None:
+            self._control.close()
+            self._control = None
+        if self._truth is not None:
+            self._truth.close()
+            self._truth = None
+
+    def __enter__(self) -> "SimProcess":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+# --- the child ------------------------------------------------------------------------------
+def _child_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="python -m sim2sim.sim_process",
+                                description="The simulated HOUND of SimProcess (started by it, not by hand).")
+    p.add_argument("--bus", action="append", required=True, metavar="CHANNEL:FD")
+    p.add_argument("--control-fd", type=int, required=True)
+    p.add_argument("--truth-fd", type=int, required=True)
+    p.add_argument("--config")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--reply-bytes", type=int, choices=(6, 8), default=8)
+    p.add_argument("--fixed-base", action="store_true")
+    args = p.parse_args(argv)
+    control = socket.socket(fileno=args.control_fd)
+
+    def answer(msg: dict) -> None:
+        control.sendall((json.dumps(msg) + "\n").encode())
+
+    try:
+        from sim2sim.bus_robot import SimulatedHound
+
+        links = [b.rpartition(":") for b in args.bus]
+        buses = {ch: SocketPairBus(ch, fd=int(fd)) for ch, _, fd in links}
+        config: HardwareConfig = load_config(args.config).with_channels(list(buses), "socketpair")
+        sim = SimulatedHound(config, buses, fixed_base=args.fixed_base, reply_bytes=args.reply_bytes, seed=args.seed)
+        truth = TruthBuffer(args.truth_fd)
+        truth.write(sim.truth())
+        sim.on_wake = lambda: truth.write(sim.physics.truth())
+        sim.start()
+    except Exception as e:  # a bad config or descriptor: the parent reports it
+        answer({"error": f"{type(e).__name__}: {e}"})
+        return 2
+    answer({"ready": True})
+    try:
+        for line in control.makefile("r", encoding="utf-8"):
+            msg = json.loads(line)
+            if msg.get("stop"):
+                break
+            if "fault" in msg:
+                try:
+                    sim.apply_fault(str(msg["fault"]))
+                except ValueError as e:
+                    print(f"simulated robot: {e}", file=sys.stderr, flush=True)
+    finally:
+        sim.stop()
+        for b in buses.values():
+            b.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    threading.current_thread().name = "sim-control"
+    sys.exit(_child_main(sys.argv[1:]))

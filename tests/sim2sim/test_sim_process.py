@@ -1,0 +1,106 @@
+"""sim2sim.sim_process: the simulated HOUND in a process of its own (``hound-deploy --hw sim``)."""
+
+import dataclasses
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from hound_deploy import robot
+from hound_deploy.interface import JointCommand
+from hw.can_robot import CanRobot
+from hw.config import load_config
+from sim2sim.sim_process import SimProcess, SimProcessError
+
+KP = np.tile([300.0, 300.0, 400.0], 4)
+KD = np.tile([6.0, 6.0, 8.0], 4)
+
+
+def _config():
+    return dataclasses.replace(load_config().with_channels(["hound-sim"], "socketpair"), reply_timeout=0.005)
+
+
+def _run(r: CanRobot, command: JointCommand, ticks: int):
+    t0 = time.monotonic()
+    for k in range(ticks):
+        r.write(command)
+        time.sleep(max(0.0, t0 + (k + 1) * 0.01 - time.monotonic()))
+    return r.read()
+
+
+@pytest.fixture
+def rig():
+    cfg = _config()
+    sim = SimProcess(cfg.channels, fixed_base=True).start()
+    r = CanRobot(cfg, buses=sim.buses)
+    try:
+        r.start()
+        yield r, sim
+    finally:
+        r.stop()
+        sim.stop()
+
+
+def test_the_robot_answers_from_its_own_process(rig):
+    r, sim = rig
+    assert sim.pid != os.getpid() and os.path.exists(f"/proc/{sim.pid}")
+    target = robot.NOMINAL_POSE + 0.1
+    s = _run(r, JointCommand(q=target, kp=KP, kd=KD), 100)
+    assert s.imu_fresh and s.motor_fresh.all()
+    assert np.abs(s.q - target).max() < 0.05  # every joint moved to its target (fixed base)
+    truth = sim.truth()
+    assert set(truth) == {"velocity_body", "height", "contact", "roll_heights"}
+    assert truth["height"] == pytest.approx(1.0, abs=0.2) and truth["contact"].dtype == bool  # the test stand
+    assert np.all(np.isfinite(truth["roll_heights"]))
+
+
+def test_faults_reach_the_other_process(rig):
+    r, sim = rig
+    sim.apply_fault("silent=RH_knee")
+    s = None
+    for _ in range(50):
+        s = _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 2)
+        if not s.motor_fresh[robot.JOINT_NAMES.index("RH_knee")]:
+            break
+    fresh = dict(zip(robot.JOINT_NAMES, s.motor_fresh))
+    assert not fresh["RH_knee"] and sum(fresh.values()) == 11
+
+
+def test_a_dead_robot_process_is_a_bus_error_not_a_hang():
+    cfg = _config()
+    sim = SimProcess(cfg.channels, fixed_base=True).start()
+    r = CanRobot(cfg, buses=sim.buses)
+    try:
+        r.start()
+        os.kill(sim.pid, signal.SIGKILL)
+        sim.proc.wait(timeout=10)
+        s = _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 3)
+        assert not s.motor_fresh.any()
+        assert any("gone" in f or "closed the link" in f for f in s.faults), s.faults
+    finally:
+        r.stop()
+        sim.stop()
+
+
+def test_stop_ends_the_process_and_a_lost_parent_ends_it_too():
+    sim = SimProcess(["hound-sim"]).start()
+    proc = sim.proc
+    sim.stop()
+    assert proc.poll() is not None and sim.proc is None and not sim.buses
+    sim = SimProcess(["hound-sim"]).start()
+    proc = sim.proc
+    sim._control.close()  # what the parent's exit does: the child must not outlive it
+    try:
+        assert proc.wait(timeout=10) == 0
+    finally:
+        sim._control = None
+        sim.stop()
+
+
+def test_a_robot_that_cannot_start_says_why(tmp_path):
+    bad = tmp_path / "hw.toml"
+    bad.write_text("not = [valid")
+    with pytest.raises(SimProcessError, match="did not start.*ConfigError"):
+        SimProcess(["hound-sim"], bad).start()
