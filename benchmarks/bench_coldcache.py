@@ -3,8 +3,9 @@
 A control loop runs its code once every 10 ms; between ticks the CPU's caches and branch
 predictors hold whatever ran in the meantime (on a shared cloud host: other tenants). This
 prints the cost of one policy call (``Bundle.act``, the stand and trot bundles) back to back, and
-after gaps of 0.1, 1 and 10 ms spent sleeping or spinning, SCHED_FIFO on the loop's own CPU
-with idle CPUs held polling, as ``hound-deploy`` runs. The ratio to the back-to-back figure is
+after gaps of 0.1, 1 and 10 ms spent sleeping or spinning, and after 10 ms with ``Bundle.warm``
+``IDLE_LEAD_S`` before (as the loop does), SCHED_FIFO on the loop's own CPU with idle CPUs held
+polling, as ``hound-deploy`` runs. The ratio to the back-to-back figure is
 what every stage of the tick pays in the loop (``benchmarks/bench_loop.py``), and why the loop's
 stages cost several times their cost in a micro-benchmark.
 
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from hound_deploy import bundle
+from hound_deploy.controller import IDLE_LEAD_S
 from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,21 +55,26 @@ def main() -> None:
             obs = np.zeros((1, b.manifest.observation_size), dtype=np.float32)
             for _ in range(100):
                 b.act(obs)
-            print(f"\n{name}: Bundle.act [µs]      p50       p99   x back-to-back")
+            print(f"\n{name + ': Bundle.act [µs]':38s}      p50       p99   x back-to-back")
             base = None
             for wait, gap in [("back to back", 0.0)] + [(w, g) for g in (1e-4, 1e-3, 1e-2)
-                                                        for w in ("sleep", "spin")]:
+                                                        for w in ("sleep", "spin")] + [("warmed", 1e-2)]:
                 times = np.empty(args.calls)
                 for k in range(args.calls):
-                    if gap:
+                    if wait == "warmed":  # as the loop: Bundle.warm IDLE_LEAD_S before the call
+                        time.sleep(gap - IDLE_LEAD_S)
+                        b.warm()
+                        time.sleep(IDLE_LEAD_S)
+                    elif gap:
                         (time.sleep if wait == "sleep" else spin)(gap)
                     t = time.perf_counter()
                     b.act(obs)
                     times[k] = time.perf_counter() - t
                 p50, p99 = np.percentile(times, [50, 99]) * 1e6
                 base = base or p50
-                label = wait if not gap else f"{wait} {gap * 1e3:g} ms"
-                print(f"  {label:24s} {p50:8.1f}  {p99:8.1f}   {p50 / base:6.1f}")
+                label = wait if not gap else f"{wait} {gap * 1e3:g} ms" if wait != "warmed" else \
+                    f"sleep {gap * 1e3:g} ms, warm {IDLE_LEAD_S * 1e3:g} ms before"
+                print(f"  {label:36s} {p50:8.1f}  {p99:8.1f}   {p50 / base:6.1f}")
 
 
 if __name__ == "__main__":

@@ -168,13 +168,29 @@ class Bundle:
         self.manifest = manifest
         self.path = path
         self._forward = _frozen(module)
+        self.pure = _pure(self._forward)
+        """The forward keeps no state (frozen, writes no attribute, changes no tensor in place):
+        calling it more often than once per tick changes nothing (``warm``)."""
+        self._last = None  # the last observation tensor
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions (n, 12) float64 from observations (n, observation_size)."""
         import torch
 
+        x = self._last = torch.from_numpy(np.asarray(obs, dtype=np.float32))
         with torch.inference_mode():
-            return self._forward(torch.from_numpy(np.asarray(obs, dtype=np.float32))).numpy().astype(float)
+            return self._forward(x).numpy().astype(float)
+
+    def warm(self) -> None:
+        """Run the forward once more on the last observation, the result thrown away, to bring
+        its code and weights back into the CPU's caches shortly before the next tick needs them
+        (once per 10 ms, other work evicts them: ``benchmarks/bench_coldcache.py``). Nothing for a
+        module that is not ``pure`` or before the first ``act``."""
+        if self.pure and self._last is not None:
+            import torch
+
+            with torch.inference_mode():
+                self._forward(self._last)
 
 
 def _frozen(module):
@@ -190,6 +206,33 @@ def _frozen(module):
             return torch.jit.freeze(module)
     except Exception:  # TorchScript refuses some modules (e.g. attributes changed by forward)
         return module
+
+
+def _pure(forward) -> bool:
+    """True for a frozen TorchScript forward whose graph sets no attribute and calls no in-place
+    operator (``aten::add_`` and the like): its output depends on its input alone."""
+    import torch
+
+    if not isinstance(forward, torch.jit.ScriptModule) or getattr(forward, "training", False):
+        return False
+    try:
+        graph = forward.graph
+    except RuntimeError:
+        return False
+
+    def nodes(block):
+        for n in block.nodes():
+            yield n
+            for b in n.blocks():
+                yield from nodes(b)
+
+    if any(True for _ in forward.named_buffers()) or any(True for _ in forward.named_parameters()):
+        return False  # not frozen: state it could change
+    for n in nodes(graph):
+        kind = n.kind()
+        if kind in ("prim::SetAttr", "prim::CallMethod", "prim::CallFunction") or kind.endswith("_"):
+            return False
+    return True
 
 
 def save(module, manifest: Manifest, path: str | Path) -> Path:

@@ -33,10 +33,15 @@ SWITCH_INTERVAL_S = 0.0005
 """While the loop runs, another Python thread (log writer, dashboard bridge, simulated robot)
 hands the interpreter lock back within 0.5 ms of the loop asking for it (CPython's default: 5 ms)."""
 
-IDLE_LEAD_S = 0.001
+IDLE_LEAD_S = 0.0015
 """Besides right after each tick, ``RobotInterface.idle`` runs once more this long before the next
 deadline (when the slack allows), so that frames that arrived in the meantime (motor replies,
-IMU samples) are handled outside the tick and the tick reads only the newest."""
+IMU samples) are handled outside the tick and the tick reads only the newest; then
+``Bundle.warm`` brings the policy back into the CPU's caches if ``WARM_MARGIN_S`` is left."""
+
+WARM_MARGIN_S = 0.0008
+"""``Bundle.warm`` (0.1–0.8 ms once per period on the CI VM) runs only this long or longer before
+the deadline: the tick itself must start on time."""
 
 STAGES = ("read", "estimate", "policy", "supervise", "write", "compute", "tick")
 """Per-tick timings: the five stages; compute = read..supervise (CPU work); tick = all (with bus I/O)."""
@@ -261,6 +266,8 @@ class Controller:
                 if k and self.idle_lead is not None and deadline - self.clock.now() > self.idle_lead:
                     self.clock.sleep_until(deadline - self.idle_lead)
                     self.robot.idle()
+                    if deadline - self.clock.now() > WARM_MARGIN_S:
+                        self.bundle.warm()
                 self.clock.sleep_until(deadline)
                 elapsed = self.clock.now() - t0
                 reason = should_stop()

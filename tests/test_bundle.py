@@ -42,6 +42,51 @@ def test_round_trip_same_outputs(tmp_path):
     np.testing.assert_allclose(b.manifest.joint_targets(np.zeros((1, 12))), m.default_pose[None])
 
 
+class Counter(torch.nn.Module):
+    """A policy with state: its output depends on how often it was called."""
+
+    def __init__(self, n_in: int):
+        super().__init__()
+        self.n_in = n_in
+        self.register_buffer("calls", torch.zeros(1))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        self.calls.add_(1.0)
+        return self.calls.expand(obs.size(0), 12) * 0.0 + obs[:, :12] * 0.0 + self.calls * 1e-3
+
+
+class Recurrent(torch.nn.Module):
+    """A policy that keeps a hidden state as an attribute."""
+
+    def __init__(self, n_in: int):
+        super().__init__()
+        self.h = torch.zeros(1, 12)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        self.h = 0.5 * self.h + 1e-3 * obs[:, :12]
+        return self.h
+
+
+def test_warm_calls_change_nothing(tmp_path):
+    m = stand_manifest()
+    obs = np.random.default_rng(1).normal(size=(1, m.observation_size)).astype(np.float32)
+    pure = bundle.load(bundle.save(Mlp(m.observation_size), m, tmp_path / "mlp.pt"))
+    assert pure.pure
+    pure.warm()  # before any act: nothing to run
+    first = pure.act(obs)
+    for _ in range(3):
+        pure.warm()
+    np.testing.assert_array_equal(pure.act(obs), first)
+    for name, net in (("counter", Counter), ("recurrent", Recurrent)):
+        b = bundle.load(bundle.save(net(m.observation_size), m, tmp_path / f"{name}.pt"))
+        assert not b.pure, name  # warm would advance its state: it runs nothing
+        b.act(obs)
+        expect = bundle.load(b.path)
+        expect.act(obs)
+        b.warm()
+        np.testing.assert_array_equal(b.act(obs), expect.act(obs))
+
+
 def test_shipped_stand_bundle(tmp_path):
     b = bundle.load("policies/stand.pt")
     assert b.manifest.observation_size == 132
