@@ -21,6 +21,7 @@ The protocol code (``hw.protocol``) never sees a bus; this module never sees joi
 
 from __future__ import annotations
 
+import math
 import select
 import socket
 import time
@@ -224,6 +225,7 @@ class MotorBus:
         self._rx = _Receiver(self._bus_list, self.channels, frame_log)
         self._pending: _Pending | None = None
         self._last = None
+        self._final: MotorReadings | None = None  # the pending exchange's readings, finished in the slack
         self._closed = False
 
     @staticmethod
@@ -307,6 +309,11 @@ class MotorBus:
         p.replies[int(idx)] = (stamp, data)
 
     @property
+    def final(self) -> MotorReadings | None:
+        """The pending exchange's motor readings once ``poll`` found them final, else None."""
+        return self._final
+
+    @property
     def pending(self) -> bool:
         """An exchange was sent and its readings not yet collected."""
         return self._pending is not None
@@ -327,11 +334,20 @@ class MotorBus:
     def poll(self) -> None:
         """Handle the frames queued now (replies into the exchange being collected, IMU samples)
         without waiting, so that the next ``collect`` has only the latest frames left; the
-        loop calls it in its slack. Nothing happens when no exchange is pending."""
+        loop calls it in its slack. Once every reply is in (or the reply deadline has passed),
+        the exchange's motor readings are final and are worked out here, not in ``collect``.
+        Nothing happens when no exchange is pending."""
         p = self._pending
         if p is not None:
             for item in self._rx.drain():
                 self._handle(item, p.faults)
+            if self._final is None and (self._complete(p) or time.monotonic() > p.deadline):
+                self._final = self._readings(p.motors, p.sent_at, p.replies, p.faults)
+
+    @staticmethod
+    def _complete(p: _Pending) -> bool:
+        """Every motor asked (and sent to) has replied."""
+        return len(p.replies) == np.count_nonzero(np.isfinite(p.sent_at))
 
     def collect(self) -> MotorReadings:
         """Readings of the last send: what arrived since, then waiting for replies still missing
@@ -339,15 +355,17 @@ class MotorBus:
         p = self._pending or _Pending(np.empty(0, dtype=np.intp), np.full(len(self.ids), np.nan), -np.inf, [])
         for item in self._rx.drain():
             self._handle(item, p.faults)
-        expected = set(np.flatnonzero(np.isfinite(p.sent_at)).tolist())  # asked, and sent
-        while not expected.issubset(p.replies):
-            remaining = p.deadline - time.monotonic()
-            if remaining <= 0:
-                break
-            for item in self._rx.wait(remaining):
-                self._handle(item, p.faults)
+        r, self._final = self._final, None
+        if r is None:
+            while not self._complete(p):
+                remaining = p.deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                for item in self._rx.wait(remaining):
+                    self._handle(item, p.faults)
+            r = self._readings(p.motors, p.sent_at, p.replies, p.faults)
         self._pending = None
-        return self._readings(p.motors, p.sent_at, p.replies, p.faults)
+        return self._stamped(r)
 
     def exchange_frames(self, frames: np.ndarray, motors: np.ndarray | None = None,
                         timeout: float | None = None) -> MotorReadings:
@@ -356,6 +374,7 @@ class MotorBus:
         return self.collect()
 
     def _readings(self, motors, sent_at, replies, faults) -> MotorReadings:
+        """The motor part of an exchange's readings (``_stamped`` adds the IMU)."""
         n = len(self.ids)
         last = self._last
         if last is not None:
@@ -394,14 +413,18 @@ class MotorBus:
         if bad_code.any():
             faults.extend(f"motor {JOINT_NAMES[i]} (id {self.ids[i]}): driver error code {err[i]}"
                           for i in np.flatnonzero(bad_code))
+        self._last = MotorReadings(pos, vel, tau, temp, err, fresh, stale, latency, None, math.inf, math.nan, faults)
+        return self._last
+
+    def _stamped(self, r: MotorReadings) -> MotorReadings:
+        """``r`` with the latest IMU sample and its age, stamped now."""
         now = time.monotonic()
         imu_age = now - self.imu_stamp
+        faults = r.faults
         if imu_age > self.config.imu.stale_after:
-            faults.append(f"imu: no complete sample for {imu_age:.3f} s")
-        bus_error = any(f.startswith("bus ") for f in faults)
-        self._last = MotorReadings(pos, vel, tau, temp, err, fresh, stale, latency, self.imu, imu_age, now, faults,
-                                   bus_error)
-        return self._last
+            faults = faults + [f"imu: no complete sample for {imu_age:.3f} s"]
+        return MotorReadings(r.position, r.velocity, r.torque, r.temperature, r.error, r.fresh, r.stale, r.latency,
+                             self.imu, imu_age, now, faults, any(f.startswith("bus ") for f in faults))
 
     # --- commands ----------------------------------------------------------------------------
     def send(self, p, v, kp, kd, t, timeout: float | None = None) -> None:

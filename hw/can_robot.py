@@ -25,6 +25,8 @@ class CanRobot(RobotInterface):
         self.bus = MotorBus(self.config, buses, frame_log)
         self.damping_kd = damping_kd
         self._readings: MotorReadings | None = None
+        self._joint: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # of the readings named next
+        self._joint_of: np.ndarray | None = None  # the motor positions _joint was worked out from
         self._started = False
 
     def start(self) -> None:
@@ -49,13 +51,12 @@ class CanRobot(RobotInterface):
         if self.bus.pending:
             self._readings = self.bus.collect()
         r = self._readings
-        tr = self.transmission
+        q, dq, tau = self._joint if r.position is self._joint_of else self._to_joint(r)
+        self._joint_of = None  # every other read makes new arrays
         imu = r.imu
         imu_fresh = imu is not None and r.imu_age <= self.config.imu.stale_after
         return RobotState(
-            stamp=r.stamp,
-            q=tr.to_joint_position(r.position), dq=tr.to_joint_velocity(r.velocity),
-            tau=tr.to_joint_torque(r.torque),
+            stamp=r.stamp, q=q, dq=dq, tau=tau,
             quat_wxyz=imu.quat_wxyz if imu is not None else np.array([np.nan] * 4),
             gyro=imu.gyro if imu is not None else np.full(3, np.nan),
             accel=imu.accel if imu is not None else np.full(3, np.nan),
@@ -70,11 +71,19 @@ class CanRobot(RobotInterface):
             tr.to_motor_position(command.q), tr.to_motor_velocity(command.dq),
             tr.gains_to_motor(command.kp), tr.gains_to_motor(command.kd), tr.to_motor_torque(command.tau))
 
+    def _to_joint(self, r: MotorReadings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        tr = self.transmission
+        return tr.to_joint_position(r.position), tr.to_joint_velocity(r.velocity), tr.to_joint_torque(r.torque)
+
     def idle(self) -> None:
         """In the loop's slack: handle the replies and IMU frames that arrived since the last
-        ``write`` (the next ``read`` then has only the newest left), and write the frames of the
-        candump log recorded since the last call."""
+        ``write`` (the next ``read`` then has only the newest left; once every reply is in, the
+        joint-space state is worked out here too), and write the frames of the candump log
+        recorded since the last call."""
         self.bus.poll()
+        final = self.bus.final
+        if final is not None and final.position is not self._joint_of:
+            self._joint, self._joint_of = self._to_joint(final), final.position
         self.bus.flush_log()
 
     def stop(self) -> None:

@@ -86,6 +86,32 @@ def test_frames_handled_in_the_slack_are_judged_by_their_arrival(rig, can_channe
     assert r.health()["latency_ms"]["p50"] < timeout * 1e3
 
 
+def test_an_exchange_finished_in_the_slack_reads_the_same_with_the_newest_imu(rig, can_channel):
+    """Once every reply is in, ``idle()`` works the readings out; the ``read`` at the tick then
+    gives them unchanged (joint space, freshness, latency) with the IMU sample of that moment."""
+    r, sim = rig
+    command = JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD)
+    finished = 0
+    for _ in range(20):
+        r.write(command)
+        assert r.bus.final is None
+        if not eventually(lambda: (r.idle(), r.bus.final is not None)[1], timeout=10 * r.config.reply_timeout):
+            continue  # a reply missing (emulated VM): this exchange is collected at the read instead
+        final = r.bus.final
+        assert final.fresh.all() and final.imu is None  # the motor part only
+        expect_q = r.transmission.to_joint_position(final.position)
+        stamp_before = r.bus.imu_stamp
+        time.sleep(3 * r.config.imu.stale_after / 10)  # IMU frames keep coming meanwhile
+        t_read = time.monotonic()
+        s = r.read()
+        finished += 1
+        np.testing.assert_array_equal(s.q, expect_q)
+        assert s.motor_fresh.all() and not s.faults and s.imu_fresh
+        assert r.bus.imu_stamp > stamp_before and s.stamp >= t_read  # the IMU and the stamp of the read
+        assert r.read().q is not s.q  # a second read makes new arrays
+    assert finished >= (15 if can_channel[0] == "virtual" else 5)
+
+
 def test_startup_names_silent_motors(can_channel):
     cfg = _config(can_channel)
     sim = start_sim(cfg)
