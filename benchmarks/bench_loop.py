@@ -1,4 +1,4 @@
-"""Benchmark: the 100 Hz loop against the simulated HOUND on a virtual CAN bus (``--hw sim``).
+"""Benchmark: the 100 Hz loop against the simulated HOUND on its CAN link (``--hw sim``).
 
 For each bundle (the stand bundle, and trot.pt when shipped), runs the real controller for
 ``--duration`` seconds with the absolute-deadline scheduler, then the same with a naive loop that
@@ -9,12 +9,15 @@ zero overruns.
 
 As ``hound-deploy``, the loop runs SCHED_FIFO with its memory locked where permitted (``--no-rt``:
 the default scheduler), on a CPU of its own (``--cpu``), with the state estimator (the stand
-bundle also without it: ``--estimator``), and idle CPUs are held polling
-(``/dev/cpu_dma_latency`` = 0) unless ``--cpu-latency-off``. A summary table ends the run.
+bundle also without it: ``--estimator``) in a process of its own (``--no-estimator-process``:
+inside the tick), the simulated robot in another (``--sim thread``: on threads of the loop's
+process), and idle CPUs are held polling (``/dev/cpu_dma_latency`` = 0) unless
+``--cpu-latency-off``. A summary table ends the run.
 ``benchmarks/bench_wakeup.py`` measures the machine's own wake-up latency, the floor under the
 period error and overruns printed here.
 
     python benchmarks/bench_loop.py --duration 60 [--no-rt] [--cpu off] [--estimator on|off] [--cpu-latency-off]
+        [--no-estimator-process] [--sim thread]
 """
 
 from __future__ import annotations
@@ -55,7 +58,7 @@ class SleepAfterComputeClock(WallClock):
 
 
 def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = False,
-        cpu: int | str | None = "auto", sim: str = "process") -> dict:
+        cpu: int | str | None = "auto", sim: str = "process", estimator_process: bool = True) -> dict:
     b = bundle.load(policy)
     interface = "socketpair" if sim == "process" else "virtual"
     cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench"], interface),
@@ -64,13 +67,19 @@ def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = 
     try:
         robot = SimProcess(cfg.channels) if sim == "process" else SimulatedHound(cfg)
         with robot:
-            robot_if = CanRobot(cfg, buses=getattr(robot, "buses", None) if sim == "process" else None)
+            robot_if = CanRobot(cfg, buses=robot.buses if sim == "process" else None)
             clock = SleepAfterComputeClock(b.manifest.control_period) if naive else WallClock()
-            c = Controller(robot_if, b, clock, estimator=_make_estimator() if estimator else None,
-                           idle_lead=None if naive else IDLE_LEAD_S)  # the naive loop sleeps once per tick
-            # as hound-deploy: the loop's own CPU, once every thread runs
-            with LoopCpu(cpu, processes=(robot.pid,) if sim == "process" else ()):
-                res = c.run(duration)
+            est = _make_estimator(estimator_process) if estimator else None
+            try:
+                c = Controller(robot_if, b, clock, estimator=est,
+                               idle_lead=None if naive else IDLE_LEAD_S)  # the naive loop sleeps once per tick
+                # as hound-deploy: the loop's own CPU, once every thread and process runs
+                others = tuple(x.pid for x in (robot, est) if getattr(x, "pid", None))
+                with LoopCpu(cpu, processes=others):
+                    res = c.run(duration)
+            finally:
+                if hasattr(est, "close"):
+                    est.close()
     finally:
         if rt:
             normal_priority()
@@ -107,6 +116,8 @@ def main() -> None:
     ap.add_argument("--estimator", choices=("auto", "on", "off"), default="auto",
                     help="the state estimator in the loop: auto (default) runs the stand bundle without and "
                          "with it, trained bundles with it")
+    ap.add_argument("--estimator-process", action=argparse.BooleanOptionalAction, default=True,
+                    help="the estimator in a process of its own, as hound-deploy (default), or inside the tick")
     ap.add_argument("--sim", choices=("process", "thread"), default="process",
                     help="the simulated robot in a process of its own, as hound-deploy --hw sim (default), or in "
                          "the loop's process on threads (sharing its interpreter lock)")
@@ -123,7 +134,7 @@ def main() -> None:
             results = {}
             for naive in (False, True):
                 r = results[naive] = run(p, args.duration, naive, estimator=estimator, rt=args.rt, cpu=cpu,
-                                         sim=args.sim)
+                                         sim=args.sim, estimator_process=args.estimator_process)
                 for w in r["warnings"]:
                     print(f"warning: {w}")
                 print(f"\n{case}, {'sleep-after-compute' if naive else 'absolute deadlines'}: {r['ticks']} ticks, "

@@ -61,6 +61,10 @@ def deploy_parser() -> argparse.ArgumentParser:
                    help="hold the CPU wake-up latency limit (/dev/cpu_dma_latency) at US µs while running, warning "
                         "when not permitted: idle CPUs then poll instead of sleeping and the loop wakes on time "
                         "(default %(default)s; 'off' leaves the system's idle states alone)")
+    p.add_argument("--estimator-process", action=argparse.BooleanOptionalAction, default=True,
+                   help="run the state estimator in a process of its own on another CPU (default): the tick only "
+                        "hands each reading over, and the estimate the supervisor and telemetry see is one reading "
+                        "(10 ms) behind; --no-estimator-process runs it inside the tick, before the policy")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the browser dashboard")
     p.add_argument("--dashboard-port", type=int, default=8080, help="dashboard port (default %(default)s)")
     p.add_argument("--dashboard-host", default="127.0.0.1", help="dashboard bind address (default %(default)s)")
@@ -160,7 +164,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
     latency = CpuLatencyHold(args.cpu_latency) if args.cpu_latency is not None else None
     if latency is not None and latency.warning:
         print(f"hound-deploy: warning: {latency.warning}", file=sys.stderr)
-    sim = None
+    sim = estimator = None
     loop_cpu = LoopCpu(None)
     if args.hw == "sim":
         from sim2sim.sim_process import SimProcess, SimProcessError
@@ -181,7 +185,11 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
                                 can_log=str(log.can_log_path) if log else None)
         except MotorBusError as e:
             return _fail(str(e))
-        estimator = _make_estimator()
+        try:
+            estimator = _make_estimator(args.estimator_process)
+        except (RuntimeError, ValueError) as e:
+            robot_if.stop()
+            return _fail(str(e))
         controller = Controller(robot_if, policy, WallClock(), estimator=estimator,
                                 supervisor_config=SupervisorConfig(stand_up_time=args.stand_up_time),
                                 telemetry=ring, truth=sim.truth if sim else None)
@@ -212,7 +220,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
                 return _fail(str(e))
         if log:
             log.start()
-        loop_cpu = LoopCpu(args.cpu, processes=(sim.pid,) if sim else ())
+        loop_cpu = LoopCpu(args.cpu, processes=tuple(x.pid for x in (sim, estimator) if getattr(x, "pid", None)))
         if loop_cpu.warning:
             print(f"hound-deploy: warning: {loop_cpu.warning}", file=sys.stderr)
         print(f"hound-deploy: {policy.path.name} on {args.hw} ({config.interface}), "
@@ -241,6 +249,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
             "bus": robot_if.health(),
             "cpu_latency_us": latency.limit_us if latency is not None and latency.held else None,
             "scheduler": scheduler, "realtime_refused": rt_warnings, "loop_cpu": loop_cpu.cpu,
+            "estimator": estimator.name, "estimator_readings_dropped": getattr(estimator, "dropped", 0),
         }
         if controller.truth_stats:
             report["sim_truth_in_policy"] = controller.truth_stats
@@ -268,17 +277,22 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
             log.close()
         if sim is not None:
             sim.stop()
+        if hasattr(estimator, "close"):
+            estimator.close()
         if latency is not None:
             latency.close()
         loop_cpu.release()
 
 
-def _make_estimator():
-    """The proprioceptive estimator when it is available (hound_deploy.estimation)."""
-    try:
-        from hound_deploy.estimation import default_estimator
-    except ImportError:
-        return None
+def _make_estimator(own_process: bool = False):
+    """The proprioceptive estimator (the linear KF, default config): in a process of its own
+    (``ProcessEstimator``, started here; one reading behind) or to run inside the tick."""
+    from hound_deploy.estimation import default_estimator
+
+    if own_process:
+        from hound_deploy.estimation.process import ProcessEstimator
+
+        return ProcessEstimator().start()
     return default_estimator()
 
 

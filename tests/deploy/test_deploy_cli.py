@@ -38,6 +38,8 @@ def test_stand_bundle_30s_holds_the_pose(tmp_path):
         h = rep["sim_truth_in_policy"]
         assert 0.52 <= h["roll_height_min_m"] and h["roll_height_max_m"] <= 0.66
     assert rep["ticks"] >= 3000
+    assert rep["interface"] == "socketpair"  # the simulated robot answered from its own process
+    assert rep["estimator"] == "linear_kf (own process)"
     # the run held idle CPUs awake where the system lets it (root, as in CI), and let go after
     writable = os.access(CPU_LATENCY_DEVICE, os.W_OK)
     assert rep["cpu_latency_us"] == (0 if writable else None)
