@@ -28,7 +28,6 @@ import os
 import socket
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +55,7 @@ class TruthBuffer:
     def __init__(self, fd: int) -> None:
         self._map = mmap.mmap(fd, _TRUTH_SIZE * 8)
         self.a = np.frombuffer(self._map, dtype=np.float64)
+        self._last: dict | None = None
 
     @staticmethod
     def create() -> int:
@@ -74,13 +74,16 @@ class TruthBuffer:
         a[0] += 1.0
 
     def read(self) -> dict | None:
-        """The latest record, or None before the first one."""
+        """The latest record (the last consistent one while a write never completes, e.g. its
+        writer died in it), or None before the first one."""
         a = self.a
         for _ in range(1000):
             seq = a[0]
             values = a[1:].copy()
             if seq == a[0] and not seq % 2:
                 break
+        else:
+            return self._last
         if seq == 0:
             return None
         out, i = {}, 0
@@ -89,6 +92,7 @@ class TruthBuffer:
             i += n
         out["height"] = float(out["height"][0])
         out["contact"] = out["contact"] > 0.5
+        self._last = out
         return out
 
     def close(self) -> None:
@@ -266,5 +270,4 @@ def _child_main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    threading.current_thread().name = "sim-control"
     sys.exit(_child_main(sys.argv[1:]))

@@ -96,13 +96,16 @@ class EstimateBuffer:
         a[0] += 1.0
 
     def read(self, source: str) -> tuple[float, Estimate] | None:
-        """(sequence, the newest estimate), or None before the first one."""
+        """(sequence, the newest estimate), or None before the first one or while a write is
+        incomplete."""
         a, s = self.a, OUT_SLICES
         for _ in range(1000):
             seq = a[0]
             values, reason = a.copy(), self.reason.copy()
             if seq == a[0] and not seq % 2:
                 break
+        else:  # a write that never completes (its writer died in it): nothing new
+            return None
         if seq == 0:
             return None
         n = int(values[s["reason_bytes"]][0])

@@ -105,3 +105,20 @@ def test_bad_estimators_are_named():
         ProcessEstimator("ukf")
     with pytest.raises(RuntimeError, match="did not start.*No such file|did not start.*EstimatorConfigError"):
         ProcessEstimator(config="/nonexistent/est.toml").start()
+
+
+def test_a_write_that_never_completes_is_not_read(readings):
+    from hound_deploy.estimation.process import EstimateBuffer
+
+    buf = EstimateBuffer(EstimateBuffer.create())
+    try:
+        assert buf.read("linear_kf") is None  # nothing written yet
+        e = default_estimator()
+        state, gait, dt = readings[0]
+        buf.write(e.update(state, dt, gait))
+        seq, got = buf.read("linear_kf")
+        assert seq == 2 and got.stamp == state.stamp
+        buf.a[0] += 1  # a writer that died half-way
+        assert buf.read("linear_kf") is None
+    finally:
+        buf.close()

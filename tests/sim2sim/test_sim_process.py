@@ -104,3 +104,21 @@ def test_a_robot_that_cannot_start_says_why(tmp_path):
     bad.write_text("not = [valid")
     with pytest.raises(SimProcessError, match="did not start.*ConfigError"):
         SimProcess(["hound-sim"], bad).start()
+
+
+def test_truth_keeps_its_last_whole_record():
+    from sim2sim.sim_process import TruthBuffer
+
+    buf = TruthBuffer(TruthBuffer.create())
+    try:
+        assert buf.read() is None
+        truth = {"velocity_body": np.array([0.1, 0.2, 0.3]), "height": 0.55, "contact": np.array([1, 0, 1, 0]),
+                 "roll_heights": np.full(4, 0.6)}
+        buf.write(truth)
+        assert buf.read()["height"] == 0.55
+        buf.a[0] += 1  # a writer that died half-way through the next record
+        buf.a[1] = 99.0
+        got = buf.read()
+        assert got["height"] == 0.55 and got["velocity_body"][0] == 0.1 and got["contact"].tolist() == [1, 0, 1, 0]
+    finally:
+        buf.close()
