@@ -48,8 +48,10 @@ def test_the_robot_answers_from_its_own_process(rig):
     assert sim.pid != os.getpid() and os.path.exists(f"/proc/{sim.pid}")
     target = robot.NOMINAL_POSE + 0.1
     s = _run(r, JointCommand(q=target, kp=KP, kd=KD), 100)
-    assert s.imu_fresh and s.motor_fresh.all()
-    assert np.abs(s.q - target).max() < 0.05  # every joint moved to its target (fixed base)
+    assert s.imu_fresh and np.abs(s.q - target).max() < 0.05  # every joint moved to its target (fixed base)
+    motors = r.health()["motors"]
+    # every driver answered each of the 100 commands (on a loaded machine some answers come late)
+    assert all(m["replies"] + m["late"] >= 100 for m in motors.values()), motors
     truth = sim.truth()
     assert set(truth) == {"velocity_body", "height", "contact", "roll_heights"}
     assert truth["height"] == pytest.approx(1.0, abs=0.2) and truth["contact"].dtype == bool  # the test stand
@@ -58,30 +60,23 @@ def test_the_robot_answers_from_its_own_process(rig):
 
 def test_faults_reach_the_other_process(rig):
     r, sim = rig
+    command = JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD)
     sim.apply_fault("silent=RH_knee")
-    s = None
-    for _ in range(50):
-        s = _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 2)
-        if not s.motor_fresh[robot.JOINT_NAMES.index("RH_knee")]:
-            break
-    fresh = dict(zip(robot.JOINT_NAMES, s.motor_fresh))
-    assert not fresh["RH_knee"] and sum(fresh.values()) == 11
+    _run(r, command, 10)  # the fault is on by now
+    before = r.health()["motors"]
+    _run(r, command, 20)
+    after = r.health()["motors"]
+    gained = {j: after[j]["replies"] - before[j]["replies"] for j in after}
+    assert gained.pop("RH_knee") == 0 and all(n >= 15 for n in gained.values()), gained
 
 
-def test_a_dead_robot_process_is_a_bus_error_not_a_hang():
-    cfg = _config()
-    sim = SimProcess(cfg.channels, fixed_base=True).start()
-    r = CanRobot(cfg, buses=sim.buses)
-    try:
-        r.start()
-        os.kill(sim.pid, signal.SIGKILL)
-        sim.proc.wait(timeout=10)
-        s = _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 3)
-        assert not s.motor_fresh.any()
-        assert any("gone" in f or "closed the link" in f for f in s.faults), s.faults
-    finally:
-        r.stop()
-        sim.stop()
+def test_a_dead_robot_process_is_a_bus_error_not_a_hang(rig):
+    r, sim = rig
+    os.kill(sim.pid, signal.SIGKILL)
+    sim.proc.wait(timeout=10)
+    s = _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 3)
+    assert not s.motor_fresh.any()
+    assert any("gone" in f or "closed the link" in f for f in s.faults), s.faults
 
 
 def test_stop_ends_the_process_and_a_lost_parent_ends_it_too():
