@@ -89,10 +89,11 @@ def test_injected_fault_reaches_damping(tmp_path, fault, reason, budget):
 
 
 def test_nan_bundle_reaches_damping(tmp_path, nan_bundle):
-    r = deploy("--hw", "sim", "--duration", "3", "--no-dashboard", "--stand-up-time", "1",
+    r = deploy("--hw", "sim", "--duration", "3", "--no-dashboard", "--stand-up-time", "1", "--no-estimator-process",
                "--policy", str(nan_bundle), "--report", str(tmp_path / "r.json"))
     assert r.returncode == 3
     rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["estimator"] == "linear_kf"  # inside the tick
     enter = next((t["tick"] for t in rep["transitions"] if t["dst"] == "POLICY"), None)
     if enter is None:
         pytest.skip(f"a timing fault before POLICY on a loaded machine: {rep['faults']}")
