@@ -78,7 +78,7 @@ def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = 
                 with LoopCpu(cpu, processes=others):
                     res = c.run(duration)
             finally:
-                if hasattr(est, "close"):
+                if est is not None:
                     est.close()
     finally:
         if rt:

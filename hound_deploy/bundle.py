@@ -213,11 +213,7 @@ def _pure(forward) -> bool:
     operator (``aten::add_`` and the like): its output depends on its input alone."""
     import torch
 
-    if not isinstance(forward, torch.jit.ScriptModule) or getattr(forward, "training", False):
-        return False
-    try:
-        graph = forward.graph
-    except RuntimeError:
+    if not isinstance(forward, torch.jit.ScriptModule):
         return False
 
     def nodes(block):
@@ -228,7 +224,7 @@ def _pure(forward) -> bool:
 
     if any(True for _ in forward.named_buffers()) or any(True for _ in forward.named_parameters()):
         return False  # not frozen: state it could change
-    for n in nodes(graph):
+    for n in nodes(forward.graph):
         kind = n.kind()
         if kind in ("prim::SetAttr", "prim::CallMethod", "prim::CallFunction") or kind.endswith("_"):
             return False

@@ -277,7 +277,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
             log.close()
         if sim is not None:
             sim.stop()
-        if hasattr(estimator, "close"):
+        if estimator is not None:
             estimator.close()
         if latency is not None:
             latency.close()

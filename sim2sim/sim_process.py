@@ -7,10 +7,11 @@ would wait for it behind them, which never happens on the robot. ``SimProcess`` 
 
 - one ``hw.socketpair_bus.SocketPairBus`` per channel: the frames of ``hw.protocol`` and
   ``hw.imu_frames``, as on the robot's CAN;
-- a control socket, JSON lines: ``{"fault": SPEC}`` (a ``SimulatedHound.apply_fault`` spec),
-  ``{"stop": true}``; the child ends when it is closed (its parent gone: no orphan robot);
-- the physics' truth (body velocity, height, foot contacts, roll-joint heights) in shared memory
-  (a memfd), published at each physics wake-up under a sequence counter and read without a round
+- a control socket (seqpacket, one JSON message each): ``{"fault": SPEC}`` (a
+  ``SimulatedHound.apply_fault`` spec); the child ends when it is closed (``stop``, or its
+  parent gone: no orphan robot);
+- the physics' truth (body velocity, height, foot contacts, roll-joint heights) in a
+  ``hound_deploy.child.SharedRecord``, published at each physics wake-up and read without a round
   trip, for reports and telemetry.
 
     sim = SimProcess(config).start()          # config: the robot side's channels are its own
@@ -23,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import mmap
 import os
 import socket
 import subprocess
@@ -32,63 +32,42 @@ from pathlib import Path
 
 import numpy as np
 
+from hound_deploy.child import ChildError, SharedRecord, end_child, start_child
 from hw.config import HardwareConfig, load_config
 from hw.socketpair_bus import SocketPairBus, socket_pair
 
-START_TIMEOUT_S = 30.0
-STOP_TIMEOUT_S = 5.0
 _TRUTH = (("velocity_body", 3), ("height", 1), ("contact", 4), ("roll_heights", 4))
-"""Shared truth layout after the sequence counter: (name, size), float64."""
-_TRUTH_SIZE = 1 + sum(n for _, n in _TRUTH)
+"""The truth record's layout: (name, size), float64."""
+_TRUTH_SIZE = sum(n for _, n in _TRUTH)
 
 
 class SimProcessError(RuntimeError):
-    """The simulated robot's process did not start (the message says why)."""
+    """The simulated robot's process did not start or is gone (the message says why)."""
 
 
 class TruthBuffer:
-    """The truth record in shared memory: one writer (the child's physics thread), any readers.
-
-    Slot 0 is a sequence counter, odd while a write is in progress; a reader retries until it
-    sees the same even count before and after its copy (a seqlock)."""
+    """The truth as a ``SharedRecord``: written by the child's physics thread, read by the loop."""
 
     def __init__(self, fd: int) -> None:
-        self._map = mmap.mmap(fd, _TRUTH_SIZE * 8)
-        self.a = np.frombuffer(self._map, dtype=np.float64)
+        self.record = SharedRecord(fd, _TRUTH_SIZE)
         self._last: dict | None = None
 
     @staticmethod
     def create() -> int:
-        """A new zero-filled shared region; returns its file descriptor (inheritable by a child)."""
-        fd = os.memfd_create("hound-sim-truth", 0)
-        os.ftruncate(fd, _TRUTH_SIZE * 8)
-        return fd
+        return SharedRecord.create(_TRUTH_SIZE)
 
     def write(self, truth: dict) -> None:
-        a = self.a
-        a[0] += 1.0
-        i = 1
-        for name, n in _TRUTH:
-            a[i:i + n] = truth[name]
-            i += n
-        a[0] += 1.0
+        self.record.write(np.concatenate([np.ravel(truth[name]) for name, _ in _TRUTH]))
 
     def read(self) -> dict | None:
-        """The latest record (the last consistent one while a write never completes, e.g. its
-        writer died in it), or None before the first one."""
-        a = self.a
-        for _ in range(1000):
-            seq = a[0]
-            values = a[1:].copy()
-            if seq == a[0] and not seq % 2:
-                break
-        else:
+        """The latest record (the last whole one while a write never completes, e.g. its writer
+        died in it), or None before the first one."""
+        got = self.record.read()
+        if got is None:
             return self._last
-        if seq == 0:
-            return None
-        out, i = {}, 0
+        values, out, i = got[1], {}, 0
         for name, n in _TRUTH:
-            out[name] = values[i:i + n].copy()
+            out[name] = values[i:i + n]
             i += n
         out["height"] = float(out["height"][0])
         out["contact"] = out["contact"] > 0.5
@@ -96,8 +75,7 @@ class TruthBuffer:
         return out
 
     def close(self) -> None:
-        del self.a
-        self._map.close()
+        self.record.close()
 
 
 class SimProcess:
@@ -123,7 +101,7 @@ class SimProcess:
     def start(self) -> "SimProcess":
         """Start the child and wait until its robot answers (``SimProcessError`` if it does not)."""
         ends = {ch: socket_pair() for ch in self.channels}
-        control, child_control = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        control, child_control = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         truth_fd = TruthBuffer.create()
         child_fds = [s.fileno() for _, s in ends.values()] + [child_control.fileno(), truth_fd]
         cmd = [sys.executable, "-m", "sim2sim.sim_process", "--control-fd", str(child_control.fileno()),
@@ -133,41 +111,19 @@ class SimProcess:
             cmd += ["--config", str(self.config_path)]
         if self.fixed_base:
             cmd.append("--fixed-base")
+        self._control, self._truth = control, TruthBuffer(truth_fd)
+        self.buses = {ch: SocketPairBus(ch, sock=s) for ch, (s, _) in ends.items()}
         try:
-            self.proc = subprocess.Popen(cmd, pass_fds=child_fds, stdin=subprocess.DEVNULL)
-        except OSError as e:
-            raise SimProcessError(f"the simulated robot's process did not start: {e}") from None
+            self.proc = start_child(cmd, child_fds, control, "the simulated robot")
+        except ChildError as e:
+            self.stop()
+            raise SimProcessError(str(e)) from None
         finally:
             for _, s in ends.values():
                 s.close()
             child_control.close()
-        self._truth = TruthBuffer(truth_fd)
-        os.close(truth_fd)
-        self._control = control
-        self.buses = {ch: SocketPairBus(ch, sock=s) for ch, (s, _) in ends.items()}
-        answer = self._first_answer()
-        if not answer.get("ready"):
-            self.stop()
-            raise SimProcessError(f"the simulated robot did not start: {answer.get('error', 'no answer')}")
+            os.close(truth_fd)
         return self
-
-    def _first_answer(self) -> dict:
-        self._control.settimeout(START_TIMEOUT_S)
-        line = b""
-        try:
-            while not line.endswith(b"\n"):
-                chunk = self._control.recv(4096)
-                if not chunk:
-                    return {"error": f"its process exited with status {self.proc.wait()}"}
-                line += chunk
-        except socket.timeout:
-            return {"error": f"no answer within {START_TIMEOUT_S:.0f} s"}
-        finally:
-            self._control.settimeout(None)
-        try:
-            return json.loads(line)
-        except ValueError:
-            return {"error": f"unexpected answer {line[:200]!r}"}
 
     def apply_fault(self, spec: str) -> None:
         """Switch a fault on in the robot (a ``SimulatedHound.apply_fault`` spec, checked by
@@ -177,7 +133,7 @@ class SimProcess:
 
     def _send(self, msg: dict) -> None:
         try:
-            self._control.sendall((json.dumps(msg) + "\n").encode())
+            self._control.send(json.dumps(msg).encode())
         except OSError as e:
             raise SimProcessError(f"the simulated robot's process is gone ({e})") from None
 
@@ -190,25 +146,17 @@ class SimProcess:
         return out
 
     def stop(self) -> None:
-        """Stop the robot (its buses closed, its process ended; killed if it does not end)."""
+        """Stop the robot: its control socket closed (the child stops and ends; killed if it does
+        not), then this side's buses."""
+        if self._control is not None:
+            self._control.close()
+            self._control = None
         if self.proc is not None:
-            if self.proc.poll() is None:
-                try:
-                    self._send({"stop": True})
-                except SimProcessError:
-                    pass
-                try:
-                    self.proc.wait(timeout=STOP_TIMEOUT_S)
-                except subprocess.TimeoutExpired:
-                    self.proc.kill()
-                    self.proc.wait()
+            end_child(self.proc)
             self.proc = None
         for b in self.buses.values():
             b.shutdown()
         self.buses = {}
-        if self._control is not None:
-            self._control.close()
-            self._control = None
         if self._truth is not None:
             self._truth.close()
             self._truth = None
@@ -235,7 +183,7 @@ def _child_main(argv: list[str]) -> int:
     control = socket.socket(fileno=args.control_fd)
 
     def answer(msg: dict) -> None:
-        control.sendall((json.dumps(msg) + "\n").encode())
+        control.send(json.dumps(msg).encode())
 
     try:
         from sim2sim.bus_robot import SimulatedHound
@@ -246,17 +194,15 @@ def _child_main(argv: list[str]) -> int:
         sim = SimulatedHound(config, buses, fixed_base=args.fixed_base, reply_bytes=args.reply_bytes, seed=args.seed)
         truth = TruthBuffer(args.truth_fd)
         truth.write(sim.truth())
-        sim.on_wake = lambda: truth.write(sim.physics.truth())
+        sim.on_wake = lambda: truth.write(sim.truth())
         sim.start()
     except Exception as e:  # a bad config or descriptor: the parent reports it
         answer({"error": f"{type(e).__name__}: {e}"})
         return 2
     answer({"ready": True})
     try:
-        for line in control.makefile("r", encoding="utf-8"):
-            msg = json.loads(line)
-            if msg.get("stop"):
-                break
+        while raw := control.recv(65536):  # until the parent closes it
+            msg = json.loads(raw)
             if "fault" in msg:
                 try:
                     sim.apply_fault(str(msg["fault"]))

@@ -83,6 +83,9 @@ class Estimator(ABC):
         """Advance by ``dt`` [s] (time since the previous update) with one reading. ``gait``
         (the gait clock's state for this tick; batch of 1) gives the contact prior."""
 
+    def close(self) -> None:
+        """Release what it holds (a process, shared memory); nothing for an in-process estimator."""
+
 
 # --- input checks ----------------------------------------------------------------------------
 @dataclass(frozen=True, slots=True)

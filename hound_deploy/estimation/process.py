@@ -9,7 +9,8 @@ height check and the telemetry see it 10 ms later than in-process.
 
 - Readings go over an AF_UNIX seqpacket socket, in order, with resets between them; a child that
   falls behind runs only the newest reading, with dt summed over the ones it skipped.
-- The estimate comes back in a memfd under a sequence counter (a seqlock): no syscall to read it.
+- The estimate comes back in a ``hound_deploy.child.SharedRecord`` (a memfd under a seqlock): no
+  syscall to read it.
 - An estimate older than ``max_age`` [s] than the reading handed over is returned marked invalid
   ("the estimator process is behind"); the child ends when its parent closes the socket.
 
@@ -23,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import mmap
 import os
 import socket
 import subprocess
@@ -32,26 +32,26 @@ from pathlib import Path
 
 import numpy as np
 
+from hound_deploy.child import ChildError, SharedRecord, end_child, start_child
 from hound_deploy.estimation.base import N_LEGS, Estimate, Estimator
 from hound_deploy.gait import GaitState
 from hound_deploy.interface import RobotState
 
-START_TIMEOUT_S = 30.0
 _UPDATE, _RESET_WITH_STATE, _RESET = 0.0, 1.0, 2.0
 
 # input message (float64): kind, time (sum of dts), dt, stamp, then the reading and the gait
 _IN = {"kind": 1, "time": 1, "dt": 1, "stamp": 1, "q": 12, "dq": 12, "tau": 12, "quat_wxyz": 4, "gyro": 3,
        "accel": 3, "motor_fresh": 12, "motor_stale": 12, "imu_fresh": 1,
        "gait": 1, "phase": 1, "g": N_LEGS, "stand": 1, "period": 1, "offsets": N_LEGS}
-# output record (float64) after the sequence counter; the reason follows as UTF-8
+# output record (float64); the reason follows as UTF-8 in the last REASON_BYTES
+REASON_BYTES = 1024
 _OUT = {"stamp": 1, "valid": 1, "height": 1, "velocity_body": 3, "velocity_world": 3, "position": 3,
         "contact_probability": N_LEGS, "contact": N_LEGS, "velocity_covariance": 9, "foot_force_z": N_LEGS,
-        "trust": N_LEGS, "reason_bytes": 1}
-REASON_BYTES = 1024
+        "trust": N_LEGS, "reason_bytes": 1, "reason": REASON_BYTES // 8}
 
 
-def _layout(fields: dict[str, int], start: int = 0) -> tuple[dict[str, slice], int]:
-    out, i = {}, start
+def _layout(fields: dict[str, int]) -> tuple[dict[str, slice], int]:
+    out, i = {}, 0
     for name, n in fields.items():
         out[name] = slice(i, i + n)
         i += n
@@ -59,59 +59,45 @@ def _layout(fields: dict[str, int], start: int = 0) -> tuple[dict[str, slice], i
 
 
 IN_SLICES, IN_SIZE = _layout(_IN)
-OUT_SLICES, OUT_END = _layout(_OUT, start=1)
-OUT_BYTES = OUT_END * 8 + REASON_BYTES
+OUT_SLICES, OUT_SIZE = _layout(_OUT)
 
 
 class EstimateBuffer:
-    """The estimate in shared memory: one writer (the child), one reader (the loop), a seqlock."""
+    """The estimate as a ``SharedRecord``: written by the child, read by the loop."""
 
     def __init__(self, fd: int) -> None:
-        self._map = mmap.mmap(fd, OUT_BYTES)
-        self.a = np.frombuffer(self._map, dtype=np.float64, count=OUT_END)
-        self.reason = np.frombuffer(self._map, dtype=np.uint8, offset=OUT_END * 8)
+        self.record = SharedRecord(fd, OUT_SIZE)
+        self._values = np.zeros(OUT_SIZE)
 
     @staticmethod
     def create() -> int:
-        fd = os.memfd_create("hound-estimate", 0)
-        os.ftruncate(fd, OUT_BYTES)
-        return fd
-
-    @property
-    def sequence(self) -> float:
-        """Even: that many halves of writes done; 0 before the first estimate."""
-        return float(self.a[0])
+        return SharedRecord.create(OUT_SIZE)
 
     def write(self, e: Estimate) -> None:
-        a, s = self.a, OUT_SLICES
+        v, s = self._values, OUT_SLICES
         reason = e.reason.encode()[:REASON_BYTES]
-        a[0] += 1.0
-        a[s["stamp"]], a[s["valid"]], a[s["height"]] = e.stamp, float(e.valid), e.height
+        v[s["stamp"]], v[s["valid"]], v[s["height"]] = e.stamp, float(e.valid), e.height
         for name in ("velocity_body", "velocity_world", "position", "contact_probability", "contact",
                      "foot_force_z", "trust"):
-            a[s[name]] = getattr(e, name)
-        a[s["velocity_covariance"]] = np.asarray(e.velocity_covariance).reshape(-1)
-        a[s["reason_bytes"]] = len(reason)
-        self.reason[:len(reason)] = np.frombuffer(reason, dtype=np.uint8)
-        a[0] += 1.0
+            v[s[name]] = getattr(e, name)
+        v[s["velocity_covariance"]] = np.asarray(e.velocity_covariance).reshape(-1)
+        v[s["reason_bytes"]] = len(reason)
+        v[s["reason"]].view(np.uint8)[:len(reason)] = np.frombuffer(reason, dtype=np.uint8)
+        self.record.write(v)
 
     def read(self, source: str) -> tuple[float, Estimate] | None:
         """(sequence, the newest estimate), or None before the first one or while a write is
         incomplete."""
-        a, s = self.a, OUT_SLICES
-        for _ in range(1000):
-            seq = a[0]
-            values, reason = a.copy(), self.reason.copy()
-            if seq == a[0] and not seq % 2:
-                break
-        else:  # a write that never completes (its writer died in it): nothing new
+        got = self.record.read()
+        if got is None:
             return None
-        if seq == 0:
-            return None
+        seq, values = got
+        s = OUT_SLICES
         n = int(values[s["reason_bytes"]][0])
         return seq, Estimate(
             stamp=float(values[s["stamp"]][0]), valid=bool(values[s["valid"]][0]),
-            reason=bytes(reason[:n]).decode(errors="replace"), velocity_body=values[s["velocity_body"]],
+            reason=values[s["reason"]].view(np.uint8)[:n].tobytes().decode(errors="replace"),
+            velocity_body=values[s["velocity_body"]],
             velocity_world=values[s["velocity_world"]], position=values[s["position"]],
             height=float(values[s["height"]][0]), contact_probability=values[s["contact_probability"]],
             contact=values[s["contact"]] > 0.5, covariance=None,
@@ -119,8 +105,7 @@ class EstimateBuffer:
             foot_force_z=values[s["foot_force_z"]], trust=values[s["trust"]], source=source)
 
     def close(self) -> None:
-        del self.a, self.reason
-        self._map.close()
+        self.record.close()
 
 
 class ProcessEstimator(Estimator):
@@ -149,30 +134,22 @@ class ProcessEstimator(Estimator):
         return self.proc.pid if self.proc is not None else None
 
     def start(self) -> "ProcessEstimator":
-        """Start the child; raises RuntimeError naming the problem if it does not answer."""
+        """Start the child; raises ``ChildError`` (a RuntimeError) naming the problem if it does not answer."""
         mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         out_fd = EstimateBuffer.create()
         cmd = [sys.executable, "-m", "hound_deploy.estimation.process", "--socket-fd", str(theirs.fileno()),
                "--estimate-fd", str(out_fd), "--name", self.inner]
         if self.config is not None:
             cmd += ["--config", str(self.config)]
+        self._sock, self._out = mine, EstimateBuffer(out_fd)
         try:
-            self.proc = subprocess.Popen(cmd, pass_fds=[theirs.fileno(), out_fd], stdin=subprocess.DEVNULL)
-        except OSError as e:
-            raise RuntimeError(f"the estimator's process did not start: {e}") from None
+            self.proc = start_child(cmd, [theirs.fileno(), out_fd], mine, "the estimator's process")
+        except ChildError:
+            self.close()
+            raise
         finally:
             theirs.close()
-        self._out = EstimateBuffer(out_fd)
-        os.close(out_fd)
-        self._sock = mine
-        mine.settimeout(START_TIMEOUT_S)
-        try:
-            answer = json.loads(mine.recv(4096) or b'{"error": "its process exited"}')
-        except (OSError, ValueError) as e:
-            answer = {"error": f"no answer ({e})"}
-        if not answer.get("ready"):
-            self.close()
-            raise RuntimeError(f"the estimator's process did not start: {answer.get('error')}")
+            os.close(out_fd)
         mine.setblocking(False)
         return self
 
@@ -190,7 +167,7 @@ class ProcessEstimator(Estimator):
 
     def latest(self, now: float) -> Estimate:
         """The newest estimate; invalid if its reading is older than ``max_age`` [s] at ``now``."""
-        if self._out is not None and self._out.sequence != self._seq:
+        if self._out is not None and self._out.record.sequence != self._seq:
             got = self._out.read(self.inner)
             if got is not None:
                 self._seq, self._last = got
@@ -213,7 +190,7 @@ class ProcessEstimator(Estimator):
         m[0], m[1], m[2] = kind, self._time, dt
         if state is not None:
             m[3] = state.stamp
-            m[4:50] = np.concatenate((state.q, state.dq, state.tau, state.quat_wxyz, state.gyro, state.accel))
+            np.concatenate((state.q, state.dq, state.tau, state.quat_wxyz, state.gyro, state.accel), out=m[4:50])
             m[s["motor_fresh"]], m[s["motor_stale"]], m[s["imu_fresh"]] = \
                 state.motor_fresh, state.motor_stale, float(state.imu_fresh)
         m[s["gait"]] = gait is not None
@@ -233,11 +210,7 @@ class ProcessEstimator(Estimator):
             self._sock.close()
             self._sock = None
         if self.proc is not None:
-            try:
-                self.proc.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+            end_child(self.proc)
             self.proc = None
         if self._out is not None:
             self._out.close()

@@ -118,7 +118,7 @@ def test_a_write_that_never_completes_is_not_read(readings):
         buf.write(e.update(state, dt, gait))
         seq, got = buf.read("linear_kf")
         assert seq == 2 and got.stamp == state.stamp
-        buf.a[0] += 1  # a writer that died half-way
+        buf.record.a[0] += 1  # a writer that died half-way
         assert buf.read("linear_kf") is None
     finally:
         buf.close()

@@ -111,8 +111,8 @@ def test_truth_keeps_its_last_whole_record():
                  "roll_heights": np.full(4, 0.6)}
         buf.write(truth)
         assert buf.read()["height"] == 0.55
-        buf.a[0] += 1  # a writer that died half-way through the next record
-        buf.a[1] = 99.0
+        buf.record.a[0] += 1  # a writer that died half-way through the next record
+        buf.record.a[1] = 99.0
         got = buf.read()
         assert got["height"] == 0.55 and got["velocity_body"][0] == 0.1 and got["contact"].tolist() == [1, 0, 1, 0]
     finally:
