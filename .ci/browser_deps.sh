@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Browser-test dependencies (tests/dashboards): Debian chromium + the playwright Python package.
-# Idempotent. Never runs `playwright install` (that downloads browsers); the tests drive
+# Browser-test dependencies (tests/dashboards): Debian chromium. The playwright Python package is a
+# declared test dependency (pyproject.toml), so it must already be importable here. Idempotent. Never runs `playwright install` (that downloads browsers); the tests drive
 # /usr/bin/chromium through playwright's executable_path.
 set -euo pipefail
 if [ ! -x /usr/bin/chromium ]; then
@@ -9,8 +9,5 @@ if [ ! -x /usr/bin/chromium ]; then
     apt-get update -q
     apt-get install -y -q --no-install-recommends chromium fonts-dejavu-core
 fi
-if ! python3 -c "import playwright" 2>/dev/null; then
-    echo "== browser deps: pip install playwright"
-    python3 -m pip install -q playwright
-fi
+python3 -c "import playwright" || { echo "browser deps: playwright is not installed (pip install -e '.[test]')" >&2; exit 1; }
 echo "== browser deps: $(/usr/bin/chromium --version 2>/dev/null || echo 'chromium missing'), playwright $(python3 -c 'import importlib.metadata as m; print(m.version("playwright"))')"
