@@ -33,7 +33,8 @@ from hound_deploy import bundle
 from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
 from hound_deploy.clock import WallClock
 from hound_deploy.controller import IDLE_LEAD_S, STAGES, Controller
-from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, normal_priority, parse_cpu
+from hound_deploy.policy_runtime import RUNTIMES
+from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, cpu_model, normal_priority, parse_cpu
 from hw.can_robot import CanRobot
 from hw.config import load_config
 from sim2sim.bus_robot import SimulatedHound
@@ -58,8 +59,9 @@ class SleepAfterComputeClock(WallClock):
 
 
 def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = False,
-        cpu: int | str | None = "auto", sim: str = "process", estimator_process: bool = True) -> dict:
-    b = bundle.load(policy)
+        cpu: int | str | None = "auto", sim: str = "process", estimator_process: bool = True,
+        runtime: str = "auto") -> dict:
+    b = bundle.load(policy, runtime=runtime)
     interface = "socketpair" if sim == "process" else "virtual"
     cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench"], interface),
                               reply_timeout=SIM_REPLY_TIMEOUT)
@@ -90,7 +92,14 @@ def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = 
             "period_error": (np.percentile(pe, 50), np.percentile(pe, 99), pe.max()),
             "warnings": warnings, "overruns": res.overruns, "skipped": res.skipped, "ticks": res.ticks,
             "faults": [f"tick {f['tick']}: {f['reason']}" for f in res.faults],
-            "drift_s": float(res.period_error[-1])}
+            "drift_s": float(res.period_error[-1]), "runtime": b.selection.describe()}
+
+
+def dominant(stages: dict) -> str:
+    """The stage (of the tick's parts) with the largest p99, and its share of the whole tick's."""
+    parts = {s: v for s, v in stages.items() if s != "compute"}
+    name = max(parts, key=lambda s: parts[s][1])
+    return f"{name} (p99 {parts[name][1]:.3f} of {stages['compute'][1]:.3f} ms)"
 
 
 def target_ms(policy: Path, estimator: bool) -> float | None:
@@ -121,7 +130,10 @@ def main() -> None:
     ap.add_argument("--sim", choices=("process", "thread"), default="process",
                     help="the simulated robot in a process of its own, as hound-deploy --hw sim (default), or in "
                          "the loop's process on threads (sharing its interpreter lock)")
+    ap.add_argument("--policy-runtime", default="auto", choices=("auto", *RUNTIMES),
+                    help="how the policy is evaluated, as hound-deploy --policy-runtime (default auto)")
     args = ap.parse_args()
+    print(f"host: {cpu_model()}")
     cpu = parse_cpu(args.cpu)
     hold = None if args.cpu_latency_off else CpuLatencyHold(0)
     if hold is not None and hold.warning:
@@ -134,18 +146,20 @@ def main() -> None:
             results = {}
             for naive in (False, True):
                 r = results[naive] = run(p, args.duration, naive, estimator=estimator, rt=args.rt, cpu=cpu,
-                                         sim=args.sim, estimator_process=args.estimator_process)
+                                         sim=args.sim, estimator_process=args.estimator_process,
+                                         runtime=args.policy_runtime)
                 for w in r["warnings"]:
                     print(f"warning: {w}")
                 print(f"\n{case}, {'sleep-after-compute' if naive else 'absolute deadlines'}: {r['ticks']} ticks, "
                       f"{r['overruns']} overruns, {r['skipped']} skipped, "
                       f"{len(r['faults'])} faults{''.join(f' ({x})' for x in r['faults'])}, "
-                      f"final drift {r['drift_s'] * 1e3:.1f} ms")
+                      f"final drift {r['drift_s'] * 1e3:.1f} ms; policy runtime {r['runtime']}")
                 print("  stage        p50 ms    p99 ms    max ms")
                 for s, (a, b, c) in r["stages"].items():
                     print(f"  {s:10s} {a:8.3f}  {b:8.3f}  {c:8.3f}")
                 a, b, c = r["period_error"]
                 print(f"  period err {a:8.3f}  {b:8.3f}  {c:8.3f}")
+                print(f"  dominant stage: {dominant(r['stages'])}")
             summary.append((case, target_ms(p, estimator), results[False], results[True]))
     print("\nsummary (absolute deadlines; targets: compute p99 as issue 4, period error p99 <= 0.5 ms, 0 overruns)")
     print(f"  {'case':24s} {'compute p50/p99 ms':>19s} {'target':>7s} {'period err p50/p99':>19s} {'overruns':>8s}"
@@ -155,7 +169,7 @@ def main() -> None:
         met = "" if target is None else (" met" if c[1] <= target else " NOT met")
         print(f"  {case:24s} {c[0]:8.3f} / {c[1]:6.3f}   {'-' if target is None else f'{target:.1f}':>5s}{met:8s}"
               f" {pe[0]:7.3f} / {pe[1]:6.3f} {r['overruns']:8d}   {naive['period_error'][1]:10.3f} "
-              f"({naive['overruns']} overruns)")
+              f"({naive['overruns']} overruns)   dominant: {dominant(r['stages'])}")
 
 
 if __name__ == "__main__":

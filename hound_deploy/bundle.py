@@ -1,4 +1,6 @@
-"""Policy bundles: a TorchScript module plus a JSON manifest stored inside it as an extra file.
+"""Policy bundles: a TorchScript module plus a JSON manifest stored inside it as an extra file, or
+the same policy exported as ONNX (``save_onnx``) with the manifest in the model's metadata
+(``metadata_props["hound_manifest"]``, as other deploy stacks read it).
 
 The manifest (schema ``hound-policy-bundle`` version 1) carries everything the runtime needs, so
 nothing is guessed on the robot::
@@ -18,16 +20,16 @@ nothing is guessed on the robot::
 
 The module maps observations (B, observation_size) float32 to actions (B, 12). ``load`` checks
 the archive *before* handing it to TorchScript (which never runs Python's pickle on user code);
-``torch.load`` is never used. Every problem raises ``BundleError`` naming it.
+``torch.load`` is never used; an ONNX file is protobuf, parsed by ONNX Runtime, size-capped first.
+``load(path, runtime=...)`` picks how the policy is evaluated (``hound_deploy.policy_runtime``).
+Every problem raises ``BundleError`` naming it.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import warnings
 import zipfile
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,18 +39,18 @@ import numpy as np
 from hound_deploy import robot
 from hound_deploy.gait import GaitSpec
 from hound_deploy.observation import ObsTerm
+from hound_deploy.policy_runtime import (TOLERANCE, PolicyRuntime, PolicySource, RuntimeUnavailable, Selection, battery,
+                                         open_onnx, quiet_jit, select, to_onnx)
 
 SCHEMA = "hound-policy-bundle"
 SCHEMA_VERSION = 1
 MANIFEST_FILE = "manifest.json"
-
-
-@contextmanager
-def _quiet_jit():
-    """TorchScript is the bundle format by design (DESIGN.md); silence its deprecation notice."""
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=r".*torch\.jit.*deprecated", category=DeprecationWarning)
-        yield
+ONNX_MANIFEST_KEY = "hound_manifest"
+"""The ONNX ``metadata_props`` key that carries the manifest JSON in an exported ``.onnx`` file."""
+MAX_ONNX_BYTES = 64 << 20
+"""Largest ``.onnx`` file read (the trainer's MLPs are under 1 MiB)."""
+MAX_MANIFEST_BYTES = 1 << 20
+"""Largest manifest read, checked before it is decompressed or parsed."""
 
 
 class BundleError(ValueError):
@@ -161,96 +163,104 @@ def _vector(d: dict, key: str) -> np.ndarray:
 
 
 class Bundle:
-    """A loaded, validated policy: ``manifest`` and ``act(obs) -> action``."""
+    """A loaded, validated policy: ``manifest`` and ``act(obs) -> action`` through a runtime
+    (``hound_deploy.policy_runtime``: torchscript, onnx or numpy; ``selection`` says which and why).
+    ``module`` is the TorchScript module, None for an ONNX file."""
 
-    def __init__(self, module, manifest: Manifest, path: Path | None = None) -> None:
+    def __init__(self, module, manifest: Manifest, path: Path | None = None,
+                 runtime: str | PolicyRuntime = "torchscript", onnx_model: bytes | None = None) -> None:
         self.module = module
         self.manifest = manifest
         self.path = path
-        self._forward = _frozen(module)
-        self.pure = _pure(self._forward)
-        """The forward keeps no state (frozen, writes no attribute, changes no tensor in place):
+        source = PolicySource(module, onnx_model, manifest.observation_size)
+        if isinstance(runtime, PolicyRuntime):  # a policy given as code (a scripted gait, a test)
+            self.selection = Selection(runtime, runtime.name, {})
+        else:
+            try:
+                self.selection = select(source, runtime)
+            except (RuntimeUnavailable, ValueError) as e:
+                raise BundleError(f"{path or 'bundle'}: {e}") from None
+        self.source = source
+        self.runtime = self.selection.runtime
+        self.pure = self.runtime.pure
+        """The policy keeps no state (frozen, writes no attribute, changes no tensor in place):
         calling it more often than once per tick changes nothing (``warm``)."""
-        self._last = None  # the last observation tensor
+        self._last: np.ndarray | None = None  # the last observations
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions (n, 12) float64 from observations (n, observation_size)."""
-        import torch
-
-        x = self._last = torch.from_numpy(np.asarray(obs, dtype=np.float32))
-        with torch.inference_mode():
-            return self._forward(x).numpy().astype(float)
+        self._last = obs
+        return self.runtime(obs)
 
     def warm(self) -> None:
-        """Run the forward once more on the last observation, the result thrown away, to bring
+        """Run the policy once more on the last observation, the result thrown away, to bring
         its code and weights back into the CPU's caches shortly before the next tick needs them
         (once per 10 ms, other work evicts them: ``benchmarks/bench_coldcache.py``). Nothing for a
-        module that is not ``pure`` or before the first ``act``."""
+        policy that is not ``pure`` or before the first ``act``."""
         if self.pure and self._last is not None:
-            import torch
+            self.runtime.warm(self._last)
 
-            with torch.inference_mode():
-                self._forward(self._last)
+    def onnx_bytes(self) -> bytes:
+        """This policy as an ONNX model with the manifest in its metadata (``ONNX_MANIFEST_KEY``)."""
+        meta = {ONNX_MANIFEST_KEY: json.dumps(self.manifest.to_dict())}
+        try:
+            if self.module is None:
+                import onnx
 
-
-def _frozen(module):
-    """``module``'s forward frozen for inference (attributes inlined as constants: the same
-    actions, ~10 % cheaper per call once per period, ``benchmarks/bench_coldcache.py``), or the
-    module itself where TorchScript cannot freeze it (a plain ``nn.Module``, training mode)."""
-    import torch
-
-    if not isinstance(module, torch.jit.ScriptModule) or module.training:
-        return module
-    try:
-        with _quiet_jit():
-            return torch.jit.freeze(module)
-    except Exception:  # TorchScript refuses some modules (e.g. attributes changed by forward)
-        return module
-
-
-def _pure(forward) -> bool:
-    """True for a frozen TorchScript forward whose graph sets no attribute and calls no in-place
-    operator (``aten::add_`` and the like): its output depends on its input alone."""
-    import torch
-
-    if not isinstance(forward, torch.jit.ScriptModule):
-        return False
-
-    def nodes(block):
-        for n in block.nodes():
-            yield n
-            for b in n.blocks():
-                yield from nodes(b)
-
-    if any(True for _ in forward.named_buffers()) or any(True for _ in forward.named_parameters()):
-        return False  # not frozen: state it could change
-    for n in nodes(forward.graph):
-        kind = n.kind()
-        if kind in ("prim::SetAttr", "prim::CallMethod", "prim::CallFunction") or kind.endswith("_"):
-            return False
-    return True
+                model = onnx.load_from_string(self.source.onnx_model)
+                del model.metadata_props[:]
+                for k, v in meta.items():
+                    model.metadata_props.add(key=k, value=v)
+                return model.SerializeToString()
+            return to_onnx(self.module, self.manifest.observation_size, meta)
+        except RuntimeUnavailable as e:
+            raise BundleError(f"{self.path or 'bundle'}: cannot export ONNX: {e}") from None
 
 
 def save(module, manifest: Manifest, path: str | Path) -> Path:
     """Script (if needed) and write ``module`` with ``manifest`` as a bundle; check it loads."""
     import torch
 
-    with _quiet_jit():
+    with quiet_jit():
         scripted = module if isinstance(module, torch.jit.ScriptModule) else torch.jit.script(module)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     extra = {MANIFEST_FILE: json.dumps(manifest.to_dict(), indent=2)}
-    with _quiet_jit():
+    with quiet_jit():
         torch.jit.save(scripted, str(path), _extra_files=extra)
-    load(path)
+    try:
+        load(path)
+    except BundleError:
+        path.unlink()  # a refused bundle is not left behind
+        raise
+    return path
+
+
+def save_onnx(bundle: Bundle, path: str | Path) -> Path:
+    """Write ``bundle`` as an ONNX model with its manifest in the metadata; check it loads and
+    reproduces the bundle's actions (``policy_runtime.TOLERANCE``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(bundle.onnx_bytes())
+    try:
+        exported = load(path, runtime="onnx")
+        obs = battery(bundle.manifest.observation_size)
+        diff = float(np.max(np.abs(exported.act(obs) - bundle.act(obs))))
+        if not diff <= TOLERANCE:
+            raise BundleError(f"{path}: the ONNX export differs from the bundle by {diff:.3g} > {TOLERANCE:g}")
+    except BundleError:
+        path.unlink()
+        raise
     return path
 
 
 def read_manifest(path: str | Path) -> Manifest:
-    """Read and validate the manifest of a bundle without loading its module."""
+    """Read and validate the manifest of a bundle (``.pt`` TorchScript or ``.onnx``) without
+    running its policy."""
     path = Path(path)
-    if not path.is_file():
-        raise BundleError(f"{path}: no such file")
+    if _is_onnx(path):
+        return _read_onnx(path)[0]
+    _check_file(path)
     with open(path, "rb") as f:
         head = f.read(4)
     if head[:1] == b"\x80":
@@ -267,38 +277,91 @@ def read_manifest(path: str | Path) -> Manifest:
         if not man:
             raise BundleError(f"{path}: TorchScript file without a manifest (extra/{MANIFEST_FILE}); "
                               "write bundles with hound_deploy.bundle.save")
-        try:
-            data = json.loads(z.read(man[0]))
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise BundleError(f"{path}: manifest is not valid JSON ({e})") from None
+        if z.getinfo(man[0]).file_size > MAX_MANIFEST_BYTES:
+            raise BundleError(f"{path}: manifest of {z.getinfo(man[0]).file_size} bytes, more than "
+                              f"{MAX_MANIFEST_BYTES}")
+        return _parse_manifest(path, z.read(man[0]))
+
+
+def _is_onnx(path: Path) -> bool:
+    return path.suffix.lower() == ".onnx"
+
+
+def _check_file(path: Path) -> None:
+    if not path.is_file():
+        raise BundleError(f"{path}: no such file")
+
+
+def _parse_manifest(path: Path, raw: bytes | str) -> Manifest:
+    try:
+        data = json.loads(raw)
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
+        raise BundleError(f"{path}: manifest is not valid JSON ({str(e)[:200]})") from None
     try:
         return Manifest.from_dict(data)
     except BundleError as e:
         raise BundleError(f"{path}: {e}") from None
 
 
-def load(path: str | Path) -> Bundle:
-    """Load and validate a bundle: manifest, TorchScript module, and their fit."""
-    import torch
-
-    path = Path(path)
-    manifest = read_manifest(path)
+def _read_onnx(path: Path) -> tuple[Manifest, bytes]:
+    """The manifest and the model bytes of an ``.onnx`` bundle (protobuf, parsed by ONNX Runtime:
+    no code runs)."""
+    _check_file(path)
+    size = path.stat().st_size
+    if size > MAX_ONNX_BYTES:
+        raise BundleError(f"{path}: ONNX file of {size} bytes, more than {MAX_ONNX_BYTES}")
+    model = path.read_bytes()
     try:
-        with _quiet_jit():
-            module = torch.jit.load(str(path), map_location="cpu")
-    except Exception as e:  # TorchScript raises RuntimeError/ValueError variants for bad archives
-        raise BundleError(f"{path}: TorchScript could not load the module ({str(e).splitlines()[0]})") from None
-    module.eval()
-    bundle = Bundle(module, manifest, path)
+        session = open_onnx(model)
+    except RuntimeUnavailable as e:
+        raise BundleError(f"{path}: {e}") from None
+    except Exception as e:  # onnxruntime's own exception types (InvalidProtobuf, Fail, ...)
+        first = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise BundleError(f"{path}: not a readable ONNX model ({first[:200]})") from None
+    meta = session.get_modelmeta().custom_metadata_map
+    if ONNX_MANIFEST_KEY not in meta:
+        raise BundleError(f"{path}: ONNX model without a manifest (metadata {ONNX_MANIFEST_KEY!r}); "
+                          "write it with hound-train export --onnx")
+    if len(meta[ONNX_MANIFEST_KEY]) > MAX_MANIFEST_BYTES:
+        raise BundleError(f"{path}: manifest of more than {MAX_MANIFEST_BYTES} bytes")
+    return _parse_manifest(path, meta[ONNX_MANIFEST_KEY]), model
+
+
+def load(path: str | Path, runtime: str = "torchscript") -> Bundle:
+    """Load and validate a bundle (``.pt`` TorchScript, or ``.onnx`` with the manifest in its
+    metadata): manifest, policy, their fit, and the runtime ``runtime`` (``auto``: the fastest that
+    reproduces the reference outputs; ``policy_runtime.select``)."""
+    path = Path(path)
+    if _is_onnx(path):
+        manifest, model = _read_onnx(path)
+        if runtime not in ("onnx", "auto"):
+            raise BundleError(f"{path}: an ONNX bundle runs on the onnx runtime, not {runtime!r}")
+        module = None
+    else:
+        import torch
+
+        manifest, model = read_manifest(path), None
+        try:
+            with quiet_jit():
+                module = torch.jit.load(str(path), map_location="cpu")
+        except Exception as e:  # TorchScript raises RuntimeError/ValueError variants for bad archives
+            raise BundleError(f"{path}: TorchScript could not load the module ({str(e).splitlines()[0]})") from None
+        module.eval()
     probe = np.zeros((2, manifest.observation_size), dtype=np.float32)
     try:
+        bundle = Bundle(module, manifest, path, runtime="onnx" if module is None else "torchscript",
+                        onnx_model=model)
         out = bundle.act(probe)
+    except BundleError:
+        raise
     except Exception as e:
-        raise BundleError(f"{path}: observation size {manifest.observation_size} does not fit the module's input "
+        raise BundleError(f"{path}: observation size {manifest.observation_size} does not fit the policy's input "
                           f"({str(e).strip().splitlines()[-1]})") from None
     if out.shape != (2, len(manifest.joint_names)):
-        raise BundleError(f"{path}: module outputs shape {tuple(out.shape[1:])} per observation, "
+        raise BundleError(f"{path}: policy outputs shape {tuple(out.shape[1:])} per observation, "
                           f"expected ({len(manifest.joint_names)},)")
     if not np.all(np.isfinite(out)):
-        raise BundleError(f"{path}: module outputs non-finite actions for a zero observation")
+        raise BundleError(f"{path}: policy outputs non-finite actions for a zero observation")
+    if runtime != bundle.selection.requested:
+        bundle = Bundle(module, manifest, path, runtime=runtime, onnx_model=model)
     return bundle

@@ -17,6 +17,7 @@ import signal
 import sys
 from pathlib import Path
 
+from hound_deploy.policy_runtime import RUNTIMES
 
 DEFAULT_POLICY = Path(__file__).resolve().parents[1] / "policies" / "stand.pt"
 SIM_CHANNEL = "hound-sim"
@@ -36,7 +37,12 @@ def deploy_parser() -> argparse.ArgumentParser:
     p.add_argument("--interface", default=None,
                    help="python-can interface for the channels (default socketcan; 'sim' has its own link)")
     p.add_argument("--config", help="hardware TOML (default: the shipped hw/config/hound.toml)")
-    p.add_argument("--policy", default=str(DEFAULT_POLICY), help="policy bundle (default: policies/stand.pt)")
+    p.add_argument("--policy", default=str(DEFAULT_POLICY),
+                   help="policy bundle: TorchScript .pt or exported .onnx (default: policies/stand.pt)")
+    p.add_argument("--policy-runtime", default="auto", choices=("auto", *RUNTIMES),
+                   help="how the policy is evaluated: 'auto' (default) measures each runtime that reproduces the "
+                        "TorchScript outputs (to 1e-5) on this host at start and takes the fastest; the start line "
+                        "and report name it")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--command", default="0,0,0", metavar="VX,VY,WZ",
                    help="constant velocity command [m/s, m/s, rad/s] (default %(default)s)")
@@ -109,7 +115,7 @@ def deploy_main(argv: list[str] | None = None) -> int:
     except CommandError as e:
         return _fail(str(e))
     try:
-        policy = bundle_mod.load(args.policy)
+        policy = bundle_mod.load(args.policy, runtime=args.policy_runtime)
     except bundle_mod.BundleError as e:
         return _fail(str(e))
     from hw.bus import MotorBusError
@@ -147,7 +153,7 @@ def deploy_main(argv: list[str] | None = None) -> int:
 def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
     from hound_deploy.clock import WallClock
     from hound_deploy.controller import Controller, timing_summary
-    from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, scheduler_name
+    from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, cpu_model, scheduler_name
     from hound_deploy.supervisor import SupervisorConfig
     from hound_deploy.telemetry import TelemetryRing
     from hw.can_robot import CanRobot
@@ -225,7 +231,8 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
             print(f"hound-deploy: warning: {loop_cpu.warning}", file=sys.stderr)
         print(f"hound-deploy: {policy.path.name} on {args.hw} ({config.interface}), "
               f"{1 / policy.manifest.control_period:.0f} Hz" + (f" for {args.duration} s" if args.duration else "")
-              + f", {scheduler}" + (f", CPU {loop_cpu.cpu}" if loop_cpu.cpu is not None else ""), flush=True)
+              + f", {scheduler}" + (f", CPU {loop_cpu.cpu}" if loop_cpu.cpu is not None else "")
+              + f", policy runtime {policy.selection.describe()}", flush=True)
         try:
             result = controller.run(args.duration if args.duration else math.inf, schedule,
                                     should_stop=between_ticks)
@@ -250,6 +257,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
             "cpu_latency_us": latency.limit_us if latency is not None and latency.held else None,
             "scheduler": scheduler, "realtime_refused": rt_warnings, "loop_cpu": loop_cpu.cpu,
             "estimator": estimator.name, "estimator_readings_dropped": getattr(estimator, "dropped", 0),
+            "policy_runtime": policy.selection.to_dict(), "host_cpu": cpu_model(),
         }
         if controller.truth_stats:
             report["sim_truth_in_policy"] = controller.truth_stats

@@ -109,6 +109,19 @@ class LoopCpu:
         self.release()
 
 
+def cpu_model() -> str:
+    """The host's CPU model (``/proc/cpuinfo``'s model name, as ``lscpu`` prints it): timing
+    figures move with it, so every benchmark and report names it."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown CPU"
+
+
 def scheduler_name() -> str:
     """The calling thread's scheduling policy, e.g. ``SCHED_FIFO 80`` or ``SCHED_OTHER``."""
     try:

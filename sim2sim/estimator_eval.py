@@ -62,6 +62,7 @@ from hound_deploy.estimation import Estimator, EstimatorConfig, NaiveEstimator, 
 from hound_deploy.gait import GaitSpec, GaitState
 from hound_deploy.interface import RobotState
 from hound_deploy.kinematics import Kinematics
+from hound_deploy.policy_runtime import PolicyRuntime
 from hound_deploy.supervisor import SupervisorConfig
 from hound_deploy.telemetry import TelemetryRing
 from sim2sim.lockstep import IDEAL, LockstepRobot
@@ -203,8 +204,7 @@ class ScriptedTrot:
 
 class ScriptedBundle(Bundle):
     """A ``ScriptedTrot`` as a policy bundle (no TorchScript): the stand bundle's manifest with the
-    script's gait, gains and period; ``act`` reads the gait phase from the observation's
-    ``gait_phase`` term (sin, cos of 2π·phase; zero in stand mode: the default pose)."""
+    script's gait, gains and period, evaluated by ``ScriptedRuntime``."""
 
     def __init__(self, script: ScriptedTrot) -> None:
         from hound_deploy.stand import stand_manifest
@@ -212,16 +212,26 @@ class ScriptedBundle(Bundle):
         m = stand_manifest(gait=script.gait, kp=np.asarray(script.kp, float).copy(),
                            kd=np.asarray(script.kd, float).copy(), control_period=script.control_period,
                            provenance={"tool": "sim2sim.estimator_eval.ScriptedTrot", "name": script.name})
-        super().__init__(None, m, None)
+        super().__init__(None, m, None, runtime=ScriptedRuntime(script, m))
         self.script = script
+
+
+class ScriptedRuntime(PolicyRuntime):
+    """Actions that reach the script's joint targets; the gait phase read from the observation's
+    ``gait_phase`` term (sin, cos of 2π·phase; zero in stand mode: the default pose)."""
+
+    name = "scripted"
+
+    def __init__(self, script: ScriptedTrot, manifest) -> None:
+        self.script, self.manifest = script, manifest
         start = 0
-        for t in m.observation_terms:
+        for t in manifest.observation_terms:
             if t.name == "gait_phase":
                 self._phase = slice(start, start + 2)
                 self._scale = t.scale
             start += t.width
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
         m = self.manifest
         out = np.zeros((len(obs), 12))
         for i, (s, c) in enumerate(np.asarray(obs, float)[:, self._phase] / self._scale):

@@ -1,7 +1,8 @@
 """``hound-train``: the paper's learning framework in MuJoCo.
 
     hound-train --task trot [--num-envs N] [--iterations K] [--seed S] [--out DIR] [--resume CKPT] [--baseline]
-    hound-train export CKPT -o policy.pt
+    hound-train export CKPT -o policy.pt [--onnx policy.onnx]
+    hound-train export --from-bundle policy.pt --onnx policy.onnx
 """
 
 from __future__ import annotations
@@ -33,10 +34,34 @@ def _train_parser() -> argparse.ArgumentParser:
 
 
 def _export_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hound-train export", description="Write a policy bundle from a checkpoint.")
-    p.add_argument("checkpoint")
-    p.add_argument("-o", "--output", required=True, help="bundle path, e.g. policies/trot.pt")
+    p = argparse.ArgumentParser(
+        prog="hound-train export",
+        description="Write a policy bundle from a checkpoint, and/or its ONNX export (the manifest in the ONNX "
+                    "model's metadata, key 'hound_manifest', for other deploy stacks and --policy P.onnx).")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("checkpoint", nargs="?", help="trainer checkpoint (model_*.pt)")
+    src.add_argument("--from-bundle", metavar="P.pt", help="an existing TorchScript bundle instead of a checkpoint")
+    p.add_argument("-o", "--output", help="bundle path, e.g. policies/trot.pt (with a checkpoint)")
+    p.add_argument("--onnx", metavar="P.onnx", help="also write the policy as ONNX")
     return p
+
+
+def _export(argv: list[str]) -> int:
+    from hound_deploy.bundle import load, save_onnx
+    from trainer.runner import export
+
+    p = _export_parser()
+    args = p.parse_args(argv)
+    if args.checkpoint and not args.output:
+        p.error("a checkpoint needs -o/--output (the bundle to write)")
+    if args.from_bundle and (args.output or not args.onnx):
+        p.error("--from-bundle takes --onnx P.onnx (and no -o)")
+    bundle_path = export(args.checkpoint, args.output) if args.checkpoint else args.from_bundle
+    if args.checkpoint:
+        print(f"wrote {bundle_path}")
+    if args.onnx:
+        print(f"wrote {save_onnx(load(bundle_path), args.onnx)}")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,12 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         if argv and argv[0] == "export":
-            from trainer.runner import export
-
-            args = _export_parser().parse_args(argv[1:])
-            path = export(args.checkpoint, args.output)
-            print(f"wrote {path}")
-            return 0
+            return _export(argv[1:])
         args = _train_parser().parse_args(argv)
         import torch
 

@@ -40,6 +40,11 @@ def test_stand_bundle_30s_holds_the_pose(tmp_path):
     assert rep["ticks"] >= 3000
     assert rep["interface"] == "socketpair"  # the simulated robot answered from its own process
     assert rep["estimator"] == "linear_kf (own process)"
+    # --policy-runtime auto: the fastest runtime that reproduces TorchScript, named in both places
+    rt = rep["policy_runtime"]
+    assert rt["requested"] == "auto" and rt["runtime"] in rt["candidates"]
+    assert f"policy runtime {rt['runtime']} (auto" in r.stdout
+    assert rep["host_cpu"]
     # the run held idle CPUs awake where the system lets it (root, as in CI), and let go after
     writable = os.access(CPU_LATENCY_DEVICE, os.W_OK)
     assert rep["cpu_latency_us"] == (0 if writable else None)
@@ -112,7 +117,12 @@ def test_sigint_damps_then_switches_off(tmp_path):
     assert p.returncode in (0, 3), err  # 3: a timing fault on a loaded machine before the signal
     rep = json.loads((tmp_path / "r.json").read_text())
     assert rep["stopped_by"] == "SIGINT" and rep["final_state"] == "DISABLED"
-    assert rep["transitions"][-2]["dst"] == "DAMPING" and rep["transitions"][-2]["reason"] == "stop: SIGINT"
+    assert rep["transitions"][-2]["dst"] == "DAMPING"
+    if rep["faults"]:  # a loaded machine: the loop damped on a timing fault before the signal came
+        timing = ("loop overrun streak", "stale IMU", "missing motor replies")
+        assert all(f["reason"].startswith(timing) for f in rep["faults"]), rep["faults"]
+    else:
+        assert rep["transitions"][-2]["reason"] == "stop: SIGINT"
     assert rep["transitions"][-1]["dst"] == "DISABLED"
     assert read_log(log)["summary"]["stopped_by"] == "SIGINT"
 

@@ -91,7 +91,7 @@ def test_scripted_trot_as_a_bundle():
     b = script.bundle()
     m = b.manifest
     assert m.gait == script.gait and np.array_equal(m.kp, script.kp)
-    sl = b._phase
+    sl = b.runtime._phase
     clock = GaitClock(script.gait)
     for _ in range(17):
         g = clock.step(0.013, np.array([[0.5, 0.0, 0.0]]))
