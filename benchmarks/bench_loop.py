@@ -17,7 +17,7 @@ process), and idle CPUs are held polling (``/dev/cpu_dma_latency`` = 0) unless
 period error and overruns printed here.
 
     python benchmarks/bench_loop.py --duration 60 [--no-rt] [--cpu off] [--estimator on|off] [--cpu-latency-off]
-        [--no-estimator-process] [--sim thread]
+        [--no-estimator-process] [--sim thread] [--policy-runtime auto,torchscript]
 """
 
 from __future__ import annotations
@@ -96,8 +96,8 @@ def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = 
 
 
 def dominant(stages: dict) -> str:
-    """The stage (of the tick's parts) with the largest p99, and its share of the whole tick's."""
-    parts = {s: v for s, v in stages.items() if s != "compute"}
+    """The stage (of the tick's parts: not the compute and tick totals) with the largest p99."""
+    parts = {s: v for s, v in stages.items() if s not in ("compute", "tick")}
     name = max(parts, key=lambda s: parts[s][1])
     return f"{name} (p99 {parts[name][1]:.3f} of {stages['compute'][1]:.3f} ms)"
 
@@ -130,24 +130,29 @@ def main() -> None:
     ap.add_argument("--sim", choices=("process", "thread"), default="process",
                     help="the simulated robot in a process of its own, as hound-deploy --hw sim (default), or in "
                          "the loop's process on threads (sharing its interpreter lock)")
-    ap.add_argument("--policy-runtime", default="auto", choices=("auto", *RUNTIMES),
-                    help="how the policy is evaluated, as hound-deploy --policy-runtime (default auto)")
+    ap.add_argument("--policy-runtime", default="auto", metavar="NAME[,NAME...]",
+                    help="how the policy is evaluated, as hound-deploy --policy-runtime (default auto); several, "
+                         "comma-separated, run each case once per runtime, side by side")
     args = ap.parse_args()
+    for name in args.policy_runtime.split(","):
+        if name not in ("auto", *RUNTIMES):
+            ap.error(f"unknown policy runtime {name!r}; known: auto, {', '.join(RUNTIMES)}")
     print(f"host: {cpu_model()}")
     cpu = parse_cpu(args.cpu)
     hold = None if args.cpu_latency_off else CpuLatencyHold(0)
     if hold is not None and hold.warning:
         print(f"warning: {hold.warning}")
     summary = []
+    runtimes = args.policy_runtime.split(",")
     for p in map(Path, args.policies):
         modes = {"on": (True,), "off": (False,)}.get(args.estimator, (False, True) if p.name == "stand.pt" else (True,))
-        for estimator in modes:
-            case = f"{p.name}{' + estimator' if estimator else ''}"
+        for estimator, runtime in ((e, rt) for e in modes for rt in runtimes):
+            case = f"{p.name}{' + estimator' if estimator else ''}" + (f" [{runtime}]" if len(runtimes) > 1 else "")
             results = {}
             for naive in (False, True):
                 r = results[naive] = run(p, args.duration, naive, estimator=estimator, rt=args.rt, cpu=cpu,
                                          sim=args.sim, estimator_process=args.estimator_process,
-                                         runtime=args.policy_runtime)
+                                         runtime=runtime)
                 for w in r["warnings"]:
                     print(f"warning: {w}")
                 print(f"\n{case}, {'sleep-after-compute' if naive else 'absolute deadlines'}: {r['ticks']} ticks, "

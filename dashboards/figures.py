@@ -12,8 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dashboards.panels import LEG_COLORS, Rows, contacts, pitch, stance_window
+from dashboards.panels import LEG_COLORS, Rows, contacts, stance_window
 from hound_deploy.robot import LEG_NAMES
+from hound_deploy.rotations import pitch
 
 
 def intervals(t: np.ndarray, on: np.ndarray) -> list[tuple[float, float]]:

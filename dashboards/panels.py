@@ -22,7 +22,10 @@ import numpy as np
 import viser
 import viser.uplot as up
 
+from hound_deploy.gait import effective_cycle, enforced_phases
 from hound_deploy.robot import LEG_NAMES
+from hound_deploy.telemetry import foot_contacts
+from hound_deploy.rotations import pitch
 
 WINDOW_S = 10.0
 """Rolling window of every panel [s]."""
@@ -44,23 +47,14 @@ PanelData = dict[str, tuple[np.ndarray, ...]]
 
 # --- numpy: telemetry rows -> what is drawn ---------------------------------------------------
 def contacts(rows: Rows) -> np.ndarray:
-    """(n, 4) contact state in {0, 1}: the estimate, the truth where the estimate is NaN, else 0."""
-    est = rows["contact_est"]
-    c = np.where(np.isnan(est), rows["contact_true"], est)
-    return np.nan_to_num(c, nan=0.0) > 0.5
+    """(n, 4) bool: the estimator's contacts (as the paper's figures), the truth where not logged."""
+    return foot_contacts(rows, prefer="estimate")
 
 
 def stance_window(rows: Rows, gait_bound: float) -> np.ndarray:
     """(n, 4) bool: where the gait clock requires stance (g_i ≥ −d; every leg in stand mode)."""
-    g = rows["gait_g"]
     stand = np.nan_to_num(rows["stand"][:, 0], nan=1.0) > 0.5
-    return (np.nan_to_num(g, nan=1.0) >= -gait_bound) | stand[:, None]
-
-
-def pitch(quat_wxyz: np.ndarray) -> np.ndarray:
-    """(n,) trunk pitch [rad] (rotation about body y, nose down positive) from (n, 4) wxyz."""
-    w, x, y, z = quat_wxyz.T
-    return np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    return enforced_phases(effective_cycle(np.nan_to_num(rows["gait_g"], nan=1.0), stand), gait_bound)[0]
 
 
 VELOCITY_SOURCES = ("command", "vel_est", "vel_true")

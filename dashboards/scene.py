@@ -17,6 +17,7 @@ import numpy as np
 import viser
 
 from hound_deploy import robot
+from hound_deploy.rotations import quat_mul, yaw
 
 ARROW_SCALE = 0.5  # m per m/s
 CONTACT_RGB = np.array([(40, 200, 80), (170, 170, 170)], dtype=np.uint8)  # contact, swing
@@ -58,19 +59,6 @@ def geom_mesh(kind: int, size: np.ndarray) -> tuple[np.ndarray, np.ndarray] | No
     if kind == G.mjGEOM_CYLINDER:
         return _lathe(np.array([(0, -h), (r, -h), (r, -h), (r, h), (r, h), (0, h)], dtype=float))
     return None
-
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of (n, 4) wxyz quaternions."""
-    aw, ax, ay, az = a.T
-    bw, bx, by, bz = b.T
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=1)
-
-
-def yaw(quat_wxyz: np.ndarray) -> float:
-    w, x, y, z = quat_wxyz
-    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
 @dataclass

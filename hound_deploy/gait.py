@@ -100,6 +100,17 @@ def gait_cycle(phase: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return np.sin(2.0 * np.pi * (np.asarray(phase)[..., None] + offsets))
 
 
+def effective_cycle(g: np.ndarray, stand: np.ndarray) -> np.ndarray:
+    """g_i (n, 4) with stand mode applied: 1 (stance asked of every foot) where ``stand`` (n,) is set."""
+    return np.where(np.asarray(stand, dtype=bool)[..., None], 1.0, g)
+
+
+def enforced_phases(g_eff: np.ndarray, gait_bound: float) -> tuple[np.ndarray, np.ndarray]:
+    """(stance, swing) (n, 4) bool: where the clock enforces stance (g ≥ −d) and swing (g ≤ d),
+    d = ``gait_bound`` ≤ 0; between them is the flexible margin. ``g_eff`` from ``effective_cycle``."""
+    return g_eff >= -gait_bound, g_eff <= gait_bound
+
+
 def stance_time_range(period: float, bound: float) -> tuple[float, float]:
     """Desirable stance-time range [s] for f_i ≥ bound (bound ≤ 0) with period T.
 
@@ -198,11 +209,9 @@ class GaitClock:
         """
         spec = self.spec
         contact = np.asarray(contact, dtype=bool)
-        g = state.g
-        stand = state.stand[:, None]
-        g_eff = np.where(stand, 1.0, g)  # stand mode: every foot asked to be in contact
+        g_eff = effective_cycle(state.g, state.stand)  # stand mode: every foot asked to be in contact
         f = np.where(contact, g_eff, -g_eff)
-        swing = (g_eff <= spec.gait_bound) | self._lifted  # the tripod's leg stays up, stand or not
+        swing = enforced_phases(g_eff, spec.gait_bound)[1] | self._lifted  # the tripod's leg stays up
         l = np.where(swing, foot_height - (terrain_max + spec.foot_height_target), 0.0)
         f = np.where(self._lifted, np.where(contact, -1.0, 1.0), f)
         f = np.where(self.active, f, 1.0)

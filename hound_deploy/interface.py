@@ -13,6 +13,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 N_JOINTS = 12
+CONTROL_PERIOD_S = 0.01
+"""The policy's control period [s] (100 Hz): the default every bundle, trainer task and simulator
+starts from; a bundle's own ``control_period`` is what its loop runs."""
 
 
 @dataclass

@@ -33,6 +33,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from hound_deploy.rotations import gravity_in_body
+
 TERM_SIZES: dict[str, int] = {
     "gravity_body": 3, "base_ang_vel": 3, "joint_pos": 12, "joint_vel": 12,
     "joint_pos_error_history": 12, "joint_vel_history": 12, "foot_pos_body": 12,
@@ -91,18 +93,6 @@ DEFAULT_TERMS: tuple[ObsTerm, ...] = (
     ObsTerm("gait_phase", 2),
     ObsTerm("stand_flag", 1),
 )
-
-
-def gravity_in_body(quat_wxyz: np.ndarray) -> np.ndarray:
-    """World gravity direction (0, 0, −1) expressed in the body frame; quat (n, 4) wxyz -> (n, 3)."""
-    q = np.asarray(quat_wxyz, dtype=float)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    # third row of R(q) (body->world) is the world z axis in body coordinates; negate it.
-    g = np.empty(q.shape[:-1] + (3,))
-    g[..., 0] = 2 * (w * y - x * z)
-    g[..., 1] = -2 * (y * z + w * x)
-    g[..., 2] = 2 * (x * x + y * y) - 1
-    return g
 
 
 def raw_inputs(*, quat_wxyz, gyro, q, dq, q_target_prev, foot_pos_body, prev_action, command,

@@ -15,6 +15,7 @@ import torch
 from hound_deploy import robot
 from hound_deploy.bundle import Manifest, save
 from hound_deploy.gait import PRESETS
+from hound_deploy.interface import CONTROL_PERIOD_S
 from hound_deploy.observation import DEFAULT_TERMS
 
 DEFAULT_KP = np.tile([300.0, 300.0, 400.0], 4)
@@ -41,7 +42,7 @@ def stand_manifest(**overrides) -> Manifest:
     """The manifest of the stand bundle (defaults of the runtime); fields may be overridden."""
     fields = dict(
         joint_names=robot.JOINT_NAMES, default_pose=robot.NOMINAL_POSE.copy(), action_scale=0.25,
-        action_clip=4.0, kp=DEFAULT_KP.copy(), kd=DEFAULT_KD.copy(), control_period=0.01,
+        action_clip=4.0, kp=DEFAULT_KP.copy(), kd=DEFAULT_KD.copy(), control_period=CONTROL_PERIOD_S,
         observation_terms=DEFAULT_TERMS, gait=PRESETS["trot"], normalizer="none",
         provenance={"tool": "hound_deploy.stand", "git_commit": None, "config_hash": None, "seed": None},
     )

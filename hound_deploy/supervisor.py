@@ -6,8 +6,9 @@
 
 DAMPING commands kp = 0, kd > 0 on every joint (damped, never limp). STAND_UP interpolates the
 joint targets from the measured pose to the default pose over ``stand_up_time`` (smoothstep)
-with the policy's gains. In POLICY the policy's targets pass through a joint-limit clamp and a
-rate limit. Any fault goes to DAMPING and stays there (latched) until ``clear()``; every
+with the policy's gains. In POLICY the policy's targets pass through a rate limit and a
+joint-limit clamp (``shape_targets``, which the trainer applies too, so that the observation's
+previous target means the same in both). Any fault goes to DAMPING and stays there (latched) until ``clear()``; every
 transition is recorded with its tick and reason.
 """
 
@@ -21,7 +22,7 @@ import numpy as np
 
 from hound_deploy import robot
 from hound_deploy.interface import JointCommand, RobotState
-from hound_deploy.observation import gravity_in_body
+from hound_deploy.rotations import gravity_in_body
 
 
 class Mode(enum.IntEnum):
@@ -45,6 +46,23 @@ class SupervisorConfig:
     action_bound: float = 100.0  # |action| beyond this (far past any clip) is a fault
     overrun_streak: int = 5  # consecutive overrun ticks that are a fault
     stale_motors_allowed: int = 0  # motors past their miss budget tolerated at once
+
+
+def target_limits(config: SupervisorConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (12,) [rad]: the joint limits ``target_margin`` inside, where POLICY targets are clamped."""
+    return robot.JOINT_LOWER + config.target_margin, robot.JOINT_UPPER - config.target_margin
+
+
+def shape_targets(target: np.ndarray, last: np.ndarray | None, lo: np.ndarray, hi: np.ndarray,
+                  max_step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The policy's joint targets (n, 12) [rad] as the drivers receive them, the one definition
+    deploy and training share: each joint moved at most ``max_step`` [rad] from ``last`` (the
+    previous tick's shaped target; None: no limit), then clamped to [lo, hi]. Returns the shaped
+    targets and, per row, whether the rate limit and the clamp changed anything."""
+    target = np.asarray(target, dtype=float)
+    limited = target if last is None else np.clip(target, last - max_step, last + max_step)
+    clamped = np.clip(limited, lo, hi)
+    return clamped, (limited != target).any(axis=-1), (clamped != limited).any(axis=-1)
 
 
 @dataclass
@@ -75,8 +93,7 @@ class SafetySupervisor:
         self._stand_t0 = 0.0
         self._last_target: np.ndarray | None = None
         self._overruns = 0
-        self.lo = robot.JOINT_LOWER + self.config.target_margin
-        self.hi = robot.JOINT_UPPER - self.config.target_margin
+        self.lo, self.hi = target_limits(self.config)
         self._near_lo = robot.JOINT_LOWER + self.config.joint_limit_margin  # measured joint below: fault
         self._near_hi = robot.JOINT_UPPER - self.config.joint_limit_margin
         self.clamped_targets = 0
@@ -182,15 +199,14 @@ class SafetySupervisor:
             s = self._stand_progress(t)
             s = s * s * (3 - 2 * s)  # smoothstep
             target = (1 - s) * self._stand_from + s * self.default_pose
+            clamped = np.clip(target, self.lo, self.hi)
+            self.clamped_targets += bool((clamped != target).any())
         else:
-            target = np.asarray(policy_targets, float)
-            if self._last_target is not None:
-                step = self.config.max_target_rate * dt
-                limited = np.clip(target, self._last_target - step, self._last_target + step)
-                self.rate_limited += bool((limited != target).any())
-                target = limited
-        clamped = np.clip(target, self.lo, self.hi)
-        self.clamped_targets += bool((clamped != target).any())
+            shaped, rate, clamp = shape_targets(policy_targets, self._last_target, self.lo, self.hi,
+                                                self.config.max_target_rate * dt)
+            clamped = shaped
+            self.rate_limited += bool(rate)
+            self.clamped_targets += bool(clamp)
         self._last_target = clamped
         return JointCommand(q=clamped, kp=self.kp.copy(), kd=self.kd.copy())
 

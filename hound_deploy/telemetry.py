@@ -24,6 +24,19 @@ FIELDS: dict[str, int] = {
 """Per-tick record layout: times in s, joints in JOINT_NAMES order, velocities body frame."""
 
 
+CONTACT_SOURCES = {"estimate": "contact_est", "truth": "contact_true"}
+
+
+def foot_contacts(rows: dict[str, np.ndarray], prefer: str) -> np.ndarray:
+    """(n, 4) bool foot contacts from telemetry rows: the ``prefer`` source ('estimate': what the
+    robot's estimator decided, as the paper's figures show; 'truth': the simulator's
+    ``robot.in_contact``), the other where the preferred one was not logged (NaN), else False."""
+    first, second = (rows[CONTACT_SOURCES[k]] for k in
+                     (prefer, next(s for s in CONTACT_SOURCES if s != prefer)))
+    c = np.where(np.isnan(first), second, first)
+    return np.nan_to_num(c, nan=0.0) > 0.5
+
+
 @dataclass
 class TelemetryRing:
     capacity: int = 6000  # 60 s at 100 Hz

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from hound_deploy.interface import CONTROL_PERIOD_S
 from hound_deploy.robot import JOINT_NAMES
 from hw import protocol
 from hw.config import HardwareConfig
@@ -472,7 +473,7 @@ class MotorBus:
                 self._handle(item, faults)
         return True
 
-    def shutdown(self, kd: np.ndarray | float = 1.0, damp_time: float = 0.1, period: float = 0.01) -> None:
+    def shutdown(self, kd: np.ndarray | float = 1.0, damp_time: float = 0.1, period: float = CONTROL_PERIOD_S) -> None:
         """Damp (kp = 0, kd > 0) for ``damp_time``, exit motor mode, stop readers, close owned buses."""
         if self._closed:
             return

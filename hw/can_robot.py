@@ -66,10 +66,8 @@ class CanRobot(RobotInterface):
 
     def write(self, command: JointCommand) -> None:
         """Send the command; its replies are collected by the next ``read``."""
-        tr = self.transmission
-        self.bus.send(
-            tr.to_motor_position(command.q), tr.to_motor_velocity(command.dq),
-            tr.gains_to_motor(command.kp), tr.gains_to_motor(command.kd), tr.to_motor_torque(command.tau))
+        c = command
+        self.bus.send(*self.transmission.command_to_motor(c.q, c.dq, c.kp, c.kd, c.tau))
 
     def _to_joint(self, r: MotorReadings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         tr = self.transmission

@@ -59,6 +59,13 @@ class Transmission:
     def gains_to_joint(self, k_motor: np.ndarray) -> np.ndarray:
         return np.asarray(k_motor, dtype=float) * self._diag2
 
+    def command_to_motor(self, q: np.ndarray, dq: np.ndarray, kp: np.ndarray, kd: np.ndarray,
+                         tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """A joint command's fields (12,) each → the drivers' (θ*_m, ω*_m, k_p,m, k_d,m, τ_ff,m):
+        the one packing of a command, for the CAN robot and the simulators alike."""
+        return (self.to_motor_position(q), self.to_motor_velocity(dq), self.gains_to_motor(kp),
+                self.gains_to_motor(kd), self.to_motor_torque(tau))
+
     def joint_stiffness(self, k_motor: np.ndarray) -> np.ndarray:
         """Joint-space gain matrix (12, 12) Mᵀ diag(k_m) M that motor-space PD produces."""
         return self.matrix.T @ (np.asarray(k_motor, dtype=float)[:, None] * self.matrix)

@@ -25,7 +25,7 @@ and a constant roll / pitch / yaw error plus white roll / pitch noise on the IMU
 
 Truth (``LockstepRobot.truth()`` read at the instant of the reading, not the Controller's
 telemetry row, which is sampled after the write): body-frame velocity over the ground, trunk
-height, foot contacts (``HoundPhysics.foot_contacts``: the foot sphere touches the floor). Foot
+height, foot contacts (``HoundPhysics.foot_contacts``: ``robot.in_contact``, more than 1 N on the foot). Foot
 contacts are also logged at every physics step (1 kHz, ``_EvalRobot`` wraps its physics' step)
 for the touchdown latency.
 
@@ -60,9 +60,10 @@ from hound_deploy.commands import CommandSchedule
 from hound_deploy.controller import Controller
 from hound_deploy.estimation import Estimator, EstimatorConfig, NaiveEstimator, default_estimator
 from hound_deploy.gait import GaitSpec, GaitState
-from hound_deploy.interface import RobotState
+from hound_deploy.interface import CONTROL_PERIOD_S, RobotState
 from hound_deploy.kinematics import Kinematics
 from hound_deploy.policy_runtime import PolicyRuntime
+from hound_deploy.rotations import quat_from_rotvec, quat_mul
 from hound_deploy.supervisor import SupervisorConfig
 from hound_deploy.telemetry import TelemetryRing
 from sim2sim.lockstep import IDEAL, LockstepRobot
@@ -102,20 +103,6 @@ class SensorNoise:
         if not (self.gyro_std or self.accel_std or self.gyro_bias_walk or self.accel_bias_walk):
             return None
         return ImuNoise(self.gyro_std, self.accel_std, self.gyro_bias_walk, self.accel_bias_walk, seed=seed)
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def _small_rotation(v: np.ndarray) -> np.ndarray:
-    a = float(np.linalg.norm(v))
-    if a < 1e-12:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    return np.r_[math.cos(a / 2), math.sin(a / 2) * v / a]
 
 
 class _EvalRobot(LockstepRobot):
@@ -159,7 +146,7 @@ class _EvalRobot(LockstepRobot):
         s.accel = s.accel + self.accel_bias
         if n.tilt_std or n.tilt_bias or n.yaw_bias:
             err = self.tilt_bias + np.r_[self._err_rng.normal(0.0, n.tilt_std, 2), 0.0]
-            s.quat_wxyz = _quat_mul(s.quat_wxyz, _small_rotation(err))
+            s.quat_wxyz = quat_mul(s.quat_wxyz, quat_from_rotvec(err))
         return s
 
 
@@ -180,7 +167,7 @@ class ScriptedTrot:
     sweep: float = 0.0  # rad of hip sweep either side of nominal (0: trot in place)
     kp: np.ndarray = field(default_factory=lambda: np.tile([300.0, 300.0, 400.0], 4))
     kd: np.ndarray = field(default_factory=lambda: np.tile([6.0, 6.0, 8.0], 4))
-    control_period: float = 0.01
+    control_period: float = CONTROL_PERIOD_S
     name: str = "scripted_trot"
 
     def targets_at(self, phase: float) -> np.ndarray:

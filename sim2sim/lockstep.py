@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hound_deploy.clock import SimClock
-from hound_deploy.interface import JointCommand, RobotInterface, RobotState
+from hound_deploy.interface import CONTROL_PERIOD_S, JointCommand, RobotInterface, RobotState
 from hw.config import HardwareConfig, TransmissionConfig, load_config
 from sim2sim.models import Delay, ImuNoise, MotorRegion, quantise_command, quantise_reply
 from sim2sim.physics import HoundPhysics
@@ -50,7 +50,7 @@ FAITHFUL = Fidelity(transmission=True, motor_region=MotorRegion(), quantise=True
 
 
 class LockstepRobot(RobotInterface):
-    def __init__(self, clock: SimClock, control_period: float = 0.01, config: HardwareConfig | None = None,
+    def __init__(self, clock: SimClock, control_period: float = CONTROL_PERIOD_S, config: HardwareConfig | None = None,
                  fixed_base: bool = False, fidelity: Fidelity = IDEAL, belt_length: float = 0.0,
                  scene: Scene | None = None) -> None:
         """``belt_length`` > 0: a treadmill belt that long [m]; ``scene``: terrain and payload."""
@@ -103,9 +103,8 @@ class LockstepRobot(RobotInterface):
 
     def write(self, command: JointCommand) -> None:
         ph = self.physics
-        tr = ph.transmission
-        fields = [tr.to_motor_position(command.q), tr.to_motor_velocity(command.dq), tr.gains_to_motor(command.kp),
-                  tr.gains_to_motor(command.kd), tr.to_motor_torque(command.tau)]
+        c = command
+        fields = ph.transmission.command_to_motor(c.q, c.dq, c.kp, c.kd, c.tau)
         if self.fidelity.quantise:
             fields = quantise_command(*fields, ph.ranges)
         sp = np.stack(fields, axis=1)

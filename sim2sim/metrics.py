@@ -9,22 +9,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from hound_deploy.gait import GaitClock, GaitSpec, percent_of_range, stance_time_range
+from hound_deploy.gait import (GaitClock, GaitSpec, effective_cycle, enforced_phases, percent_of_range,
+                               stance_time_range)
 from hound_deploy.robot import LEG_NAMES
-
-
-def pitch(quat_wxyz: np.ndarray) -> np.ndarray:
-    """Pitch angle [rad] (rotation about body y, nose down positive) of quaternions (n, 4)."""
-    w, x, y, z = quat_wxyz.T
-    return np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+from hound_deploy.rotations import pitch
+from hound_deploy.telemetry import foot_contacts
 
 
 def contacts(tele: dict) -> np.ndarray:
-    """(n, 4) bool: true contacts where logged (simulation), else the estimator's."""
-    c = tele["contact_true"]
-    if np.all(np.isnan(c)):
-        c = tele["contact_est"]
-    return np.nan_to_num(c) > 0.5
+    """(n, 4) bool: the simulator's true contacts (scoring a policy), the estimate where not logged."""
+    return foot_contacts(tele, prefer="truth")
 
 
 def _debounce(c: np.ndarray, t: np.ndarray, min_gap: float) -> np.ndarray:
@@ -57,15 +51,13 @@ def stance_durations(contact: np.ndarray, t: np.ndarray, min_gap: float = 0.03) 
 
 def effective_g(tele: dict) -> np.ndarray:
     """g_i (n, 4) as the gait constraint sees it: +1 (stance everywhere) in stand mode."""
-    stand = np.nan_to_num(tele["stand"][:, 0]) > 0.5
-    return np.where(stand[:, None], 1.0, tele["gait_g"])
+    return effective_cycle(tele["gait_g"], np.nan_to_num(tele["stand"][:, 0]) > 0.5)
 
 
 def schedule_agreement(contact: np.ndarray, g: np.ndarray, bound: float) -> float:
     """Share of ticks outside the flexible margin (|g| ≥ −d) where contact follows the schedule
     (stance where g ≥ −d, swing where g ≤ d). NaN if there are no such ticks."""
-    stance = g >= -bound
-    swing = g <= bound
+    stance, swing = enforced_phases(g, bound)
     judged = stance | swing
     if not judged.any():
         return float("nan")
@@ -114,7 +106,7 @@ def plot_contacts_and_pitch(tele: dict, gait: GaitSpec, path, title: str = "") -
     fig, (ax, axp) = plt.subplots(2, 1, figsize=(9, 4.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
     for i, leg in enumerate(LEG_NAMES):
         y = 3 - i
-        sched = np.nan_to_num(g[:, i], nan=-2.0) >= -gait.gait_bound
+        sched = enforced_phases(np.nan_to_num(g[:, i], nan=-2.0), gait.gait_bound)[0]
         ax.fill_between(t, y - 0.4, y + 0.4, where=sched, color="0.85", step="post", lw=0)
         ax.fill_between(t, y - 0.25, y + 0.25, where=c[:, i], color="tab:blue", step="post", lw=0)
     ax.set_yticks(range(4), LEG_NAMES[::-1])

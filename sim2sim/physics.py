@@ -87,9 +87,7 @@ class HoundPhysics:
                         for n in ("imu_quat", "imu_gyro", "imu_acc")}
         self._trunk = m.body(robot.TRUNK_BODY).id
         self._roll = np.array([m.body(b).id for b in robot.ROLL_BODIES])
-        self._feet = np.array([m.geom(f"{leg}_foot_geom").id for leg in robot.LEG_NAMES])
-        belt_body = m.body("belt").id if belt_length > 0 else 0
-        self._is_ground = np.isin(m.geom_bodyid, (0, belt_body))  # (ngeom,) floor or belt, terrain
+        self._foot_bodies = np.array([m.body(b).id for b in robot.FOOT_BODIES])
         self._belt = m.actuator("belt").id if belt_length > 0 else None
         self._belt_dof = m.jnt_dofadr[m.joint("belt").id] if belt_length > 0 else None
         n = len(robot.JOINT_NAMES)
@@ -169,13 +167,10 @@ class HoundPhysics:
         return self.data.xpos[self._roll, 2].copy()
 
     def foot_contacts(self) -> np.ndarray:
-        """(4,) bool: foot sphere touching the ground (floor, belt or terrain)."""
+        """(4,) bool, LEG_NAMES order: ``robot.in_contact`` of the foot bodies (the trainer's definition)."""
         with self.lock:
-            g1, g2 = self.data.contact.geom1.copy(), self.data.contact.geom2.copy()
-        other = np.where(self._is_ground[g1], g2, np.where(self._is_ground[g2], g1, -1))
-        touching = np.zeros(len(self._is_ground) + 1, bool)
-        touching[other] = True  # -1 (no ground in the pair) marks the spare last entry
-        return touching[self._feet]
+            mujoco.mj_rnePostConstraint(self.model, self.data)
+            return robot.in_contact(self.data.cfrc_ext[self._foot_bodies])
 
     def truth(self) -> dict:
         """Ground truth for reports: body-frame base velocity, base height, foot contacts."""

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from hound_deploy import robot
-from hound_deploy.observation import DEFAULT_TERMS, ObservationBuilder, ObsTerm, gravity_in_body, raw_inputs
+from hound_deploy.observation import DEFAULT_TERMS, ObservationBuilder, ObsTerm, raw_inputs
+from hound_deploy.rotations import gravity_in_body
 
 
 def _inputs(n, rng):

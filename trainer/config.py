@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
 
 from hound_deploy.gait import PRESETS, GaitSpec
+from hound_deploy.interface import CONTROL_PERIOD_S
 from hound_deploy.observation import DEFAULT_TERMS, ObsTerm
 
 PI = math.pi
@@ -35,16 +36,36 @@ class BarrierTerm:
     """
 
     name: str
-    lower: float | tuple[float, ...]
+    lower: float | tuple[float, ...] | None
+    """None (``FROM_GAIT``) for the rows whose lower bound is the gait's (``GAIT_BOUNDS``)."""
     upper: float | tuple[float, ...]
     delta: float
     alpha: float = 0.1
 
 
+FROM_GAIT = None
+GAIT_BOUNDS = {"gait": "gait_bound", "foot_clearance": "clearance_bound"}
+"""Barrier rows whose lower bound is the ``GaitSpec``'s field: one source, used by the gait
+clock's enforced windows, the barrier, the dashboard and the evaluation alike."""
+
+
+def bind_gait_bounds(table: tuple[BarrierTerm, ...], gait: GaitSpec) -> tuple[BarrierTerm, ...]:
+    """``table`` with the ``FROM_GAIT`` lower bounds set from ``gait``; ConfigError for a number there."""
+    out = []
+    for b in table:
+        if b.name in GAIT_BOUNDS:
+            if b.lower is not FROM_GAIT:
+                raise ConfigError(f"barrier {b.name!r}: its lower bound is the gait's {GAIT_BOUNDS[b.name]} "
+                                  f"(set it on the GaitSpec), not {b.lower!r}")
+            b = replace(b, lower=getattr(gait, GAIT_BOUNDS[b.name]))
+        out.append(b)
+    return tuple(out)
+
+
 def _quadruped_table() -> tuple[BarrierTerm, ...]:
     return (
-        BarrierTerm("gait", -0.6, 2.0, 0.1),
-        BarrierTerm("foot_clearance", -0.08, 1.0, 0.01),
+        BarrierTerm("gait", FROM_GAIT, 2.0, 0.1),
+        BarrierTerm("foot_clearance", FROM_GAIT, 1.0, 0.01),
         # joint positions relative to nominal, per leg (roll, hip, knee)
         BarrierTerm("joint_pos", (-PI / 6, -PI / 4, -2 * PI / 5), (PI / 6, PI / 4, PI / 4), 0.08),
         BarrierTerm("body_height_front", 0.52, 0.66, 0.04),
@@ -61,8 +82,8 @@ def _quadruped_table() -> tuple[BarrierTerm, ...]:
 
 def _biped_table() -> tuple[BarrierTerm, ...]:
     return (
-        BarrierTerm("gait", -0.6, 2.0, 0.1),
-        BarrierTerm("foot_clearance", -0.08, 1.0, 0.01),
+        BarrierTerm("gait", FROM_GAIT, 2.0, 0.1),
+        BarrierTerm("foot_clearance", FROM_GAIT, 1.0, 0.01),
         BarrierTerm("joint_pos", (-PI / 7, -2 * PI / 5, -PI / 5), (PI / 7, 2 * PI / 5, PI / 5), 0.08),
         BarrierTerm("body_height_front", 1.05, 1.55, 0.03),
         BarrierTerm("body_height_hind", 0.35, 0.85, 0.03),
@@ -120,7 +141,7 @@ class EnvConfig:
     num_envs: int = 1024
     physics_dt: float = 0.005
     decimation: int = 2
-    """Physics steps per control step: control period = physics_dt * decimation (0.01 s = 100 Hz)."""
+    """Physics steps per control step: physics_dt * decimation = ``CONTROL_PERIOD_S`` (100 Hz)."""
     episode_s: float = 10.0
     nthread: int = 2
     action_scale: float = 0.25
@@ -177,6 +198,11 @@ class TaskConfig:
     """Paper's baseline: no barrier reward (one critic), with an air-time reward."""
 
     @property
+    def barrier_table(self) -> tuple[BarrierTerm, ...]:
+        """Table I as the reward uses it: ``barriers`` with the gait's bounds bound in."""
+        return bind_gait_bounds(self.barriers, self.gait)
+
+    @property
     def critics(self) -> tuple[str, ...]:
         return ("standard",) if self.baseline else ("barrier", "standard")
 
@@ -213,10 +239,11 @@ def validate(task: TaskConfig) -> None:
     e, p = task.env, task.ppo
     _check(task.mode in ("quadruped", "biped"), f"task {task.name!r}: mode must be 'quadruped' or 'biped', got {task.mode!r}")
     _check(isinstance(e.num_envs, int) and e.num_envs >= 1, f"num_envs must be a positive integer, got {e.num_envs!r}")
-    _check(_finite(e.physics_dt) and 0 < e.physics_dt <= 0.01, f"physics_dt must be in (0, 0.01] s, got {e.physics_dt!r}")
+    _check(_finite(e.physics_dt) and 0 < e.physics_dt <= CONTROL_PERIOD_S,
+           f"physics_dt must be in (0, {CONTROL_PERIOD_S:g}] s, got {e.physics_dt!r}")
     _check(isinstance(e.decimation, int) and e.decimation >= 1, f"decimation must be an integer >= 1, got {e.decimation!r}")
-    _check(abs(e.physics_dt * e.decimation - 0.01) < 1e-9,
-           f"physics_dt * decimation must be the 0.01 s control period (100 Hz), got {e.physics_dt * e.decimation:g}")
+    _check(abs(e.physics_dt * e.decimation - CONTROL_PERIOD_S) < 1e-9,
+           f"physics_dt * decimation must be the {CONTROL_PERIOD_S:g} s control period, got {e.physics_dt * e.decimation:g}")
     _check(_finite(e.episode_s) and e.episode_s > 0, f"episode_s must be positive, got {e.episode_s!r}")
     _check(_finite(e.action_scale) and e.action_scale > 0, f"action_scale must be positive, got {e.action_scale!r}")
     _check(_finite(e.action_clip) and e.action_clip > 0, f"action_clip must be positive, got {e.action_clip!r}")
@@ -240,7 +267,7 @@ def validate(task: TaskConfig) -> None:
     _check(p.num_minibatches <= e.num_envs * p.steps_per_env, "ppo.num_minibatches exceeds the batch size")
     names = [b.name for b in task.barriers]
     _check(len(set(names)) == len(names), f"barrier terms repeat: {names}")
-    for b in task.barriers:
+    for b in task.barrier_table:
         _check(b.name in CONSTRAINTS, f"unknown barrier constraint {b.name!r}; known: {sorted(CONSTRAINTS)}")
         _check(_finite(b.lower, b.upper), f"barrier {b.name!r}: bounds must be finite numbers")
         lo = b.lower if isinstance(b.lower, tuple) else (b.lower,)
@@ -265,7 +292,7 @@ def _tripod() -> TaskConfig:
 
 def _gallop() -> TaskConfig:
     table = tuple(
-        replace(b, lower=-0.3) if b.name == "gait" else replace(b, lower=-16.0, upper=16.0) if b.name == "joint_vel" else b
+        replace(b, lower=-16.0, upper=16.0) if b.name == "joint_vel" else b
         for b in QUADRUPED_BARRIERS)
     cmd = CommandConfig(vx=(0.0, 3.0), vy=(-0.3, 0.3), wz=(-0.5, 0.5), forward_fraction=0.7, zero_fraction=0.05)
     return TaskConfig("gallop", PRESETS["rotary_gallop"], table, env=EnvConfig(commands=cmd))

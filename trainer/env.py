@@ -28,7 +28,9 @@ import numpy as np
 from hound_deploy import robot
 from hound_deploy.gait import GaitClock
 from hound_deploy.observation import ObservationBuilder, raw_inputs
+from hound_deploy.rotations import quat_to_rot
 from hound_deploy.stand import DEFAULT_KD, DEFAULT_KP
+from hound_deploy.supervisor import SupervisorConfig, shape_targets, target_limits
 from hw.config import load_config
 from hw.protocol import RangeTable
 from hw.transmission import Transmission
@@ -37,8 +39,6 @@ from trainer.rewards import barrier_reward, standard_reward
 PRIVILEGED = (("base_lin_vel", 3), ("foot_contact", 4), ("foot_clearance", 4))
 """Privileged state x_t: the critics' extra inputs and the estimator's outputs, in this order."""
 PRIVILEGED_SIZE = sum(s for _, s in PRIVILEGED)
-CONTACT_FORCE_N = 1.0
-"""A body touches the ground when the external (contact) force on it exceeds this [N]."""
 TERRAIN_SAMPLE_RADIUS = 0.05
 _STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 
@@ -83,15 +83,6 @@ def build_model(terrain: str = "flat", physics_dt: float = 0.005, kp=DEFAULT_KP,
     return model
 
 
-def quat_to_mat(q: np.ndarray) -> np.ndarray:
-    """(n, 4) wxyz -> (n, 3, 3) body-to-world rotation."""
-    w, x, y, z = q.T
-    return np.stack([
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1).reshape(-1, 3, 3)
-
-
 def foot_positions_body(site_xpos: np.ndarray, trunk_pos: np.ndarray, trunk_rot: np.ndarray) -> np.ndarray:
     """Foot sites (n, 4, 3) world -> trunk frame: R^T (p − p_trunk); equals Pinocchio's body-frame feet."""
     return np.einsum("nji,nkj->nki", trunk_rot, site_xpos - trunk_pos[:, None, :])
@@ -128,7 +119,7 @@ class HoundEnv:
         self.iv = robot.dof_indices(m)
         self.iact = robot.actuator_indices(m)
         self.foot_sites = np.array([m.site(s).id for s in robot.FOOT_SITES])
-        self.foot_bodies = np.array([m.body(f"{leg}_foot_link").id for leg in robot.LEG_NAMES])
+        self.foot_bodies = np.array([m.body(b).id for b in robot.FOOT_BODIES])
         self.roll_bodies = np.array([m.body(r).id for r in robot.ROLL_BODIES])
         bad = ["trunk"] + [f"{leg}_{p}" for leg in robot.LEG_NAMES for p in ("roll_link", "thigh")]
         self.bad_bodies = np.array([m.body(x).id for x in bad])
@@ -153,6 +144,9 @@ class HoundEnv:
         self.command = z(3)
         self.actions, self.prev_actions, self.prev2_actions = z(12), z(12), z(12)
         self.target = np.tile(self.nominal, (n, 1))
+        supervisor = SupervisorConfig()
+        self.target_lo, self.target_hi = target_limits(supervisor)
+        self.max_target_step = supervisor.max_target_rate * cfg.physics_dt * cfg.decimation
         self.prev_target, self.prev2_target = self.target.copy(), self.target.copy()
         self.latency = np.zeros(n, dtype=int)
         self.episode_step = np.zeros(n, dtype=int)
@@ -273,16 +267,15 @@ class HoundEnv:
         qpos, qvel = self.qpos, self.qvel
         self.base_pos = qpos[:, 0:3].copy()
         self.quat = qpos[:, 3:7].copy()
-        self.rot = quat_to_mat(self.quat)
+        self.rot = quat_to_rot(self.quat)
         self.lin_vel = np.einsum("nji,nj->ni", self.rot, qvel[:, 0:3])  # body frame
         self.ang_vel = qvel[:, 3:6].copy()  # body frame (MuJoCo free joint)
         self.q = qpos[:, self.iq].copy()
         self.dq = qvel[:, self.iv].copy()
         self.foot_world = self.site_xpos[:, self.foot_sites].copy()
         self.feet_body = foot_positions_body(self.foot_world, self.base_pos, self.rot)
-        force = np.linalg.norm(self.cfrc[:, :, 3:6], axis=-1)
-        self.contact = force[:, self.foot_bodies] > CONTACT_FORCE_N
-        self.bad_contact = (force[:, self.bad_bodies] > CONTACT_FORCE_N).any(axis=1)
+        self.contact = robot.in_contact(self.cfrc[:, self.foot_bodies])
+        self.bad_contact = robot.in_contact(self.cfrc[:, self.bad_bodies]).any(axis=1)
         self.terrain_max = self._terrain_max_around(self.foot_world[..., :2])
         self.foot_height = self.foot_world[..., 2] - robot.FOOT_RADIUS  # lowest point of the foot sphere
         roll = self.xpos[:, self.roll_bodies]
@@ -328,7 +321,10 @@ class HoundEnv:
         self.actions[:] = a
         self.prev2_target[:] = self.prev_target
         self.prev_target[:] = self.target
-        self.target[:] = self.nominal + cfg.action_scale * a
+        # as the robot's supervisor shapes them (one definition: the observation's previous target
+        # is what the drivers were sent, in training and on the robot)
+        self.target[:] = shape_targets(self.nominal + cfg.action_scale * a, self.prev_target, self.target_lo,
+                                       self.target_hi, self.max_target_step)[0]
         self._push()
         dec = cfg.decimation
         for s in range(dec):
@@ -388,7 +384,7 @@ class HoundEnv:
         task, sc = self.task, self.task.standard
         values = self.constraint_values(gstate)
         active = {"gait": self.gait.active[None, :], "foot_clearance": self.gait.active[None, :]}
-        r_bar, bterms, bviol = barrier_reward(values, task.barriers, active)
+        r_bar, bterms, bviol = barrier_reward(values, task.barrier_table, active)
 
         err = self.command - np.concatenate([self.lin_vel[:, :2], self.ang_vel[:, 2:3]], axis=1)
         foot_vel = (self.foot_world - self.prev_foot_world) / self.dt

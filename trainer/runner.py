@@ -204,7 +204,7 @@ def export(checkpoint: str | Path, output: str | Path) -> Path:
     module = ExportedPolicy(ac, task.env.action_clip).eval()
     manifest = stand_manifest(
         gait=task.gait, observation_terms=task.observation_terms, action_scale=task.env.action_scale,
-        action_clip=task.env.action_clip, kp=DEFAULT_KP.copy(), kd=DEFAULT_KD.copy(), control_period=0.01,
+        action_clip=task.env.action_clip, kp=DEFAULT_KP.copy(), kd=DEFAULT_KD.copy(), control_period=task.env.physics_dt * task.env.decimation,
         normalizer="baked", estimator_outputs=tuple({"name": n, "size": s} for n, s in PRIVILEGED),
         provenance={"tool": "hound-train", "task": task.name, "baseline": task.baseline,
                     "git_commit": ck.get("git_commit"), "config_hash": ck["config_hash"], "seed": ck["seed"],

@@ -14,7 +14,7 @@ contact prior from ``hound_deploy.gait.GaitState``. No torch here.
 """
 
 from hound_deploy.estimation.base import (Estimate, Estimator, InputCheck, LegMeasurement, NaiveEstimator,
-                                          LegOdometry, check_inputs, quat_to_rot)
+                                          LegOdometry, check_inputs)
 from hound_deploy.estimation.config import (ContactConfig, EstimatorConfig, EstimatorConfigError, InputConfig,
                                             KalmanConfig)
 from hound_deploy.estimation.contact import ContactEstimate, ContactEstimator, leg_trust
@@ -37,5 +37,5 @@ __all__ = [
     "ESTIMATORS", "STATE_LAYOUT", "default_estimator", "ContactConfig", "ContactEstimate", "ContactEstimator",
     "Estimate", "Estimator",
     "EstimatorConfig", "EstimatorConfigError", "InputCheck", "InputConfig", "KalmanConfig", "LegMeasurement",
-    "LinearKalmanEstimator", "NaiveEstimator", "LegOdometry", "check_inputs", "leg_trust", "quat_to_rot",
+    "LinearKalmanEstimator", "NaiveEstimator", "LegOdometry", "check_inputs", "leg_trust",
 ]

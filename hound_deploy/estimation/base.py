@@ -23,6 +23,7 @@ import numpy as np
 
 from hound_deploy.gait import GaitState
 from hound_deploy.interface import RobotState
+from hound_deploy.rotations import quat_to_rot
 from hound_deploy.estimation.config import EstimatorConfig, InputConfig
 
 N_LEGS = 4
@@ -206,17 +207,6 @@ def _check_inputs_detailed(state: RobotState, cfg: InputConfig) -> InputCheck:
 def as_floats(a) -> list[float]:
     """A 1-D sequence as Python floats (``tolist`` for a float64 array: no numpy scalars)."""
     return a.tolist() if isinstance(a, np.ndarray) and a.dtype == np.float64 else [float(v) for v in a]
-
-
-def quat_to_rot(q_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3), body -> world, of a unit quaternion wxyz (normalised here)."""
-    w, x, y, z = q_wxyz.tolist() if isinstance(q_wxyz, np.ndarray) else (float(v) for v in q_wxyz)
-    n = 2.0 / (w * w + x * x + y * y + z * z)
-    return np.array([
-        1 - n * (y * y + z * z), n * (x * y - w * z), n * (x * z + w * y),
-        n * (x * y + w * z), 1 - n * (x * x + z * z), n * (y * z - w * x),
-        n * (x * z - w * y), n * (y * z + w * x), 1 - n * (x * x + y * y),
-    ]).reshape(3, 3)
 
 
 @dataclass(slots=True)

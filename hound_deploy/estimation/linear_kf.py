@@ -52,7 +52,8 @@ from scipy.linalg.lapack import dgetrf as _getrf, dgetri as _getri
 from hound_deploy.gait import GaitState
 from hound_deploy.interface import RobotState
 from hound_deploy.kinematics import Kinematics
-from hound_deploy.estimation.base import N_LEGS, Estimate, Estimator, LegOdometry, check_inputs, quat_to_rot
+from hound_deploy.estimation.base import N_LEGS, Estimate, Estimator, LegOdometry, check_inputs
+from hound_deploy.rotations import quat_to_rot
 from hound_deploy.estimation.config import EstimatorConfig
 from hound_deploy.estimation.contact import ContactEstimator, leg_trust
 

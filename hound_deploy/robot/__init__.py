@@ -27,6 +27,16 @@ IMU_SITE = "imu"
 TRUNK_BODY = "trunk"
 FOOT_RADIUS = 0.039
 """Foot sphere radius [m]; foot sites sit at the sphere centres."""
+FOOT_BODIES: tuple[str, ...] = tuple(f"{leg}_foot_link" for leg in LEG_NAMES)
+CONTACT_FORCE_N = 1.0
+"""A body is in contact when the contact force on it exceeds this [N] (``in_contact``)."""
+
+
+def in_contact(cfrc_ext: np.ndarray) -> np.ndarray:
+    """Contact state (...,) bool of bodies from MuJoCo's ``cfrc_ext`` rows (..., 6) (torque, force,
+    after ``mj_rnePostConstraint``): the one contact definition of the trainer's privileged
+    target, the simulator's truth and the evaluations."""
+    return np.linalg.norm(np.asarray(cfrc_ext)[..., 3:6], axis=-1) > CONTACT_FORCE_N
 
 
 class RobotModelError(RuntimeError):

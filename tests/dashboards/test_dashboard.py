@@ -78,12 +78,6 @@ def test_stance_window_is_g_at_least_minus_d_or_stand():
     assert s[0].tolist() == [True, False, False, False] and s[4].all()
 
 
-def test_pitch_from_wxyz_nose_down_positive():
-    th = 0.2  # rotation about body y: with z up and x forward, positive pitch puts the nose down
-    q = np.array([[np.cos(th / 2), 0, np.sin(th / 2), 0], [1, 0, 0, 0]])
-    assert np.allclose(panels.pitch(q), [th, 0.0])
-
-
 def test_panel_data_layout(synthetic_log):
     rows = log_rows(read_log(synthetic_log))
     d = panels.panel_data(rows, -0.6, rows["t"][0, 0])

@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 
 from hound_deploy.gait import PRESETS, GaitClock
-from trainer.config import BIPED_BARRIERS, QUADRUPED_BARRIERS, BarrierTerm
+from trainer.config import BIPED_BARRIERS, GAIT_BOUNDS, QUADRUPED_BARRIERS, BarrierTerm, bind_gait_bounds, get_task
+
+QUADRUPED = bind_gait_bounds(QUADRUPED_BARRIERS, PRESETS["trot"])
+BIPED = bind_gait_bounds(BIPED_BARRIERS, PRESETS["biped"])
 from trainer.rewards import barrier_reward, relaxed_log_barrier, standard_reward
 from trainer.config import StandardRewardConfig
 
@@ -43,7 +46,7 @@ def _value(term, where):
     return {"mid": (lo + hi) / 2, "lower": lo, "upper": hi}[where][None, :]
 
 
-@pytest.mark.parametrize("table", [QUADRUPED_BARRIERS, BIPED_BARRIERS], ids=["quadruped", "biped"])
+@pytest.mark.parametrize("table", [QUADRUPED, BIPED], ids=["quadruped", "biped"])
 def test_barrier_reward_middle_beats_bounds(table):
     for term in table:
         r = {w: barrier_reward({term.name: _value(term, w)}, [term])[0][0] for w in ("mid", "lower", "upper")}
@@ -66,7 +69,7 @@ def test_gait_term_penalises_contact_where_swing_is_enforced():
     clock = GaitClock(PRESETS["trot"], 1)
     clock.phase[:] = 0.75  # g(RH) = sin(1.5π) = -1: swing enforced for RH and RF
     state = clock.state(np.array([[1.0, 0.0, 0.0]]))
-    table = [t for t in QUADRUPED_BARRIERS if t.name == "gait"]
+    table = [t for t in QUADRUPED if t.name == "gait"]
     contact_ok = np.array([[False, True, False, True]])
     contact_bad = np.array([[True, True, False, True]])  # RH on the ground during its enforced swing
     f_ok, _ = clock.constraints(state, contact_ok, np.full((1, 4), 0.2))
@@ -85,3 +88,28 @@ def test_standard_reward_product_form():
     assert r[0] == pytest.approx(cfg.lin_vel_tracking + cfg.ang_vel_tracking)
     np.testing.assert_allclose(r, pos * np.exp(0.2 * neg))
     assert r[1] < r[0]
+
+
+@pytest.mark.parametrize("task", ["trot", "tripod", "gallop", "biped", "steps"])
+def test_gait_bounds_have_one_source(task):
+    """The barrier's gait and clearance rows are the GaitSpec's bounds, whatever the task."""
+    from dataclasses import replace
+
+    t = get_task(task)
+    rows = {b.name: b.lower for b in t.barrier_table}
+    assert rows["gait"] == t.gait.gait_bound and rows["foot_clearance"] == t.gait.clearance_bound
+    moved = replace(t, gait=replace(t.gait, gait_bound=-0.45, clearance_bound=-0.05))
+    rows = {b.name: b.lower for b in moved.barrier_table}
+    assert rows == {**rows, "gait": -0.45, "foot_clearance": -0.05}
+    assert set(GAIT_BOUNDS) <= set(rows)
+
+
+def test_a_gait_bound_written_in_the_table_is_refused():
+    from dataclasses import replace
+
+    from trainer.config import ConfigError
+
+    t = get_task("trot")
+    table = tuple(replace(b, lower=-0.3) if b.name == "gait" else b for b in t.barriers)
+    with pytest.raises(ConfigError, match="set it on the GaitSpec"):
+        replace(t, barriers=table).validate()
