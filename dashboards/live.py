@@ -44,6 +44,17 @@ from hound_deploy.telemetry import FIELDS, TelemetryRing
 
 MAX_RATE_HZ = 30.0
 START_TIMEOUT = 30.0  # s for the dashboard process to serve its page
+DEFAULT_COMMAND_LIMITS = ((-2.0, -1.0, -2.0), (2.0, 1.0, 2.0))
+"""Slider ranges (v_x, v_y [m/s], ω_z [rad/s]) for a bundle that records no trained command ranges."""
+SLIDER_STEP = 0.05
+
+
+def command_limits(manifest) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The sliders' (low, high) per command axis: the manifest's trained ranges where recorded."""
+    limits = manifest.training.command_limits() if manifest.training is not None else None
+    return limits or DEFAULT_COMMAND_LIMITS
+
+
 ACTIONS = ("stop", "request", "command")
 
 
@@ -186,7 +197,8 @@ class LiveView:
     """The drawing half: keeps the last window of rows fed to it and draws them."""
 
     def __init__(self, server: viser.ViserServer, *, gait_bound: float, velocity: tuple[str, ...], period: float,
-                 allow_control: bool, act: Callable[[dict], None], window_s: float = 10.0, plot_every: int = 3) -> None:
+                 allow_control: bool, act: Callable[[dict], None], window_s: float = 10.0, plot_every: int = 3,
+                 command_limits: tuple[tuple[float, ...], tuple[float, ...]] = DEFAULT_COMMAND_LIMITS) -> None:
         self.server = server
         self.view = View.create(server, gait_bound, velocity=velocity)
         self.window_s = window_s
@@ -201,7 +213,7 @@ class LiveView:
         self.draw_times: deque[float] = deque(maxlen=10_000)
         self._act = act
         self.controls: dict[str, viser.GuiButtonHandle | viser.GuiSliderHandle] = {}
-        self._add_controls(allow_control)
+        self._add_controls(allow_control, command_limits)
 
     def feed(self, rows: Rows, status: dict) -> None:
         if not len(rows["t"]):
@@ -235,7 +247,7 @@ class LiveView:
         self.draws += 1
         self.draw_times.append(time.perf_counter() - t)
 
-    def _add_controls(self, allow_control: bool) -> None:
+    def _add_controls(self, allow_control: bool, limits: tuple[tuple[float, ...], tuple[float, ...]]) -> None:
         gui, act = self.server.gui, self._act
         c = self.controls
         c["e-stop"] = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP, order=1,
@@ -247,9 +259,9 @@ class LiveView:
             for label, action in (("Stand", "stand"), ("Walk", "walk"), ("Damping", "damping")):
                 c[action] = gui.add_button(label)
                 c[action].on_click(lambda _, a=action: act({"do": "request", "action": a}))
-            c["vx"] = gui.add_slider("v_x [m/s]", -2.0, 2.0, 0.05, 0.0)
-            c["vy"] = gui.add_slider("v_y [m/s]", -1.0, 1.0, 0.05, 0.0)
-            c["wz"] = gui.add_slider("ω_z [rad/s]", -2.0, 2.0, 0.05, 0.0)
+            lo, hi = limits  # the ranges the policy was trained on (manifest), 0 included
+            for i, (key, label) in enumerate((("vx", "v_x [m/s]"), ("vy", "v_y [m/s]"), ("wz", "ω_z [rad/s]"))):
+                c[key] = gui.add_slider(label, min(lo[i], 0.0), max(hi[i], 0.0), SLIDER_STEP, 0.0)
             c["send"] = gui.add_button("Send command")
             c["follow"] = gui.add_button("Follow schedule")
         c["send"].on_click(lambda _: act({"do": "command", "value": [float(c[k].value) for k in ("vx", "vy", "wz")]}))
@@ -281,7 +293,7 @@ def _child_main(argv: list[str]) -> int:
         send({"error": f"{type(e).__name__}: {e}"})
         return 2
     live = LiveView(server, gait_bound=cfg["gait_bound"], velocity=tuple(cfg["velocity"]), period=cfg["period"],
-                    allow_control=cfg["allow_control"], act=send)
+                    allow_control=cfg["allow_control"], act=send, command_limits=cfg["command_limits"])
     send({"ready": True, "port": server.get_port()})
     fresh = threading.Event()
     done = threading.Event()
@@ -449,6 +461,7 @@ def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.
            "velocity": ["command"] + (["vel_est"] if getattr(controller, "estimator", None) is not None else [])
            + (["vel_true"] if controller.truth is not None else []),
            "period": controller.period, "allow_control": allow_control,
+           "command_limits": command_limits(controller.manifest),
            "rate_hz": rate_hz, "avoid_cpus": loop_cpus()}
     proc = _spawn([sys.executable, "-m", "dashboards.live", json.dumps(cfg)], cfg["avoid_cpus"])
     first = _first_line(proc)

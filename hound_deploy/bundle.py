@@ -2,10 +2,11 @@
 the same policy exported as ONNX (``save_onnx``) with the manifest in the model's metadata
 (``metadata_props["hound_manifest"]``, as other deploy stacks read it).
 
-The manifest (schema ``hound-policy-bundle`` version 1) carries everything the runtime needs, so
+The manifest (schema ``hound-policy-bundle`` version 2) carries everything the runtime needs, so
 nothing is guessed on the robot::
 
-    schema, schema_version         "hound-policy-bundle", 1
+    schema, schema_version         "hound-policy-bundle", 2 (version 1 still loads: ``notes`` say
+                                   what it does not record)
     robot, joint_names             "hound", the 12 joints in action order (must equal the robot's)
     default_pose                   (12,) [rad] joint targets for a zero action
     action_scale, action_clip      target = default_pose + action_scale * clip(a, ±action_clip)
@@ -17,6 +18,10 @@ nothing is guessed on the robot::
     estimator_outputs              [{name, size}] the module's estimate() outputs ([] if none)
     normalizer                     "baked" (the module normalises its own input) or "none"
     provenance                     {git_commit, config_hash, seed, created, tool}
+    training                       what training assumed about the robot (``TrainingContract``:
+                                   command ranges, transmission, actuation, latency, contact,
+                                   mode and nominal orientation, target shaping); null for a
+                                   bundle no training made (the stand bundle)
 
 The module maps observations (B, observation_size) float32 to actions (B, 12). ``load`` checks
 the archive *before* handing it to TorchScript (which never runs Python's pickle on user code);
@@ -39,11 +44,13 @@ import numpy as np
 from hound_deploy import robot
 from hound_deploy.gait import GaitSpec
 from hound_deploy.observation import ObsTerm
+from hound_deploy.training_contract import ContractError, TrainingContract
 from hound_deploy.policy_runtime import (TOLERANCE, PolicyRuntime, PolicySource, RuntimeUnavailable, Selection, battery,
                                          open_onnx, quiet_jit, select, to_onnx)
 
 SCHEMA = "hound-policy-bundle"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 MANIFEST_FILE = "manifest.json"
 ONNX_MANIFEST_KEY = "hound_manifest"
 """The ONNX ``metadata_props`` key that carries the manifest JSON in an exported ``.onnx`` file."""
@@ -74,6 +81,11 @@ class Manifest:
     normalizer: str = "baked"
     provenance: dict[str, Any] = field(default_factory=dict)
     robot: str = "hound"
+    training: TrainingContract | None = None
+    notes: tuple[str, ...] = ()
+    """What an older schema does not record (said once at load by ``hound-deploy``)."""
+    schema_version: int = SCHEMA_VERSION
+    """The version this manifest was written in (kept when it is written again, e.g. to ONNX)."""
 
     @property
     def observation_size(self) -> int:
@@ -85,7 +97,7 @@ class Manifest:
 
     def to_dict(self) -> dict:
         return {
-            "schema": SCHEMA, "schema_version": SCHEMA_VERSION, "robot": self.robot,
+            "schema": SCHEMA, "schema_version": self.schema_version, "robot": self.robot,
             "joint_names": list(self.joint_names), "default_pose": self.default_pose.tolist(),
             "action_scale": self.action_scale, "action_clip": self.action_clip,
             "kp": self.kp.tolist(), "kd": self.kd.tolist(), "control_period": self.control_period,
@@ -93,7 +105,8 @@ class Manifest:
             "observation_size": self.observation_size, "gait": self.gait.to_dict(),
             "estimator_outputs": list(self.estimator_outputs), "normalizer": self.normalizer,
             "provenance": dict(self.provenance),
-        }
+        } | ({} if self.schema_version == 1 else
+             {"training": None if self.training is None else self.training.to_dict()})
 
     @classmethod
     def from_dict(cls, d: Any) -> "Manifest":
@@ -102,9 +115,22 @@ class Manifest:
             raise BundleError("manifest is not a JSON object")
         if d.get("schema") != SCHEMA:
             raise BundleError(f"manifest schema is {d.get('schema')!r}, expected {SCHEMA!r}")
-        if d.get("schema_version") != SCHEMA_VERSION:
-            raise BundleError(f"unknown manifest schema_version {d.get('schema_version')!r}; "
-                              f"this runtime reads version {SCHEMA_VERSION}")
+        version = d.get("schema_version")
+        if version not in READABLE_VERSIONS:
+            raise BundleError(f"unknown manifest schema_version {version!r}; this runtime reads versions "
+                              f"{', '.join(map(str, READABLE_VERSIONS))}")
+        notes: tuple[str, ...] = ()
+        training = None
+        if version == 1:
+            notes = ("schema version 1: the bundle does not record what training assumed (command ranges, "
+                     "transmission, actuation, latency, contact, mode): none of it is checked against the robot",)
+        elif "training" not in d:
+            raise BundleError("manifest lacks field 'training' (null for a bundle no training made)")
+        elif d["training"] is not None:
+            try:
+                training = TrainingContract.from_dict(d["training"])
+            except ContractError as e:
+                raise BundleError(f"manifest field {e}") from None
         missing = [k for k in ("joint_names", "default_pose", "action_scale", "action_clip", "kp", "kd",
                                "control_period", "observation_terms", "gait") if k not in d]
         if missing:
@@ -126,7 +152,8 @@ class Manifest:
             kp=_vector(d, "kp"), kd=_vector(d, "kd"), control_period=_number(d, "control_period"),
             observation_terms=terms, gait=gait,
             estimator_outputs=tuple(d.get("estimator_outputs", ())), normalizer=d.get("normalizer", "baked"),
-            provenance=dict(d.get("provenance", {})), robot=d.get("robot", "hound"),
+            provenance=dict(d.get("provenance", {})), robot=d.get("robot", "hound"), training=training, notes=notes,
+            schema_version=version,
         )
         if m.robot != "hound":
             raise BundleError(f"manifest is for robot {m.robot!r}, not 'hound'")

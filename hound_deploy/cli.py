@@ -71,6 +71,9 @@ def deploy_parser() -> argparse.ArgumentParser:
                    help="run the state estimator in a process of its own on another CPU (default): the tick only "
                         "hands each reading over, and the estimate the supervisor and telemetry see is one reading "
                         "(10 ms) behind; --no-estimator-process runs it inside the tick, before the policy")
+    p.add_argument("--accept-mismatch", action="store_true",
+                   help="run a bundle whose training assumed another transmission (coupling, signs) than the "
+                        "config's: a logged warning instead of an error")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the browser dashboard")
     p.add_argument("--dashboard-port", type=int, default=8080, help="dashboard port (default %(default)s)")
     p.add_argument("--dashboard-host", default="127.0.0.1", help="dashboard bind address (default %(default)s)")
@@ -147,10 +150,47 @@ def deploy_main(argv: list[str] | None = None) -> int:
             config = base.with_channels(args.hw.split(","), args.interface or "socketcan")
     except ConfigError as e:
         return _fail(str(e))
-    return _run(args, policy, schedule, config, sim_faults, MotorBusError)
+    try:
+        contract = _check_contract(args, policy, schedule, config)
+    except ValueError as e:
+        return _fail(str(e))
+    return _run(args, policy, schedule, config, sim_faults, MotorBusError, contract)
 
 
-def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
+def _check_contract(args, policy, schedule, config) -> dict:
+    """What training assumed against this robot and these commands: ValueError (exit 2) for a
+    transmission mismatch unless ``--accept-mismatch``; notes and warnings said once, returned
+    for the report."""
+    from hound_deploy.training_contract import COMMAND_AXES
+    from hw.contract import mismatches
+
+    m = policy.manifest
+    out: dict = {"notes": list(m.notes), "warnings": [], "trained_command_ranges": None}
+    for note in m.notes:
+        print(f"hound-deploy: note: {policy.path.name}: {note}", file=sys.stderr)
+    if m.training is None:
+        return out
+    found = mismatches(m.training, config.transmission)
+    if found and not args.accept_mismatch:
+        raise ValueError(f"{policy.path.name}: {'; '.join(found)} (--accept-mismatch runs it anyway)")
+    out["warnings"] += found
+    limits = m.training.command_limits()
+    out["trained_command_ranges"] = m.training.to_dict()["command_ranges"]
+    if limits is not None:
+        import numpy as np
+
+        ranges = out["trained_command_ranges"]
+        outside = ((schedule.values < np.array(limits[0])) | (schedule.values > np.array(limits[1]))).any(axis=0)
+        named = [f"{a} to {ranges[a]}" for a, o in zip(COMMAND_AXES, outside) if o]
+        if named:
+            out["warnings"].append(f"commands outside the ranges the policy was trained on are clamped: "
+                                   f"{', '.join(named)}")
+    for w in out["warnings"]:
+        print(f"hound-deploy: warning: {w}", file=sys.stderr)
+    return out
+
+
+def _run(args, policy, schedule, config, sim_faults, MotorBusError, contract: dict) -> int:
     from hound_deploy.clock import WallClock
     from hound_deploy.controller import Controller, timing_summary
     from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, cpu_model, scheduler_name
@@ -258,6 +298,8 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError) -> int:
             "scheduler": scheduler, "realtime_refused": rt_warnings, "loop_cpu": loop_cpu.cpu,
             "estimator": estimator.name, "estimator_readings_dropped": getattr(estimator, "dropped", 0),
             "policy_runtime": policy.selection.to_dict(), "host_cpu": cpu_model(),
+            "contract": contract | {"commands_clamped_ticks": controller.commands_clamped,
+                                    "first_clamped_command": controller.first_clamp},
         }
         if controller.truth_stats:
             report["sim_truth_in_policy"] = controller.truth_stats

@@ -109,6 +109,12 @@ class Controller:
         self.prev_target = m.default_pose.copy()
         self.estop_reason: str | None = None
         self.command_override: np.ndarray | None = None
+        limits = m.training.command_limits() if m.training is not None else None
+        self.command_limits = None if limits is None else (np.array(limits[0]), np.array(limits[1]))
+        """(low (3,), high (3,)): the trained command ranges every command is clamped to (None: any)."""
+        self.commands_clamped = 0
+        """Ticks whose command lay outside the trained ranges (``first_clamp``: the first of them)."""
+        self.first_clamp: dict | None = None
         self._requests: queue.SimpleQueue = queue.SimpleQueue()
         self.t0 = 0.0  # clock time of tick 0 (set by run)
         self._times = _Series(len(STAGES))
@@ -156,6 +162,18 @@ class Controller:
                     self.estimator.reset(state)
             elif action == "walk":
                 sup.enter_policy(k, t)
+
+    def _within_trained(self, command: np.ndarray) -> np.ndarray:
+        """``command`` clamped to the trained ranges; counted, the first one recorded."""
+        if self.command_limits is None:
+            return command
+        clamped = np.clip(command, *self.command_limits)
+        if (clamped != command).any():
+            self.commands_clamped += 1
+            if self.first_clamp is None:
+                self.first_clamp = {"tick": self.tick_index, "requested": np.asarray(command).tolist(),
+                                    "applied": clamped.tolist()}
+        return clamped
 
     # --- one tick ------------------------------------------------------------------------------
     def tick(self, command: np.ndarray, t_deadline: float) -> RobotState:
@@ -275,7 +293,8 @@ class Controller:
                     if reason is not None:
                         stopped_by = reason
                     break
-                cmd = self.command_override if self.command_override is not None else commands.at(elapsed)
+                cmd = self._within_trained(self.command_override if self.command_override is not None
+                                           else commands.at(elapsed))
                 state = self.tick(cmd, deadline)
                 if first and np.all(np.isfinite(state.q)):
                     first = not sup.stand_up(self.tick_index, self.clock.now(), state.q)

@@ -9,6 +9,7 @@ full stack, as ``hound-deploy`` runs it). Scenarios add their own hooks and meas
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -22,7 +23,7 @@ from hound_deploy.controller import Controller
 from hound_deploy.robot import LEG_NAMES
 from hound_deploy.supervisor import SupervisorConfig
 from hound_deploy.telemetry import TelemetryRing
-from sim2sim.lockstep import FAITHFUL, IDEAL, Fidelity, LockstepRobot
+from sim2sim.lockstep import FAITHFUL, IDEAL, Fidelity, LockstepRobot, training_like
 from sim2sim.terrain import Scene
 
 FIDELITIES: dict[str, Fidelity] = {"ideal": IDEAL, "faithful": FAITHFUL}
@@ -64,11 +65,21 @@ class Episode:
         return self.ring.latest(self.ring.written)
 
 
+@functools.cache
+def _physics_dt() -> float:
+    """The simulator's physics step [s] (the robot file's ``timestep``)."""
+    from hound_deploy import robot
+
+    return float(robot.load_mujoco(scene=False).opt.timestep)
+
+
 def make_episode(policy: str | Path, duration: float, fidelity: Fidelity = IDEAL, *, seed: int | None = None,
                  scene: Scene | None = None, belt_length: float = 0.0, estimator: bool = False) -> Episode:
     """Everything for one run of up to ``duration`` [s]; ``seed`` replaces the fidelity's (noise,
     jitter, drops); ``estimator``: the deploy loop's default state estimator runs in the loop."""
     b = load_bundle(policy)
+    if fidelity is IDEAL:
+        fidelity = training_like(b.manifest, _physics_dt())
     if seed is not None:
         fidelity = dataclasses.replace(fidelity, seed=seed)
     clock = SimClock()

@@ -41,9 +41,18 @@ class Fidelity:
 
 
 IDEAL = Fidelity(transmission=True, action_delay=7)
-"""Training-like: motor-space PD through the coupled transmission and a fixed 7 ms action latency,
-the middle of what ``trainer.env`` randomises (1–2 physics steps of 5 ms); no jitter, drops,
-quantisation, noise or motor operating region."""
+"""Training-like: motor-space PD through the coupled transmission and a fixed action latency, the
+middle of what the bundle's training randomised (``training_like``; 7 ms, the middle of the
+trainer's default 5–10 ms, for a bundle that does not record it); no jitter, drops, quantisation,
+noise or motor operating region."""
+
+
+def training_like(manifest, physics_dt: float) -> Fidelity:
+    """``IDEAL`` with the action latency at the middle of the manifest's trained range [s]."""
+    if manifest.training is None:
+        return IDEAL
+    lo, hi = manifest.training.action_latency_s
+    return dataclasses.replace(IDEAL, action_delay=int(0.5 * (lo + hi) / physics_dt + 1e-9))
 FAITHFUL = Fidelity(transmission=True, motor_region=MotorRegion(), quantise=True, obs_delay=2, obs_jitter=1, action_delay=3,
                     action_jitter=1, drop=0.01, imu_noise=ImuNoise(), encoder_noise=0.001)
 """Every model on: ~2 ms sensing + ~3 ms actuation latency, as measured on a 1 Mbit/s bus."""

@@ -189,4 +189,4 @@ def test_manifest_readable_by_standard_tools():
     with zipfile.ZipFile("policies/stand.pt") as z:
         name = next(n for n in z.namelist() if n.endswith("extra/manifest.json"))
         d = json.loads(z.read(name))
-    assert d["schema"] == "hound-policy-bundle" and d["schema_version"] == 1
+    assert d["schema"] == "hound-policy-bundle" and d["schema_version"] == 2 and d["training"] is None

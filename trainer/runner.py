@@ -175,6 +175,24 @@ class Runner:
 
 
 # --- export -------------------------------------------------------------------------------------
+def training_contract(trained: dict):
+    """What a run assumed about the robot (``TrainingContract``), from its task config as saved in
+    the checkpoint (``TaskConfig.to_dict``) and the hardware config its env was built from."""
+    from hound_deploy import robot
+    from hound_deploy.supervisor import SupervisorConfig
+    from hound_deploy.training_contract import NOMINAL_ORIENTATION, TrainingContract
+    from hw.config import load_config
+
+    env, tr, sup = trained["env"], load_config().transmission, SupervisorConfig()
+    substeps = env["latency_substeps"]
+    return TrainingContract(
+        command_ranges={a: tuple(env["commands"][a]) for a in ("vx", "vy", "wz")},
+        coupling=tuple(tuple(r) for r in tr.coupling), sign=tuple(tr.sign),
+        action_latency_s=(substeps[0] * env["physics_dt"], substeps[1] * env["physics_dt"]),
+        max_target_rate=sup.max_target_rate, target_margin=sup.target_margin, contact_force_n=robot.CONTACT_FORCE_N,
+        mode=trained["mode"], nominal_orientation=NOMINAL_ORIENTATION[trained["mode"]])
+
+
 def export(checkpoint: str | Path, output: str | Path) -> Path:
     """Write a policy bundle (TorchScript + manifest) from a trainer checkpoint."""
     from hound_deploy.bundle import save
@@ -198,6 +216,10 @@ def export(checkpoint: str | Path, output: str | Path) -> Path:
     except (KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{checkpoint}: checkpoint config has no valid gait/observation terms ({e})") from None
     task = replace(task, gait=gait, observation_terms=terms)
+    try:
+        training = training_contract(trained)
+    except (KeyError, TypeError, ValueError) as e:
+        raise CheckpointError(f"{checkpoint}: checkpoint config does not say what training assumed ({e})") from None
     obs_size = int(ck["obs_size"])
     ac = make_actor_critic(task, obs_size, PRIVILEGED_SIZE)
     ac.load_state_dict(ck["model"])
@@ -205,7 +227,7 @@ def export(checkpoint: str | Path, output: str | Path) -> Path:
     manifest = stand_manifest(
         gait=task.gait, observation_terms=task.observation_terms, action_scale=task.env.action_scale,
         action_clip=task.env.action_clip, kp=DEFAULT_KP.copy(), kd=DEFAULT_KD.copy(), control_period=task.env.physics_dt * task.env.decimation,
-        normalizer="baked", estimator_outputs=tuple({"name": n, "size": s} for n, s in PRIVILEGED),
+        normalizer="baked", estimator_outputs=tuple({"name": n, "size": s} for n, s in PRIVILEGED), training=training,
         provenance={"tool": "hound-train", "task": task.name, "baseline": task.baseline,
                     "git_commit": ck.get("git_commit"), "config_hash": ck["config_hash"], "seed": ck["seed"],
                     "iteration": ck["iteration"], "env_steps": ck["total_steps"],

@@ -30,6 +30,17 @@ def test_manifest_fields(trained):
     assert m.provenance["config_hash"] == runner.task.config_hash() and m.provenance["seed"] == 3
     assert "git_commit" in m.provenance
     assert m.action_scale == runner.task.env.action_scale
+    # what training assumed travels in the bundle (schema 2)
+    t, env = m.training, runner.task.env
+    assert m.schema_version == 2 and not m.notes
+    assert t.command_ranges == {"vx": env.commands.vx, "vy": env.commands.vy, "wz": env.commands.wz}
+    lo, hi = env.latency_substeps
+    assert t.action_latency_s == pytest.approx((lo * env.physics_dt, hi * env.physics_dt))
+    assert t.mode == "quadruped" and t.nominal_orientation == (1.0, 0.0, 0.0, 0.0) and t.actuation == "motor_pd"
+    from hw.config import load_config
+
+    tr = load_config().transmission
+    assert t.coupling == tuple(tuple(float(x) for x in r) for r in tr.coupling) and t.sign == tuple(map(float, tr.sign))
 
 
 def test_logged_observations_replay_term_by_term(trained):
