@@ -20,7 +20,6 @@ are held polling (``/dev/cpu_dma_latency`` = 0) unless ``--cpu-latency-off``.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import shutil
 import socket
 import subprocess
@@ -31,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from hound_deploy import bundle
-from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
+from hound_deploy.estimation import loop_estimator
+from sim2sim.backend import simulated_config
 from hound_deploy.clock import WallClock
 from hound_deploy.controller import Controller
 from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, normal_priority
@@ -92,8 +92,7 @@ def run(duration: float, dashboard: bool, browser: bool, rt: bool = False, rate_
     """One run; ``browser`` without ``dashboard`` opens a static viser page served by another
     process (the control: what the software-rendered browser alone costs the loop)."""
     b = bundle.load(ROOT / "policies" / "stand.pt")
-    cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench-dash"], "virtual"),
-                              reply_timeout=SIM_REPLY_TIMEOUT)
+    cfg = simulated_config(load_config()).with_channels(["hound-sim-bench-dash"], "virtual")
     ring = TelemetryRing()
     out: dict = {}
     if rt:  # as hound-deploy, before any thread starts (the simulated robot's threads go just below
@@ -101,7 +100,7 @@ def run(duration: float, dashboard: bool, browser: bool, rt: bool = False, rate_
         for w in configure(80, True):
             print(f"warning: {w}", file=sys.stderr)
     with SimulatedHound(cfg) as sim:
-        c = Controller(CanRobot(cfg), b, WallClock(), estimator=_make_estimator(), telemetry=ring, truth=sim.truth)
+        c = Controller(CanRobot(cfg), b, WallClock(), estimator=loop_estimator(), telemetry=ring, truth=sim.truth)
         dash = viewer = static = None
         port = _free_port()
         if dashboard:

@@ -23,22 +23,22 @@ period error and overruns printed here.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import time
 from pathlib import Path
 
 import numpy as np
 
 from hound_deploy import bundle
-from hound_deploy.cli import SIM_CHANNEL, SIM_REPLY_TIMEOUT, _make_estimator
 from hound_deploy.clock import WallClock
 from hound_deploy.controller import IDLE_LEAD_S, STAGES, Controller
 from hound_deploy.policy_runtime import RUNTIMES
 from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, cpu_model, normal_priority, parse_cpu
+from hound_deploy.backends import RobotOptions
+from hound_deploy.estimation import loop_estimator
 from hw.can_robot import CanRobot
 from hw.config import load_config
+from sim2sim.backend import SimBackend, simulated_config
 from sim2sim.bus_robot import SimulatedHound
-from sim2sim.sim_process import SimProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -62,27 +62,33 @@ def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = 
         cpu: int | str | None = "auto", sim: str = "process", estimator_process: bool = True,
         runtime: str = "auto") -> dict:
     b = bundle.load(policy, runtime=runtime)
-    interface = "socketpair" if sim == "process" else "virtual"
-    cfg = dataclasses.replace(load_config().with_channels([f"{SIM_CHANNEL}-bench"], interface),
-                              reply_timeout=SIM_REPLY_TIMEOUT)
     warnings = configure(80, True) if rt else []  # as hound-deploy: before any thread starts
+    thread_robot = est = opened = None
     try:
-        robot = SimProcess(cfg.channels) if sim == "process" else SimulatedHound(cfg)
-        with robot:
-            robot_if = CanRobot(cfg, buses=robot.buses if sim == "process" else None)
-            clock = SleepAfterComputeClock(b.manifest.control_period) if naive else WallClock()
-            est = _make_estimator(estimator_process) if estimator else None
-            try:
-                c = Controller(robot_if, b, clock, estimator=est,
-                               idle_lead=None if naive else IDLE_LEAD_S)  # the naive loop sleeps once per tick
-                # as hound-deploy: the loop's own CPU, once every thread and process runs
-                others = tuple(x.pid for x in (robot, est) if getattr(x, "pid", None))
-                with LoopCpu(cpu, processes=others):
-                    res = c.run(duration)
-            finally:
-                if est is not None:
-                    est.close()
+        if sim == "process":  # hound-deploy --hw sim's own set-up (config, timeouts, budgets)
+            backend = SimBackend()
+            backend.prepare(RobotOptions(None))
+            opened = backend.open()
+            robot_if, others = opened.robot, opened.processes
+        else:  # the same config, the simulated robot on threads of this process
+            cfg = simulated_config(load_config()).with_channels(["hound-sim-bench"], "virtual")
+            thread_robot = SimulatedHound(cfg).start()
+            robot_if, others = CanRobot(cfg), ()
+        clock = SleepAfterComputeClock(b.manifest.control_period) if naive else WallClock()
+        est = loop_estimator(estimator_process) if estimator else None
+        c = Controller(robot_if, b, clock, estimator=est,
+                       idle_lead=None if naive else IDLE_LEAD_S)  # the naive loop sleeps once per tick
+        # as hound-deploy: the loop's own CPU, once every thread and process runs
+        others = others + ((est.pid,) if getattr(est, "pid", None) else ())
+        with LoopCpu(cpu, processes=others):
+            res = c.run(duration)
     finally:
+        if est is not None:
+            est.close()
+        if opened is not None:
+            opened.close()
+        if thread_robot is not None:
+            thread_robot.stop()
         if rt:
             normal_priority()
     pe = np.abs(res.period_error) * 1e3

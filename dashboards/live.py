@@ -36,6 +36,7 @@ from typing import IO, Callable
 import numpy as np
 import viser
 
+from hound_deploy.errors import HoundInitError
 from dashboards.panels import FIELDS_USED, Panels, Rows, window
 from dashboards.scene import RobotScene
 from hound_deploy.realtime import normal_priority
@@ -58,7 +59,7 @@ def command_limits(manifest) -> tuple[tuple[float, ...], tuple[float, ...]]:
 ACTIONS = ("stop", "request", "command")
 
 
-class DashboardError(RuntimeError):
+class DashboardError(HoundInitError):
     """The dashboard could not start."""
 
 

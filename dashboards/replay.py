@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from hound_deploy.errors import HoundInputError
 from dashboards.live import MAX_RATE_HZ, View, mode_name
 from dashboards.panels import FIELDS_USED, VELOCITY_SOURCES, WINDOW_S, Rows, window
 from hound_deploy.gait import GaitSpec
@@ -54,7 +55,7 @@ class Replay:
         self.server = server
         self.rows = log_rows(log)
         if not len(self.rows["t"]):
-            raise ValueError("the log has no telemetry rows with a time")
+            raise HoundInputError("the log has no telemetry rows with a time")
         self.t0 = float(self.rows["t"][0, 0])
         self.x = self.rows["t"][:, 0] - self.t0
         self.duration = float(self.x[-1])

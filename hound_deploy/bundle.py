@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy import robot
 from hound_deploy.gait import GaitSpec
 from hound_deploy.observation import ObsTerm
@@ -60,7 +61,7 @@ MAX_MANIFEST_BYTES = 1 << 20
 """Largest manifest read, checked before it is decompressed or parsed."""
 
 
-class BundleError(ValueError):
+class BundleError(HoundInputError):
     """A policy bundle is unreadable, malformed, or does not fit this robot."""
 
 

@@ -18,11 +18,13 @@ import subprocess
 
 import numpy as np
 
+from hound_deploy.errors import HoundInitError
+
 START_TIMEOUT_S = 30.0
 END_TIMEOUT_S = 5.0
 
 
-class ChildError(RuntimeError):
+class ChildError(HoundInitError):
     """A helper process did not start (the message says why)."""
 
 

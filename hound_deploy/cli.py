@@ -10,18 +10,16 @@ fault (the report and log say which).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import signal
 import sys
 from pathlib import Path
 
+from hound_deploy.errors import HoundError, HoundInputError
 from hound_deploy.policy_runtime import RUNTIMES
 
 DEFAULT_POLICY = Path(__file__).resolve().parents[1] / "policies" / "stand.pt"
-SIM_CHANNEL = "hound-sim"
-SIM_REPLY_TIMEOUT = 0.004  # s
 
 
 def deploy_parser() -> argparse.ArgumentParser:
@@ -121,40 +119,23 @@ def deploy_main(argv: list[str] | None = None) -> int:
         policy = bundle_mod.load(args.policy, runtime=args.policy_runtime)
     except bundle_mod.BundleError as e:
         return _fail(str(e))
-    from hw.bus import MotorBusError
-    from hw.config import ConfigError, load_config
+    from hound_deploy.backends import RobotOptions, robot_backend
 
     sim_faults = []
-    if args.sim_fault and args.hw != "sim":
-        return _fail("--sim-fault needs --hw sim")
-    from sim2sim.bus_robot import validate_fault
-
     for text in args.sim_fault:
         spec, _, at = text.rpartition("@") if "@" in text else (text, "", "0")
         try:
-            validate_fault(spec)
             sim_faults.append((float(at), spec))
-        except ValueError as e:
-            return _fail(f"--sim-fault {text!r}: {e}")
+        except ValueError:
+            return _fail(f"--sim-fault {text!r}: the time after @ must be seconds")
     try:
-        base = load_config(args.config)
-        if args.hw == "sim":
-            # The simulated drivers and IMU are a Python process sharing this machine's CPUs: give
-            # them 4 ms to answer, 10 misses in a row (100 ms) before a motor counts as lost, and
-            # 50 ms before the IMU counts as stale (the robot's file keeps its own, tighter values).
-            sim = base.with_channels([SIM_CHANNEL], "socketpair")
-            config = dataclasses.replace(sim, reply_timeout=max(base.reply_timeout, SIM_REPLY_TIMEOUT),
-                                         miss_budget=max(base.miss_budget, 10),
-                                         imu=dataclasses.replace(sim.imu, stale_after=max(sim.imu.stale_after, 0.05)))
-        else:
-            config = base.with_channels(args.hw.split(","), args.interface or "socketcan")
-    except ConfigError as e:
+        backend = robot_backend(args.hw)
+        backend.prepare(RobotOptions(None if args.hw == "sim" else tuple(args.hw.split(",")), args.interface,
+                                     args.config, tuple(sorted(sim_faults))))
+        contract = _check_contract(args, policy, schedule, backend.config)
+    except HoundError as e:
         return _fail(str(e))
-    try:
-        contract = _check_contract(args, policy, schedule, config)
-    except ValueError as e:
-        return _fail(str(e))
-    return _run(args, policy, schedule, config, sim_faults, MotorBusError, contract)
+    return _run(args, policy, schedule, backend, tuple(sorted(sim_faults)), contract)
 
 
 def _check_contract(args, policy, schedule, config) -> dict:
@@ -172,7 +153,7 @@ def _check_contract(args, policy, schedule, config) -> dict:
         return out
     found = mismatches(m.training, config.transmission)
     if found and not args.accept_mismatch:
-        raise ValueError(f"{policy.path.name}: {'; '.join(found)} (--accept-mismatch runs it anyway)")
+        raise HoundInputError(f"{policy.path.name}: {'; '.join(found)} (--accept-mismatch runs it anyway)")
     out["warnings"] += found
     limits = m.training.command_limits()
     out["trained_command_ranges"] = m.training.to_dict()["command_ranges"]
@@ -190,13 +171,13 @@ def _check_contract(args, policy, schedule, config) -> dict:
     return out
 
 
-def _run(args, policy, schedule, config, sim_faults, MotorBusError, contract: dict) -> int:
+def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
     from hound_deploy.clock import WallClock
     from hound_deploy.controller import Controller, timing_summary
     from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, cpu_model, scheduler_name
+    from hound_deploy.estimation import loop_estimator
     from hound_deploy.supervisor import SupervisorConfig
     from hound_deploy.telemetry import TelemetryRing
-    from hw.can_robot import CanRobot
 
     # RT before any thread starts, so that the log writer and dashboard bridge threads inherit it
     # (they hold the GIL the loop needs); the simulated robot's process inherits it too (its threads
@@ -210,15 +191,9 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError, contract: di
     latency = CpuLatencyHold(args.cpu_latency) if args.cpu_latency is not None else None
     if latency is not None and latency.warning:
         print(f"hound-deploy: warning: {latency.warning}", file=sys.stderr)
-    sim = estimator = None
+    opened = estimator = None
+    config = backend.config
     loop_cpu = LoopCpu(None)
-    if args.hw == "sim":
-        from sim2sim.sim_process import SimProcess, SimProcessError
-
-        try:
-            sim = SimProcess(config.channels, args.config).start()
-        except SimProcessError as e:
-            return _fail(str(e))
     ring = TelemetryRing()
     log = None
     try:
@@ -227,18 +202,18 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError, contract: di
 
             log = RunLog(args.log, ring)
         try:
-            robot_if = CanRobot(config, buses=sim.buses if sim else None,
-                                can_log=str(log.can_log_path) if log else None)
-        except MotorBusError as e:
+            opened = backend.open(can_log=str(log.can_log_path) if log else None)
+        except HoundError as e:
             return _fail(str(e))
+        robot_if = opened.robot
         try:
-            estimator = _make_estimator(args.estimator_process)
-        except (RuntimeError, ValueError) as e:
+            estimator = loop_estimator(args.estimator_process)
+        except HoundError as e:
             robot_if.stop()
             return _fail(str(e))
         controller = Controller(robot_if, policy, WallClock(), estimator=estimator,
                                 supervisor_config=SupervisorConfig(stand_up_time=args.stand_up_time),
-                                telemetry=ring, truth=sim.truth if sim else None)
+                                telemetry=ring, truth=opened.truth)
         stop: dict[str, str] = {}
         injected: list[dict] = []
         pending = sorted(sim_faults)
@@ -251,7 +226,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError, contract: di
             elapsed = controller.clock.now() - controller.t0
             while pending and pending[0][0] <= elapsed:
                 at, spec = pending.pop(0)
-                sim.apply_fault(spec)
+                opened.apply_fault(spec)
                 injected.append({"spec": spec, "at_s": at, "tick": controller.tick_index})
             return stop.get("reason")
 
@@ -261,12 +236,13 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError, contract: di
         if not args.no_dashboard:
             try:
                 dashboard = _start_dashboard(args, controller, ring, config)
-            except RuntimeError as e:  # dashboards.live.DashboardError, e.g. a busy port (names it)
+            except HoundError as e:  # the dashboard's errors, e.g. a busy port (names it)
                 robot_if.stop()
                 return _fail(str(e))
         if log:
             log.start()
-        loop_cpu = LoopCpu(args.cpu, processes=tuple(x.pid for x in (sim, estimator) if getattr(x, "pid", None)))
+        helpers = opened.processes + ((estimator.pid,) if getattr(estimator, "pid", None) else ())
+        loop_cpu = LoopCpu(args.cpu, processes=helpers)
         if loop_cpu.warning:
             print(f"hound-deploy: warning: {loop_cpu.warning}", file=sys.stderr)
         print(f"hound-deploy: {policy.path.name} on {args.hw} ({config.interface}), "
@@ -276,7 +252,7 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError, contract: di
         try:
             result = controller.run(args.duration if args.duration else math.inf, schedule,
                                     should_stop=between_ticks)
-        except MotorBusError as e:
+        except HoundError as e:  # a bus that failed while running
             if log:
                 log.close({"error": str(e)})
                 log = None
@@ -325,8 +301,8 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError, contract: di
     finally:
         if log:
             log.close()
-        if sim is not None:
-            sim.stop()
+        if opened is not None:
+            opened.close()
         if estimator is not None:
             estimator.close()
         if latency is not None:
@@ -334,22 +310,11 @@ def _run(args, policy, schedule, config, sim_faults, MotorBusError, contract: di
         loop_cpu.release()
 
 
-def _make_estimator(own_process: bool = False):
-    """The proprioceptive estimator (the linear KF, default config): in a process of its own
-    (``ProcessEstimator``, started here; one reading behind) or to run inside the tick."""
-    from hound_deploy.estimation import default_estimator
-
-    if own_process:
-        from hound_deploy.estimation.process import ProcessEstimator
-
-        return ProcessEstimator().start()
-    return default_estimator()
-
-
 def _start_dashboard(args, controller, ring, config):
-    try:
-        from dashboards.live import start_live_dashboard
-    except ImportError:
+    from hound_deploy.backends import dashboard_starter
+
+    start_live_dashboard = dashboard_starter()
+    if start_live_dashboard is None:
         print("hound-deploy: dashboard not available in this build; use --no-dashboard to silence this",
               file=sys.stderr)
         return None

@@ -13,8 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 
-class CommandError(ValueError):
+
+class CommandError(HoundInputError):
     """A command string or schedule file is malformed (the message names the problem)."""
 
 

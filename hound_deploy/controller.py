@@ -19,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy.bundle import Bundle
 from hound_deploy.clock import Clock
 from hound_deploy.commands import CommandSchedule
@@ -139,7 +140,7 @@ class Controller:
         transition: 'damping', 'stand' (clear a latched fault, stand up again) or 'walk'
         (enter POLICY once stand-up is done)."""
         if action not in ("damping", "stand", "walk"):
-            raise ValueError(f"unknown request {action!r}: use damping, stand or walk")
+            raise HoundInputError(f"unknown request {action!r}: use damping, stand or walk")
         self._requests.put((action, source))
 
     def set_command(self, command: np.ndarray | None) -> None:

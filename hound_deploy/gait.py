@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy.robot import LEG_NAMES
 
 STAND_COMMAND_NORM = 0.2
@@ -54,14 +55,14 @@ class GaitSpec:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period) and self.period > 0):
-            raise ValueError(f"gait {self.name!r}: period must be a positive number of seconds, got {self.period}")
+            raise HoundInputError(f"gait {self.name!r}: period must be a positive number of seconds, got {self.period}")
         if len(self.offsets) != len(LEG_NAMES) or not all(math.isfinite(o) for o in self.offsets):
-            raise ValueError(f"gait {self.name!r}: offsets must be 4 finite numbers (RH, LH, RF, LF)")
+            raise HoundInputError(f"gait {self.name!r}: offsets must be 4 finite numbers (RH, LH, RF, LF)")
         if not -1.0 < self.gait_bound <= 0.0:
-            raise ValueError(f"gait {self.name!r}: gait_bound must be in (-1, 0], got {self.gait_bound}")
+            raise HoundInputError(f"gait {self.name!r}: gait_bound must be in (-1, 0], got {self.gait_bound}")
         for leg in ((self.lifted_leg,) if self.lifted_leg else ()) + (self.stance_legs or ()):
             if leg not in LEG_NAMES:
-                raise ValueError(f"gait {self.name!r}: unknown leg {leg!r}; legs are {LEG_NAMES}")
+                raise HoundInputError(f"gait {self.name!r}: unknown leg {leg!r}; legs are {LEG_NAMES}")
 
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -77,7 +78,7 @@ class GaitSpec:
             d["stance_legs"] = tuple(d["stance_legs"])
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
-            raise ValueError(f"unknown gait fields {sorted(unknown)}")
+            raise HoundInputError(f"unknown gait fields {sorted(unknown)}")
         return cls(**d)
 
 
@@ -118,7 +119,7 @@ def stance_time_range(period: float, bound: float) -> tuple[float, float]:
     time may range over [(1/2 − 2a)T, (1/2 + 2a)T].
     """
     if not -1.0 < bound <= 0.0:
-        raise ValueError(f"bound must be in (-1, 0], got {bound}")
+        raise HoundInputError(f"bound must be in (-1, 0], got {bound}")
     a = math.asin(-bound) / (2.0 * math.pi)
     return (0.5 - 2.0 * a) * period, (0.5 + 2.0 * a) * period
 

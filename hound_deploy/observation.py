@@ -33,6 +33,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy.rotations import gravity_in_body
 
 TERM_SIZES: dict[str, int] = {
@@ -55,13 +56,13 @@ class ObsTerm:
 
     def __post_init__(self) -> None:
         if self.name not in TERM_SIZES:
-            raise ValueError(f"unknown observation term {self.name!r}; known: {sorted(TERM_SIZES)}")
+            raise HoundInputError(f"unknown observation term {self.name!r}; known: {sorted(TERM_SIZES)}")
         if self.size != TERM_SIZES[self.name]:
-            raise ValueError(f"observation term {self.name!r} has size {TERM_SIZES[self.name]}, not {self.size}")
+            raise HoundInputError(f"observation term {self.name!r} has size {TERM_SIZES[self.name]}, not {self.size}")
         if not (isinstance(self.history, int) and self.history >= 1):
-            raise ValueError(f"observation term {self.name!r}: history must be an integer >= 1")
+            raise HoundInputError(f"observation term {self.name!r}: history must be an integer >= 1")
         if not math.isfinite(self.scale) or (self.clip is not None and not (math.isfinite(self.clip) and self.clip > 0)):
-            raise ValueError(f"observation term {self.name!r}: scale must be finite and clip positive")
+            raise HoundInputError(f"observation term {self.name!r}: scale must be finite and clip positive")
 
     @property
     def width(self) -> int:
@@ -76,7 +77,7 @@ class ObsTerm:
         d = dict(d)
         order = d.pop("history_order", "newest_first")
         if order != "newest_first":
-            raise ValueError(f"observation term {d.get('name')!r}: unsupported history_order {order!r}")
+            raise HoundInputError(f"observation term {d.get('name')!r}: unsupported history_order {order!r}")
         return cls(**d)
 
 
@@ -129,7 +130,7 @@ class ObservationBuilder:
     def __init__(self, terms: Sequence[ObsTerm], num_envs: int = 1) -> None:
         names = [t.name for t in terms]
         if len(set(names)) != len(names):
-            raise ValueError(f"observation terms repeat: {names}")
+            raise HoundInputError(f"observation terms repeat: {names}")
         self.terms = tuple(terms)
         self.num_envs = num_envs
         self.slices: dict[str, slice] = {}

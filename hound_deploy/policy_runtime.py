@@ -26,6 +26,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from hound_deploy.errors import HoundInitError, HoundInputError
+
 TOLERANCE = 1e-5
 """Largest |action − reference action| a runtime may show on the battery to be used."""
 BATTERY_SIZE = 256
@@ -37,7 +39,7 @@ ONNX_OPSET = 17
 ONNX_INPUT, ONNX_OUTPUT = "obs", "actions"
 
 
-class RuntimeUnavailable(Exception):
+class RuntimeUnavailable(HoundInitError):
     """A runtime cannot evaluate this policy (its reason is the message)."""
 
 
@@ -303,7 +305,7 @@ class NumpyRuntime(PolicyRuntime):
         p = self.policy
         o = np.asarray(obs, dtype=np.float32)
         if o.ndim != 2 or o.shape[1] != p.mean.shape[0]:
-            raise ValueError(f"expected observations (B, {p.mean.shape[0]}), got {list(o.shape)}")
+            raise HoundInputError(f"expected observations (B, {p.mean.shape[0]}), got {list(o.shape)}")
         if p.zero:
             return np.zeros((o.shape[0], p.actor[0][1].shape[0]))
         o = (o - p.mean) / p.std
@@ -398,7 +400,7 @@ def select(source: PolicySource, name: str = "torchscript", timing_calls: int = 
             del built[n]
             candidates[n] = {"reason": f"the {reference_name} module keeps state; only it reproduces it"}
         if name not in (reference_name, "auto"):
-            raise ValueError(f"policy runtime {name}: {candidates[name]['reason']}")
+            raise HoundInputError(f"policy runtime {name}: {candidates[name]['reason']}")
         others = []
     obs = battery(source.observation_size)
     ref = reference(obs) if others else None
@@ -409,7 +411,7 @@ def select(source: PolicySource, name: str = "torchscript", timing_calls: int = 
             del built[n]
             candidates[n]["reason"] = f"differs from {reference_name} by {diff:.3g} > {TOLERANCE:g}"
             if n == name:
-                raise ValueError(f"policy runtime {name} {candidates[n]['reason']}")
+                raise HoundInputError(f"policy runtime {name} {candidates[n]['reason']}")
     if name != "auto":
         return Selection(built[name], name, candidates)
     one = obs[1:2]

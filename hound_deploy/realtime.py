@@ -12,6 +12,8 @@ import os
 import struct
 import threading
 
+from hound_deploy.errors import HoundInputError
+
 MCL_CURRENT, MCL_FUTURE = 1, 2
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 
@@ -37,7 +39,7 @@ def parse_cpu(text: str) -> int | str | None:
     if text in ("auto", "off"):
         return None if text == "off" else text
     if not text.isdigit():
-        raise ValueError(f"--cpu must be a CPU number, 'auto' or 'off', got {text!r}")
+        raise HoundInputError(f"--cpu must be a CPU number, 'auto' or 'off', got {text!r}")
     return int(text)
 
 
@@ -176,7 +178,7 @@ class CpuLatencyHold:
 
     def __init__(self, limit_us: int = 0, path: str = CPU_LATENCY_DEVICE) -> None:
         if limit_us < 0:
-            raise ValueError(f"CPU latency limit must be >= 0 µs, got {limit_us}")
+            raise HoundInputError(f"CPU latency limit must be >= 0 µs, got {limit_us}")
         self.limit_us = limit_us
         self.warning: str | None = None
         self._fd: int | None = None

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from mcap.writer import Writer
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy.telemetry import FIELDS, TelemetryRing
 
 SCHEMA_VERSION = 1
@@ -109,7 +110,7 @@ class RunLog:
             self._file.close()
 
 
-class LogError(ValueError):
+class LogError(HoundInputError):
     """A run log is unreadable, truncated or not one of ours."""
 
 

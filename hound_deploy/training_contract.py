@@ -21,6 +21,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from hound_deploy.errors import HoundInputError
+
 COMMAND_AXES = ("vx", "vy", "wz")
 ACTUATIONS = ("motor_pd",)
 NOMINAL_ORIENTATION = {"quadruped": (1.0, 0.0, 0.0, 0.0),
@@ -30,7 +32,7 @@ MODES = tuple(NOMINAL_ORIENTATION)
 CONTACT_DEFINITION = "cfrc_ext"
 
 
-class ContractError(ValueError):
+class ContractError(HoundInputError):
     """A manifest's ``training`` section is malformed (its message names the field)."""
 
 

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from hound_deploy.errors import HoundOperationError
 from hound_deploy.interface import CONTROL_PERIOD_S
 from hound_deploy.robot import JOINT_NAMES
 from hw import protocol
@@ -40,7 +41,7 @@ from hw.imu_frames import ImuDecoder, ImuSample, ImuSampleLost, imu_ids
 FIELDS_PER_MOTOR = ("replies", "misses", "late", "malformed", "driver_errors", "bus_errors", "send_failures")
 
 
-class MotorBusError(RuntimeError):
+class MotorBusError(HoundOperationError):
     """The bus could not be opened, or motors did not answer at start-up (names them)."""
 
 

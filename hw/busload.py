@@ -9,11 +9,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from hound_deploy.errors import HoundInputError
+
 
 def frame_bits(n_bytes: int, worst_case_stuffing: bool = False) -> int:
     """Bits on the wire of one standard-id data frame carrying n_bytes (0..8)."""
     if not 0 <= n_bytes <= 8:
-        raise ValueError(f"classic CAN carries 0..8 bytes, not {n_bytes}")
+        raise HoundInputError(f"classic CAN carries 0..8 bytes, not {n_bytes}")
     bits = 47 + 8 * n_bytes
     if worst_case_stuffing:
         bits += (34 + 8 * n_bytes - 1) // 4

@@ -15,13 +15,14 @@ from typing import Any
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy.robot import JOINT_KINDS, JOINT_NAMES
 from hw.protocol import MotorRange, ProtocolError
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("config") / "hound.toml"
 
 
-class ConfigError(ValueError):
+class ConfigError(HoundInputError):
     """A hardware configuration entry is missing or wrong."""
 
 

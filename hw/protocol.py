@@ -71,6 +71,8 @@ from typing import Mapping, Sequence, Union
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
+
 __all__ = [
     "ProtocolError",
     "ENTER_MOTOR_MODE",
@@ -99,7 +101,7 @@ __all__ = [
 ]
 
 
-class ProtocolError(ValueError):
+class ProtocolError(HoundInputError):
     """A refused command (non-finite, special-frame alias) or a malformed frame."""
 
 

@@ -29,6 +29,7 @@ import can
 from can.interfaces.virtual import VirtualBus
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy import robot
 from hound_deploy.realtime import below_creator
 from hw import protocol
@@ -81,7 +82,7 @@ class SimFaults:
                 raise ValueError
         except ValueError as e:
             detail = f": {e}" if str(e) else ""
-            raise ValueError(f"bad fault {spec!r}{detail}; use drop=P, delay=S, corrupt=P, silent=JOINT, "
+            raise HoundInputError(f"bad fault {spec!r}{detail}; use drop=P, delay=S, corrupt=P, silent=JOINT, "
                              "error=JOINT:CODE, imu-stale, bus-off or clear") from None
 
 
@@ -92,14 +93,14 @@ def validate_fault(spec: str) -> None:
         try:
             float(value)
         except ValueError:
-            raise ValueError(f"bad fault {spec!r}: use tilt=DEGREES") from None
+            raise HoundInputError(f"bad fault {spec!r}: use tilt=DEGREES") from None
     else:
         SimFaults().apply(spec)
 
 
 def _joint(name: str) -> str:
     if name not in robot.JOINT_NAMES:
-        raise ValueError(f"unknown joint {name!r}")
+        raise HoundInputError(f"unknown joint {name!r}")
     return name
 
 
@@ -112,7 +113,7 @@ class SimulatedHound:
         """``realtime_factor`` < 1 runs physics slower than real time (e.g. under CPU emulation);
         the drivers' watchdog counts simulated time."""
         if not realtime_factor > 0:
-            raise ValueError(f"realtime_factor must be > 0, got {realtime_factor}")
+            raise HoundInputError(f"realtime_factor must be > 0, got {realtime_factor}")
         self.realtime_factor = realtime_factor
         self.config = config
         self.physics = HoundPhysics(config, fixed_base)
@@ -147,7 +148,7 @@ class SimulatedHound:
             try:
                 self.physics.pending_tilt = math.radians(float(value))
             except ValueError:
-                raise ValueError(f"bad fault {spec!r}: use tilt=DEGREES") from None
+                raise HoundInputError(f"bad fault {spec!r}: use tilt=DEGREES") from None
         else:
             self.faults.apply(spec)
 

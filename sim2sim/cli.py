@@ -9,6 +9,8 @@ import sys
 import threading
 import time
 
+from hound_deploy.errors import HoundInputError
+
 
 def eval_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hound-eval", description="Sim-to-sim evaluations in MuJoCo, with reports.")
@@ -125,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.scenario == "estimator":
             command = parse_command(args.command)
             if not args.duration > 0:
-                raise ValueError(f"--duration must be positive, got {args.duration}")
+                raise HoundInputError(f"--duration must be positive, got {args.duration}")
         if args.scenario == "treadmill":
             return _treadmill(args)
         if args.scenario == "analyze":
@@ -163,9 +165,9 @@ def _numbers(text: str, what: str) -> list[float]:
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
-        raise ValueError(f"bad --{what} {text!r}: expected comma-separated numbers") from None
+        raise HoundInputError(f"bad --{what} {text!r}: expected comma-separated numbers") from None
     if not all(math.isfinite(v) for v in values):
-        raise ValueError(f"bad --{what} {text!r}: numbers must be finite")
+        raise HoundInputError(f"bad --{what} {text!r}: numbers must be finite")
     return values
 
 
@@ -176,7 +178,7 @@ def _runner(args):
         try:
             import ray  # noqa: F401
         except ImportError:
-            raise ValueError("--ray needs Ray: pip install -e '.[ray]'") from None
+            raise HoundInputError("--ray needs Ray: pip install -e '.[ray]'") from None
     return Runner(args.workers, args.ray)
 
 
@@ -211,7 +213,7 @@ def _push(args) -> int:
     imps, dirs, phases = (_numbers(args.impulses, "impulses"), _numbers(args.directions, "directions"),
                           _numbers(args.phases, "phases"))
     if any(i < 0 for i in imps) or any(not 0 <= p < 1 for p in phases):
-        raise ValueError("impulses must be >= 0 N·s and phases in [0, 1)")
+        raise HoundInputError("impulses must be >= 0 N·s and phases in [0, 1)")
     report = evaluate(policy, imps, dirs, phases, Path(args.out), _runner(args))
     for name, run in report["runs"].items():
         print(f"hound-eval: push {name}: survival {run['survival']:.0%} over {len(run['cells'])} cells")
@@ -222,7 +224,7 @@ def _push(args) -> int:
 def _range(text: str, what: str) -> tuple[float, float]:
     values = _numbers(text, what)
     if len(values) != 2 or values[0] > values[1]:
-        raise ValueError(f"bad --{what} {text!r}: expected LO,HI with LO <= HI")
+        raise HoundInputError(f"bad --{what} {text!r}: expected LO,HI with LO <= HI")
     return values[0], values[1]
 
 
@@ -286,7 +288,7 @@ def _sweep(args) -> int:
     fids = [f.strip() for f in args.fidelity.split(",")]
     unknown = [f for f in fids if f not in FIDELITIES]
     if unknown:
-        raise ValueError(f"unknown --fidelity {unknown}; known: {sorted(FIDELITIES)}")
+        raise HoundInputError(f"unknown --fidelity {unknown}; known: {sorted(FIDELITIES)}")
     scenes = [Scene(parse_terrain(t), payload=m) for t in args.terrain.split(",")
               for m in _numbers(args.payload, "payload")]
     policies = _policies(args.policy)
@@ -352,11 +354,11 @@ def _analyze(args) -> int:
     try:
         log = read_log(args.log)
     except LogError as e:
-        raise ValueError(str(e)) from None
+        raise HoundInputError(str(e)) from None
     tele = log["telemetry"]
     mask = tele["state"][:, 0] == 3  # POLICY ticks
     if mask.sum() < 10:
-        raise ValueError(f"{args.log}: fewer than 10 ticks with the policy in control")
+        raise HoundInputError(f"{args.log}: fewer than 10 ticks with the policy in control")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = {"log": args.log, "policy": args.policy, **gait_analysis(tele, gait, mask)}

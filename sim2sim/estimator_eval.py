@@ -53,6 +53,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy import robot
 from hound_deploy.bundle import Bundle
 from hound_deploy.clock import SimClock
@@ -302,7 +303,7 @@ def evaluate(policy_path: str | Path | ScriptedTrot, duration: float = 10.0,
     benchmarks).
     """
     if not imu_average:
-        raise ValueError("imu_average=False is not modelled: LockstepRobot's IMU averages over the control period")
+        raise HoundInputError("imu_average=False is not modelled: LockstepRobot's IMU averages over the control period")
     noise = noise or SensorNoise()
     if not imu_noise:
         noise = noise.without_imu()

@@ -13,10 +13,12 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from hound_deploy.errors import HoundInputError
+
 DEFAULTS = Path(__file__).with_name("gates.toml")
 
 
-class GatesError(ValueError):
+class GatesError(HoundInputError):
     """A gates file is unreadable or names an unknown gate or a non-number."""
 
 

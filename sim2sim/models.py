@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hw import protocol
 
 
@@ -65,7 +66,7 @@ class Delay:
 
     def __init__(self, steps: int = 0, jitter: int = 0, drop: float = 0.0, seed: int = 0) -> None:
         if steps < 0 or jitter < 0 or jitter > steps or not 0 <= drop < 1:
-            raise ValueError("delay needs steps >= jitter >= 0 and 0 <= drop < 1")
+            raise HoundInputError("delay needs steps >= jitter >= 0 and 0 <= drop < 1")
         self.steps, self.jitter, self.drop = steps, jitter, drop
         self._buf: deque = deque(maxlen=steps + 1)
         self._rng = np.random.default_rng(seed)

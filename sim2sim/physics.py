@@ -15,6 +15,7 @@ import threading
 import mujoco
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy import robot
 from hw.config import HardwareConfig
 from hw.protocol import RangeTable
@@ -53,7 +54,7 @@ def load_sim_model(fixed_base: bool = False, base_height: float = 1.0, belt_leng
         servo.set_to_velocity(kv=1e6)
     if scene is not None:
         if belt_length > 0 and scene.terrain is not None:
-            raise ValueError("terrain on a treadmill belt is not supported")
+            raise HoundInputError("terrain on a treadmill belt is not supported")
         add_to_spec(spec, scene)
     return spec.compile()
 

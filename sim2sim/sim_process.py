@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hound_deploy.errors import HoundInitError
 from hound_deploy.child import ChildError, SharedRecord, end_child, start_child
 from hw.config import HardwareConfig, load_config
 from hw.socketpair_bus import SocketPairBus, socket_pair
@@ -41,7 +42,7 @@ _TRUTH = (("velocity_body", 3), ("height", 1), ("contact", 4), ("roll_heights", 
 _TRUTH_SIZE = sum(n for _, n in _TRUTH)
 
 
-class SimProcessError(RuntimeError):
+class SimProcessError(HoundInitError):
     """The simulated robot's process did not start or is gone (the message says why)."""
 
 

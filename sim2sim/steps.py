@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy.commands import CommandSchedule
 from hound_deploy.robot import ROLL_BODIES
 from sim2sim.episode import FIDELITIES, fall_reason, make_episode
@@ -39,11 +40,11 @@ class StepsConfig:
 
     def __post_init__(self) -> None:
         if not self.heights or any(not (math.isfinite(h) and 0 <= h <= 1.0) for h in self.heights):
-            raise ValueError(f"step heights must be 0..1 m, got {self.heights}")
+            raise HoundInputError(f"step heights must be 0..1 m, got {self.heights}")
         if not self.speeds or any(not (math.isfinite(v) and 0 < v <= 3) for v in self.speeds):
-            raise ValueError(f"step speeds must be in (0, 3] m/s, got {self.speeds}")
+            raise HoundInputError(f"step speeds must be in (0, 3] m/s, got {self.speeds}")
         if self.trials < 1 or not self.time_factor >= 1:
-            raise ValueError("steps need trials >= 1 and time_factor >= 1")
+            raise HoundInputError("steps need trials >= 1 and time_factor >= 1")
 
     def time_limit(self, speed: float) -> float:
         """s from the first tick: the course (first edge + two treads + the robot past the last edge)."""

@@ -19,6 +19,8 @@ from typing import Any
 
 from tqdm import tqdm
 
+from hound_deploy.errors import HoundInputError
+
 
 @dataclass(frozen=True)
 class Runner:
@@ -29,7 +31,7 @@ class Runner:
 
     def __post_init__(self) -> None:
         if self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {self.workers}")
+            raise HoundInputError(f"workers must be >= 1, got {self.workers}")
 
 
 def run_all(fn: Callable[..., Any], tasks: Sequence[dict], runner: Runner = Runner(), desc: str = "episodes") -> list:
@@ -61,7 +63,7 @@ def _ray(fn: Callable[..., Any], tasks: Sequence[dict], address: str, bar: tqdm)
     try:
         import ray
     except ImportError:
-        raise ValueError("--ray needs Ray: pip install -e '.[ray]'") from None
+        raise HoundInputError("--ray needs Ray: pip install -e '.[ray]'") from None
     started = not ray.is_initialized()
     if started:
         ray.init(address=address, log_to_driver=False, include_dashboard=False)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy import robot
 
 WIDTH = 3.0  # m, across y, of steps, stairs and slopes
@@ -42,7 +43,7 @@ class Staircase:
 
     def __post_init__(self) -> None:
         if not (self.rise >= 0 and self.count >= 1 and self.tread > 0 and self.start > 0 and self.landing >= 0):
-            raise ValueError(f"bad staircase {self}: rise >= 0, count >= 1, tread > 0, start > 0 needed")
+            raise HoundInputError(f"bad staircase {self}: rise >= 0, count >= 1, tread > 0, start > 0 needed")
 
 
 def steps(rise: float, start: float = 1.0) -> Staircase:
@@ -70,7 +71,7 @@ class Slope:
 
     def __post_init__(self) -> None:
         if not (0 <= self.angle_deg < 45 and self.length > 0 and self.start > 0):
-            raise ValueError(f"bad slope {self}: angle in [0, 45) deg, length > 0, start > 0 needed")
+            raise HoundInputError(f"bad slope {self}: angle in [0, 45) deg, length > 0, start > 0 needed")
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,7 @@ class Rough:
 
     def __post_init__(self) -> None:
         if not (0 <= self.height <= 0.3 and self.cell > 0 and self.extent > self.clear >= 0):
-            raise ValueError(f"bad rough ground {self}: height in [0, 0.3] m, cell > 0, extent > clear >= 0")
+            raise HoundInputError(f"bad rough ground {self}: height in [0, 0.3] m, cell > 0, extent > clear >= 0")
 
 
 Terrain = Staircase | Slope | Rough
@@ -112,7 +113,7 @@ class Scene:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.payload) and 0 <= self.payload <= 50):
-            raise ValueError(f"payload must be 0..50 kg, got {self.payload}")
+            raise HoundInputError(f"payload must be 0..50 kg, got {self.payload}")
 
 
 def parse_terrain(text: str) -> Terrain | None:
@@ -122,13 +123,13 @@ def parse_terrain(text: str) -> Terrain | None:
     if kind == "flat" and not value:
         return None
     if kind not in makers:
-        raise ValueError(f"unknown terrain {text!r}: use flat, steps:RISE, stairs:RISE, slope:DEG or rough:HEIGHT")
+        raise HoundInputError(f"unknown terrain {text!r}: use flat, steps:RISE, stairs:RISE, slope:DEG or rough:HEIGHT")
     try:
         x = float(value) if value else None
     except ValueError:
-        raise ValueError(f"bad terrain value in {text!r}: expected a number") from None
+        raise HoundInputError(f"bad terrain value in {text!r}: expected a number") from None
     if x is not None and not math.isfinite(x):
-        raise ValueError(f"bad terrain value in {text!r}: must be finite")
+        raise HoundInputError(f"bad terrain value in {text!r}: must be finite")
     return makers[kind]() if x is None else makers[kind](x)
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy.commands import CommandSchedule
 from hound_deploy.robot import TRUNK_BODY
 from hound_deploy.supervisor import Mode
@@ -49,9 +50,9 @@ class CommandRanges:
         for name in AXES:
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-                raise ValueError(f"command range {name} must be finite (low, high) with low <= high, got {(lo, hi)}")
+                raise HoundInputError(f"command range {name} must be finite (low, high) with low <= high, got {(lo, hi)}")
         if not (-3 <= self.vx[0] and self.vx[1] <= 6 and max(map(abs, self.vy)) <= 2 and max(map(abs, self.wz)) <= 3):
-            raise ValueError(f"command ranges beyond the robot (|vx| <= 6, |vy| <= 2 m/s, |wz| <= 3 rad/s): {self}")
+            raise HoundInputError(f"command ranges beyond the robot (|vx| <= 6, |vy| <= 2 m/s, |wz| <= 3 rad/s): {self}")
 
     def sample(self, rng: np.random.Generator) -> tuple[float, float, float]:
         return tuple(float(rng.uniform(*getattr(self, name))) for name in AXES)
@@ -66,9 +67,9 @@ class TrackConfig:
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
-            raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+            raise HoundInputError(f"episodes must be >= 1, got {self.episodes}")
         if not (math.isfinite(self.duration) and self.duration > SETTLE):
-            raise ValueError(f"duration must be longer than {SETTLE} s, got {self.duration}")
+            raise HoundInputError(f"duration must be longer than {SETTLE} s, got {self.duration}")
 
 
 def episode_seed(seed: int, index: int) -> int:
@@ -156,7 +157,7 @@ def battery(conditions: list[Condition], config: TrackConfig, runner: Runner = R
     seed see the same commands."""
     for cond in conditions:
         if cond.fidelity not in FIDELITIES:
-            raise ValueError(f"unknown fidelity {cond.fidelity!r}; known: {sorted(FIDELITIES)}")
+            raise HoundInputError(f"unknown fidelity {cond.fidelity!r}; known: {sorted(FIDELITIES)}")
     tasks = []
     for cond, i in itertools.product(conditions, range(config.episodes)):
         seed = episode_seed(cond.seed, i)

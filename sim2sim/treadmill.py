@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy import bundle as bundle_mod
 from hound_deploy.commands import CommandSchedule
 from sim2sim.episode import FIDELITIES, fidelity_name, make_episode
@@ -34,9 +35,9 @@ class TreadmillRun:
 def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity: Fidelity = IDEAL,
         seed: int = 0) -> TreadmillRun:
     if not speeds or any(not np.isfinite(v) or v < 0 or v > 6 for v in speeds):
-        raise ValueError(f"speeds must be 0..6 m/s, got {speeds}")
+        raise HoundInputError(f"speeds must be 0..6 m/s, got {speeds}")
     if not segment > SETTLE:
-        raise ValueError(f"segment must be longer than {SETTLE} s")
+        raise HoundInputError(f"segment must be longer than {SETTLE} s")
     duration = WARMUP + len(speeds) * segment
     ep = make_episode(policy, duration, fidelity, seed=seed, belt_length=2 * sum(speeds) * segment + 10.0)
     b, clock, robot_if, c = ep.bundle, ep.clock, ep.robot, ep.controller

@@ -66,3 +66,65 @@ def test_roll_bodies_are_the_roll_joints():
     m = robot.load_mujoco()
     for leg, body in zip(robot.LEG_NAMES, robot.ROLL_BODIES):
         assert m.jnt_bodyid[m.joint(f"{leg}_roll").id] == m.body(body).id
+
+
+def test_figures_read_without_mujoco_equal_mujocos():
+    """The stdlib reading of the robot file (what the robot's computer uses) equals MuJoCo's."""
+    import mujoco
+
+    m = robot.load_mujoco(scene=False)
+    jid = [m.joint(n).id for n in robot.JOINT_NAMES]
+    key = m.key("nominal")
+    np.testing.assert_array_equal(robot.NOMINAL_POSE, key.qpos[robot.qpos_indices(m)])
+    np.testing.assert_array_equal(robot.NOMINAL_QPOS, key.qpos)
+    np.testing.assert_array_equal(robot.JOINT_LOWER, m.jnt_range[jid, 0])
+    np.testing.assert_array_equal(robot.JOINT_UPPER, m.jnt_range[jid, 1])
+    np.testing.assert_array_equal(robot.EFFORT_LIMIT, m.actuator_ctrlrange[robot.actuator_indices(m), 1])
+    assert robot.TOTAL_MASS == pytest.approx(float(np.sum(m.body_mass)), abs=1e-9)
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.FOOT_BODIES[0]) >= 0
+
+
+NO_MUJOCO = """
+import sys
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name.split('.')[0] in ('mujoco', 'sim2sim', 'trainer', 'dashboards', 'viser'):
+            raise ImportError(f'blocked: {name}')
+sys.meta_path.insert(0, Block())
+"""
+
+
+def test_core_and_hw_import_without_mujoco_or_the_layers_above():
+    """The robot's computer runs ``hound-deploy --hw can0`` with the core and hw alone."""
+    import subprocess
+    import sys
+
+    code = NO_MUJOCO + """
+import hound_deploy, hw
+from hw.config import load_config
+from hw.can_robot import CanRobot
+from hw.contract import mismatches
+from hound_deploy import bundle, cli, controller, supervisor, observation, gait, estimation
+from hound_deploy.estimation import default_estimator
+load_config()
+print('ok', hound_deploy.robot.NOMINAL_POSE[1])
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.startswith("ok 0.65"), r.stderr
+
+
+def test_deploy_on_a_can_channel_imports_no_simulator():
+    """``hound-deploy --hw CHANNEL`` gets as far as opening the bus with sim2sim, the trainer,
+    the dashboards and MuJoCo unimportable (here the channel does not exist: exit 2, one line)."""
+    import subprocess
+    import sys
+
+    code = NO_MUJOCO + """
+from hound_deploy.cli import deploy_main
+rc = deploy_main(['--hw', 'nonexistent-can0', '--no-dashboard', '--duration', '1'])
+loaded = sorted(m for m in sys.modules if m.split('.')[0] in ('mujoco', 'sim2sim', 'trainer', 'dashboards'))
+print(rc, loaded)
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.stdout.strip() == "2 []", r.stdout + r.stderr
+    assert "cannot open CAN channel 'nonexistent-can0'" in r.stderr and "blocked" not in r.stderr

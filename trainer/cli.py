@@ -12,6 +12,8 @@ import os
 import sys
 import time
 
+from hound_deploy.errors import HoundError, HoundInputError
+
 
 def _train_parser() -> argparse.ArgumentParser:
     from trainer.config import TASKS
@@ -80,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(max(1, args.torch_threads))
 
         if args.iterations < 1:
-            raise ValueError(f"--iterations must be >= 1, got {args.iterations}")
+            raise HoundInputError(f"--iterations must be >= 1, got {args.iterations}")
         overrides = {} if args.num_envs is None else {"num_envs": args.num_envs}
         task = get_task(args.task, baseline=args.baseline, **overrides)
         runner = Runner(task, seed=args.seed, out=args.out or f"runs/{task.name}{'_baseline' if task.baseline else ''}")
@@ -96,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"trained {done} iterations ({steps} env steps) in {wall:.0f} s "
               f"({steps / wall:.0f} env-steps/s); checkpoint {runner.out / 'model_latest.pt'}")
         return 0
-    except ValueError as e:  # ConfigError, CheckpointError, BundleError are ValueErrors with clear messages
+    except HoundError as e:  # TaskConfigError, CheckpointError, BundleError: one line each
         print(f"hound-train: error: {e}", file=sys.stderr)
         return 2
 

@@ -1,7 +1,7 @@
 """Task configurations: barrier tables (paper Table I), standard reward, env, PPO — data, not code.
 
 A task is a :class:`TaskConfig`; ``TASKS`` maps the CLI's task names to builders and
-:func:`get_task` returns a validated copy. Every bad value raises :class:`ConfigError`
+:func:`get_task` returns a validated copy. Every bad value raises :class:`TaskConfigError`
 (a ``ValueError``) naming the field.
 """
 
@@ -13,6 +13,7 @@ import math
 from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy.gait import PRESETS, GaitSpec
 from hound_deploy.interface import CONTROL_PERIOD_S
 from hound_deploy.observation import DEFAULT_TERMS, ObsTerm
@@ -20,7 +21,7 @@ from hound_deploy.observation import DEFAULT_TERMS, ObsTerm
 PI = math.pi
 
 
-class ConfigError(ValueError):
+class TaskConfigError(HoundInputError):
     """A task or config value is invalid (unknown task, out-of-range number, ...)."""
 
 
@@ -50,12 +51,12 @@ clock's enforced windows, the barrier, the dashboard and the evaluation alike.""
 
 
 def bind_gait_bounds(table: tuple[BarrierTerm, ...], gait: GaitSpec) -> tuple[BarrierTerm, ...]:
-    """``table`` with the ``FROM_GAIT`` lower bounds set from ``gait``; ConfigError for a number there."""
+    """``table`` with the ``FROM_GAIT`` lower bounds set from ``gait``; TaskConfigError for a number there."""
     out = []
     for b in table:
         if b.name in GAIT_BOUNDS:
             if b.lower is not FROM_GAIT:
-                raise ConfigError(f"barrier {b.name!r}: its lower bound is the gait's {GAIT_BOUNDS[b.name]} "
+                raise TaskConfigError(f"barrier {b.name!r}: its lower bound is the gait's {GAIT_BOUNDS[b.name]} "
                                   f"(set it on the GaitSpec), not {b.lower!r}")
             b = replace(b, lower=getattr(gait, GAIT_BOUNDS[b.name]))
         out.append(b)
@@ -222,7 +223,7 @@ class TaskConfig:
 
 def _check(cond: bool, msg: str) -> None:
     if not cond:
-        raise ConfigError(msg)
+        raise TaskConfigError(msg)
 
 
 def _finite(*xs) -> bool:
@@ -233,7 +234,7 @@ def _finite(*xs) -> bool:
 
 
 def validate(task: TaskConfig) -> None:
-    """Raise ConfigError naming the first bad value of ``task``."""
+    """Raise TaskConfigError naming the first bad value of ``task``."""
     from trainer.rewards import CONSTRAINTS
 
     e, p = task.env, task.ppo
@@ -315,7 +316,7 @@ TASKS: dict[str, Callable[[], TaskConfig]] = {
 }
 
 
-class UnknownTaskError(ConfigError):
+class UnknownTaskError(TaskConfigError):
     pass
 
 
@@ -327,7 +328,7 @@ def get_task(name: str, *, baseline: bool = False, **env_overrides) -> TaskConfi
     if env_overrides:
         bad = set(env_overrides) - set(EnvConfig.__dataclass_fields__)
         if bad:
-            raise ConfigError(f"unknown env config fields {sorted(bad)}")
+            raise TaskConfigError(f"unknown env config fields {sorted(bad)}")
         task = replace(task, env=replace(task.env, **env_overrides))
     if baseline:
         task = replace(task, baseline=True, barriers=(), standard=replace(task.standard, air_time=1.0))

@@ -9,6 +9,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
+
 CONSTRAINTS: dict[str, str] = {
     "gait": "f_i (n, 4): gait constraint variable from GaitClock.constraints",
     "foot_clearance": "l_i (n, 4) [m]: foot clearance from GaitClock.constraints",
@@ -38,7 +40,7 @@ def _bounds(term, width: int) -> tuple[np.ndarray, np.ndarray]:
     lo = np.atleast_1d(np.asarray(term.lower, dtype=float))
     hi = np.atleast_1d(np.asarray(term.upper, dtype=float))
     if width % len(lo) or width % len(hi):
-        raise ValueError(f"barrier {term.name!r}: {len(lo)} bounds do not divide the variable's {width} elements")
+        raise HoundInputError(f"barrier {term.name!r}: {len(lo)} bounds do not divide the variable's {width} elements")
     return np.tile(lo, width // len(lo)), np.tile(hi, width // len(hi))
 
 

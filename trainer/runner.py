@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hound_deploy.errors import HoundInputError
 from trainer.actor_critic import ActorCritic, ExportedPolicy
-from trainer.config import ConfigError, TaskConfig, get_task
+from trainer.config import TaskConfigError, TaskConfig, get_task
 from trainer.env import PRIVILEGED, HoundEnv
 from trainer.ppo import PPO
 from trainer.storage import RolloutStorage
@@ -21,7 +22,7 @@ from trainer.storage import RolloutStorage
 CHECKPOINT_FORMAT = "hound-trainer-checkpoint-1"
 
 
-class CheckpointError(ValueError):
+class CheckpointError(HoundInputError):
     """A checkpoint is unreadable or does not fit the requested task."""
 
 
@@ -201,7 +202,7 @@ def export(checkpoint: str | Path, output: str | Path) -> Path:
     ck = load_checkpoint(checkpoint)
     try:
         task = get_task(ck["task"], baseline=bool(ck["baseline"]))
-    except ConfigError as e:
+    except TaskConfigError as e:
         raise CheckpointError(f"{checkpoint}: {e}") from None
     from trainer.env import PRIVILEGED_SIZE
 

@@ -13,6 +13,7 @@ Kinematics come from ``hound_deploy.kinematics.Kinematics`` (the one Pinocchio a
 contact prior from ``hound_deploy.gait.GaitState``. No torch here.
 """
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy.estimation.base import (Estimate, Estimator, InputCheck, LegMeasurement, NaiveEstimator,
                                           LegOdometry, check_inputs)
 from hound_deploy.estimation.config import (ContactConfig, EstimatorConfig, EstimatorConfigError, InputConfig,
@@ -28,13 +29,24 @@ def default_estimator(config: "EstimatorConfig | str | None" = None, name: str =
     """The estimator the robot loop runs: the linear KF with the default config, or with a config
     (``EstimatorConfig`` or a TOML path); ``name`` picks another from ``ESTIMATORS``."""
     if name not in ESTIMATORS:
-        raise ValueError(f"unknown estimator {name!r}; known: {sorted(ESTIMATORS)}")
+        raise HoundInputError(f"unknown estimator {name!r}; known: {sorted(ESTIMATORS)}")
     if config is not None and not isinstance(config, EstimatorConfig):
         config = EstimatorConfig.from_toml(config)
     return ESTIMATORS[name](config)
 
+
+def loop_estimator(own_process: bool = False) -> Estimator:
+    """The estimator ``hound-deploy`` runs: the default one in a process of its own
+    (``ProcessEstimator``, started here; one reading behind), or to run inside the tick."""
+    if own_process:
+        from hound_deploy.estimation.process import ProcessEstimator
+
+        return ProcessEstimator().start()
+    return default_estimator()
+
+
 __all__ = [
-    "ESTIMATORS", "STATE_LAYOUT", "default_estimator", "ContactConfig", "ContactEstimate", "ContactEstimator",
+    "ESTIMATORS", "STATE_LAYOUT", "default_estimator", "loop_estimator", "ContactConfig", "ContactEstimate", "ContactEstimator",
     "Estimate", "Estimator",
     "EstimatorConfig", "EstimatorConfigError", "InputCheck", "InputConfig", "KalmanConfig", "LegMeasurement",
     "LinearKalmanEstimator", "NaiveEstimator", "LegOdometry", "check_inputs", "leg_trust",

@@ -19,10 +19,11 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy.robot import FOOT_RADIUS
 
 
-class EstimatorConfigError(ValueError):
+class EstimatorConfigError(HoundInputError):
     """An estimator configuration entry is unknown, of the wrong type or out of range."""
 
 

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hound_deploy.errors import HoundInputError
 from hound_deploy.child import ChildError, SharedRecord, end_child, start_child
 from hound_deploy.estimation.base import N_LEGS, Estimate, Estimator
 from hound_deploy.gait import GaitState
@@ -116,7 +117,7 @@ class ProcessEstimator(Estimator):
         from hound_deploy.estimation import ESTIMATORS
 
         if name not in ESTIMATORS:
-            raise ValueError(f"unknown estimator {name!r}; known: {sorted(ESTIMATORS)}")
+            raise HoundInputError(f"unknown estimator {name!r}; known: {sorted(ESTIMATORS)}")
         self.inner, self.config, self.max_age = name, config, max_age
         self.name = f"{name} (own process)"
         self.proc: subprocess.Popen | None = None

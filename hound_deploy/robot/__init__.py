@@ -3,15 +3,25 @@
 Everything here is read from ``hound.xml`` (written by ``scripts/gen_hound_xml.py``); the
 constants below are the project's naming contract and the loaders check the file against them.
 Legs are in the paper's order RH, LH, RF, LF; joints per leg roll, hip, knee. Units: rad, N·m, kg.
+
+The figures (nominal pose, joint limits, torque limits, mass) are read from the file with the
+standard library's XML parser, so the robot's own computer imports this (and ``hw``) without
+MuJoCo, which it needs only for ``--hw sim``; a test checks them against MuJoCo's reading.
 """
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
+
+from hound_deploy.errors import HoundInputError
+
+if TYPE_CHECKING:
+    import mujoco
 
 MODEL_PATH = Path(__file__).with_name("hound.xml")
 """The robot alone (trunk with a free joint, four legs, IMU site, motors, sensors)."""
@@ -39,18 +49,22 @@ def in_contact(cfrc_ext: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.asarray(cfrc_ext)[..., 3:6], axis=-1) > CONTACT_FORCE_N
 
 
-class RobotModelError(RuntimeError):
+class RobotModelError(HoundInputError):
     """The robot file does not match the project's naming contract."""
 
 
-def load_mujoco(scene: bool = True) -> mujoco.MjModel:
+def load_mujoco(scene: bool = True) -> "mujoco.MjModel":
     """Load the MuJoCo model (with floor when ``scene``) and check joints, sites and actuators."""
+    import mujoco
+
     model = mujoco.MjModel.from_xml_path(str(SCENE_PATH if scene else MODEL_PATH))
     _check_names(model)
     return model
 
 
-def _check_names(model: mujoco.MjModel) -> None:
+def _check_names(model: "mujoco.MjModel") -> None:
+    import mujoco
+
     hinge = [model.joint(i).name for i in range(model.njnt) if model.jnt_type[i] == mujoco.mjtJoint.mjJNT_HINGE]
     if tuple(hinge) != JOINT_NAMES:
         raise RobotModelError(f"robot file joints {hinge} differ from JOINT_NAMES {list(JOINT_NAMES)}")
@@ -80,33 +94,50 @@ def as_slice(index: np.ndarray) -> slice | np.ndarray:
     return index
 
 
-def qpos_indices(model: mujoco.MjModel, names: tuple[str, ...] = JOINT_NAMES) -> np.ndarray:
+def qpos_indices(model: "mujoco.MjModel", names: tuple[str, ...] = JOINT_NAMES) -> np.ndarray:
     """MuJoCo ``qpos`` addresses of the named hinge joints, in the given order."""
     return np.array([model.jnt_qposadr[model.joint(n).id] for n in names], dtype=np.intp)
 
 
-def dof_indices(model: mujoco.MjModel, names: tuple[str, ...] = JOINT_NAMES) -> np.ndarray:
+def dof_indices(model: "mujoco.MjModel", names: tuple[str, ...] = JOINT_NAMES) -> np.ndarray:
     """MuJoCo ``qvel``/``qfrc`` addresses of the named hinge joints, in the given order."""
     return np.array([model.jnt_dofadr[model.joint(n).id] for n in names], dtype=np.intp)
 
 
-def actuator_indices(model: mujoco.MjModel, names: tuple[str, ...] = JOINT_NAMES) -> np.ndarray:
+def actuator_indices(model: "mujoco.MjModel", names: tuple[str, ...] = JOINT_NAMES) -> np.ndarray:
     """MuJoCo actuator ids of the motors named like the joints, in the given order."""
     return np.array([model.actuator(n).id for n in names], dtype=np.intp)
 
 
+def _floats(text: str) -> np.ndarray:
+    return np.array([float(v) for v in text.split()])
+
+
 @lru_cache(maxsize=1)
 def _figures() -> dict[str, np.ndarray]:
-    model = load_mujoco(scene=False)
-    jid = [model.joint(n).id for n in JOINT_NAMES]
-    key = model.key("nominal")
+    """The file's figures, read as MuJoCo reads them (radian angles, a free joint then the hinges
+    in file order in ``qpos``); ``RobotModelError`` if the file is not laid out so."""
+    root = ET.parse(MODEL_PATH).getroot()
+    if root.find("compiler") is None or root.find("compiler").get("angle") != "radian":
+        raise RobotModelError(f"{MODEL_PATH.name}: expected <compiler angle=\"radian\">")
+    hinges = {j.get("name"): j for j in root.iter("joint") if j.get("name")}
+    order = [j.get("name") for j in root.iter("joint") if j.get("name")]
+    if sorted(order) != sorted(JOINT_NAMES) or root.find(".//freejoint") is None:
+        raise RobotModelError(f"{MODEL_PATH.name}: joints {order} are not a free joint and {list(JOINT_NAMES)}")
+    key = next((k for k in root.iter("key") if k.get("name") == "nominal"), None)
+    if key is None:
+        raise RobotModelError(f"{MODEL_PATH.name}: no <key name=\"nominal\">")
+    qpos = _floats(key.get("qpos"))
+    address = {name: 7 + i for i, name in enumerate(order)}
+    motors = {m.get("joint"): _floats(m.get("ctrlrange")) for m in root.iter("motor")}
+    ranges = np.array([_floats(hinges[n].get("range")) for n in JOINT_NAMES])
     return {
-        "nominal": key.qpos[qpos_indices(model)].copy(),
-        "nominal_qpos": key.qpos.copy(),
-        "lower": model.jnt_range[jid, 0].copy(),
-        "upper": model.jnt_range[jid, 1].copy(),
-        "effort": model.actuator_ctrlrange[actuator_indices(model), 1].copy(),
-        "mass": np.array(float(np.sum(model.body_mass))),
+        "nominal": qpos[[address[n] for n in JOINT_NAMES]],
+        "nominal_qpos": qpos,
+        "lower": ranges[:, 0],
+        "upper": ranges[:, 1],
+        "effort": np.array([motors[n][1] for n in JOINT_NAMES]),
+        "mass": np.array(sum(float(i.get("mass")) for i in root.iter("inertial"))),
     }
 
 

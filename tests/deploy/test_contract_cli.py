@@ -15,11 +15,12 @@ from tests.deploy.test_deploy_cli import deploy
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
 CONFIG_COUPLING = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 1.0, 1.5))  # hw/config/hound.toml
+CONFIG_SIGN = (1.0, 1.0, 1.0, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0, -1.0, 1.0, 1.0)  # the left legs' roll motors mirrored
 
 
 def contract(**over) -> TrainingContract:
     fields = dict(command_ranges={"vx": (0.0, 0.5), "vy": (-0.2, 0.2), "wz": (-0.3, 0.3)},
-                  coupling=CONFIG_COUPLING, sign=(1.0,) * 12, action_latency_s=(0.005, 0.01),
+                  coupling=CONFIG_COUPLING, sign=CONFIG_SIGN, action_latency_s=(0.005, 0.01),
                   max_target_rate=20.0, target_margin=0.08)
     fields.update(over)
     return TrainingContract(**fields)
@@ -33,7 +34,23 @@ def _bundle(tmp_path, name: str, training: TrainingContract):
 def test_the_shipped_config_is_what_the_test_contract_assumes():
     from hw.config import load_config
 
-    assert tuple(tuple(map(float, r)) for r in load_config().transmission.coupling) == CONFIG_COUPLING
+    tr = load_config().transmission
+    assert tuple(tuple(map(float, r)) for r in tr.coupling) == CONFIG_COUPLING
+    assert tuple(map(float, tr.sign)) == CONFIG_SIGN
+
+
+def test_each_transmission_difference_is_named_with_both_values():
+    from hw.config import load_config
+    from hw.contract import mismatches
+
+    tr = load_config().transmission
+    assert mismatches(contract(), tr) == []
+    flipped = list(CONFIG_SIGN)
+    flipped[2] = -1.0
+    (line,) = mismatches(contract(sign=tuple(flipped)), tr)
+    assert "sign of RH_knee" in line and "[-1.0]" in line and "[1.0]" in line
+    both = mismatches(contract(sign=tuple(flipped), coupling=((1, 0, 0), (0, 1, 0), (0, 0, 1))), tr)
+    assert len(both) == 2 and "coupling" in both[0]
 
 
 def test_manifest_v2_round_trip_and_v1_still_loads_with_a_note(tmp_path):
@@ -86,7 +103,8 @@ def test_commands_outside_the_trained_range_are_clamped_and_reported_once(tmp_pa
     c = rep["contract"]
     assert c["trained_command_ranges"]["vx"] == [0.0, 0.5]
     assert r.stderr.count("clamped") == 1 and "vx to [0.0, 0.5]" in r.stderr and "wz" not in r.stderr
-    assert c["commands_clamped_ticks"] == rep["ticks"]  # every tick's command was outside
+    # every tick of the run was clamped (the shutdown's damping ticks after it take no command)
+    assert 0 < c["commands_clamped_ticks"] <= rep["ticks"] and c["first_clamped_command"]["tick"] == 0
     assert c["first_clamped_command"]["requested"] == [2.0, 0.0, 0.1]
     assert c["first_clamped_command"]["applied"] == [0.5, 0.0, 0.1]
 

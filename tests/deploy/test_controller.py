@@ -103,10 +103,18 @@ def test_command_schedule_reaches_the_observation(tmp_path):
     np.testing.assert_array_equal(sched.at(1.0), [0, 0, 0])
     np.testing.assert_array_equal(sched.at(2.5), [0.8, 0, 0.3])
     c, r, clock = _controller()
+    received = []  # (time, observations) as the policy got them
+    act = c.bundle.act
+    c.bundle.act = lambda obs: received.append((clock.now() - c.t0, np.array(obs))) or act(obs)
     c.run(3.0, commands=sched)
     tele = c.telemetry.latest(400)
     t = tele["t"][:, 0]
     np.testing.assert_array_equal(tele["command"][(t > 2.6) & (t < 2.99)][0], [0.8, 0, 0.3])
+    term = next(x for x in c.manifest.observation_terms if x.name == "command")
+    cols = c.obs.slices["command"]
+    policy_saw = {round(tk, 2): o[0, cols] / term.scale for tk, o in received}
+    np.testing.assert_allclose(policy_saw[2.7], [0.8, 0, 0.3], atol=1e-6)  # the policy's input, not a copy
+    np.testing.assert_allclose(policy_saw[2.0], [0.0, 0.0, 0.0], atol=1e-6)
 
 
 @pytest.mark.parametrize("text", ["0.5,0", "a,b,c", "nan,0,0", "1,2,3,4"])

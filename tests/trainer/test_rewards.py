@@ -107,9 +107,9 @@ def test_gait_bounds_have_one_source(task):
 def test_a_gait_bound_written_in_the_table_is_refused():
     from dataclasses import replace
 
-    from trainer.config import ConfigError
+    from trainer.config import TaskConfigError
 
     t = get_task("trot")
     table = tuple(replace(b, lower=-0.3) if b.name == "gait" else b for b in t.barriers)
-    with pytest.raises(ConfigError, match="set it on the GaitSpec"):
+    with pytest.raises(TaskConfigError, match="set it on the GaitSpec"):
         replace(t, barriers=table).validate()

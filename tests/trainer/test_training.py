@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from trainer.cli import main
-from trainer.config import ConfigError, TASKS, get_task
+from trainer.config import TaskConfigError, TASKS, get_task
 from trainer.actor_critic import ActorCritic
 from trainer.ppo import PPO
 from trainer.storage import RolloutStorage
@@ -66,7 +66,7 @@ def test_every_task_starts_training(name):
 
 
 def test_unknown_task(capsys):
-    with pytest.raises(ConfigError, match="unknown task 'walk'"):
+    with pytest.raises(TaskConfigError, match="unknown task 'walk'"):
         get_task("walk")
     assert main(["--task", "walk"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -78,7 +78,7 @@ def test_unknown_task(capsys):
     ({"friction": (1.0, 0.5)}, "friction"), ({"terrain": "lava"}, "terrain"),
 ])
 def test_bad_config_values(overrides, match):
-    with pytest.raises(ConfigError, match=match):
+    with pytest.raises(TaskConfigError, match=match):
         get_task("trot", **overrides)
 
 
