@@ -44,7 +44,9 @@ def deploy_parser() -> argparse.ArgumentParser:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--command", default="0,0,0", metavar="VX,VY,WZ",
                    help="constant velocity command [m/s, m/s, rad/s] (default %(default)s)")
-    g.add_argument("--command-file", metavar="CSV", help="timed schedule: CSV with header t,vx,vy,wz")
+    g.add_argument("--command-file", metavar="CSV",
+                   help="timed schedule: CSV with header t,vx,vy,wz; t [s] counts from the loop's start, stand-up "
+                        "included (the policy takes control after --stand-up-time, 2 s by default)")
     p.add_argument("--duration", type=float, default=None, help="stop cleanly after S seconds (default: until Ctrl-C)")
     p.add_argument("--report", metavar="PATH", help="write a JSON summary (ticks, timing, faults, transitions)")
     p.add_argument("--log", metavar="PATH.mcap", help="telemetry as MCAP; raw CAN as PATH.can.log (candump format)")

@@ -24,6 +24,7 @@ from hound_deploy.bundle import Bundle
 from hound_deploy.clock import Clock
 from hound_deploy.commands import CommandSchedule
 from hound_deploy.gait import GaitClock
+from hound_deploy.faults import Fault
 from hound_deploy.interface import RobotInterface, RobotState
 from hound_deploy.kinematics import Kinematics
 from hound_deploy.observation import ObservationBuilder, raw_inputs
@@ -208,7 +209,7 @@ class Controller:
         if not self._requests.empty():
             self._apply_requests(state)
         if self.estop_reason is not None:
-            sup.fault(k, t, f"e-stop: {self.estop_reason}")
+            sup.fault(k, t, Fault("estop", self.estop_reason))
         sup.check(k, t, state, overrun, est)
         if sup.mode == Mode.STAND_UP and self.auto_policy:
             if sup.enter_policy(k, t):

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hound_deploy import robot
+from hound_deploy.faults import Fault
 from hound_deploy.interface import JointCommand, RobotState
 from hound_deploy.rotations import gravity_in_body
 
@@ -106,17 +107,16 @@ class SafetySupervisor:
             self.transitions.append(Transition(tick, t, self.mode.name, mode.name, reason))
             self.mode = mode
 
-    def fault(self, tick: int, t: float, reason: str) -> None:
-        """Go to DAMPING and latch. A reason is "kind: detail"; each kind is recorded once (with
-        the detail of its first occurrence) until ``clear()``."""
-        kind = reason.split(":", 1)[0]
-        if kind in self._seen:
+    def fault(self, tick: int, t: float, fault: Fault) -> None:
+        """Go to DAMPING and latch. Each kind is recorded once (with the detail of its first
+        occurrence) until ``clear()``; the record carries kind, motors, detail and reason."""
+        if fault.kind in self._seen:
             return
-        self._seen.add(kind)
-        self.faults.append({"tick": tick, "t": t, "reason": reason, "mode": self.mode.name})
+        self._seen.add(fault.kind)
+        self.faults.append({"tick": tick, "t": t, **fault.to_dict(), "mode": self.mode.name})
         self.latched = True
         if self.mode != Mode.DISABLED:
-            self._go(Mode.DAMPING, tick, t, f"fault: {reason}")
+            self._go(Mode.DAMPING, tick, t, f"fault: {fault.reason}")
 
     def enable(self, tick: int, t: float) -> None:
         self._go(Mode.DAMPING, tick, t, "start: motors on, damped")
@@ -143,39 +143,42 @@ class SafetySupervisor:
     # --- per tick ------------------------------------------------------------------------------
     def check(self, tick: int, t: float, state: RobotState, overrun: bool, estimate=None) -> None:
         """Raise faults for what the reading shows (sensors, limits, timing)."""
-        reasons = []
+        found: list[Fault] = []
         q_finite = bool(np.isfinite(state.q).all())
         if not (q_finite and np.isfinite(state.dq).all()):
-            reasons.append("non-finite joint reading")
+            found.append(Fault("non_finite_reading"))
         if state.motor_stale.sum() > self.config.stale_motors_allowed:
-            names = [robot.JOINT_NAMES[i] for i in np.flatnonzero(state.motor_stale)]
-            reasons.append(f"missing motor replies past budget: {', '.join(names)}")
+            names = tuple(robot.JOINT_NAMES[i] for i in np.flatnonzero(state.motor_stale))
+            found.append(Fault("missing_replies", ", ".join(names), names))
         if (state.motor_error > 0).any():
-            reasons.append("motor error code: " + ", ".join(f"{robot.JOINT_NAMES[i]}={int(state.motor_error[i])}"
-                                                            for i in np.flatnonzero(state.motor_error > 0)))
+            bad = np.flatnonzero(state.motor_error > 0)
+            found.append(Fault("motor_error", ", ".join(f"{robot.JOINT_NAMES[i]}={int(state.motor_error[i])}" for i in bad),
+                               tuple(robot.JOINT_NAMES[i] for i in bad)))
         if state.bus_error:
-            reasons.append("bus error")
+            found.append(Fault("bus_error"))
         if not state.imu_fresh or not np.isfinite(state.quat_wxyz).all():
-            reasons.append("stale IMU")
+            found.append(Fault("stale_imu"))
         else:
             g = gravity_in_body(state.quat_wxyz[None])[0]
             tilt = math.acos(min(1.0, max(-1.0, -float(g[2]))))
             if tilt > self.config.max_tilt:
-                reasons.append(f"tilt beyond {math.degrees(self.config.max_tilt):.0f} deg: {math.degrees(tilt):.0f} deg")
+                found.append(Fault("tilt", f"beyond {math.degrees(self.config.max_tilt):.0f} deg: "
+                                           f"{math.degrees(tilt):.0f} deg"))
         if self.mode == Mode.POLICY and q_finite:
             near = (state.q < self._near_lo) | (state.q > self._near_hi)
             if near.any():
-                reasons.append("joint limit approach: " + ", ".join(robot.JOINT_NAMES[i] for i in np.flatnonzero(near)))
+                names = tuple(robot.JOINT_NAMES[i] for i in np.flatnonzero(near))
+                found.append(Fault("joint_limit", ", ".join(names), names))
         if estimate is not None and self.mode == Mode.POLICY and getattr(estimate, "valid", False):
             lo, hi = self.config.height_range
             if not lo <= estimate.height <= hi:
-                reasons.append(f"height outside [{lo}, {hi}] m: {estimate.height:.2f} m")
+                found.append(Fault("height", f"[{lo}, {hi}] m: {estimate.height:.2f} m"))
         self._overruns = self._overruns + 1 if overrun else 0
         if self._overruns >= self.config.overrun_streak:
-            reasons.append(f"loop overrun streak ({self.config.overrun_streak} ticks in a row)")
+            found.append(Fault("overrun_streak", f"({self.config.overrun_streak} ticks in a row)"))
         if self.mode != Mode.DISABLED:
-            for r in reasons:
-                self.fault(tick, t, r)
+            for f in found:
+                self.fault(tick, t, f)
 
     def _stand_progress(self, t: float) -> float:
         """Fraction of the stand-up done at time t [s]."""
@@ -188,9 +191,9 @@ class SafetySupervisor:
         if self.mode == Mode.POLICY and action is not None:
             peak = float(np.abs(action).max())  # NaN if any action is NaN
             if not math.isfinite(peak):
-                self.fault(tick, t, "non-finite action from the policy")
+                self.fault(tick, t, Fault("non_finite_action"))
             elif peak > self.config.action_bound:
-                self.fault(tick, t, f"action out of range: |a| = {peak:.1f}")
+                self.fault(tick, t, Fault("action_range", f"|a| = {peak:.1f}"))
         if self.mode in (Mode.DISABLED, Mode.DAMPING):
             self._last_target = None
             q = state.q if np.isfinite(state.q).all() else self.default_pose

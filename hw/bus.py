@@ -183,6 +183,7 @@ class _Pending:
     sent_at: np.ndarray  # (12,) monotonic send time per motor [s], NaN if not sent
     deadline: float  # monotonic [s]: replies stamped later are late
     faults: list[str]
+    bus_error: bool = False  # a send or receive failure, or an error frame, during the exchange
     replies: dict[int, tuple[float, bytes]] = field(default_factory=dict)
 
 
@@ -263,37 +264,38 @@ class MotorBus:
         return sent_at
 
     # --- receiving ---------------------------------------------------------------------------
-    def _handle(self, item, faults: list[str]) -> None:
+    def _handle(self, item, faults: list[str]) -> bool:
+        """Handle one received item; True when it was a bus failure (receive error, error frame)."""
         bus_index, stamp, msg = item
         if isinstance(msg, Exception):
             self.stats["bus_errors"][self.bus_of_motor == bus_index] += 1
             faults.append(f"bus {self.channels[bus_index]}: receive failed ({msg})")
-            return
+            return True
         if msg.is_error_frame:
             self.bus_stats["error_frames"][bus_index] += 1
             self.stats["bus_errors"][self.bus_of_motor == bus_index] += 1
             faults.append(f"bus {self.channels[bus_index]}: error frame")
-            return
+            return True
         if msg.is_extended_id or msg.is_remote_frame:
             self.bus_stats["foreign_frames"] += 1
-            return
+            return False
         aid = msg.arbitration_id
         if aid in self._imu_ids and bus_index == self._imu_bus:
             try:
                 sample = self.imu_decoder.feed(aid, bytes(msg.data))
             except ImuSampleLost:  # a frame of the cycle went missing
                 self.bus_stats["imu_lost"] += 1
-                return
+                return False
             except protocol.ProtocolError:
                 self.bus_stats["imu_malformed"] += 1
-                return
+                return False
             if sample is not None:
                 self.imu, self.imu_stamp = sample, stamp
                 self.bus_stats["imu_samples"] += 1
-            return
+            return False
         if aid != self.config.master_id:
             self.bus_stats["foreign_frames"] += 1
-            return
+            return False
         data = bytes(msg.data)
         idx = self.index_of_id[data[0]] if data else -1
         if idx < 0 or len(data) not in (6, 7, 8):
@@ -301,14 +303,15 @@ class MotorBus:
                 self.stats["malformed"][idx] += 1
             else:
                 self.bus_stats["foreign_frames"] += 1
-            return
+            return False
         p = self._pending
         if p is None or not p.sent_at[idx] <= stamp <= p.deadline:  # outside its window (NaN: not asked)
             self.stats["late"][idx] += 1
-            return
+            return False
         if idx in p.replies:  # a second reply in one window: the first was late
             self.stats["late"][idx] += 1
         p.replies[int(idx)] = (stamp, data)
+        return False
 
     @property
     def final(self) -> MotorReadings | None:
@@ -331,7 +334,7 @@ class MotorBus:
         self._send_error = None
         sent_at = self._send(motors, frames)
         faults = [f"bus {self._send_error}"] if self._send_error else []
-        self._pending = _Pending(motors, sent_at, time.monotonic() + timeout, faults)
+        self._pending = _Pending(motors, sent_at, time.monotonic() + timeout, faults, bus_error=bool(faults))
 
     def poll(self) -> None:
         """Handle the frames queued now (replies into the exchange being collected, IMU samples)
@@ -342,7 +345,7 @@ class MotorBus:
         p = self._pending
         if p is not None:
             for item in self._rx.drain():
-                self._handle(item, p.faults)
+                p.bus_error |= self._handle(item, p.faults)
             if self._final is None and (self._complete(p) or time.monotonic() > p.deadline):
                 self._final = self._readings(p.motors, p.sent_at, p.replies, p.faults)
 
@@ -356,7 +359,7 @@ class MotorBus:
         until its deadline (no wait once the deadline passed). The IMU sample is the latest."""
         p = self._pending or _Pending(np.empty(0, dtype=np.intp), np.full(len(self.ids), np.nan), -np.inf, [])
         for item in self._rx.drain():
-            self._handle(item, p.faults)
+            p.bus_error |= self._handle(item, p.faults)
         r, self._final = self._final, None
         if r is None:
             while not self._complete(p):
@@ -364,10 +367,10 @@ class MotorBus:
                 if remaining <= 0:
                     break
                 for item in self._rx.wait(remaining):
-                    self._handle(item, p.faults)
+                    p.bus_error |= self._handle(item, p.faults)
             r = self._readings(p.motors, p.sent_at, p.replies, p.faults)
         self._pending = None
-        return self._stamped(r)
+        return self._stamped(r, p.bus_error)
 
     def exchange_frames(self, frames: np.ndarray, motors: np.ndarray | None = None,
                         timeout: float | None = None) -> MotorReadings:
@@ -418,7 +421,7 @@ class MotorBus:
         self._last = MotorReadings(pos, vel, tau, temp, err, fresh, stale, latency, None, math.inf, math.nan, faults)
         return self._last
 
-    def _stamped(self, r: MotorReadings) -> MotorReadings:
+    def _stamped(self, r: MotorReadings, bus_error: bool) -> MotorReadings:
         """``r`` with the latest IMU sample and its age, stamped now."""
         now = time.monotonic()
         imu_age = now - self.imu_stamp
@@ -426,7 +429,7 @@ class MotorBus:
         if imu_age > self.config.imu.stale_after:
             faults = faults + [f"imu: no complete sample for {imu_age:.3f} s"]
         return MotorReadings(r.position, r.velocity, r.torque, r.temperature, r.error, r.fresh, r.stale, r.latency,
-                             self.imu, imu_age, now, faults, any(f.startswith("bus ") for f in faults))
+                             self.imu, imu_age, now, faults, bus_error)
 
     # --- commands ----------------------------------------------------------------------------
     def send(self, p, v, kp, kd, t, timeout: float | None = None) -> None:

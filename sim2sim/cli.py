@@ -9,7 +9,7 @@ import sys
 import threading
 import time
 
-from hound_deploy.errors import HoundInputError
+from hound_deploy.errors import HoundError, HoundInputError
 
 
 def eval_parser() -> argparse.ArgumentParser:
@@ -121,7 +121,7 @@ def _track_args(p: argparse.ArgumentParser) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = eval_parser().parse_args(argv)
     from hound_deploy.bundle import BundleError
-    from hound_deploy.commands import CommandError, parse_command
+    from hound_deploy.commands import parse_command
 
     try:
         if args.scenario == "estimator":
@@ -136,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             return _push(args)
         if args.scenario in ("track", "steps", "sweep", "scorecard"):
             return {"track": _track, "steps": _steps, "sweep": _sweep, "scorecard": _scorecard}[args.scenario](args)
-    except (CommandError, ValueError, BundleError) as e:
+    except (HoundError, ValueError) as e:  # the root; a ValueError from argument arithmetic
         print(f"hound-eval: {e}", file=sys.stderr)
         return 2
     if args.scenario == "estimator":
@@ -433,14 +433,14 @@ def _control_loop(sim, stop: threading.Event) -> None:
 
 def sim_robot_main(argv: list[str] | None = None) -> int:
     args = sim_robot_parser().parse_args(argv)
-    from hw.config import ConfigError, load_config
+    from hw.config import load_config
     from sim2sim.bus_robot import SimulatedHound, validate_fault
 
     try:
         config = load_config(args.config).with_channels(args.can.split(","), args.interface)
         for _, spec in args.fault:
             validate_fault(spec)  # every fault checked before anything starts
-    except (ConfigError, ValueError) as e:
+    except HoundError as e:
         print(f"hound-sim-robot: {e}", file=sys.stderr)
         return 2
     try:

@@ -34,9 +34,12 @@ def test_stand_bundle_30s_holds_the_pose(tmp_path):
     assert [t["dst"] for t in rep["transitions"]][:2] == ["DAMPING", "STAND_UP"]
     if not rep["faults"]:
         assert [t["dst"] for t in rep["transitions"]] == ["DAMPING", "STAND_UP", "POLICY", "DAMPING", "DISABLED"]
-    if "sim_truth_in_policy" in rep or not rep["faults"]:
-        h = rep["sim_truth_in_policy"]
-        assert 0.52 <= h["roll_height_min_m"] and h["roll_height_max_m"] <= 0.66
+    # the robot stood under the policy, whatever came after: no early fault lets this pass unstood
+    policy = next(t for t in rep["transitions"] if t["dst"] == "POLICY")
+    h = rep["sim_truth_in_policy"]
+    assert 0.52 <= h["roll_height_min_m"] and h["roll_height_max_m"] <= 0.66
+    left = [t for t in rep["transitions"] if t["tick"] > policy["tick"]][0]
+    assert left["tick"] - policy["tick"] >= 100, left  # at least 1 s of standing under the policy
     assert rep["ticks"] >= 3000
     assert rep["interface"] == "socketpair"  # the simulated robot answered from its own process
     assert rep["estimator"] == "linear_kf (own process)"

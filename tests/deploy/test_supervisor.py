@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from hound_deploy import robot
+from hound_deploy.faults import Fault
 from hound_deploy.interface import RobotState
 from hound_deploy.supervisor import Mode, SafetySupervisor, SupervisorConfig
 from hound_deploy.stand import DEFAULT_KD, DEFAULT_KP
@@ -93,5 +94,5 @@ def test_overrun_streak_and_estop():
     sup.check(3, 0.0, _state(), overrun=True)
     assert sup.mode == Mode.DAMPING and "overrun streak" in sup.faults[0]["reason"]
     sup = _in_policy()
-    sup.fault(5, 0.5, "e-stop: dashboard")
+    sup.fault(5, 0.5, Fault("estop", "dashboard"))
     assert sup.mode == Mode.DAMPING and sup.transitions[-1].reason == "fault: e-stop: dashboard"
