@@ -60,7 +60,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hound-dashboard: wrote {out} (gait bound {bound:g}, {source})")
         return 0
 
-    from dashboards.live import DashboardError, open_server, stop_server
+    from dashboards.live import DashboardError
+    from dashboards.live_view import open_server, stop_server
 
     try:
         server = open_server(args.host, args.port, "HOUND replay")

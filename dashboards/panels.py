@@ -22,12 +22,12 @@ import numpy as np
 import viser
 import viser.uplot as up
 
+from dashboards.rows import Rows
 from hound_deploy.gait import effective_cycle, enforced_phases
 from hound_deploy.robot import LEG_NAMES
 from hound_deploy.telemetry import foot_contacts
 from hound_deploy.rotations import pitch
 
-WINDOW_S = 10.0
 """Rolling window of every panel [s]."""
 LANE = 0.8
 """Height of a leg's contact band inside its unit lane."""
@@ -36,12 +36,6 @@ LANE_BASE = np.array([3.0, 2.0, 1.0, 0.0])
 LEG_COLORS = ("#d62728", "#1f77b4", "#ff7f0e", "#2ca02c")
 AXIS_COLORS = ("#d62728", "#2ca02c", "#1f77b4")  # v_x, v_y, ω_z
 
-FIELDS_USED = ("t", "state", "q", "quat", "command", "vel_est", "vel_true", "contact_est", "contact_true",
-               "gait_g", "stand", "phase", "period_error", "overrun", "t_compute", "t_tick",
-               "height_est", "height_true")
-"""Telemetry fields the dashboard reads (a subset of ``hound_deploy.telemetry.FIELDS``)."""
-
-Rows = dict[str, np.ndarray]
 PanelData = dict[str, tuple[np.ndarray, ...]]
 
 
@@ -85,13 +79,6 @@ def panel_data(rows: Rows, gait_bound: float, t0: float, *,
               10.0 * np.nan_to_num(rows["overrun"][:, 0]))
     out = {"contacts": contact, "phase": phase, "velocity": vel_data, "timing": timing}
     return {k: (v[0], *(drawable(y) for y in v[1:])) for k, v in out.items()}
-
-
-def window(rows: Rows, end: int, seconds: float = WINDOW_S) -> Rows:
-    """The rows in the ``seconds`` before row ``end`` (exclusive)."""
-    t = rows["t"][:end, 0]
-    start = int(np.searchsorted(t, t[end - 1] - seconds, side="left")) if end else 0
-    return {k: v[start:end] for k, v in rows.items()}
 
 
 # --- uPlot handles ----------------------------------------------------------------------------

@@ -17,8 +17,10 @@ import numpy as np
 import viser
 
 from hound_deploy.errors import HoundInputError
-from dashboards.live import MAX_RATE_HZ, View, mode_name
-from dashboards.panels import FIELDS_USED, VELOCITY_SOURCES, WINDOW_S, Rows, window
+from dashboards.live import MAX_RATE_HZ, mode_name
+from dashboards.live_view import View
+from dashboards.panels import VELOCITY_SOURCES
+from dashboards.rows import FIELDS_USED, WINDOW_S, Rows, window
 from hound_deploy.gait import GaitSpec
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")

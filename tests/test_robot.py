@@ -128,3 +128,19 @@ print(rc, loaded)
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.stdout.strip() == "2 []", r.stdout + r.stderr
     assert "cannot open CAN channel 'nonexistent-can0'" in r.stderr and "blocked" not in r.stderr
+
+
+def test_the_live_dashboards_loop_half_imports_no_viewer():
+    """The loop's half of the live dashboard (the bridge) loads neither viser nor MuJoCo: those are
+    the dashboard process's (``dashboards.live_view``)."""
+    import subprocess
+    import sys
+
+    code = """
+import sys
+from hound_deploy.backends import dashboard_starter
+start = dashboard_starter()
+print(start.__module__, sorted(m for m in sys.modules if m.split('.')[0] in ('mujoco', 'viser', 'sim2sim')))
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.stdout.strip() == "dashboards.live []", r.stdout + r.stderr

@@ -13,9 +13,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from dashboards import panels
-from dashboards.live import (DashboardPortError, LiveDashboard, LiveView, open_server, read_frame,
-                             start_live_dashboard, stop_server)
+from dashboards import panels, rows as rows_mod
+from dashboards.live import DashboardPortError, LiveDashboard, read_frame, start_live_dashboard
+from dashboards.live_view import LiveView, open_server, stop_server
 from dashboards.replay import Replay, gait_bound_of, log_rows
 from dashboards.scene import RobotScene
 from hound_deploy.gait import TROT
@@ -152,7 +152,7 @@ def _live_vs_replay(path: Path, checkpoints: int = 4) -> None:
                 np.testing.assert_array_equal(a, b)
             # ... and both are the log's own contacts and schedule over the window before `end`
             t = tele["t"][:end, 0]
-            w = slice(int(np.searchsorted(t, t[-1] - panels.WINDOW_S)), end)
+            w = slice(int(np.searchsorted(t, t[-1] - rows_mod.WINDOW_S)), end)
             est, true = tele["contact_est"][w], tele["contact_true"][w]
             contact = np.where(np.isnan(est), true, est) > 0.5
             sched = (tele["gait_g"][w] >= -bound) | (tele["stand"][w] > 0.5)
@@ -234,7 +234,7 @@ def test_bridge_sends_only_new_rows_and_status():
         ring.write({"t": k * 0.01, "state": 3})
     assert bridge.update() and not bridge.update()
     rows, status = frames[0]
-    assert set(rows) == set(panels.FIELDS_USED) and rows["t"][:, 0].tolist() == [0.0, 0.01, 0.02]
+    assert set(rows) == set(rows_mod.FIELDS_USED) and rows["t"][:, 0].tolist() == [0.0, 0.01, 0.02]
     assert status["transition"] == ["STAND_UP", "POLICY", "done"] and status["fault"] is None
 
 

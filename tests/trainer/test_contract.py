@@ -67,3 +67,31 @@ def test_logged_observations_replay_term_by_term(trained):
         with torch.no_grad():
             train_action = ac.actor_mean(torch.from_numpy(rec["obs"])).clamp(-4, 4).numpy()
         np.testing.assert_allclose(b.act(replay), train_action, atol=1e-5)
+
+
+def test_deploy_side_terms_equal_the_trainers_for_the_same_states(trained):
+    """For the MuJoCo states training visits, the deploy side's own computations give the same
+    observation inputs: the feet from Pinocchio (the robot's kinematics), gravity from the IMU's
+    quaternion, and the previous target as the supervisor shapes it (``shape_targets``)."""
+    from hound_deploy.kinematics import Kinematics
+    from hound_deploy.rotations import gravity_in_body
+    from hound_deploy.supervisor import SupervisorConfig, shape_targets, target_limits
+
+    runner, _ = trained
+    env, ac = runner.env, runner.ac
+    kin = Kinematics()
+    lo, hi = target_limits(SupervisorConfig())
+    obs = env.reset_all()
+    for t in range(30):
+        with torch.no_grad():
+            act = ac.actor_mean(torch.from_numpy(obs.copy())).clamp(-4, 4).numpy()
+        last = env.target.copy()
+        obs, _ = env.step(act)
+        for i in range(env.num_envs):
+            if env.episode_step[i] == 0:
+                continue  # just reset: the step's target belongs to the ended episode
+            np.testing.assert_allclose(kin.foot_positions_body(env.q[i]), env.feet_body[i], atol=1e-5)
+            np.testing.assert_allclose(gravity_in_body(env.quat[i]), -env.rot[i, 2], atol=1e-9)
+            raw = env.nominal + env.cfg.action_scale * np.clip(act[i], -env.cfg.action_clip, env.cfg.action_clip)
+            shaped = shape_targets(raw[None], last[i][None], lo, hi, SupervisorConfig().max_target_rate * env.dt)[0][0]
+            np.testing.assert_allclose(env.target[i], shaped, atol=1e-12)

@@ -63,6 +63,18 @@ def test_every_task_starts_training(name):
     runner = Runner(get_task(name, num_envs=2), seed=0, log=False)
     hist = runner.train(1, progress=False)
     assert np.isfinite(hist[0]["loss/surrogate"])
+    # the rewards respond to the state: env 1 made a fallen robot (trunk low, joints far from the
+    # nominal pose, spinning, sliding) scores below env 0 as reset, on every critic's reward
+    env = runner.env
+    env.reset_all()
+    env.command[:] = 0.0
+    env.height_front[1] = env.height_hind[1] = 0.15
+    env.q[1] = env.nominal + 1.0
+    env.ang_vel[1] = (2.0, 2.0, 2.0)
+    env.lin_vel[1] = (1.5, 1.5, 1.0)
+    rewards, _, _ = env._rewards(env.gait.state(env.command))
+    for critic, r in rewards.items():
+        assert r[1] < r[0], (critic, r)
 
 
 def test_unknown_task(capsys):

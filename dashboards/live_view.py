@@ -1,0 +1,227 @@
+"""The dashboard process's half of the live dashboard (``python -m dashboards.live_view CONFIG``):
+viser serving the 3D robot, the panels and the status text, fed frames on stdin by the loop's
+bridge (``dashboards.live``), the operator's actions sent back as JSON lines on stdout."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import viser
+
+from dashboards.live import (DEFAULT_COMMAND_LIMITS, MAX_RATE_HZ, SLIDER_STEP, DashboardPortError, check_port,
+                             leave_the_loop_alone, mode_name, read_frame)
+from dashboards.panels import Panels
+from dashboards.rows import FIELDS_USED, Rows, window
+from dashboards.scene import RobotScene
+from hound_deploy.telemetry import FIELDS
+
+
+def open_server(host: str, port: int, label: str) -> viser.ViserServer:
+    """A viser server on exactly ``host:port`` (port 0: any free port).
+
+    viser itself moves on to the next free port when one is taken; a dashboard whose address
+    silently changes is worse than a clear error, so the port is checked first and again after.
+    """
+    if port:
+        check_port(host, port)
+    with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner; callers print one line
+        server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
+    if port and server.get_port() != port:
+        stop_server(server)
+        raise DashboardPortError(host, port, "taken while starting")
+    server.gui.configure_theme(show_share_button=False)
+    return server
+
+
+def stop_server(server: viser.ViserServer) -> None:
+    with contextlib.redirect_stdout(io.StringIO()):
+        server.stop()
+
+
+@dataclass
+class View:
+    """Everything drawn: status text, the four panels (docked right) and the 3D scene."""
+
+    server: viser.ViserServer
+    status: viser.GuiMarkdownHandle
+    panels: Panels
+    scene: RobotScene
+    _status_text: str = ""
+
+    @classmethod
+    def create(cls, server: viser.ViserServer, gait_bound: float, *, velocity: tuple[str, ...]) -> "View":
+        status = server.gui.add_markdown("**waiting for telemetry**", order=0)
+        panel = server.gui.add_panel()
+        with panel.add_tab("Telemetry", viser.Icon.CHART_LINE):
+            panels = Panels.create(server.gui, gait_bound, velocity=velocity)
+        panel.dock_right()
+        panel.set_width(560)
+        server.initial_camera.position = (1.6, -2.0, 1.1)
+        server.initial_camera.look_at = (0.0, 0.0, 0.35)
+        return cls(server, status, panels, RobotScene(server.scene))
+
+    def show(self, rows: Rows, t0: float, status: str | None) -> None:
+        """Pose the robot from the last row; with ``status``, also the panels and the text."""
+        last = {k: v[-1] for k, v in rows.items()}
+        est = last["contact_est"]
+        contact = np.where(np.isnan(est), last["contact_true"], est) > 0.5
+        vel = last["vel_est"] if np.all(np.isfinite(last["vel_est"])) else last["vel_true"]
+        height = last["height_true"][0] if np.isfinite(last["height_true"][0]) else last["height_est"][0]
+        data = self.panels.compute(rows, t0) if status is not None else None
+        with self.server.atomic():
+            self.scene.update(last["q"], last["quat"], height, contact, last["command"], vel)
+            if data is not None:
+                self.panels.push(data)
+            if status is not None and status != self._status_text:
+                self.status.content = self._status_text = status
+
+
+class LiveView:
+    """The drawing half: keeps the last window of rows fed to it and draws them."""
+
+    def __init__(self, server: viser.ViserServer, *, gait_bound: float, velocity: tuple[str, ...], period: float,
+                 allow_control: bool, act: Callable[[dict], None], window_s: float = 10.0, plot_every: int = 3,
+                 command_limits: tuple[tuple[float, ...], tuple[float, ...]] = DEFAULT_COMMAND_LIMITS) -> None:
+        self.server = server
+        self.view = View.create(server, gait_bound, velocity=velocity)
+        self.window_s = window_s
+        self.plot_every = max(1, plot_every)
+        self.capacity = int(window_s / period) + 2
+        self.rows: Rows = {k: np.empty((0, FIELDS[k])) for k in FIELDS_USED}
+        self.status: dict = {}
+        self.t0: float | None = None
+        self.overruns = 0
+        self.frames = 0
+        self.draws = 0
+        self.draw_times: deque[float] = deque(maxlen=10_000)
+        self._act = act
+        self.controls: dict[str, viser.GuiButtonHandle | viser.GuiSliderHandle] = {}
+        self._add_controls(allow_control, command_limits)
+
+    def feed(self, rows: Rows, status: dict) -> None:
+        if not len(rows["t"]):
+            return
+        if self.t0 is None:
+            self.t0 = float(rows["t"][0, 0])
+        self.overruns += int(np.nansum(rows["overrun"]))
+        self.rows = {k: np.concatenate([v, rows[k]])[-self.capacity:] for k, v in self.rows.items()}
+        self.status = status
+        self.frames += 1
+
+    def status_text(self) -> str:
+        r, s = self.rows, self.status
+        cmd = r["command"][-1]
+        tr, fault = s.get("transition"), s.get("fault")
+        return "  \n".join([
+            f"**{mode_name(r['state'][-1, 0])}** · t {r['t'][-1, 0] - self.t0:.1f} s · overruns {self.overruns}"
+            + (f" · lost rows {s['lost']}" if s.get("lost") else ""),
+            f"command ({cmd[0]:.2f}, {cmd[1]:.2f}, {cmd[2]:.2f})",
+            f"last transition: {tr[0]} → {tr[1]} ({tr[2]})" if tr else "last transition: —",
+            f"last fault: {fault[0]} (tick {fault[1]})" if fault else "last fault: none"])
+
+    def draw(self) -> None:
+        """One refresh: the robot always, panels and text every ``plot_every``-th time."""
+        if self.t0 is None:
+            return
+        t = time.perf_counter()
+        plots = self.draws % self.plot_every == 0
+        rows = window(self.rows, len(self.rows["t"]), self.window_s) if plots else self.rows
+        self.view.show(rows, self.t0, self.status_text() if plots else None)
+        self.draws += 1
+        self.draw_times.append(time.perf_counter() - t)
+
+    def _add_controls(self, allow_control: bool, limits: tuple[tuple[float, ...], tuple[float, ...]]) -> None:
+        gui, act = self.server.gui, self._act
+        c = self.controls
+        c["e-stop"] = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP, order=1,
+                                     hint="damp every joint now (latched until Stand)")
+        c["e-stop"].on_click(lambda _: act({"do": "stop", "reason": "dashboard e-stop"}))
+        if not allow_control:
+            return
+        with gui.add_folder("Control", order=2):
+            for label, action in (("Stand", "stand"), ("Walk", "walk"), ("Damping", "damping")):
+                c[action] = gui.add_button(label)
+                c[action].on_click(lambda _, a=action: act({"do": "request", "action": a}))
+            lo, hi = limits  # the ranges the policy was trained on (manifest), 0 included
+            for i, (key, label) in enumerate((("vx", "v_x [m/s]"), ("vy", "v_y [m/s]"), ("wz", "ω_z [rad/s]"))):
+                c[key] = gui.add_slider(label, min(lo[i], 0.0), max(hi[i], 0.0), SLIDER_STEP, 0.0)
+            c["send"] = gui.add_button("Send command")
+            c["follow"] = gui.add_button("Follow schedule")
+        c["send"].on_click(lambda _: act({"do": "command", "value": [float(c[k].value) for k in ("vx", "vy", "wz")]}))
+        c["follow"].on_click(lambda _: act({"do": "command", "value": None}))
+
+
+def _child_main(argv: list[str]) -> int:
+    """``python -m dashboards.live CONFIG_JSON``: frames on stdin, one JSON line per event on stdout."""
+    cfg = json.loads(argv[0])
+    leave_the_loop_alone(cfg.get("avoid_cpus", []))
+    with contextlib.suppress(OSError):
+        os.nice(10)  # drawing can wait; the loop's process (nice 0) comes first
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the loop; we end when our input does
+    proto = os.fdopen(os.dup(1), "w", buffering=1)
+    os.dup2(2, 1)  # nothing but the protocol on the parent's pipe
+    sys.stdout = sys.stderr
+    lock = threading.Lock()
+
+    def send(msg: dict) -> None:
+        with lock:
+            proto.write(json.dumps(msg) + "\n")
+
+    try:
+        server = open_server(cfg["host"], cfg["port"], "HOUND live")
+    except DashboardPortError as e:
+        send({"error": str(e), "port_busy": True})
+        return 2
+    except Exception as e:
+        send({"error": f"{type(e).__name__}: {e}"})
+        return 2
+    live = LiveView(server, gait_bound=cfg["gait_bound"], velocity=tuple(cfg["velocity"]), period=cfg["period"],
+                    allow_control=cfg["allow_control"], act=send, command_limits=cfg["command_limits"])
+    send({"ready": True, "port": server.get_port()})
+    fresh = threading.Event()
+    done = threading.Event()
+    data_lock = threading.Lock()
+
+    def reader() -> None:
+        src = sys.stdin.buffer
+        while (frame := read_frame(src)) is not None:
+            with data_lock:
+                live.feed(*frame)
+            fresh.set()
+        done.set()
+        fresh.set()
+
+    threading.Thread(target=reader, name="frames", daemon=True).start()
+    period = 1.0 / min(float(cfg.get("rate_hz", MAX_RATE_HZ)), MAX_RATE_HZ)
+    while not done.is_set():
+        fresh.wait()
+        fresh.clear()
+        if not server.get_clients():
+            continue  # nobody is watching: keep the rows, skip the drawing (a new page gets the next draw)
+        with data_lock:
+            try:
+                live.draw()
+            except Exception as e:  # keep serving; say what failed
+                print(f"dashboard: draw failed: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
+        time.sleep(period)
+    d = np.array(live.draw_times) * 1e3
+    if len(d):
+        send({"stats": {"draws": len(d), "draw_ms_p50": float(np.percentile(d, 50)),
+                        "draw_ms_p99": float(np.percentile(d, 99)), "draw_ms_mean": float(d.mean())}})
+    stop_server(server)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_child_main(sys.argv[1:]))
