@@ -20,6 +20,7 @@ from hound_deploy.errors import HoundInputError
 from dashboards.live import MAX_RATE_HZ, mode_name
 from dashboards.live_view import View
 from dashboards.panels import VELOCITY_SOURCES
+from hound_deploy.runlog import event_type
 from dashboards.rows import FIELDS_USED, WINDOW_S, Rows, window
 from hound_deploy.gait import GaitSpec
 
@@ -65,8 +66,8 @@ class Replay:
         self.rate_hz = min(rate_hz, MAX_RATE_HZ)
         self.plot_every = max(1, plot_every)
         ev = log.get("events") or []
-        self.transitions = [e for e in ev if e.get("kind") == "transition"]
-        self.faults = [e for e in ev if e.get("kind") == "fault"]
+        self.transitions = [e for e in ev if event_type(e) == "transition"]
+        self.faults = [e for e in ev if event_type(e) == "fault"]
         velocity = tuple(k for k in VELOCITY_SOURCES if np.isfinite(self.rows[k]).any())  # what was recorded
         self.view = View.create(server, gait_bound, velocity=velocity or ("command",))
         gui = server.gui

@@ -28,9 +28,19 @@ TELEMETRY_SCHEMA = {
                    for k, w in FIELDS.items()},
 }
 EVENT_SCHEMA = {"type": "object", "title": "hound.Event",
-                "properties": {"kind": {"type": "string"}, "tick": {"type": "integer"}, "t": {"type": "number"},
-                               "reason": {"type": "string"}, "src": {"type": "string"}, "dst": {"type": "string"}}}
+                "properties": {"event": {"type": "string"}, "tick": {"type": "integer"}, "t": {"type": "number"},
+                               "reason": {"type": "string"}, "src": {"type": "string"}, "dst": {"type": "string"},
+                               "kind": {"type": "string"}, "motors": {"type": "array", "items": {"type": "string"}},
+                               "detail": {"type": "string"}}}
+"""A log event: ``event`` is "transition" or "fault"; a fault's record adds ``kind``, ``motors``,
+``detail`` (``hound_deploy.faults.Fault``). Logs written before faults were records have no
+``event``: their ``kind`` was the event's (``event_type`` reads both)."""
 SUMMARY_SCHEMA = {"type": "object", "title": "hound.RunReport"}
+
+
+def event_type(e: dict) -> str | None:
+    """A logged event's type ("transition", "fault"), in logs of either layout (``EVENT_SCHEMA``)."""
+    return e.get("event", e.get("kind"))
 
 
 DRAIN_PERIOD_S = 0.02
@@ -96,8 +106,8 @@ class RunLog:
         while not self._stop.wait(DRAIN_PERIOD_S):
             self._drain()
 
-    def event(self, kind: str, payload: dict) -> None:
-        self._put("/events", {"kind": kind, **payload}, t=payload.get("t"))
+    def event(self, event: str, payload: dict) -> None:
+        self._put("/events", {"event": event, **payload}, t=payload.get("t"))
 
     def close(self, report: dict | None = None) -> None:
         self._stop.set()

@@ -32,7 +32,7 @@ class FakeController:
 
     def __init__(self, truth: bool = True) -> None:
         self.period = 0.01
-        self.manifest = SimpleNamespace(gait=TROT)
+        self.manifest = SimpleNamespace(gait=TROT, training=None)  # no trained ranges: default sliders
         self.truth = (lambda: {}) if truth else None
         self.supervisor = SimpleNamespace(transitions=[], faults=[])
         self.calls: list[tuple] = []

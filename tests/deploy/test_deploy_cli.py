@@ -91,7 +91,8 @@ def test_injected_fault_reaches_damping(tmp_path, fault, reason, budget):
     # the log is complete and readable, and says the same
     d = read_log(log)
     assert d["summary"]["faults"] == rep["faults"]
-    assert any(e["kind"] == "fault" and e["reason"] == first["reason"] for e in d["events"])
+    assert any(e["event"] == "fault" and e["reason"] == first["reason"] and e["kind"] == first["kind"]
+               for e in d["events"])
     assert len(d["telemetry"]["t"]) == rep["ticks"]
     assert (tmp_path / "run.can.log").stat().st_size > 0
 
@@ -122,7 +123,8 @@ def test_sigint_damps_then_switches_off(tmp_path):
     assert rep["stopped_by"] == "SIGINT" and rep["final_state"] == "DISABLED"
     assert rep["transitions"][-2]["dst"] == "DAMPING"
     if rep["faults"]:  # a loaded machine: the loop damped on a timing fault before the signal came
-        timing = ("loop overrun streak", "stale IMU", "missing motor replies")
+        # (or on the height estimate that late replies make run away: issue 21)
+        timing = ("loop overrun streak", "stale IMU", "missing motor replies", "height outside")
         assert all(f["reason"].startswith(timing) for f in rep["faults"]), rep["faults"]
     else:
         assert rep["transitions"][-2]["reason"] == "stop: SIGINT"
