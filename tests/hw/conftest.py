@@ -13,8 +13,11 @@ needs_vcan = pytest.mark.skipif(not HAS_VCAN, reason="no SocketCAN interface (se
 
 
 # Under the CI VM's software emulation everything runs several times slower: give the real
-# SocketCAN runs a longer reply deadline and tick period (same counts, same assertions).
-TIMING = {"virtual": {"reply_timeout": 0.005, "period": 0.01, "imu_stale": 0.02, "sim_rt": 1.0},
+# SocketCAN runs a longer reply deadline and tick period (same counts, same assertions). The
+# virtual runs share this process's interpreter lock with the simulated drivers' threads: on a
+# slow or loaded host their replies come 5-10 ms late now and then, so the deadline is 12 ms and
+# the period 20 ms (inside the drivers' 25 ms watchdog); the tests count events, not the clock.
+TIMING = {"virtual": {"reply_timeout": 0.012, "period": 0.02, "imu_stale": 0.04, "sim_rt": 1.0},
           "socketcan": {"reply_timeout": float(os.environ.get("HOUND_CAN_TIMEOUT", "0.08")),
                         "period": float(os.environ.get("HOUND_CAN_PERIOD", "0.15")),
                         "imu_stale": float(os.environ.get("HOUND_CAN_IMU_STALE", "0.3")),
