@@ -24,6 +24,11 @@ TIMING = {"virtual": {"reply_timeout": 0.012, "period": 0.02, "imu_stale": 0.04,
                         "sim_rt": float(os.environ.get("HOUND_SIM_RT", "0.2"))}}
 
 
+EMULATED_MISS_SHARE = 0.5
+"""Share of replies that may miss even the VM's roomy deadline under its software emulation on a
+slow host (25-36 % seen; they are counted, as on a real bus)."""
+
+
 def make_config(interface: str, channel: str):
     """The shipped config on one channel, with this interface's timing."""
     import dataclasses

@@ -16,7 +16,7 @@ from hound_deploy.interface import JointCommand
 from hw import protocol
 from hw.can_robot import CanRobot
 from hw.imu_frames import ImuDecoder
-from tests.hw.conftest import HAS_VCAN, TIMING, VCAN, make_config
+from tests.hw.conftest import EMULATED_MISS_SHARE, HAS_VCAN, TIMING, VCAN, make_config
 
 pytestmark = [pytest.mark.socketcan, pytest.mark.skipif(not HAS_VCAN, reason="needs a SocketCAN vcan (CI VM)")]
 
@@ -59,7 +59,7 @@ def test_sim_robot_process_and_candump_capture(tmp_path):
         # the point here is two processes and the capture; under the VM's emulation a share of
         # replies misses even a roomy deadline (they are counted, as on a real bus): 30-36 % on a
         # slow host, so at most half
-        assert sum(m["misses"] for m in h["motors"].values()) <= 0.5 * 12 * 60 and h["bus"]["imu_samples"] > 10
+        assert sum(m["misses"] for m in h["motors"].values()) <= EMULATED_MISS_SHARE * 12 * 60 and h["bus"]["imu_samples"] > 10
         time.sleep(0.5)
     finally:
         if dump is not None:
