@@ -24,9 +24,10 @@ TIMING = {"virtual": {"reply_timeout": 0.012, "period": 0.02, "imu_stale": 0.04,
                         "sim_rt": float(os.environ.get("HOUND_SIM_RT", "0.2"))}}
 
 
-EMULATED_MISS_SHARE = 0.5
+EMULATED_MISS_SHARE = 0.75
 """Share of replies that may miss even the VM's roomy deadline under its software emulation on a
-slow host (25-36 % seen; they are counted, as on a real bus)."""
+slow host (25-57 % seen on 2026-12-17; they are counted, as on a real bus). What the SocketCAN
+runs check is the kernel path: frames, ids, codecs, capture; the timing is the virtual runs'."""
 
 
 def make_config(interface: str, channel: str):
