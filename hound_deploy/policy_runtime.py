@@ -295,7 +295,6 @@ class NumpyRuntime(PolicyRuntime):
         if source.module is None:
             raise RuntimeUnavailable("no TorchScript module to read the weights from")
         p = self.policy = mlp_policy(source.module)
-        self._inv_std = (1.0 / p.std).astype(np.float32)
         (w0, b0), rest = p.actor[0], p.actor[1:]
         n = p.mean.shape[0]
         self._first = (np.ascontiguousarray(w0[:n]), np.ascontiguousarray(w0[n:]), b0)
