@@ -2,15 +2,18 @@
 
 Per leg i (LEG_NAMES order RH, LH, RF, LF):
 
-- gait cycle function  g_i(t) = sin(2π(t/T + φ_i));
+- gait cycle function  g_i(t) = sin(2π u_i), u_i = w((t/T + φ_i) mod 1): the leg's phase ψ warped
+  (``leg_phase``) so that the stance half u ∈ [0, ½) lasts the share s = T_st/T of the cycle and the
+  swing half the rest; s = ½ (every gait below the speed heuristic) is the paper's plain sine;
 - contact constraint   f_i = g_i if the foot is in contact else −g_i  (f_i ∈ [−1, 1]);
   the barrier asks f_i ≥ d (d = ``gait_bound`` < 0): stance where g_i ≥ −d, swing where g_i ≤ d;
 - foot clearance       l_i = p_i − (max H_sample,i + p_des) where swing is enforced (g_i ≤ d),
   else 0; the barrier asks l_i ≥ ``clearance_bound``;
 - stand mode (‖command‖ < 0.2): cyclic inputs zero, every foot asked to be in contact;
-- rotary gallop above 1.75 m/s: T_st = L / v_x, T = T_st + T_sw, φ = [0, 0.4 T_st/T,
-  0.5 + 0.4 T_st/T, 0.5] (continuous with the preset at 1.75 m/s);
-- tripod: for the lifted leg f = −1 in contact, +1 in the air, and l always the first case;
+- speed heuristic (rotary gallop, biped) above 1.75 m/s: T_st = L / v_x, T = T_st + T_sw,
+  s = T_st / T; the gallop's φ = [0, 0.4 T_st/T, 0.5 + 0.4 T_st/T, 0.5] (continuous with the
+  preset at 1.75 m/s, where T_st = T_sw = 0.36 s, T = 0.72 s and s = ½);
+- tripod (LF lifted in the paper's experiment): for the lifted leg f = −1 in contact, +1 in the air, and l always the first case;
 - biped: the gait and clearance constraints apply to the two stance legs only (``active`` mask).
 
 The clock integrates a phase p ∈ [0, 1) (p += dt / T) so that a period that changes with the
@@ -49,15 +52,26 @@ class GaitSpec:
     stand_mode: bool = True
     """Whether small commands switch to stand mode (disabled for biped, as in the paper)."""
     gallop_speed_threshold: float | None = None
-    """Rotary gallop: above this forward command [m/s] the stance-time heuristic sets T, φ."""
+    """Above this forward command [m/s] the stance-time heuristic sets T_st = L / v_x (rotary
+    gallop, biped; the paper's heuristic from galloping, hence the name)."""
     stride_length: float = 0.63
+    """L [m] of the heuristic."""
     swing_time: float = 0.36
+    """T_sw [s] of the heuristic, fixed at every speed."""
+    fixed_offsets: bool = False
+    """The heuristic keeps φ (biped); False: the rotary gallop's φ(T_st/T) of the paper."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period) and self.period > 0):
             raise HoundInputError(f"gait {self.name!r}: period must be a positive number of seconds, got {self.period}")
         if len(self.offsets) != len(LEG_NAMES) or not all(math.isfinite(o) for o in self.offsets):
             raise HoundInputError(f"gait {self.name!r}: offsets must be 4 finite numbers (RH, LH, RF, LF)")
+        h = self.gallop_speed_threshold
+        if h is not None and not (math.isfinite(h) and h > 0 and self.stride_length > 0 and self.swing_time > 0
+                                  and math.isclose(self.stride_length / h + self.swing_time, self.period,
+                                                   rel_tol=1e-6)):
+            raise HoundInputError(f"gait {self.name!r}: the speed heuristic must meet the period at its threshold "
+                                  f"(L / v + T_sw = T: {self.stride_length} / {h} + {self.swing_time} != {self.period})")
         if not -1.0 < self.gait_bound <= 0.0:
             raise HoundInputError(f"gait {self.name!r}: gait_bound must be in (-1, 0], got {self.gait_bound}")
         for leg in ((self.lifted_leg,) if self.lifted_leg else ()) + (self.stance_legs or ()):
@@ -91,14 +105,33 @@ PRESETS: dict[str, GaitSpec] = {
     "transverse_gallop": GaitSpec("transverse_gallop", 0.82, (0.0, 0.2, 0.5, 0.7)),
     "rotary_gallop": GaitSpec("rotary_gallop", 0.72, (0.0, 0.2, 0.7, 0.5), gait_bound=-0.3,
                               gallop_speed_threshold=1.75),
-    "tripod": replace(TROT, name="tripod", lifted_leg="RF"),
-    "biped": replace(TROT, name="biped", stance_legs=("RH", "LH"), stand_mode=False),
+    "tripod": replace(TROT, name="tripod", lifted_leg="LF"),
+    "biped": replace(TROT, name="biped", stance_legs=("RH", "LH"), stand_mode=False, gallop_speed_threshold=1.75,
+                     fixed_offsets=True),
 }
+"""The paper's gaits. Tripod: a trot with LF held up (the paper's experiment; ``lifted_leg`` picks
+another). Biped: the hind legs' trot with the gallop's stance-time heuristic for speed."""
 
 
-def gait_cycle(phase: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """g_i = sin(2π(p + φ_i)); phase (n,), offsets (n, 4) or (4,) -> (n, 4)."""
-    return np.sin(2.0 * np.pi * (np.asarray(phase)[..., None] + offsets))
+def leg_phase(phase: np.ndarray, offsets: np.ndarray, stance_fraction: np.ndarray | float = 0.5) -> np.ndarray:
+    """Each leg's position u_i ∈ [0, 1) on its cycle (n, 4): ψ = (p + φ_i) mod 1 mapped piecewise
+    linearly so that ψ ∈ [0, s) → u ∈ [0, ½) (the stance half, g ≥ 0) and ψ ∈ [s, 1) → [½, 1).
+
+    phase (n,); offsets (n, 4) or (4,); stance_fraction s (n,) or scalar in (0, 1); s = ½ is u = ψ.
+    """
+    psi = np.mod(np.asarray(phase)[..., None] + offsets, 1.0)
+    s = np.asarray(stance_fraction, dtype=float)[..., None]
+    return np.where(psi < s, 0.5 * psi / s, 0.5 + 0.5 * (psi - s) / (1.0 - s))
+
+
+def gait_cycle(phase: np.ndarray, offsets: np.ndarray, stance_fraction: np.ndarray | float = 0.5) -> np.ndarray:
+    """g_i = sin(2π u_i) (n, 4), u_i from ``leg_phase``; with s = ½ the paper's sin(2π(p + φ_i))."""
+    return np.sin(2.0 * np.pi * leg_phase(phase, offsets, stance_fraction))
+
+
+def stance_remaining(phase: np.ndarray, offsets: np.ndarray, stance_fraction: np.ndarray | float = 0.5) -> np.ndarray:
+    """Share of each leg's clock stance (g ≥ 0) still to come (n, 4): 1 at its start, 0 in swing."""
+    return np.maximum(1.0 - 2.0 * leg_phase(phase, offsets, stance_fraction), 0.0)
 
 
 def effective_cycle(g: np.ndarray, stand: np.ndarray) -> np.ndarray:
@@ -112,16 +145,26 @@ def enforced_phases(g_eff: np.ndarray, gait_bound: float) -> tuple[np.ndarray, n
     return g_eff >= -gait_bound, g_eff <= gait_bound
 
 
-def stance_time_range(period: float, bound: float) -> tuple[float, float]:
-    """Desirable stance-time range [s] for f_i ≥ bound (bound ≤ 0) with period T.
+def stance_time_range(period: float, bound: float, stance_fraction: float = 0.5) -> tuple[float, float]:
+    """Desirable stance-time range [s] for f_i ≥ bound (bound = d ≤ 0) with period T and the clock's
+    stance share s (T_st = sT, T_sw = (1 − s)T).
 
-    Stance is forced where g ≥ −d and swing where g ≤ d, so with a = asin(−d)/(2π) the stance
-    time may range over [(1/2 − 2a)T, (1/2 + 2a)T].
+    Stance is forced where g ≥ −d, i.e. u ∈ [a, ½ − a] with a = asin(−d)/(2π), which lasts
+    (1 − 4a)·T_st; swing is forced for (1 − 4a)·T_sw. So a stance may last from (1 − 4a)·T_st to
+    T − (1 − 4a)·T_sw; with s = ½ that is [(½ − 2a)T, (½ + 2a)T].
     """
     if not -1.0 < bound <= 0.0:
         raise HoundInputError(f"bound must be in (-1, 0], got {bound}")
-    a = math.asin(-bound) / (2.0 * math.pi)
-    return (0.5 - 2.0 * a) * period, (0.5 + 2.0 * a) * period
+    if not 0.0 < stance_fraction < 1.0:
+        raise HoundInputError(f"stance_fraction must be in (0, 1), got {stance_fraction}")
+    core = 1.0 - 4.0 * math.asin(-bound) / (2.0 * math.pi)
+    return core * stance_fraction * period, period - core * (1.0 - stance_fraction) * period
+
+
+def desirable_stance_range(spec: GaitSpec, command: np.ndarray) -> tuple[float, float]:
+    """``stance_time_range`` [s] of ``spec``'s clock at one command (3,) = (v_x, v_y, ω_z)."""
+    period, _, share = GaitClock(spec).timing(np.asarray(command, dtype=float).reshape(1, 3))
+    return stance_time_range(float(period[0]), spec.gait_bound, float(share[0]))
 
 
 def percent_of_range(stance_time: float | np.ndarray, time_range: tuple[float, float]) -> float | np.ndarray:
@@ -139,6 +182,12 @@ class GaitState:
     stand: np.ndarray  # (n,) bool, stand mode
     period: np.ndarray  # (n,) [s]
     offsets: np.ndarray  # (n, 4)
+    stance_fraction: np.ndarray  # (n,) s = T_st / T of ``leg_phase``
+
+    @property
+    def stance_time(self) -> np.ndarray:
+        """The clock's stance time T_st (n,) [s]."""
+        return self.stance_fraction * self.period
 
     @property
     def cyclic(self) -> np.ndarray:
@@ -166,21 +215,24 @@ class GaitClock:
     def reset(self, env_ids: np.ndarray | slice = slice(None), phase: float | np.ndarray = 0.0) -> None:
         self.phase[env_ids] = phase
 
-    def timing(self, command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Period (n,) [s] and offsets (n, 4) for commands (n, 3) = (v_x, v_y, ω_z)."""
+    def timing(self, command: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Period (n,) [s], offsets (n, 4) and stance share s (n,) for commands (n, 3) = (v_x, v_y, ω_z)."""
+        command = np.asarray(command, dtype=float)
         n = len(command)
         spec = self.spec
         period = np.full(n, spec.period)
         offsets = np.broadcast_to(np.asarray(spec.offsets), (n, 4)).copy()
+        share = np.full(n, 0.5)
         if spec.gallop_speed_threshold is not None:
             fast = command[:, 0] > spec.gallop_speed_threshold
             if fast.any():
                 t_st = spec.stride_length / command[fast, 0]
                 t = t_st + spec.swing_time
-                r = 0.4 * t_st / t
-                period[fast] = t
-                offsets[fast] = np.stack([np.zeros_like(r), r, 0.5 + r, np.full_like(r, 0.5)], axis=-1)
-        return period, offsets
+                period[fast], share[fast] = t, t_st / t
+                if not spec.fixed_offsets:
+                    r = 0.4 * t_st / t
+                    offsets[fast] = np.stack([np.zeros_like(r), r, 0.5 + r, np.full_like(r, 0.5)], axis=-1)
+        return period, offsets, share
 
     def state(self, command: np.ndarray) -> GaitState:
         """The clock's outputs at the current phase for commands (n, 3)."""
@@ -190,15 +242,15 @@ class GaitClock:
     def step(self, dt: float, command: np.ndarray) -> GaitState:
         """Advance the phase by dt [s] at the command's period; return the new state."""
         command = np.asarray(command, dtype=float).reshape(self.num_envs, 3)
-        period, offsets = self.timing(command)
+        period, offsets, share = self.timing(command)
         self.phase = np.mod(self.phase + dt / period, 1.0)
-        return self._state(command, period, offsets)
+        return self._state(command, period, offsets, share)
 
-    def _state(self, command: np.ndarray, period: np.ndarray, offsets: np.ndarray) -> GaitState:
+    def _state(self, command: np.ndarray, period: np.ndarray, offsets: np.ndarray, share: np.ndarray) -> GaitState:
         stand = np.zeros(self.num_envs, dtype=bool)
         if self.spec.stand_mode:
             stand = np.linalg.norm(command, axis=-1) < STAND_COMMAND_NORM
-        return GaitState(self.phase.copy(), gait_cycle(self.phase, offsets), stand, period, offsets)
+        return GaitState(self.phase.copy(), gait_cycle(self.phase, offsets, share), stand, period, offsets, share)
 
     def constraints(self, state: GaitState, contact: np.ndarray, foot_height: np.ndarray,
                     terrain_max: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:

@@ -9,8 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hound_deploy.gait import (GaitClock, GaitSpec, effective_cycle, enforced_phases, percent_of_range,
-                               stance_time_range)
+from hound_deploy.gait import GaitSpec, desirable_stance_range, effective_cycle, enforced_phases, percent_of_range
 from hound_deploy.robot import LEG_NAMES
 from hound_deploy.rotations import pitch
 from hound_deploy.telemetry import foot_contacts
@@ -73,8 +72,7 @@ def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None) ->
     t = tele["t"][mask, 0]
     c = contacts(tele)[mask]
     cmd = tele["command"][mask]
-    period, _ = GaitClock(gait, num_envs=len(cmd)).timing(cmd) if len(cmd) else (np.array([gait.period]), None)
-    lo, hi = stance_time_range(float(np.median(period)), gait.gait_bound)
+    lo, hi = desirable_stance_range(gait, np.median(cmd, axis=0) if len(cmd) else np.zeros(3))
     legs = {}
     for leg, d in zip(LEG_NAMES, stance_durations(c, t)):
         mean = float(d.mean()) if len(d) else None

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from hound_deploy.gait import PRESETS, GaitClock, GaitSpec, gait_cycle, percent_of_range, stance_time_range
+from hound_deploy.gait import (PRESETS, GaitClock, GaitSpec, desirable_stance_range, gait_cycle, percent_of_range,
+                               stance_time_range)
 
 
 def test_presets_match_the_paper():
@@ -84,22 +85,76 @@ def test_stand_mode():
 
 def test_rotary_gallop_heuristic():
     clock = GaitClock(PRESETS["rotary_gallop"], num_envs=3)
-    period, offsets = clock.timing(np.array([[1.0, 0, 0], [1.75, 0, 0], [4.67, 0, 0]]))
+    period, offsets, share = clock.timing(np.array([[1.0, 0, 0], [1.75, 0, 0], [4.67, 0, 0]]))
     assert period[0] == pytest.approx(0.72) and period[1] == pytest.approx(0.72)  # continuous at 1.75 m/s
     np.testing.assert_allclose(offsets[1], [0, 0.2, 0.7, 0.5], atol=1e-12)
     t_st = 0.63 / 4.67
     assert period[2] == pytest.approx(t_st + 0.36)
     r = 0.4 * t_st / period[2]
     np.testing.assert_allclose(offsets[2], [0, r, 0.5 + r, 0.5])
+    np.testing.assert_allclose(share, [0.5, 0.5, t_st / period[2]])
+
+
+def _clock_stance_times(spec, vx: float, dt: float = 1e-4, seconds: float = 3.0) -> np.ndarray:
+    """Durations [s] of each leg's clock stance (g >= 0) while the clock runs at forward speed vx."""
+    clock = GaitClock(spec, num_envs=1)
+    g = np.array([clock.step(dt, np.array([[vx, 0, 0]])).g[0] for _ in range(int(seconds / dt))])
+    durations = []
+    for leg in range(4):
+        on = g[:, leg] >= 0
+        edges = np.flatnonzero(np.diff(on.astype(int)))
+        runs = np.diff(edges)[::2] if on[edges[0] + 1] else np.diff(edges)[1::2]
+        durations.append(runs * dt)
+    return np.concatenate(durations)
+
+
+@pytest.mark.parametrize("vx", [1.26, 3.0, 4.67])
+def test_gallop_stance_lasts_the_heuristics_stance_time(vx):
+    t_st = 0.63 / vx if vx > 1.75 else 0.36
+    np.testing.assert_allclose(_clock_stance_times(PRESETS["rotary_gallop"], vx), t_st, atol=2e-4)
+
+
+def test_gallop_clock_is_continuous_across_the_switch():
+    spec = PRESETS["rotary_gallop"]
+    phase = np.linspace(0, 1, 1001)
+    below, above = (GaitClock(spec, 1001).timing(np.tile([v, 0, 0], (1001, 1))) for v in (1.75, 1.75 + 1e-9))
+    np.testing.assert_allclose(gait_cycle(phase, below[1], below[2]), gait_cycle(phase, above[1], above[2]), atol=1e-8)
+    np.testing.assert_allclose(below[0], above[0], atol=1e-8)
+
+
+def test_desirable_stance_range_matches_the_paper():
+    """Paper, section IV: 0.40 s is 79 % of [0.29, 0.43] s at 1.26 m/s; 0.11 s is 11 % of
+    [0.10, 0.19] s at 4.67 m/s (f >= -0.3). Ours at 4.67: [0.109, 0.205] s: the forced swing lasts
+    (1 - 4a) T_sw of the 0.36 s swing, so a stance may take up to T - 0.29 s; the paper's upper
+    bound is 0.015 s lower and 0.11 s is 1 % of our range (see policies/README.md)."""
+    spec = PRESETS["rotary_gallop"]
+    lo, hi = desirable_stance_range(spec, [1.26, 0, 0])
+    assert (round(lo, 2), round(hi, 2)) == (0.29, 0.43)
+    assert round(float(percent_of_range(0.40, (lo, hi)))) == 79
+    lo, hi = desirable_stance_range(spec, [4.67, 0, 0])
+    assert lo == pytest.approx(0.10, abs=0.01) and hi == pytest.approx(0.19, abs=0.016)
+    assert 0.0 < percent_of_range(0.11, (lo, hi)) < 11
+    # the range brackets what the clock does: its stance time T_st lies inside
+    assert lo < 0.63 / 4.67 < hi
+    # the biped's clock uses the same heuristic with its own offsets
+    period, offsets, share = GaitClock(PRESETS["biped"]).timing(np.array([[3.6, 0, 0]]))
+    assert share[0] * period[0] == pytest.approx(0.63 / 3.6)
+    np.testing.assert_allclose(offsets[0], PRESETS["biped"].offsets)
+
+
+def test_heuristic_must_meet_the_period():
+    with pytest.raises(ValueError, match="heuristic"):
+        GaitSpec("x", 0.8, (0, 0.5, 0.5, 0), gallop_speed_threshold=1.75)
 
 
 def test_tripod_and_biped():
-    tri = GaitClock(PRESETS["tripod"], num_envs=1)  # RF lifted
+    tri = GaitClock(PRESETS["tripod"], num_envs=1)  # LF lifted, as in the paper's experiment
+    assert PRESETS["tripod"].lifted_leg == "LF"
     s = tri.state(np.array([[0.5, 0, 0]]))
-    f, l = tri.constraints(s, np.array([[1, 1, 1, 1]], bool), np.array([[0, 0, 0.3, 0]]))
-    assert f[0, 2] == -1.0 and l[0, 2] == pytest.approx(0.3 - 0.15)
-    f, _ = tri.constraints(s, np.array([[1, 1, 0, 1]], bool), np.zeros((1, 4)))
-    assert f[0, 2] == 1.0
+    f, l = tri.constraints(s, np.array([[1, 1, 1, 1]], bool), np.array([[0, 0, 0, 0.3]]))
+    assert f[0, 3] == -1.0 and l[0, 3] == pytest.approx(0.3 - 0.15)
+    f, _ = tri.constraints(s, np.array([[1, 1, 1, 0]], bool), np.zeros((1, 4)))
+    assert f[0, 3] == 1.0
     bi = GaitClock(PRESETS["biped"], num_envs=1)
     assert bi.active.tolist() == [True, True, False, False]
     f, l = bi.constraints(bi.state(np.array([[0.5, 0, 0]])), np.zeros((1, 4), bool), np.zeros((1, 4)))

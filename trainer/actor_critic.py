@@ -72,12 +72,18 @@ class ActorCritic(nn.Module):
         return self.estimator(self.obs_norm(obs))
 
     def actor_mean(self, obs: torch.Tensor) -> torch.Tensor:
-        o = self.obs_norm(obs)
-        return self.actor(torch.cat([o, self.estimator(o).detach()], dim=-1))
+        return self.act_and_estimate(obs)[0].mean
 
     def distribution(self, obs: torch.Tensor) -> torch.distributions.Normal:
-        mu = self.actor_mean(obs)
-        return torch.distributions.Normal(mu, self.log_std.exp().expand_as(mu))
+        return self.act_and_estimate(obs)[0]
+
+    def act_and_estimate(self, obs: torch.Tensor) -> tuple[torch.distributions.Normal, torch.Tensor]:
+        """The action distribution (B, A) and the estimate x̃ (B, P) from one estimator pass (the
+        actor sees x̃ detached: only the regression loss trains the estimator)."""
+        o = self.obs_norm(obs)
+        est = self.estimator(o)
+        mu = self.actor(torch.cat([o, est.detach()], dim=-1))
+        return torch.distributions.Normal(mu, self.log_std.exp().expand_as(mu)), est
 
     def values(self, obs: torch.Tensor, priv: torch.Tensor) -> dict[str, torch.Tensor]:
         """{critic: (B,)} values from raw observations and true privileged state."""

@@ -1,6 +1,6 @@
 """``hound-train``: the paper's learning framework in MuJoCo.
 
-    hound-train --task trot [--num-envs N] [--iterations K] [--seed S] [--out DIR] [--resume CKPT] [--baseline]
+    hound-train --task trot [--num-envs N] [--iterations K] [--seed S] [--out DIR] [--resume CKPT | --init-from P]
     hound-train export CKPT -o policy.pt [--onnx policy.onnx]
     hound-train export --from-bundle policy.pt --onnx policy.onnx
 """
@@ -25,12 +25,18 @@ def _train_parser() -> argparse.ArgumentParser:
     p.add_argument("--iterations", type=int, default=1000, help="PPO iterations (default %(default)s)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="run folder for TensorBoard logs and checkpoints (default runs/<task>)")
-    p.add_argument("--resume", default=None, metavar="CKPT", help="continue from a checkpoint of the same task")
+    start = p.add_mutually_exclusive_group()
+    start.add_argument("--resume", default=None, metavar="CKPT",
+                       help="continue a run from its checkpoint (same task: weights, optimiser, iteration, curriculum)")
+    start.add_argument("--init-from", default=None, metavar="CKPT|BUNDLE",
+                       help="warm start from a checkpoint of any task or a policy bundle (e.g. policies/trot.pt) "
+                            "of the same observation/action contract: its policy weights, a fresh run otherwise")
     p.add_argument("--baseline", action="store_true", help="paper's baseline: no barrier reward, air-time reward")
     p.add_argument("--save-interval", type=int, default=50, help="iterations between checkpoints")
     p.add_argument("--max-minutes", type=float, default=None, help="stop after this much training wall time")
-    p.add_argument("--torch-threads", type=int, default=1,
-                   help="torch threads for PPO updates (default 1: robust when the cores are shared)")
+    p.add_argument("--torch-threads", type=int, default=2,
+                   help="torch threads for PPO updates (default %(default)s: the rollout's physics threads are idle "
+                        "then; 1 where other work shares the cores)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -88,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
         runner = Runner(task, seed=args.seed, out=args.out or f"runs/{task.name}{'_baseline' if task.baseline else ''}")
         if args.resume:
             runner.resume(args.resume)
+        elif args.init_from:
+            print(f"hound-train: warm start from {args.init_from}: {runner.init_from(args.init_from)}")
         t0 = time.time()
         it0 = runner.iteration
         runner.train(args.iterations, save_interval=args.save_interval, progress=not args.no_progress,

@@ -42,6 +42,9 @@ class BarrierTerm:
     upper: float | tuple[float, ...]
     delta: float
     alpha: float = 0.1
+    fast: tuple[float, float, float] | None = None
+    """(v_x^cmd threshold [m/s], lower, upper): the bounds where the forward command exceeds the
+    threshold (the gallop's pitch velocity above 3 m/s, paper section III-C)."""
 
 
 FROM_GAIT = None
@@ -126,6 +129,21 @@ class StandardRewardConfig:
 
 
 @dataclass(frozen=True)
+class SpeedCurriculum:
+    """The forward command's upper bound starts at ``start`` [m/s] and rises by ``step`` (up to
+    ``CommandConfig.vx[1]``) whenever ``success`` of the last ``pool`` finished command segments
+    in the top ``band`` [m/s] of the current range were tracked: survived, mean |v_x error| below
+    ``max_error`` [m/s]."""
+
+    start: float = 2.0
+    step: float = 0.25
+    band: float = 0.5
+    max_error: float = 0.3
+    success: float = 0.8
+    pool: int = 256
+
+
+@dataclass(frozen=True)
 class CommandConfig:
     vx: tuple[float, float] = (-0.6, 1.2)
     vy: tuple[float, float] = (-0.4, 0.4)
@@ -135,6 +153,7 @@ class CommandConfig:
     zero_fraction: float = 0.1
     """Share of zero commands (stand mode)."""
     resample_s: float = 5.0
+    curriculum: SpeedCurriculum | None = None
 
 
 @dataclass(frozen=True)
@@ -261,6 +280,12 @@ def validate(task: TaskConfig) -> None:
         _check(_finite(lo, hi) and lo <= hi, f"commands.{nm} must be a (low, high) range, got {(lo, hi)!r}")
     _check(0 <= c.forward_fraction + c.zero_fraction <= 1, "commands.forward_fraction + zero_fraction must be in [0, 1]")
     _check(_finite(c.resample_s) and c.resample_s > 0, "commands.resample_s must be positive")
+    if c.curriculum is not None:
+        k = c.curriculum
+        _check(_finite(k.start, k.step, k.band, k.max_error, k.success) and max(0.0, c.vx[0]) < k.start <= c.vx[1]
+               and k.step > 0 and k.band > 0 and k.max_error > 0 and 0 < k.success <= 1,
+               f"commands.curriculum: start must lie in (max(0, vx low), vx high], the rest positive; got {k!r}")
+        _check(isinstance(k.pool, int) and k.pool >= 1, f"commands.curriculum.pool must be a positive integer, got {k.pool!r}")
     _check(isinstance(p.steps_per_env, int) and p.steps_per_env >= 2, f"ppo.steps_per_env must be an integer >= 2, got {p.steps_per_env!r}")
     _check(0 < p.gamma <= 1 and 0 <= p.lam <= 1, "ppo.gamma must be in (0, 1] and ppo.lam in [0, 1]")
     _check(_finite(p.learning_rate) and p.learning_rate > 0, f"ppo.learning_rate must be positive, got {p.learning_rate!r}")
@@ -276,6 +301,9 @@ def validate(task: TaskConfig) -> None:
         _check(len(lo) == len(hi) and all(a < z for a, z in zip(lo, hi)), f"barrier {b.name!r}: lower must be < upper")
         _check(_finite(b.delta) and b.delta > 0, f"barrier {b.name!r}: delta must be positive, got {b.delta!r}")
         _check(_finite(b.alpha) and b.alpha >= 0, f"barrier {b.name!r}: alpha must be non-negative")
+        if b.fast is not None:
+            _check(len(b.fast) == 3 and _finite(*b.fast) and b.fast[1] < b.fast[2],
+                   f"barrier {b.name!r}: fast must be (speed, lower, upper) with lower < upper, got {b.fast!r}")
     _check(not task.baseline or task.standard.air_time > 0, "baseline mode needs standard.air_time > 0")
 
 
@@ -291,11 +319,22 @@ def _tripod() -> TaskConfig:
     return TaskConfig("tripod", PRESETS["tripod"], QUADRUPED_BARRIERS, env=EnvConfig(commands=cmd))
 
 
+GALLOP_PITCH_RATE_FAST = (3.0, -1.5, 1.5)
+"""(v_x^cmd [m/s], lower, upper [rad/s]) of the gallop's pitch-velocity row: the paper widens it
+above 3 m/s without the numbers; ±1.5 rad/s is ASSUMED (a ±6° pitch oscillation at the 2 Hz stride
+of 4.67 m/s needs about ±1.3)."""
+
+
 def _gallop() -> TaskConfig:
+    """Rotary gallop with the stance-time heuristic above 1.75 m/s (paper III-C, IV): f ≥ −0.3,
+    joint velocity ±16 rad/s, the pitch velocity widened above 3 m/s, a forward-speed curriculum
+    from 2 to 5 m/s."""
     table = tuple(
-        replace(b, lower=-16.0, upper=16.0) if b.name == "joint_vel" else b
+        replace(b, lower=-16.0, upper=16.0) if b.name == "joint_vel"
+        else replace(b, fast=GALLOP_PITCH_RATE_FAST) if b.name == "ang_vel_y" else b
         for b in QUADRUPED_BARRIERS)
-    cmd = CommandConfig(vx=(0.0, 3.0), vy=(-0.3, 0.3), wz=(-0.5, 0.5), forward_fraction=0.7, zero_fraction=0.05)
+    cmd = CommandConfig(vx=(0.0, 5.0), vy=(-0.3, 0.3), wz=(-0.5, 0.5), forward_fraction=0.8, zero_fraction=0.05,
+                        curriculum=SpeedCurriculum())
     return TaskConfig("gallop", PRESETS["rotary_gallop"], table, env=EnvConfig(commands=cmd))
 
 

@@ -151,6 +151,12 @@ class HoundEnv:
         self.latency = np.zeros(n, dtype=int)
         self.episode_step = np.zeros(n, dtype=int)
         self.cmd_timer = np.zeros(n, dtype=int)
+        curriculum = cfg.commands.curriculum
+        self.vx_max = curriculum.start if curriculum else cfg.commands.vx[1]
+        """The forward command's current upper bound [m/s] (the speed curriculum's level)."""
+        self._segment_error = z()  # Σ |v_x^cmd − v_x| over the current command segment [m/s]
+        self._segment_steps = np.zeros(n, dtype=int)
+        self._segment_results: list[np.ndarray] = []  # per judged segment: tracked (bool)
         self.push_timer = np.zeros(n, dtype=int)
         self.air_time = z(4)
         self.last_contact = np.ones((n, 4), dtype=bool)
@@ -192,14 +198,42 @@ class HoundEnv:
     # --- commands, terrain ------------------------------------------------------------------------
     def _sample_commands(self, ids: np.ndarray) -> None:
         c, k, rng = self.cfg.commands, len(ids), self.rng
-        cmd = np.stack([rng.uniform(*c.vx, k), rng.uniform(*c.vy, k), rng.uniform(*c.wz, k)], axis=-1)
+        cmd = np.stack([rng.uniform(c.vx[0], self.vx_max, k), rng.uniform(*c.vy, k), rng.uniform(*c.wz, k)], axis=-1)
         u = rng.uniform(size=k)
         fwd = u < c.forward_fraction
-        cmd[fwd, 0] = rng.uniform(max(0.0, c.vx[0]), c.vx[1], fwd.sum())
+        cmd[fwd, 0] = rng.uniform(max(0.0, c.vx[0]), self.vx_max, fwd.sum())
         cmd[fwd, 1:] *= 0.25
         cmd[(u >= c.forward_fraction) & (u < c.forward_fraction + c.zero_fraction)] = 0.0
         self.command[ids] = cmd
         self.cmd_timer[ids] = int(round(c.resample_s / self.dt))
+        self._segment_error[ids] = 0.0
+        self._segment_steps[ids] = 0
+
+    def _judge_segments(self, ids: np.ndarray, failed: np.ndarray) -> None:
+        """The speed curriculum: segments ending for ``ids`` (``failed``: by a fall) that were
+        commanded in the top band are judged; a full pool that tracked well raises ``vx_max``."""
+        k = self.cfg.commands.curriculum
+        if k is None or self.vx_max >= self.cfg.commands.vx[1]:
+            return
+        top = self.command[ids, 0] >= self.vx_max - k.band
+        steps = self._segment_steps[ids]
+        judged = top & (failed | (steps >= int(round(self.cfg.commands.resample_s / self.dt)) // 2))
+        if not judged.any():
+            return
+        mean_error = self._segment_error[ids] / np.maximum(steps, 1)
+        self._segment_results.append((~failed & (mean_error < k.max_error))[judged])
+        results = np.concatenate(self._segment_results)
+        if len(results) >= k.pool:
+            if results.mean() >= k.success:
+                self.vx_max = min(self.vx_max + k.step, self.cfg.commands.vx[1])
+            self._segment_results.clear()
+
+    def curriculum_state(self) -> dict:
+        """What a resumed run needs of the curriculum (``load_curriculum_state``)."""
+        return {"vx_max": float(self.vx_max)}
+
+    def load_curriculum_state(self, state: dict) -> None:
+        self.vx_max = float(state["vx_max"])
 
     def terrain_height(self, xy: np.ndarray) -> np.ndarray:
         """Terrain height [m] under world points xy (n, k, 2): flat 0, or each env's box step."""
@@ -346,13 +380,18 @@ class HoundEnv:
         log["episode_return_barrier"] = float(self.episode_return["barrier"][done].mean()) if done.any() else np.nan
         log["termination_rate"] = float(terminated.mean())
         self.prev_foot_world[:] = self.foot_world
+        self._segment_error += np.abs(self.command[:, 0] - self.lin_vel[:, 0])
+        self._segment_steps += 1
+        log["curriculum/vx_max"] = self.vx_max
         # command resampling
         self.cmd_timer -= 1
-        resample = np.flatnonzero(self.cmd_timer <= 0)
+        resample = np.flatnonzero((self.cmd_timer <= 0) & ~done)
         if len(resample):
+            self._judge_segments(resample, np.zeros(len(resample), dtype=bool))
             self._sample_commands(resample)
         ids = np.flatnonzero(done)
         if len(ids):
+            self._judge_segments(ids, terminated[ids])
             self._reset(ids)
             self._update_state()
             gstate = self.gait.state(self.command)
@@ -384,7 +423,7 @@ class HoundEnv:
         task, sc = self.task, self.task.standard
         values = self.constraint_values(gstate)
         active = {"gait": self.gait.active[None, :], "foot_clearance": self.gait.active[None, :]}
-        r_bar, bterms, bviol = barrier_reward(values, task.barrier_table, active)
+        r_bar, bterms, bviol = barrier_reward(values, task.barrier_table, active, speed=self.command[:, 0])
 
         err = self.command - np.concatenate([self.lin_vel[:, :2], self.ang_vel[:, 2:3]], axis=1)
         foot_vel = (self.foot_world - self.prev_foot_world) / self.dt

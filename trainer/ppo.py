@@ -23,7 +23,7 @@ class PPO:
         sums: dict[str, float] = {}
         count = 0
         for mb in storage.minibatches(cfg.num_minibatches, cfg.learning_epochs):
-            dist = ac.distribution(mb["obs"])
+            dist, estimate = ac.act_and_estimate(mb["obs"])
             log_prob = dist.log_prob(mb["actions"]).sum(-1)
             entropy = dist.entropy().sum(-1).mean()
             # adaptive learning rate (KL between old and new Gaussian policies)
@@ -46,7 +46,7 @@ class PPO:
                 ret, old = mb[f"return/{k}"], mb[f"value/{k}"]
                 v_clip = old + (v - old).clamp(-cfg.clip, cfg.clip)
                 value_losses[k] = torch.max((v - ret) ** 2, (v_clip - ret) ** 2).mean()
-            est_loss = ((ac.estimate(mb["obs"]) - mb["priv"]) ** 2).mean()
+            est_loss = ((estimate - mb["priv"]) ** 2).mean()
             loss = (surrogate + cfg.value_loss_coef * sum(value_losses.values()) - cfg.entropy_coef * entropy
                     + cfg.estimator_loss_coef * est_loss)
             self.optimizer.zero_grad()

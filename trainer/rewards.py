@@ -36,19 +36,27 @@ def relaxed_log_barrier(z: np.ndarray, delta: float | np.ndarray) -> np.ndarray:
     return np.where(z > delta, np.log(np.maximum(z, delta)), quad)
 
 
-def _bounds(term, width: int) -> tuple[np.ndarray, np.ndarray]:
+def _bounds(term, width: int, speed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) (k,), or (n, k) where the term has ``fast`` bounds and ``speed`` (n,) is given."""
     lo = np.atleast_1d(np.asarray(term.lower, dtype=float))
     hi = np.atleast_1d(np.asarray(term.upper, dtype=float))
     if width % len(lo) or width % len(hi):
         raise HoundInputError(f"barrier {term.name!r}: {len(lo)} bounds do not divide the variable's {width} elements")
-    return np.tile(lo, width // len(lo)), np.tile(hi, width // len(hi))
+    lo, hi = np.tile(lo, width // len(lo)), np.tile(hi, width // len(hi))
+    if term.fast is not None and speed is not None:
+        threshold, fast_lo, fast_hi = term.fast
+        fast = (np.asarray(speed) > threshold)[:, None]
+        lo, hi = np.where(fast, fast_lo, lo), np.where(fast, fast_hi, hi)
+    return lo, hi
 
 
-def barrier_reward(values: Mapping[str, np.ndarray], table: Sequence, active: Mapping[str, np.ndarray] | None = None):
+def barrier_reward(values: Mapping[str, np.ndarray], table: Sequence, active: Mapping[str, np.ndarray] | None = None,
+                   speed: np.ndarray | None = None):
     """R_barrier of eq. (2) over a table of BarrierTerm rows.
 
     values: {name: (n, k)} constraint variables C_k; every element is one constraint, weighted α.
     active: optional {name: (n, k) bool} — elements outside it contribute 0 (e.g. biped's lifted legs).
+    speed: forward commands v_x^cmd (n,) [m/s] for rows with ``fast`` bounds.
     Returns (total (n,), per-term {name: (n,)} barrier sums, per-term {name: (n,)} violation fraction).
     """
     total = None
@@ -57,7 +65,7 @@ def barrier_reward(values: Mapping[str, np.ndarray], table: Sequence, active: Ma
     for t in table:
         c = np.asarray(values[t.name], dtype=float)
         c = c.reshape(len(c), -1)
-        lo, hi = _bounds(t, c.shape[1])
+        lo, hi = _bounds(t, c.shape[1], speed)
         b = relaxed_log_barrier(c - lo, t.delta) + relaxed_log_barrier(hi - c, t.delta)
         viol = (c < lo) | (c > hi)
         if active is not None and t.name in active:

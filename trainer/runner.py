@@ -22,8 +22,24 @@ from trainer.storage import RolloutStorage
 CHECKPOINT_FORMAT = "hound-trainer-checkpoint-1"
 
 
+BUNDLE_NORMALIZER_COUNT = 1e6
+"""Samples the observation normaliser of a warm start from a bundle counts as seen, where the
+bundle does not record its env steps (the running statistics then move slowly, as trained)."""
+
+
 class CheckpointError(HoundInputError):
     """A checkpoint is unreadable or does not fit the requested task."""
+
+
+def _is_bundle(path: Path) -> bool:
+    """A TorchScript bundle (a zip with the manifest extra file) rather than a trainer checkpoint."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            return any(n.endswith("extra/manifest.json") for n in z.namelist())
+    except (OSError, zipfile.BadZipFile):
+        return False
 
 
 def git_commit() -> str | None:
@@ -78,7 +94,8 @@ class Runner:
                 "config_hash": self.task.config_hash(), "config_json": json.dumps(self.task.to_dict(), default=str),
                 "seed": self.seed, "iteration": self.iteration, "total_steps": self.total_steps,
                 "model": self.ac.state_dict(), "optimizer": self.ppo.optimizer.state_dict(), "lr": self.ppo.lr,
-                "obs_size": self.env.obs_size, "git_commit": git_commit()}
+                "obs_size": self.env.obs_size, "git_commit": git_commit(),
+                "curriculum": self.env.curriculum_state()}
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
@@ -99,6 +116,60 @@ class Runner:
         self.ppo.optimizer.load_state_dict(ck["optimizer"])
         self.ppo.lr = float(ck["lr"])
         self.iteration, self.total_steps = int(ck["iteration"]), int(ck["total_steps"])
+        if ck.get("curriculum"):
+            self.env.load_curriculum_state(ck["curriculum"])
+
+    def init_from(self, path: str | Path) -> str:
+        """Warm start: the policy's weights from a checkpoint (any task of the same observation and
+        action contract: actor, estimator, σ, normalisers, and the critics of the same names) or a
+        policy bundle (actor, estimator, observation normaliser; the critics start fresh). The
+        optimiser, iteration count and curriculum start fresh. Returns what was loaded, in words."""
+        path = Path(path)
+        if path.suffix == ".pt" and _is_bundle(path):
+            return self._init_from_bundle(path)
+        ck = load_checkpoint(path)
+        if ck["obs_size"] != self.env.obs_size:
+            raise CheckpointError(f"{path}: checkpoint observation size {ck['obs_size']} != task's {self.env.obs_size}")
+        trained = json.loads(ck["config_json"])
+        self._check_contract(path, trained["observation_terms"], trained["env"]["action_scale"])
+        own = self.ac.state_dict()
+        take = {k: v for k, v in ck["model"].items() if k in own and own[k].shape == v.shape}
+        self.ac.load_state_dict(take, strict=False)
+        fresh = sorted({k.split(".")[1] for k in own if k.startswith("critics.") and k not in take})
+        return (f"policy, estimator and normalisers of {ck['task']!r} iteration {ck['iteration']}"
+                + (f"; critics {fresh} fresh" if fresh else "; critics too"))
+
+    def _init_from_bundle(self, path: Path) -> str:
+        from hound_deploy.bundle import load
+
+        bundle = load(path)
+        m = bundle.manifest
+        self._check_contract(path, [t.to_dict() for t in m.observation_terms], m.action_scale)
+        try:
+            state = {k: v.detach().clone() for k, v in bundle.module.state_dict().items()}
+            mean, std = state.pop("mean"), state.pop("std")
+            weights = {k: v for k, v in state.items() if k.startswith(("actor.", "estimator."))}
+            own = self.ac.state_dict()
+            if set(weights) != {k for k in own if k.startswith(("actor.", "estimator."))} or \
+                    any(own[k].shape != v.shape for k, v in weights.items()):
+                raise KeyError("its actor/estimator layers differ from the task's")
+        except (KeyError, AttributeError, RuntimeError) as e:
+            raise CheckpointError(f"{path}: not a hound-train policy bundle to start from ({e})") from None
+        self.ac.load_state_dict(weights, strict=False)
+        with torch.no_grad():
+            norm = self.ac.obs_norm
+            norm.mean.copy_(mean)
+            norm.var.copy_(std ** 2 - norm.eps)
+            norm.count.fill_(float(m.provenance.get("env_steps") or BUNDLE_NORMALIZER_COUNT))
+        return f"actor, estimator and observation normaliser of bundle {path.name}; critics fresh"
+
+    def _check_contract(self, path: Path, terms: list[dict], action_scale: float) -> None:
+        own = [t.to_dict() for t in self.task.observation_terms]
+        if terms != own:
+            names = lambda ts: [(t["name"], t["size"], t.get("history", 1)) for t in ts]
+            raise CheckpointError(f"{path}: its observation terms {names(terms)} differ from the task's {names(own)}")
+        if not math.isclose(float(action_scale), self.task.env.action_scale):
+            raise CheckpointError(f"{path}: action scale {action_scale} != the task's {self.task.env.action_scale}")
 
     # --- training -------------------------------------------------------------------------------
     def train(self, iterations: int, save_interval: int = 50, progress: bool = True,

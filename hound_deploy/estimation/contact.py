@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dgesv as _gesv
 
-from hound_deploy.gait import GaitState
+from hound_deploy.gait import GaitState, stance_remaining
 from hound_deploy.estimation.base import as_floats
 from hound_deploy.estimation.config import ContactConfig
 
@@ -38,12 +38,12 @@ class ContactEstimate:
     liftoff: np.ndarray  # (4,) bool: contact switched off this tick
     time_in_contact: np.ndarray  # (4,) [s] since touchdown (0 out of contact)
     stance_remaining: np.ndarray  # (4,) fraction of the clock's stance left (1 without a cyclic gait)
-    expected_stance_time: float  # [s] half the gait period, or the config default without a cyclic gait
+    expected_stance_time: float  # [s] the clock's T_st, or the config default without a cyclic gait
 
 
 def gait_prior(gait: GaitState | None) -> tuple[list[float], list[float], float | None]:
     """(g (4 floats) with +1 in stand mode and 0 without a gait, stance_remaining (4 floats),
-    period or None) of the first (usually only) clock in ``gait``.
+    the clock's stance time T_st [s] or None) of the first (usually only) clock in ``gait``.
 
     stance_remaining: the fraction of the clock's stance (g ≥ 0) still to come; 0 where the clock
     says swing (a foot in contact there is about to lift or off schedule: not trusted).
@@ -53,13 +53,9 @@ def gait_prior(gait: GaitState | None) -> tuple[list[float], list[float], float 
     stand = gait.stand
     if bool(stand[0] if getattr(stand, "ndim", 0) else stand):
         return [1.0] * N_LEGS, [1.0] * N_LEGS, None
-    g, offsets, phase, period = gait.g, gait.offsets, gait.phase, gait.period
-    if getattr(g, "ndim", 1) == 2:
-        g, offsets = g[0], offsets[0]
-    if getattr(phase, "ndim", 0):
-        phase, period = phase[0], period[0]
-    phase = float(phase)  # g = sin(2πu) ≥ 0 for u = (offset + phase) mod 1 ∈ [0, 0.5]: the clock's stance
-    return (as_floats(g), [max(1.0 - 2.0 * ((o + phase) % 1.0), 0.0) for o in as_floats(offsets)], float(period))
+    g = gait.g[0] if getattr(gait.g, "ndim", 1) == 2 else gait.g
+    remaining = stance_remaining(gait.phase, gait.offsets, gait.stance_fraction).reshape(-1, N_LEGS)[0]
+    return as_floats(g), as_floats(remaining), float(np.ravel(gait.stance_time)[0])
 
 
 class ContactEstimator:
@@ -102,7 +98,7 @@ class ContactEstimator:
         """jacobians (4, 3, 12) body frame; tau (12,) [N·m]; rot (3, 3) body -> world;
         foot_height (4,) [m] above the ground (or the lowest foot); dt [s]."""
         fz = self.foot_forces_body(jacobians, tau) @ rot[2]  # world vertical component
-        g, remaining, period = gait_prior(gait)
+        g, remaining, clock_stance_time = gait_prior(gait)
         (f_on, f_off, k_f, w_f), (h_mid, k_h, w_h), (k_p, w_p), bias, (p_on, p_off) = self._fusion
         prob, new, tic, td, lo = [], [], [], [], []
         exp = math.exp
@@ -124,11 +120,11 @@ class ContactEstimator:
             lo.append(was and not on)
         # one array per dtype, its rows the outputs (new every tick, never changed afterwards)
         self.contact, touchdown, liftoff = np.array((new, td, lo), dtype=bool)
-        self.probability, self.time_in_contact, stance_remaining = np.array((prob, tic, remaining))
+        self.probability, self.time_in_contact, remaining_share = np.array((prob, tic, remaining))
         self.force_z = fz
-        stance_time = 0.5 * period if period is not None else self.default_stance_time
+        stance_time = clock_stance_time if clock_stance_time is not None else self.default_stance_time
         self._last = ContactEstimate(self.probability, self.contact, fz, touchdown, liftoff, self.time_in_contact,
-                                     stance_remaining, stance_time)
+                                     remaining_share, stance_time)
         return self._last
 
     def hold(self, dt: float) -> ContactEstimate:

@@ -43,7 +43,8 @@ _UPDATE, _RESET_WITH_STATE, _RESET = 0.0, 1.0, 2.0
 # input message (float64): kind, time (sum of dts), dt, stamp, then the reading and the gait
 _IN = {"kind": 1, "time": 1, "dt": 1, "stamp": 1, "q": 12, "dq": 12, "tau": 12, "quat_wxyz": 4, "gyro": 3,
        "accel": 3, "motor_fresh": 12, "motor_stale": 12, "imu_fresh": 1,
-       "gait": 1, "phase": 1, "g": N_LEGS, "stand": 1, "period": 1, "offsets": N_LEGS}
+       "gait": 1, "phase": 1, "g": N_LEGS, "stand": 1, "period": 1, "offsets": N_LEGS,
+       "stance_fraction": 1}
 # output record (float64); the reason follows as UTF-8 in the last REASON_BYTES
 REASON_BYTES = 1024
 _OUT = {"stamp": 1, "valid": 1, "height": 1, "velocity_body": 3, "velocity_world": 3, "position": 3,
@@ -197,7 +198,8 @@ class ProcessEstimator(Estimator):
         m[s["gait"]] = gait is not None
         if gait is not None:
             m[s["phase"]], m[s["g"]], m[s["stand"]] = gait.phase[0], gait.g[0], float(gait.stand[0])
-            m[s["period"]], m[s["offsets"]] = gait.period[0], gait.offsets[0]
+            m[s["period"]], m[s["offsets"]], m[s["stance_fraction"]] = \
+                gait.period[0], gait.offsets[0], gait.stance_fraction[0]
         try:
             self._sock.send(m.tobytes())
         except BlockingIOError:  # the child is far behind: this reading is skipped, the newest counts
@@ -234,7 +236,8 @@ def _gait(m: np.ndarray) -> GaitState | None:
     if not m[s["gait"]][0]:
         return None
     return GaitState(phase=m[s["phase"]].copy(), g=m[s["g"]][None].copy(), stand=m[s["stand"]] > 0.5,
-                     period=m[s["period"]].copy(), offsets=m[s["offsets"]][None].copy())
+                     period=m[s["period"]].copy(), offsets=m[s["offsets"]][None].copy(),
+                     stance_fraction=m[s["stance_fraction"]].copy())
 
 
 def _child_main(argv: list[str]) -> int:
