@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Any, Callable
 
+from hound_deploy.child import START_TIMEOUT_S
 from hound_deploy.errors import HoundInputError
 from hound_deploy.interface import RobotInterface
 
@@ -30,12 +31,14 @@ CAN = "can"
 @dataclass(frozen=True)
 class RobotOptions:
     """What the user asked for: ``channels`` (None: the simulated robot), the python-can
-    ``interface``, the hardware config file, and faults to inject [(t s, spec)] (simulation only)."""
+    ``interface``, the hardware config file, faults to inject [(t s, spec)] (simulation only), and
+    ``start_timeout`` [s]: the longest wait for a helper process or for the drivers' first answers."""
 
     channels: tuple[str, ...] | None
     interface: str | None = None
     config_path: str | None = None
     sim_faults: tuple[tuple[float, str], ...] = ()
+    start_timeout: float = START_TIMEOUT_S
 
 
 @dataclass

@@ -21,6 +21,7 @@ import numpy as np
 from hound_deploy.errors import HoundInitError
 
 START_TIMEOUT_S = 30.0
+"""Default wait [s] for a helper process's ready message (``hound-deploy --start-timeout``)."""
 END_TIMEOUT_S = 5.0
 
 
@@ -28,20 +29,21 @@ class ChildError(HoundInitError):
     """A helper process did not start (the message says why)."""
 
 
-def start_child(cmd: list[str], pass_fds: list[int], sock: socket.socket, what: str) -> subprocess.Popen:
-    """Start ``cmd`` with ``pass_fds`` inherited and wait up to ``START_TIMEOUT_S`` for its first
+def start_child(cmd: list[str], pass_fds: list[int], sock: socket.socket, what: str,
+                timeout: float = START_TIMEOUT_S, way_out: str = "") -> subprocess.Popen:
+    """Start ``cmd`` with ``pass_fds`` inherited and wait up to ``timeout`` [s] for its first
     message on ``sock``; raise ``ChildError`` naming ``what`` and the child's reason unless it
-    is ready."""
+    is ready (a timeout's message ends with ``way_out``: what the user can do)."""
     try:
         proc = subprocess.Popen(cmd, pass_fds=pass_fds, stdin=subprocess.DEVNULL)
     except OSError as e:
         raise ChildError(f"{what} did not start: {e}") from None
-    sock.settimeout(START_TIMEOUT_S)
+    sock.settimeout(timeout)
     try:
         raw = sock.recv(65536)
         answer = json.loads(raw) if raw else {"error": f"its process exited with status {proc.wait()}"}
     except socket.timeout:
-        answer = {"error": f"no answer within {START_TIMEOUT_S:.0f} s"}
+        answer = {"error": f"no answer within {timeout:g} s" + (f" ({way_out})" if way_out else "")}
     except (OSError, ValueError) as e:
         answer = {"error": f"no answer ({e})"}
     finally:

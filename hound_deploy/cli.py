@@ -16,7 +16,8 @@ import signal
 import sys
 from pathlib import Path
 
-from hound_deploy.errors import HoundError, HoundInputError
+from hound_deploy.child import START_TIMEOUT_S
+from hound_deploy.errors import HoundError, HoundInitError, HoundInputError
 from hound_deploy.policy_runtime import RUNTIMES
 
 DEFAULT_POLICY = Path(__file__).resolve().parents[1] / "policies" / "stand.pt"
@@ -27,7 +28,9 @@ def deploy_parser() -> argparse.ArgumentParser:
         prog="hound-deploy", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Run a policy bundle on HOUND at its control rate: CAN motor drivers + IMU, state estimator, "
                     "safety supervisor (DISABLED → DAMPING → STAND_UP → POLICY → DAMPING).",
-        epilog="Exit status: 0 clean, 2 bad input (nothing started), 3 ended on a fault.")
+        epilog="Exit status: 0 clean, 2 bad input (nothing started), 3 ended on a fault, 4 start-up failure (a "
+               "helper process, the motors or the IMU did not answer in time: every bus closed, the report says "
+               "what was sent and who answered).")
     p.add_argument("--hw", required=True, metavar="sim|CHANNEL[,CHANNEL...]",
                    help="'sim': the simulated HOUND in a process of its own, on a CAN link (a socket pair); "
                         "otherwise CAN channel(s), "
@@ -54,6 +57,10 @@ def deploy_parser() -> argparse.ArgumentParser:
                    help="with --hw sim: inject a fault at T s, e.g. silent=RH_knee@5, drop=0.5@3, error=LF_hip:3@4, "
                         "imu-stale@6, bus-off@2, tilt=70@5 (repeatable)")
     p.add_argument("--stand-up-time", type=float, default=2.0, help="seconds to interpolate to the default pose")
+    p.add_argument("--start-timeout", type=float, default=START_TIMEOUT_S, metavar="S",
+                   help="the longest wait for each part of the start-up: a helper process's ready message (the "
+                        "estimator's, the simulated robot's) and the motors' answers to enter-motor-mode, asked again "
+                        "with doubling waits (default %(default)g s)")
     p.add_argument("--rt", action=argparse.BooleanOptionalAction, default=None,
                    help="SCHED_FIFO 80 + mlockall for the loop (and its log and dashboard threads; the simulated "
                         "robot's threads just below it). Default: on where permitted (root or an rtprio limit), "
@@ -85,9 +92,12 @@ def deploy_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _fail(msg: str) -> int:
+EXIT_OK, EXIT_INPUT, EXIT_FAULT, EXIT_STARTUP = 0, 2, 3, 4
+
+
+def _fail(msg: str, code: int = EXIT_INPUT) -> int:
     print(f"hound-deploy: {msg}", file=sys.stderr)
-    return 2
+    return code
 
 
 def deploy_main(argv: list[str] | None = None) -> int:
@@ -98,6 +108,8 @@ def deploy_main(argv: list[str] | None = None) -> int:
     # --- validate everything before touching a bus --------------------------------------------
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         return _fail(f"--duration must be a positive number of seconds, got {args.duration}")
+    if not (math.isfinite(args.start_timeout) and args.start_timeout > 0):
+        return _fail(f"--start-timeout must be a positive number of seconds, got {args.start_timeout}")
     if not (math.isfinite(args.dashboard_rate) and args.dashboard_rate > 0):
         return _fail(f"--dashboard-rate must be a positive number of redraws per second, got {args.dashboard_rate}")
     if args.cpu_latency == "off":
@@ -133,8 +145,10 @@ def deploy_main(argv: list[str] | None = None) -> int:
     try:
         backend = robot_backend(args.hw)
         backend.prepare(RobotOptions(None if args.hw == "sim" else tuple(args.hw.split(",")), args.interface,
-                                     args.config, tuple(sorted(sim_faults))))
+                                     args.config, tuple(sorted(sim_faults)), args.start_timeout))
         contract = _check_contract(args, policy, schedule, backend.config)
+        if not args.no_dashboard:
+            _check_port(args.dashboard_host, args.dashboard_port)
     except HoundError as e:
         return _fail(str(e))
     return _run(args, policy, schedule, backend, tuple(sorted(sim_faults)), contract)
@@ -193,11 +207,25 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
     latency = CpuLatencyHold(args.cpu_latency) if args.cpu_latency is not None else None
     if latency is not None and latency.warning:
         print(f"hound-deploy: warning: {latency.warning}", file=sys.stderr)
-    opened = estimator = None
+    opened = estimator = robot_if = None
     config = backend.config
     loop_cpu = LoopCpu(None)
     ring = TelemetryRing()
     log = None
+
+    def startup_failure(e: HoundError) -> int:
+        """A part did not start: the report says what was sent and who answered; exit 4."""
+        startup = getattr(robot_if, "startup_report", lambda: None)()
+        if args.report:
+            Path(args.report).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.report).write_text(json.dumps({
+                "policy": str(policy.path), "hw": args.hw, "interface": config.interface, "startup_failure": str(e),
+                "startup": startup, "bus": robot_if.health() if robot_if is not None else None,
+                "scheduler": scheduler, "host_cpu": cpu_model()}, indent=2))
+        if log is not None:
+            log.close({"startup_failure": str(e), "startup": startup})
+        return _fail(f"start-up failed: {e}", EXIT_STARTUP)
+
     try:
         if args.log:
             from hound_deploy.runlog import RunLog
@@ -205,14 +233,15 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
             log = RunLog(args.log, ring)
         try:
             opened = backend.open(can_log=str(log.can_log_path) if log else None)
-        except HoundError as e:
+        except HoundInitError as e:  # the simulated robot's process did not start
+            return startup_failure(e)
+        except HoundError as e:  # a channel or interface that cannot be opened: nothing was sent
             return _fail(str(e))
         robot_if = opened.robot
         try:
-            estimator = loop_estimator(args.estimator_process)
+            estimator = loop_estimator(args.estimator_process, args.start_timeout)
         except HoundError as e:
-            robot_if.stop()
-            return _fail(str(e))
+            return startup_failure(e)
         controller = Controller(robot_if, policy, WallClock(), estimator=estimator,
                                 supervisor_config=SupervisorConfig(stand_up_time=args.stand_up_time),
                                 telemetry=ring, truth=opened.truth)
@@ -238,9 +267,8 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
         if not args.no_dashboard:
             try:
                 dashboard = _start_dashboard(args, controller, ring, config)
-            except HoundError as e:  # the dashboard's errors, e.g. a busy port (names it)
-                robot_if.stop()
-                return _fail(str(e))
+            except HoundError as e:  # the dashboard's errors (its port was checked before anything started)
+                return startup_failure(e)
         if log:
             log.start()
         helpers = opened.processes + ((estimator.pid,) if getattr(estimator, "pid", None) else ())
@@ -254,6 +282,8 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
         try:
             result = controller.run(args.duration if args.duration else math.inf, schedule,
                                     should_stop=between_ticks)
+        except HoundInitError as e:  # the motors or the IMU did not answer at start-up
+            return startup_failure(e)
         except HoundError as e:  # a bus that failed while running
             if log:
                 log.close({"error": str(e)})
@@ -271,7 +301,7 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
             "timing_ms": timing_summary(result),
             "supervisor": {"clamped_target_ticks": controller.supervisor.clamped_targets,
                            "rate_limited_ticks": controller.supervisor.rate_limited},
-            "bus": robot_if.health(),
+            "bus": robot_if.health(), "startup": getattr(robot_if, "startup_report", lambda: None)(),
             "cpu_latency_us": latency.limit_us if latency is not None and latency.held else None,
             "scheduler": scheduler, "realtime_refused": rt_warnings, "loop_cpu": loop_cpu.cpu,
             "estimator": estimator.name, "estimator_readings_dropped": getattr(estimator, "dropped", 0),
@@ -293,6 +323,8 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
         if log:
             log.close(report)
             log = None
+        if (report["startup"] or {}).get("warning"):
+            print(f"hound-deploy: warning: {report['startup']['warning']}", file=sys.stderr)
         tm = report["timing_ms"]
         print(f"hound-deploy: {result.ticks} ticks, {result.overruns} overruns, {result.skipped} skipped, compute p99 "
               f"{tm['compute'].get('p99', float('nan')):.3f} ms, period error p99 "
@@ -303,6 +335,8 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
     finally:
         if log:
             log.close()
+        if robot_if is not None:
+            robot_if.stop()  # every bus closed, whatever happened (a second stop only closes)
         if opened is not None:
             opened.close()
         if estimator is not None:
@@ -310,6 +344,18 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
         if latency is not None:
             latency.close()
         loop_cpu.release()
+
+
+def _check_port(host: str, port: int) -> None:
+    """HoundInputError unless the dashboard could listen on host:port (checked before anything starts)."""
+    import socket
+
+    try:
+        with socket.create_server((host, port), reuse_port=False):
+            pass
+    except OSError as e:
+        raise HoundInputError(f"the dashboard cannot listen on {host}:{port} ({e.strerror or e}): another "
+                              "--dashboard-port, or --no-dashboard") from None
 
 
 def _start_dashboard(args, controller, ring, config):

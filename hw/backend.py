@@ -19,7 +19,8 @@ class CanBackend(RobotBackend):
             raise HoundInputError("--sim-fault needs --hw sim")
         self.config = load_config(options.config_path).with_channels(list(options.channels),
                                                                      options.interface or DEFAULT_INTERFACE)
+        self.start_timeout = options.start_timeout
 
     def open(self, can_log: str | None = None) -> OpenedRobot:
-        robot = CanRobot(self.config, can_log=can_log)
+        robot = CanRobot(self.config, can_log=can_log, start_timeout=self.start_timeout)
         return OpenedRobot(robot)

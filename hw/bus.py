@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from hound_deploy.errors import HoundOperationError
+from hound_deploy.errors import HoundInitError, HoundOperationError
 from hound_deploy.interface import CONTROL_PERIOD_S
 from hound_deploy.robot import JOINT_NAMES
 from hw import protocol
@@ -42,7 +42,22 @@ FIELDS_PER_MOTOR = ("replies", "misses", "late", "malformed", "driver_errors", "
 
 
 class MotorBusError(HoundOperationError):
-    """The bus could not be opened, or motors did not answer at start-up (names them)."""
+    """The bus could not be opened or failed while running."""
+
+
+class MotorStartupError(MotorBusError, HoundInitError):
+    """Motors (or the IMU) did not answer at start-up: names them; ``startup`` is what was sent,
+    who answered and how fast (``MotorBus.startup``)."""
+
+    def __init__(self, message: str, startup: dict) -> None:
+        super().__init__(message)
+        self.startup = startup
+
+
+START_WAIT_S = 30.0
+"""Default start-up budget [s]: enter-motor-mode is asked again, each wait twice the last, until
+every motor answered or this much time passed (``hound-deploy --start-timeout``)."""
+START_ATTEMPTS_MIN = 5
 
 
 @dataclass
@@ -230,6 +245,8 @@ class MotorBus:
         self._last = None
         self._final: MotorReadings | None = None  # the pending exchange's readings, finished in the slack
         self._closed = False
+        self.startup: dict | None = None
+        """What ``start`` sent, who answered and how fast (None before it)."""
 
     @staticmethod
     def _open(config: HardwareConfig) -> dict[str, can.BusABC]:
@@ -448,22 +465,54 @@ class MotorBus:
         frames = np.tile(np.frombuffer(frame, dtype=np.uint8), (len(motors), 1))
         return self.exchange_frames(frames, motors, timeout=timeout)
 
-    def start(self, attempts: int = 5, timeout: float | None = None) -> MotorReadings:
-        """Enter motor mode and confirm every motor answers; MotorBusError names the silent ones.
+    def start(self, budget: float = START_WAIT_S, first_wait: float | None = None) -> MotorReadings:
+        """Enter motor mode and confirm every motor answers; ``MotorStartupError`` names the silent ones.
 
-        Motors that did not answer are asked again, up to ``attempts`` times, each waiting
-        ``timeout`` (default: 5 reply deadlines, at least 50 ms)."""
-        timeout = max(0.05, 5 * self.config.reply_timeout) if timeout is None else timeout
-        answered = np.zeros(len(self.ids), dtype=bool)
-        for _ in range(attempts):
-            r = self.special(protocol.ENTER_MOTOR_MODE, np.flatnonzero(~answered), timeout=timeout)
+        Motors that did not answer are asked again, each wait twice the last (from ``first_wait``,
+        default 5 reply deadlines, at least 50 ms), at least ``START_ATTEMPTS_MIN`` times and
+        until ``budget`` [s] has passed. ``startup`` records it: frames sent, attempts, the reply
+        time of each motor that answered [ms], the silent ones, the late replies; a machine or bus
+        slower than the config's deadline is named in the error, or in ``startup["warning"]``."""
+        wait = max(0.05, 5 * self.config.reply_timeout) if first_wait is None else first_wait
+        n = len(self.ids)
+        answered = np.zeros(n, dtype=bool)
+        reply_ms = np.full(n, np.nan)
+        late0 = self.stats["late"].copy()
+        rec = self.startup = {"budget_s": budget, "first_wait_s": wait, "reply_deadline_ms": 1e3 * self.config.reply_timeout,
+                              "enter_motor_mode_frames": 0, "attempts": 0}
+        t0 = time.monotonic()
+        r = None
+        while not answered.all():
+            if rec["attempts"] >= START_ATTEMPTS_MIN and time.monotonic() - t0 >= budget:
+                break
+            asked = np.flatnonzero(~answered)
+            r = self.special(protocol.ENTER_MOTOR_MODE, asked, timeout=wait)
+            rec["enter_motor_mode_frames"] += len(asked)
+            rec["attempts"] += 1
+            new = r.fresh & ~answered
+            reply_ms[new] = 1e3 * r.latency[new]
             answered |= r.fresh
-            if answered.all():
-                self.consecutive_misses[:] = 0
-                return r
+            wait = min(2 * wait, max(0.05, budget - (time.monotonic() - t0)))
+        late = self.stats["late"] - late0
+        rec.update({"seconds": time.monotonic() - t0,
+                    "reply_ms": {JOINT_NAMES[i]: round(float(reply_ms[i]), 3) for i in np.flatnonzero(answered)},
+                    "silent": [JOINT_NAMES[i] for i in np.flatnonzero(~answered)],
+                    "late_replies": {JOINT_NAMES[i]: int(late[i]) for i in np.flatnonzero(late)}})
+        slowest = float(np.nanmax(reply_ms)) if answered.any() else math.nan
+        if slowest > 1e3 * self.config.reply_timeout:
+            rec["warning"] = (f"the drivers answered enter-motor-mode in up to {slowest:.1f} ms, beyond the "
+                              f"config's {1e3 * self.config.reply_timeout:.1f} ms reply deadline: this machine or "
+                              "bus is slower than the config's timing (raise reply_timeout and miss_budget in a "
+                              "copy of the config, --config; README: 'On a slow machine')")
+        if answered.all():
+            self.consecutive_misses[:] = 0
+            return r
         silent = [f"{JOINT_NAMES[i]} (id {self.ids[i]})" for i in np.flatnonzero(~answered)]
-        self.special(protocol.EXIT_MOTOR_MODE, timeout=timeout)
-        raise MotorBusError(f"motors did not answer enter-motor-mode on {self.channels}: {', '.join(silent)}")
+        self.special(protocol.EXIT_MOTOR_MODE, timeout=min(wait, 0.05))
+        why = (f"; {int(late.sum())} replies came after their window: this machine or bus answers slower than the "
+               f"config's timing (--start-timeout S waits longer; README: 'On a slow machine')") if late.any() else ""
+        raise MotorStartupError(f"motors did not answer enter-motor-mode on {self.channels} within "
+                                f"{rec['seconds']:.1f} s ({rec['attempts']} tries): {', '.join(silent)}{why}", rec)
 
     def wait_imu(self, timeout: float) -> bool:
         """Process incoming frames until a fresh IMU sample arrived (True) or ``timeout`` s passed."""

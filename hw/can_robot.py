@@ -7,7 +7,7 @@ import numpy as np
 import can
 
 from hound_deploy.interface import JointCommand, RobotInterface, RobotState
-from hw.bus import FrameLog, MotorBus, MotorBusError, MotorReadings
+from hw.bus import START_WAIT_S, FrameLog, MotorBus, MotorReadings, MotorStartupError
 from hw.config import HardwareConfig, load_config
 from hw.imu_frames import imu_ids
 from hw.transmission import Transmission
@@ -17,8 +17,10 @@ class CanRobot(RobotInterface):
     """HOUND over CAN: joint-space commands in, joint-space state out (JOINT_NAMES order)."""
 
     def __init__(self, config: HardwareConfig | None = None, buses: dict[str, can.BusABC] | None = None,
-                 damping_kd: float = 2.0, can_log: str | None = None) -> None:
-        """``can_log``: path of a candump-format .log that records every frame sent and received."""
+                 damping_kd: float = 2.0, can_log: str | None = None, start_timeout: float = START_WAIT_S) -> None:
+        """``can_log``: path of a candump-format .log that records every frame sent and received;
+        ``start_timeout`` [s]: the longest ``start`` waits for the drivers' answers and the IMU."""
+        self.start_timeout = start_timeout
         self.config = config or load_config()
         self.transmission = Transmission(self.config.transmission)
         frame_log = FrameLog(can.CanutilsLogWriter(can_log)) if can_log else None
@@ -30,15 +32,17 @@ class CanRobot(RobotInterface):
         self._started = False
 
     def start(self) -> None:
-        """Motor mode on every driver (named error if one is silent), then wait for the IMU and
-        answer with one damping exchange, so that the first reading is complete."""
-        self._readings = self.bus.start()
+        """Motor mode on every driver (``MotorStartupError`` naming the silent ones), then wait for
+        the IMU and answer with one damping exchange, so that the first reading is complete."""
+        self._readings = self.bus.start(budget=self.start_timeout)
         self._started = True
-        if not self.bus.wait_imu(max(0.5, 10 * self.config.imu.stale_after)):
+        if not self.bus.wait_imu(min(self.start_timeout, max(0.5, 10 * self.config.imu.stale_after))):
             self.stop()
             ids = ", ".join(f"0x{i:03X}" for i in imu_ids(self.config.imu.base_id))
-            raise MotorBusError(f"no IMU samples on {self.config.imu.channel} (ids {ids}) after motor mode; "
-                                "motors switched off again")
+            self.bus.startup["imu"] = False
+            raise MotorStartupError(f"no IMU samples on {self.config.imu.channel} (ids {ids}) after motor mode; "
+                                    "motors switched off again", self.bus.startup)
+        self.bus.startup["imu"] = True
         zeros = np.zeros(12)
         kd = self.transmission.gains_to_motor(np.full(12, self.damping_kd))
         self._readings = self.bus.exchange(zeros, zeros, zeros, kd, zeros)
@@ -94,3 +98,7 @@ class CanRobot(RobotInterface):
 
     def health(self) -> dict:
         return self.bus.report()
+
+    def startup_report(self) -> dict | None:
+        """What ``start`` sent and who answered, how fast (``MotorBus.startup``), or None before it."""
+        return self.bus.startup

@@ -59,8 +59,14 @@ Gotchas (handled here)
   refused too.
 * The reply may carry the previous state and replies can be lost (no
   retransmission, one shared id): callers must tolerate missing replies.
-* Set-zero makes the driver stop answering for ~1 s; the driver watchdog
-  (~25 ms) zeroes kp, kd and t (joint goes limp, not damped).
+* The driver answers every frame on its id, the three special frames
+  included, with the state it held when the frame arrived: the public
+  motor-controller firmware (Ben Katz's ``motorcontrol``, ``onMsgReceived``)
+  handles enter / exit motor mode, set-zero (``spi.ZeroPosition()``) or a
+  command, then always ``pack_reply`` (θ, ω, i_q·K_t of its last control
+  cycle) and ``can.write``. So a set-zero reply still reads the old position;
+  the next one reads the new zero. Its watchdog (~25 ms without a frame)
+  zeroes kp, kd and t (the joint goes limp, not damped).
 """
 
 from __future__ import annotations

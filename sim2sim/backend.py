@@ -39,12 +39,13 @@ class SimBackend(RobotBackend):
             except ValueError as e:
                 raise HoundInputError(f"--sim-fault {spec}@{at:g}: {e}") from None
         self.config_path = options.config_path
+        self.start_timeout = options.start_timeout
         self.config = simulated_config(load_config(options.config_path))
 
     def open(self, can_log: str | None = None) -> OpenedRobot:
-        sim = SimProcess(self.config.channels, self.config_path).start()
+        sim = SimProcess(self.config.channels, self.config_path, start_timeout=self.start_timeout).start()
         try:
-            robot = CanRobot(self.config, buses=sim.buses, can_log=can_log)
+            robot = CanRobot(self.config, buses=sim.buses, can_log=can_log, start_timeout=self.start_timeout)
         except BaseException:
             sim.stop()
             raise

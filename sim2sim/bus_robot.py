@@ -4,9 +4,11 @@ MuJoCo physics of the project's robot file behind twelve emulated MIT-style moto
 an IMU, speaking the frames of ``hw.protocol`` / ``hw.imu_frames`` on python-can buses. As the
 public firmware does, each driver
 
-- starts disabled and answers enter / exit motor mode and set-zero (then stays silent ~1 s);
-- answers every frame on the master id with its state packed *before* the command is applied
-  (6 or 8 bytes: temperature and error code);
+- starts disabled and answers every frame on its id, enter / exit motor mode and set-zero
+  included (``hw.protocol`` cites the firmware), on the master id with its state packed *before*
+  the frame is applied (6 or 8 bytes: temperature and error code); ``set_zero_dead_time`` [s]
+  (default 0, as that firmware) makes a driver silent for that long after a set-zero, for a
+  firmware that stores the zero in flash;
 - runs τ_m = kp (p* − θ_m) + kd (v* − ω_m) + t_ff in motor space at the physics rate (1 kHz),
   clamped to its torque range; joint torques are Mᵀ τ_m through the configured transmission;
 - goes limp (kp = kd = t = 0) when no command arrived for ``watchdog`` (25 ms).
@@ -38,7 +40,6 @@ from hw.socketpair_bus import SocketPairBus
 from hw.imu_frames import STATUS_VALID, ImuSample, encode_imu
 from sim2sim.physics import HoundPhysics
 
-SET_ZERO_SILENCE_S = 1.0
 WAKE_PERIOD_S = 0.002
 """The physics thread wakes every 2 ms and runs the steps due (each wake-up of a Python thread
 costs the host loop interpreter-lock time); a command takes effect at the next wake-up."""
@@ -109,11 +110,17 @@ class SimulatedHound:
 
     def __init__(self, config: HardwareConfig, buses: dict[str, can.BusABC] | None = None, *,
                  interface: str | None = None, fixed_base: bool = False, reply_bytes: int = 8,
-                 imu_rate: float = 500.0, seed: int = 0, realtime_factor: float = 1.0) -> None:
+                 imu_rate: float = 500.0, seed: int = 0, realtime_factor: float = 1.0,
+                 set_zero_dead_time: float = 0.0) -> None:
         """``realtime_factor`` < 1 runs physics slower than real time (e.g. under CPU emulation);
-        the drivers' watchdog counts simulated time."""
+        the drivers' watchdog counts simulated time. ``set_zero_dead_time`` [s of simulated time]:
+        how long a driver ignores every frame after answering a set-zero (0: none, as the public
+        firmware)."""
         if not realtime_factor > 0:
             raise HoundInputError(f"realtime_factor must be > 0, got {realtime_factor}")
+        if not (math.isfinite(set_zero_dead_time) and set_zero_dead_time >= 0):
+            raise HoundInputError(f"set_zero_dead_time must be >= 0 s, got {set_zero_dead_time}")
+        self.set_zero_dead_time = set_zero_dead_time
         self.realtime_factor = realtime_factor
         self.config = config
         self.physics = HoundPhysics(config, fixed_base)
@@ -217,9 +224,9 @@ class SimulatedHound:
             elif data == protocol.EXIT_MOTOR_MODE:
                 ph.enabled[i] = False
             elif data == protocol.SET_ZERO:
-                ph.transmission.offset[i] -= ph.motor_pos[i]  # this position reads as zero from now on
-                self.silent_until[i] = ph.sim_time + SET_ZERO_SILENCE_S
-                return None
+                ph.transmission.offset[i] -= ph.motor_pos[i]  # this position reads as zero from now on,
+                ph.motor_pos[i] = 0.0  # the next reply included (before the physics' next step)
+                self.silent_until[i] = ph.sim_time + self.set_zero_dead_time
             else:
                 ph.setpoint[i] = protocol.decode_command(data, ph.ranges[i])
             ph.last_command[i] = ph.sim_time

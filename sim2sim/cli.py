@@ -394,6 +394,9 @@ def sim_robot_parser() -> argparse.ArgumentParser:
                         "error=JOINT:CODE, imu-stale, bus-off, tilt=DEG; repeatable")
     p.add_argument("--realtime-factor", type=float, default=1.0,
                    help="simulated seconds per wall second (below 1 on slow machines; default %(default)s)")
+    p.add_argument("--set-zero-dead-time", type=float, default=0.0, metavar="S",
+                   help="seconds a driver ignores every frame after answering set-zero (default 0: it answers "
+                        "and goes on at once, as the public motor-controller firmware)")
     p.add_argument("--control", action="store_true",
                    help="read commands on stdin, one per line: 'fault SPEC', 'status' (prints one JSON line), "
                         "'reply-bytes 6|8', 'quit'")
@@ -445,7 +448,7 @@ def sim_robot_main(argv: list[str] | None = None) -> int:
         return 2
     try:
         sim = SimulatedHound(config, fixed_base=args.fixed_base, reply_bytes=args.reply_bytes,
-                             realtime_factor=args.realtime_factor)
+                             realtime_factor=args.realtime_factor, set_zero_dead_time=args.set_zero_dead_time)
     except ValueError as e:
         print(f"hound-sim-robot: {e}", file=sys.stderr)
         return 2

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from hound_deploy.errors import HoundInitError
-from hound_deploy.child import ChildError, SharedRecord, end_child, start_child
+from hound_deploy.child import START_TIMEOUT_S, ChildError, SharedRecord, end_child, start_child
 from hw.config import HardwareConfig, load_config
 from hw.socketpair_bus import SocketPairBus, socket_pair
 
@@ -86,8 +86,11 @@ class SimProcess:
     to ``channels``' names. ``buses``: this process's end of each link, by channel name."""
 
     def __init__(self, channels: list[str] | tuple[str, ...], config_path: str | Path | None = None, *,
-                 seed: int = 0, reply_bytes: int = 8, fixed_base: bool = False) -> None:
+                 seed: int = 0, reply_bytes: int = 8, fixed_base: bool = False,
+                 start_timeout: float = START_TIMEOUT_S) -> None:
+        """``start_timeout`` [s]: how long ``start`` waits for the child's robot to answer."""
         self.channels = list(channels)
+        self.start_timeout = start_timeout
         self.config_path = config_path
         self.seed, self.reply_bytes, self.fixed_base = seed, reply_bytes, fixed_base
         self.buses: dict[str, SocketPairBus] = {}
@@ -115,7 +118,8 @@ class SimProcess:
         self._control, self._truth = control, TruthBuffer(truth_fd)
         self.buses = {ch: SocketPairBus(ch, sock=s) for ch, (s, _) in ends.items()}
         try:
-            self.proc = start_child(cmd, child_fds, control, "the simulated robot")
+            self.proc = start_child(cmd, child_fds, control, "the simulated robot", timeout=self.start_timeout,
+                                    way_out="a slow or loaded machine: give it longer with --start-timeout S")
         except ChildError as e:
             self.stop()
             raise SimProcessError(str(e)) from None

@@ -35,13 +35,15 @@ def default_estimator(config: "EstimatorConfig | str | None" = None, name: str =
     return ESTIMATORS[name](config)
 
 
-def loop_estimator(own_process: bool = False) -> Estimator:
+def loop_estimator(own_process: bool = False, start_timeout: float | None = None) -> Estimator:
     """The estimator ``hound-deploy`` runs: the default one in a process of its own
-    (``ProcessEstimator``, started here; one reading behind), or to run inside the tick."""
+    (``ProcessEstimator``, started here, waiting up to ``start_timeout`` [s] for it; one reading
+    behind), or to run inside the tick."""
     if own_process:
         from hound_deploy.estimation.process import ProcessEstimator
 
-        return ProcessEstimator().start()
+        kw = {} if start_timeout is None else {"start_timeout": start_timeout}
+        return ProcessEstimator(**kw).start()
     return default_estimator()
 
 

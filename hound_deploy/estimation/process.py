@@ -33,12 +33,14 @@ from pathlib import Path
 import numpy as np
 
 from hound_deploy.errors import HoundInputError
-from hound_deploy.child import ChildError, SharedRecord, end_child, start_child
+from hound_deploy.child import START_TIMEOUT_S, ChildError, SharedRecord, end_child, start_child
 from hound_deploy.estimation.base import N_LEGS, Estimate, Estimator
 from hound_deploy.gait import GaitState
 from hound_deploy.interface import RobotState
 
 _UPDATE, _RESET_WITH_STATE, _RESET = 0.0, 1.0, 2.0
+START_WAY_OUT = ("a slow or loaded machine: give it longer with --start-timeout S, or run the estimator inside "
+                 "the loop with --no-estimator-process")
 
 # input message (float64): kind, time (sum of dts), dt, stamp, then the reading and the gait
 _IN = {"kind": 1, "time": 1, "dt": 1, "stamp": 1, "q": 12, "dq": 12, "tau": 12, "quat_wxyz": 4, "gyro": 3,
@@ -114,12 +116,14 @@ class ProcessEstimator(Estimator):
     """The estimator ``name`` (``ESTIMATORS``) with ``config`` (a TOML path or None) in a child
     process; ``update`` returns the estimate of the previous reading (see the module)."""
 
-    def __init__(self, name: str = "linear_kf", config: str | Path | None = None, max_age: float = 0.05) -> None:
+    def __init__(self, name: str = "linear_kf", config: str | Path | None = None, max_age: float = 0.05,
+                 start_timeout: float = START_TIMEOUT_S) -> None:
+        """``start_timeout`` [s]: how long ``start`` waits for the child's ready message."""
         from hound_deploy.estimation import ESTIMATORS
 
         if name not in ESTIMATORS:
             raise HoundInputError(f"unknown estimator {name!r}; known: {sorted(ESTIMATORS)}")
-        self.inner, self.config, self.max_age = name, config, max_age
+        self.inner, self.config, self.max_age, self.start_timeout = name, config, max_age, start_timeout
         self.name = f"{name} (own process)"
         self.proc: subprocess.Popen | None = None
         self._sock: socket.socket | None = None
@@ -145,7 +149,8 @@ class ProcessEstimator(Estimator):
             cmd += ["--config", str(self.config)]
         self._sock, self._out = mine, EstimateBuffer(out_fd)
         try:
-            self.proc = start_child(cmd, [theirs.fileno(), out_fd], mine, "the estimator's process")
+            self.proc = start_child(cmd, [theirs.fileno(), out_fd], mine, "the estimator's process",
+                                    timeout=self.start_timeout, way_out=START_WAY_OUT)
         except ChildError:
             self.close()
             raise

@@ -173,3 +173,34 @@ def test_help_lists_the_options():
     for opt in ("--hw", "--interface", "--config", "--policy", "--command", "--command-file", "--duration",
                 "--report", "--log", "--sim-fault", "--no-dashboard", "--dashboard-port"):
         assert opt in r.stdout
+
+
+def test_silent_motors_are_a_start_up_failure(tmp_path):
+    """Nobody answers on the channel: exit 4 (not 'bad input'), one line naming the motors, a
+    report of what was sent and who answered, every bus closed (python-can's virtual bus)."""
+    rep = tmp_path / "r.json"
+    r = deploy("--hw", "nowhere0", "--interface", "virtual", "--start-timeout", "0.3", "--no-dashboard",
+               "--no-estimator-process", "--duration", "1", "--report", str(rep))
+    assert r.returncode == 4, r.stderr
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and "start-up failed: motors did not answer enter-motor-mode" in lines[0], r.stderr
+    assert "RH_roll (id 1)" in lines[0] and "LF_knee (id 12)" in lines[0]
+    assert "not properly shut down" not in r.stderr and "Traceback" not in r.stderr
+    startup = json.loads(rep.read_text())["startup"]
+    assert len(startup["silent"]) == 12 and startup["reply_ms"] == {} and startup["attempts"] >= 5
+    assert startup["enter_motor_mode_frames"] == 12 * startup["attempts"]
+
+
+def test_start_timeout_is_checked_and_named():
+    r = deploy("--hw", "sim", "--start-timeout", "nan", "--no-dashboard", "--duration", "1")
+    assert r.returncode == 2 and "--start-timeout" in r.stderr
+
+
+def test_a_busy_dashboard_port_is_found_before_anything_starts():
+    import socket
+
+    with socket.create_server(("127.0.0.1", 0)) as busy:
+        port = busy.getsockname()[1]
+        r = deploy("--hw", "sim", "--dashboard-port", str(port), "--duration", "1")
+    assert r.returncode == 2 and f"127.0.0.1:{port}" in r.stderr and "--dashboard-port" in r.stderr, r.stderr
+    assert "hound-deploy: stand.pt on sim" not in r.stdout  # the loop never started

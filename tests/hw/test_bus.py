@@ -9,7 +9,7 @@ import pytest
 from hound_deploy import robot
 from hound_deploy.interface import JointCommand
 from hw import protocol
-from hw.bus import MotorBusError
+from hw.bus import MotorBusError, MotorStartupError
 from hw.can_robot import CanRobot
 from hw.config import load_config
 from tests.hw.conftest import EMULATED_MISS_SHARE, TIMING, eventually, make_config, start_sim
@@ -121,10 +121,14 @@ def test_startup_names_silent_motors(can_channel):
     try:
         sim.apply("silent=LF_knee")
         sim.apply("silent=RH_roll")
-        r = CanRobot(cfg)
-        with pytest.raises(MotorBusError, match=r"RH_roll \(id 1\), LF_knee \(id 12\)"):
+        r = CanRobot(cfg, start_timeout=0.5)
+        with pytest.raises(MotorStartupError, match=r"RH_roll \(id 1\), LF_knee \(id 12\)") as failed:
             r.start()
         r.stop()
+        rec = failed.value.startup  # what was sent, who answered, how fast
+        assert rec["silent"] == ["RH_roll", "LF_knee"] and rec["attempts"] >= 5
+        assert set(rec["reply_ms"]) == set(robot.JOINT_NAMES) - {"RH_roll", "LF_knee"}
+        assert rec["enter_motor_mode_frames"] >= 12 + 2 * (rec["attempts"] - 1)  # the silent two each time
         assert eventually(lambda: not sim.status()["enabled"].any())  # start-up failure leaves motor mode off
     finally:
         sim.close()
@@ -135,8 +139,8 @@ def test_startup_needs_the_imu(can_channel):
     sim = start_sim(cfg)
     try:
         sim.apply("imu-stale")
-        r = CanRobot(cfg)
-        with pytest.raises(MotorBusError, match=r"no IMU samples on .* \(ids 0x700, 0x701, 0x702\)"):
+        r = CanRobot(cfg, start_timeout=1.0)
+        with pytest.raises(MotorStartupError, match=r"no IMU samples on .* \(ids 0x700, 0x701, 0x702\)"):
             r.start()
         assert eventually(lambda: not sim.status()["enabled"].any())  # motors off again
     finally:
@@ -297,3 +301,64 @@ def test_unknown_channel_or_interface():
     cfg = load_config().with_channels(["x"], "no-such-interface")
     with pytest.raises(MotorBusError, match="no-such-interface"):
         CanRobot(cfg)
+
+
+def _ask(peer: can.Bus, cfg, motor: int, data: bytes, timeout: float):
+    """One frame to ``motor`` (JOINT_NAMES index) from a peer stack; its decoded reply or None."""
+    mid = int(cfg.motor_ids[motor])
+    peer.send(can.Message(arbitration_id=mid, data=data, is_extended_id=False))
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        m = peer.recv(timeout=0.05)
+        if m is not None and m.arbitration_id == cfg.master_id and len(m.data) >= 6 and m.data[0] == mid:
+            return protocol.decode_reply(bytes(m.data), {mid: cfg.ranges[motor]})
+    return None
+
+
+def test_peer_protocol_sequence_is_answered_like_the_firmware(can_channel):
+    """A peer MIT-protocol stack's sequence against the simulated robot, frame by frame: set-zero,
+    enter motor mode, commands, exit; the firmware (``hw.protocol``) answers every one on the
+    master id with its state, the set-zero reply with the old position and the next with the new zero."""
+    interface, channel = can_channel
+    cfg = _config(can_channel)
+    sim = start_sim(cfg)
+    peer = can.Bus(interface=interface, channel=channel)
+    wait = 0.5 if interface == "virtual" else 5.0
+    knee = robot.JOINT_NAMES.index("RH_knee")
+    step = protocol.quantisation_step(cfg.ranges[knee])["p"]
+    try:
+        zero = _ask(peer, cfg, knee, protocol.SET_ZERO, wait)
+        after = _ask(peer, cfg, knee, protocol.SET_ZERO, wait)
+        assert zero is not None and after is not None, "set-zero must be answered"
+        assert abs(after.position) < 0.02 + step  # the new zero (a limp leg on the stand may sway a little)
+        assert _ask(peer, cfg, knee, protocol.ENTER_MOTOR_MODE, wait) is not None
+        assert eventually(lambda: sim.status()["enabled"][knee])
+        hold = protocol.encode_command(0.0, 0.0, 20.0, 1.0, 0.0, cfg.ranges[knee])
+        assert all(_ask(peer, cfg, knee, hold, wait) is not None for _ in range(5))
+        assert _ask(peer, cfg, knee, protocol.EXIT_MOTOR_MODE, wait) is not None
+        assert eventually(lambda: not sim.status()["enabled"][knee])
+    finally:
+        peer.shutdown()
+        sim.close()
+        if interface != "virtual":  # its RH_knee has a new zero: the next test gets a fresh robot
+            from tests.hw.conftest import RemoteSim
+
+            RemoteSim._shared.quit()
+            RemoteSim._shared = None
+
+
+def test_set_zero_dead_time_is_a_property_of_the_simulated_driver():
+    from sim2sim.bus_robot import SimulatedHound
+
+    cfg = make_config("virtual", "dead-time")
+    sim = SimulatedHound(cfg, fixed_base=True, set_zero_dead_time=0.3).start()
+    peer = can.Bus(interface="virtual", channel="dead-time")
+    try:
+        assert _ask(peer, cfg, 0, protocol.SET_ZERO, 0.5) is not None  # answered, then silent
+        assert _ask(peer, cfg, 0, protocol.ENTER_MOTOR_MODE, 0.05) is None
+        assert eventually(lambda: _ask(peer, cfg, 0, protocol.ENTER_MOTOR_MODE, 0.05) is not None)
+    finally:
+        peer.shutdown()
+        sim.stop()
+    with pytest.raises(ValueError, match="set_zero_dead_time"):
+        SimulatedHound(cfg, set_zero_dead_time=-1)
