@@ -110,3 +110,57 @@ def test_resume_from_other_task(tmp_path, capsys):
     assert "not 'tripod'" in capsys.readouterr().err
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     assert main(["export", str(tmp_path / "junk.pt"), "-o", str(tmp_path / "p.pt")]) == 2
+
+
+def _same_weights(a, b, prefixes=("actor.", "estimator.", "obs_norm.", "log_std")) -> bool:
+    sa, sb = a.state_dict(), b.state_dict()
+    return all(torch.equal(sa[k], sb[k]) for k in sa if k.startswith(prefixes))
+
+
+def test_resume_restores_weights_optimiser_and_curriculum(tmp_path):
+    r = Runner(get_task("gallop", num_envs=4), seed=0, log=False)
+    r.train(1, progress=False)
+    r.env.vx_max = 3.25  # as a curriculum that has risen
+    ck = r.save(tmp_path / "model_1.pt")
+    again = Runner(get_task("gallop", num_envs=4), seed=1, log=False)
+    assert not _same_weights(r.ac, again.ac)
+    again.resume(ck)
+    assert _same_weights(r.ac, again.ac, prefixes=("",))  # every tensor, critics included
+    assert again.iteration == 1 and again.total_steps == r.total_steps and again.env.vx_max == 3.25
+    assert again.ppo.optimizer.state_dict()["state"].keys() == r.ppo.optimizer.state_dict()["state"].keys()
+
+
+def test_warm_start_from_a_checkpoint_of_another_task(tmp_path):
+    trot = Runner(get_task("trot", num_envs=4), seed=0, log=False)
+    trot.train(1, progress=False)
+    ck = trot.save(tmp_path / "trot.pt")
+    gallop = Runner(get_task("gallop", num_envs=4), seed=1, log=False)
+    said = gallop.init_from(ck)
+    assert "'trot' iteration 1" in said
+    assert _same_weights(trot.ac, gallop.ac, prefixes=("",))  # same critics: those too
+    assert gallop.iteration == 0 and gallop.env.vx_max == get_task("gallop").env.commands.curriculum.start
+
+
+def test_warm_start_from_the_shipped_trot_bundle_reproduces_its_actions():
+    from hound_deploy.bundle import load
+
+    runner = Runner(get_task("gallop", num_envs=2), seed=0, log=False)
+    assert "critics fresh" in runner.init_from("policies/trot.pt")
+    bundle = load("policies/trot.pt")
+    obs = np.random.default_rng(0).normal(size=(8, runner.env.obs_size)).astype(np.float32)
+    with torch.no_grad():
+        ours = runner.ac.actor_mean(torch.from_numpy(obs)).clamp(-4, 4).numpy()
+    theirs = np.stack([bundle.act(o[None])[0] for o in obs])
+    np.testing.assert_allclose(ours, theirs, atol=1e-5)
+
+
+def test_warm_start_refuses_another_contract(tmp_path, capsys):
+    from hound_deploy.observation import DEFAULT_TERMS
+
+    short = replace(get_task("trot", num_envs=2), observation_terms=DEFAULT_TERMS[:-1])
+    ck = Runner(short, seed=0, log=False).save(tmp_path / "short.pt")
+    with pytest.raises(CheckpointError, match="observation size"):
+        Runner(get_task("gallop", num_envs=2), seed=0, log=False).init_from(ck)
+    assert main(["--task", "gallop", "--num-envs", "2", "--iterations", "1", "--init-from", "README.md",
+                 "--out", str(tmp_path / "run")]) == 2
+    assert "README.md" in capsys.readouterr().err
