@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hound_deploy.gait import GaitSpec, desirable_stance_range, effective_cycle, enforced_phases, percent_of_range
+from hound_deploy.gait import GaitClock, GaitSpec, desirable_stance_range, effective_cycle, enforced_phases, percent_of_range
 from hound_deploy.robot import LEG_NAMES
 from hound_deploy.rotations import pitch
 from hound_deploy.telemetry import foot_contacts
@@ -48,6 +48,28 @@ def stance_durations(contact: np.ndarray, t: np.ndarray, min_gap: float = 0.03) 
     return out
 
 
+def clock_footfall_order(offsets: np.ndarray) -> tuple[str, ...]:
+    """The legs in the order the clock sets them down (its stance starts where (p + φ_i) mod 1 = 0),
+    starting at RH; offsets (4,)."""
+    touchdown = np.mod(-np.asarray(offsets, dtype=float), 1.0)
+    return tuple(LEG_NAMES[i] for i in np.argsort(touchdown, kind="stable"))
+
+
+def footfall_agreement(contact: np.ndarray, t: np.ndarray, order: tuple[str, ...], min_gap: float = 0.03) -> float:
+    """Share of consecutive touchdowns (all legs, in time order) whose next leg is the one the
+    cyclic ``order`` names next; NaN with fewer than two touchdowns. A footfall order the clock
+    asks for scores near 1, another gait's far below (a trot's pairs land together: ~0.5)."""
+    events = []
+    for leg in range(contact.shape[1]):
+        c = _debounce(contact[:, leg], t, min_gap).astype(int)
+        events += [(t[i], LEG_NAMES[leg]) for i in np.flatnonzero(np.diff(c) == 1) + 1]
+    events.sort()
+    if len(events) < 2:
+        return float("nan")
+    following = {leg: order[(order.index(leg) + 1) % len(order)] for leg in order}
+    return float(np.mean([following[a] == b for (_, a), (_, b) in zip(events, events[1:])]))
+
+
 def effective_g(tele: dict) -> np.ndarray:
     """g_i (n, 4) as the gait constraint sees it: +1 (stance everywhere) in stand mode."""
     return effective_cycle(tele["gait_g"], np.nan_to_num(tele["stand"][:, 0]) > 0.5)
@@ -82,8 +104,11 @@ def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None) ->
     vel = tele["vel_true"][mask] if not np.all(np.isnan(tele["vel_true"])) else tele["vel_est"][mask]
     err = vel[:, 0] - cmd[:, 0]
     p = pitch(tele["quat"][mask])
+    _, offsets, _ = GaitClock(gait).timing((np.median(cmd, axis=0) if len(cmd) else np.zeros(3)).reshape(1, 3))
+    order = clock_footfall_order(offsets[0])
     return {
         "desirable_stance_range_s": [lo, hi], "legs": legs,
+        "footfall": {"clock_order": list(order), "agreement": footfall_agreement(c, t, order)},
         "schedule_agreement": schedule_agreement(c, g, gait.gait_bound) if np.isfinite(g).all() else None,
         "pitch_deg": {"mean": float(np.degrees(p.mean())), "std": float(np.degrees(p.std()))},
         "forward_speed": {"command_mean": float(cmd[:, 0].mean()), "mean": float(np.nanmean(vel[:, 0])),
