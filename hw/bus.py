@@ -269,7 +269,7 @@ class MotorBus:
         log = self.frame_log
         for k, i in enumerate(motors.tolist()):
             msg = can.Message(arbitration_id=self._motor_ids[i], data=data[k * width:(k + 1) * width],
-                              is_extended_id=False, timestamp=time.time(), check=False)
+                              is_extended_id=False, is_rx=False, timestamp=time.time(), check=False)
             try:
                 self._motor_bus[i].send(msg, timeout=0.001)
                 sent_at[i] = time.monotonic()

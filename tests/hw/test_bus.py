@@ -362,3 +362,24 @@ def test_set_zero_dead_time_is_a_property_of_the_simulated_driver():
         sim.stop()
     with pytest.raises(ValueError, match="set_zero_dead_time"):
         SimulatedHound(cfg, set_zero_dead_time=-1)
+
+
+def test_candump_log_marks_the_direction_of_each_frame(tmp_path):
+    """The loop's candump .log: frames it sent are ' T' (transmitted), frames it received ' R'."""
+    cfg = make_config("virtual", "direction")
+    sim = start_sim(cfg)
+    log = tmp_path / "run.can.log"
+    r = CanRobot(cfg, can_log=str(log))
+    try:
+        r.start()
+        _run(r, JointCommand(q=robot.NOMINAL_POSE, kp=KP, kd=KD), 10)
+    finally:
+        r.stop()
+        sim.close()
+    msgs = list(can.LogReader(str(log)))
+    ids = set(map(int, cfg.motor_ids))
+    sent = [m for m in msgs if m.arbitration_id in ids]
+    received = [m for m in msgs if m.arbitration_id == cfg.master_id]
+    assert len(sent) >= 12 * 10 and len(received) >= 12 * 5
+    assert not any(m.is_rx for m in sent) and all(m.is_rx for m in received)
+    assert " T\n" in log.read_text() and " R\n" in log.read_text()
