@@ -131,7 +131,8 @@ def deploy_main(argv: list[str] | None = None) -> int:
         return _fail(str(e))
     try:
         policy = bundle_mod.load(args.policy, runtime=args.policy_runtime)
-    except bundle_mod.BundleError as e:
+        _check_outputs(args)
+    except HoundError as e:
         return _fail(str(e))
     from hound_deploy.backends import RobotOptions, robot_backend
 
@@ -344,6 +345,40 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
         if latency is not None:
             latency.close()
         loop_cpu.release()
+
+
+MCAP_MAGIC = b"\x89MCAP"
+
+
+def _check_outputs(args) -> None:
+    """HoundInputError before anything starts for an output path that would overwrite an input (the
+    policy, the config, a command file) or a file of another kind, or that is a directory."""
+    inputs = {Path(p).resolve() for p in (args.policy, args.config, args.command_file) if p}
+    outputs = [("--report", args.report, lambda head: head.lstrip()[:1] in (b"{", b""))]
+    if args.log:
+        from hound_deploy.runlog import can_log_path
+
+        outputs += [("--log", args.log, lambda head: head.startswith(MCAP_MAGIC) or not head),
+                    ("--log (its CAN log)", str(can_log_path(args.log)), lambda head: head[:1] in (b"(", b""))]
+    for flag, path, same_kind in outputs:
+        if path is None:
+            continue
+        p = Path(path)
+        if p.resolve() in inputs:
+            raise HoundInputError(f"{flag} {path} is one of the run's inputs: choose another path")
+        if p.is_dir():
+            raise HoundInputError(f"{flag} {path} is a directory: give a file path")
+        if p.exists():
+            try:
+                with open(p, "rb") as f:
+                    head = f.read(16)
+            except OSError as e:
+                raise HoundInputError(f"{flag} {path}: cannot be written ({e.strerror})") from None
+            if not same_kind(head):
+                raise HoundInputError(f"{flag} {path} exists and is not an earlier output of this kind: "
+                                      "not overwritten (remove it or choose another path)")
+        elif not p.parent.is_dir() and flag == "--log":
+            raise HoundInputError(f"{flag} {path}: no directory {p.parent}")
 
 
 def _check_port(host: str, port: int) -> None:

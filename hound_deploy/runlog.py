@@ -57,6 +57,11 @@ def _jsonable(row: dict[str, np.ndarray], i: int) -> dict:
     return out
 
 
+def can_log_path(path: str | Path) -> Path:
+    """The candump .log beside the MCAP log ``path`` (``run.mcap`` → ``run.can.log``)."""
+    return Path(path).with_suffix(".can.log")
+
+
 class RunLog:
     """``start()`` the writer thread, ``event(...)`` for transitions/faults, ``close(report)``."""
 
@@ -82,7 +87,7 @@ class RunLog:
     @property
     def can_log_path(self) -> Path:
         """Where the raw CAN frames go (candump format), beside the MCAP file."""
-        return self.path.with_suffix(".can.log")
+        return can_log_path(self.path)
 
     def start(self) -> "RunLog":
         self._thread.start()

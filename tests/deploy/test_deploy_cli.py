@@ -204,3 +204,23 @@ def test_a_busy_dashboard_port_is_found_before_anything_starts():
         r = deploy("--hw", "sim", "--dashboard-port", str(port), "--duration", "1")
     assert r.returncode == 2 and f"127.0.0.1:{port}" in r.stderr and "--dashboard-port" in r.stderr, r.stderr
     assert "hound-deploy: stand.pt on sim" not in r.stdout  # the loop never started
+
+
+@pytest.mark.parametrize("flag, target, message", [
+    ("--log", "policy", "is one of the run's inputs"),
+    ("--log", "README.md", "exists and is not an earlier output"),
+    ("--report", "README.md", "exists and is not an earlier output"),
+    ("--report", "tests", "is a directory"),
+    ("--log", "no/such/dir/run.mcap", "no directory"),
+])
+def test_output_paths_are_checked_before_anything_starts(tmp_path, flag, target, message):
+    import shutil
+
+    policy = tmp_path / "stand.pt"
+    shutil.copy("policies/stand.pt", policy)
+    path = str(policy) if target == "policy" else target
+    before = policy.read_bytes()
+    r = deploy("--hw", "sim", "--policy", str(policy), "--no-dashboard", "--duration", "1", flag, path)
+    assert r.returncode == 2 and message in r.stderr, r.stderr
+    assert len([x for x in r.stderr.splitlines() if x.strip()]) == 1
+    assert policy.read_bytes() == before and open("README.md").read(8) == "# HOUND "
