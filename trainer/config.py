@@ -138,8 +138,9 @@ class SpeedCurriculum:
     start: float = 2.0
     step: float = 0.25
     band: float = 0.5
-    max_error: float = 0.3
-    success: float = 0.8
+    max_error: float = 0.4
+    """The target-velocity constraint's bound (Table I)."""
+    success: float = 0.7
     pool: int = 256
 
 
