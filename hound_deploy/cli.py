@@ -237,6 +237,9 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
         except HoundInitError as e:  # the simulated robot's process did not start
             return startup_failure(e)
         except HoundError as e:  # a channel or interface that cannot be opened: nothing was sent
+            if log is not None:
+                log.discard()
+                log = None
             return _fail(str(e))
         robot_if = opened.robot
         try:
@@ -271,6 +274,8 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
             except HoundError as e:  # the dashboard's errors (its port was checked before anything started)
                 return startup_failure(e)
         if log:
+            log.follow("transition", controller.supervisor.transitions, lambda x: x.to_dict())
+            log.follow("fault", controller.supervisor.faults)
             log.start()
         helpers = opened.processes + ((estimator.pid,) if getattr(estimator, "pid", None) else ())
         loop_cpu = LoopCpu(args.cpu, processes=helpers)
@@ -315,12 +320,6 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
         if args.report:
             Path(args.report).parent.mkdir(parents=True, exist_ok=True)
             Path(args.report).write_text(json.dumps(report, indent=2))
-        for e in result.transitions:
-            if log:
-                log.event("transition", e)
-        for f in result.faults:
-            if log:
-                log.event("fault", f)
         if log:
             log.close(report)
             log = None

@@ -1,17 +1,25 @@
 """Run logs that standard tools open: telemetry as MCAP (JSON messages with JSON schemas, so
 Foxglove reads it) and, on a CAN robot, the raw frames as a candump ``.log`` beside it.
 
-A writer thread drains the telemetry ring (``TelemetryReader``) every 0.1 s; the loop never
+A writer thread drains the telemetry ring (``TelemetryReader``) every 20 ms; the loop never
 waits for it. Topics: ``/telemetry`` (one message per tick), ``/events`` (supervisor
-transitions and faults), ``/summary`` (the run report, written at close).
+transitions and faults, as they happen when the loop hands them over with ``event``),
+``/summary`` (the run report, written at close).
+
+A kill or a power cut loses little: every ``SYNC_PERIOD_S`` the chunk in progress is finished
+and the file flushed and synced, so at most about a second of data is at risk; ``read_log``
+reads a log without its footer record by record (every whole message before the cut).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import struct
 import threading
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from mcap.writer import Writer
@@ -44,6 +52,8 @@ def event_type(e: dict) -> str | None:
 
 
 DRAIN_PERIOD_S = 0.02
+SYNC_PERIOD_S = 0.5
+"""Seconds between flushing and fsync-ing the log file."""
 """The writer takes the ring's new rows this often: two rows (~0.5 ms of JSON) per wake-up, so
 it never holds the interpreter long while the loop waits for it."""
 
@@ -83,6 +93,8 @@ class RunLog:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True, name="runlog")
         self.messages = 0
+        self._followed: list[tuple[str, list, Callable[[object], dict]]] = []
+        self._done: list[int] = []
 
     @property
     def can_log_path(self) -> Path:
@@ -100,7 +112,17 @@ class RunLog:
                                      data=json.dumps(payload).encode(), sequence=self.messages)
             self.messages += 1
 
+    def follow(self, event: str, items: list, to_dict: Callable[[object], dict] = dict) -> None:
+        """Write each entry appended to ``items`` (e.g. the supervisor's transitions) as an
+        ``event`` message within one drain period, from the writer thread."""
+        self._followed.append((event, items, to_dict))
+        self._done.append(0)
+
     def _drain(self) -> None:
+        for k, (event, items, to_dict) in enumerate(self._followed):
+            while self._done[k] < len(items):
+                self.event(event, to_dict(items[self._done[k]]))
+                self._done[k] += 1
         rows = self._reader.poll()
         n = len(rows["t"])
         for i in range(n):
@@ -108,21 +130,62 @@ class RunLog:
             self._put("/telemetry", rec, t=rec["t"] if rec["t"] is not None else None)
 
     def _loop(self) -> None:
+        last_sync = time.monotonic()
         while not self._stop.wait(DRAIN_PERIOD_S):
             self._drain()
+            if time.monotonic() - last_sync >= SYNC_PERIOD_S:
+                self._sync()
+                last_sync = time.monotonic()
+
+    def _sync(self) -> None:
+        """Everything written so far on disk: the chunk in progress finished, the file synced."""
+        with self._lock:
+            try:
+                self._writer.flush()
+                os.fsync(self._file.fileno())
+            except (OSError, ValueError):  # a full disk or a closed file: the run goes on
+                pass
 
     def event(self, event: str, payload: dict) -> None:
         self._put("/events", {"event": event, **payload}, t=payload.get("t"))
 
     def close(self, report: dict | None = None) -> None:
         self._stop.set()
-        self._thread.join(timeout=2.0)
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
         self._drain()
         if report is not None:
             self._put("/summary", report)
         with self._lock:
             self._writer.finish()
             self._file.close()
+
+
+    def discard(self) -> None:
+        """Close and remove the log and its CAN log: nothing was run (bad input)."""
+        self.close()
+        for p in (self.path, self.can_log_path):
+            p.unlink(missing_ok=True)
+
+
+def _stream_messages(f, take) -> None:
+    """Every whole message of an MCAP stream in order, up to where it breaks off (a log whose
+    writer was killed has no footer and may end inside a record)."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    topics: dict[int, str] = {}
+    records = StreamReader(f, skip_magic=False).records
+    while True:
+        try:
+            record = next(records)
+        except (StopIteration, McapError, EOFError, struct.error):
+            return  # the end, or the cut: what came before it is kept
+        if isinstance(record, Channel):
+            topics[record.id] = record.topic
+        elif isinstance(record, Message) and record.channel_id in topics:
+            take(topics[record.channel_id], record.data)
 
 
 class LogError(HoundInputError):
@@ -137,22 +200,36 @@ def read_log(path: str | Path) -> dict:
     path = Path(path)
     tele: dict[str, list] = {k: [] for k in FIELDS}
     events, summary = [], None
+
+    def take(topic: str, data: bytes) -> None:
+        nonlocal summary
+        d = json.loads(data)
+        if not isinstance(d, dict):
+            raise ValueError(f"a {topic} message is not a JSON object")
+        if topic == "/telemetry":
+            for k in FIELDS:
+                v = d.get(k)
+                tele[k].append(np.nan if v is None else v)
+        elif topic == "/events":
+            events.append(d)
+        elif topic == "/summary":
+            summary = d
+
     try:
         with open(path, "rb") as f:
-            reader = make_reader(f)
-            for schema, channel, message in reader.iter_messages():
-                d = json.loads(message.data)
-                if channel.topic == "/telemetry":
-                    for k in FIELDS:
-                        v = d.get(k)
-                        tele[k].append(np.nan if v is None else v)
-                elif channel.topic == "/events":
-                    events.append(d)
-                elif channel.topic == "/summary":
-                    summary = d
+            try:
+                for _, channel, message in make_reader(f).iter_messages():
+                    take(channel.topic, message.data)
+            except (McapError, EOFError, struct.error):  # no footer (a killed run): record by record
+                for rows in tele.values():
+                    rows.clear()
+                events.clear()
+                summary = None
+                f.seek(0)
+                _stream_messages(f, take)
     except FileNotFoundError:
         raise LogError(f"{path}: no such log") from None
-    except (McapError, ValueError, KeyError, EOFError, OSError) as e:
+    except (McapError, ValueError, KeyError, EOFError, OSError, struct.error) as e:
         raise LogError(f"{path}: not a readable hound run log ({type(e).__name__}: {e})") from None
     if summary is None and not tele["t"]:
         raise LogError(f"{path}: MCAP file without hound telemetry (foreign or empty)")

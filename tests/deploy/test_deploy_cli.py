@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from hound_deploy.realtime import CPU_LATENCY_DEVICE
@@ -224,3 +225,40 @@ def test_output_paths_are_checked_before_anything_starts(tmp_path, flag, target,
     assert r.returncode == 2 and message in r.stderr, r.stderr
     assert len([x for x in r.stderr.splitlines() if x.strip()]) == 1
     assert policy.read_bytes() == before and open("README.md").read(8) == "# HOUND "
+
+
+def test_a_killed_run_keeps_its_log(tmp_path):
+    """SIGKILL in the middle of a logged run: the log has no footer, yet every telemetry row up to
+    about a second before the kill and the transitions so far are read back."""
+    log = tmp_path / "run.mcap"
+    p = subprocess.Popen([*DEPLOY, "--hw", "sim", "--duration", "60", "--no-dashboard", "--log", str(log)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert "hound-deploy: stand.pt on sim" in p.stdout.readline()
+        deadline = time.monotonic() + 60
+        policy_at = None
+        while time.monotonic() < deadline:  # until the log on disk shows the policy in control
+            time.sleep(0.5)
+            try:
+                events = read_log(log)["events"]
+            except Exception:
+                continue
+            if any(e.get("dst") == "POLICY" for e in events):
+                policy_at = time.monotonic()
+                break
+        assert policy_at is not None, "the log never showed POLICY"
+        time.sleep(3.0)
+        p.kill()  # no cleanup of any kind runs
+        p.wait(timeout=10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    got = read_log(log)
+    assert got["summary"] is None  # the run never finished
+    states = [e["dst"] for e in got["events"] if e.get("event") == "transition"]
+    assert states[:3] == ["DAMPING", "STAND_UP", "POLICY"]
+    ticks = got["telemetry"]["tick"][:, 0]
+    t = got["telemetry"]["t"][:, 0]
+    assert np.all(np.diff(ticks) == 1)  # whole rows, none lost in between
+    policy_t = next(e["t"] for e in got["events"] if e.get("dst") == "POLICY")
+    assert t[-1] - policy_t >= 3.0 - 1.0 - 0.5  # at most ~1 s (sync period + a drain) lost at the kill
