@@ -44,6 +44,7 @@ import numpy as np
 from hound_deploy.errors import HoundInputError
 from hound_deploy import robot
 from hound_deploy.gait import GaitSpec
+from hound_deploy.interface import DRIVER_WATCHDOG_S, MIN_CONTROL_PERIOD_S
 from hound_deploy.observation import ObsTerm
 from hound_deploy.training_contract import ContractError, TrainingContract
 from hound_deploy.policy_runtime import (TOLERANCE, PolicyRuntime, PolicySource, RuntimeUnavailable, Selection, battery,
@@ -163,8 +164,12 @@ class Manifest:
                               f"{m.observation_size}")
         if np.any(m.default_pose < robot.JOINT_LOWER) or np.any(m.default_pose > robot.JOINT_UPPER):
             raise BundleError("manifest default_pose is outside the robot's joint limits")
-        if m.control_period <= 0 or m.action_scale <= 0 or m.action_clip <= 0:
-            raise BundleError("manifest control_period, action_scale and action_clip must be positive")
+        if m.action_scale <= 0 or m.action_clip <= 0:
+            raise BundleError("manifest action_scale and action_clip must be positive")
+        if not MIN_CONTROL_PERIOD_S <= m.control_period < DRIVER_WATCHDOG_S:
+            raise BundleError(f"manifest control_period {m.control_period} s: must lie in "
+                              f"[{MIN_CONTROL_PERIOD_S}, {DRIVER_WATCHDOG_S}) s (the drivers go limp after "
+                              f"{DRIVER_WATCHDOG_S * 1e3:.0f} ms without a frame)")
         if np.any(m.kp < 0) or np.any(m.kd < 0):
             raise BundleError("manifest kp/kd must be non-negative")
         return m

@@ -197,7 +197,7 @@ class Controller:
         c2 = pc()
         action = targets = None
         finite = np.isfinite(state.q).all() and np.isfinite(state.dq).all() and np.isfinite(state.quat_wxyz).all()
-        if finite:
+        if finite and sup.mode in (Mode.STAND_UP, Mode.POLICY):  # damping never waits for the policy
             feet = self.kin.foot_positions_body(state.q)
             raw = raw_inputs(quat_wxyz=state.quat_wxyz[None], gyro=state.gyro[None], q=state.q[None],
                              dq=state.dq[None], q_target_prev=self.prev_target[None], foot_pos_body=feet[None],

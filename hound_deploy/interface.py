@@ -16,6 +16,11 @@ N_JOINTS = 12
 CONTROL_PERIOD_S = 0.01
 """The policy's control period [s] (100 Hz): the default every bundle, trainer task and simulator
 starts from; a bundle's own ``control_period`` is what its loop runs."""
+DRIVER_WATCHDOG_S = 0.025
+"""A motor driver that gets no frame for this long goes limp (kp = kd = t = 0): every command,
+damping included, must reach it within this (the simulated drivers do the same)."""
+MIN_CONTROL_PERIOD_S = 0.001
+"""The shortest control period a bundle may ask for (the bus cannot carry 12 exchanges faster)."""
 
 
 @dataclass

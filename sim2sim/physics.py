@@ -16,13 +16,13 @@ import mujoco
 import numpy as np
 
 from hound_deploy.errors import HoundInputError
+from hound_deploy.interface import DRIVER_WATCHDOG_S
 from hound_deploy import robot
 from hw.config import HardwareConfig
 from hw.protocol import RangeTable
 from hw.transmission import Transmission
 from sim2sim.terrain import Scene, add_to_spec
 
-WATCHDOG_S = 0.025
 BELT_HALF_WIDTH = 10.0
 """m: the treadmill belt is 20 m wide, so a heading drift of a few degrees (no operator steers in
 simulation) does not walk the robot off its side within a run (0.5 °/s drift at 1 m/s: ~1.2 m in 15 s)."""
@@ -116,7 +116,7 @@ class HoundPhysics:
                 self._tilt(self.pending_tilt)
                 self.pending_tilt = None
             sp = self.setpoint
-            alive = self.enabled & (self.sim_time - self.last_command <= WATCHDOG_S)
+            alive = self.enabled & (self.sim_time - self.last_command <= DRIVER_WATCHDOG_S)
             tau_m = sp[:, 2] * (sp[:, 0] - self.motor_pos) + sp[:, 3] * (sp[:, 1] - self.motor_vel) + sp[:, 4]
             tau_m = np.clip(np.where(alive, tau_m, 0.0), self._t_lo, self._t_hi)
             if self.motor_region is not None:

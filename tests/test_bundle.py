@@ -163,6 +163,8 @@ def test_other_field_errors(tmp_path):
     cases = {
         "kp": (base | {"kp": [1.0] * 11}, "kp has shape"),
         "period": (base | {"control_period": "fast"}, "control_period must be a finite number"),
+        "slow": (base | {"control_period": 0.03}, r"control_period 0.03 s: must lie in \[0.001, 0.025\) s"),
+        "absurd": (base | {"control_period": 1e-6}, "the drivers go limp after 25 ms"),
         "terms": (base | {"observation_terms": [{"name": "bogus", "size": 1}]}, "unknown observation term"),
         "size": (base | {"observation_size": 7}, "observation_size 7"),
         "missing": ({k: v for k, v in base.items() if k != "gait"}, r"lacks fields \['gait'\]"),

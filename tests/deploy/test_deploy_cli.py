@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+import torch
 
 from hound_deploy.realtime import CPU_LATENCY_DEVICE
 from hound_deploy.runlog import read_log
@@ -262,3 +263,40 @@ def test_a_killed_run_keeps_its_log(tmp_path):
     assert np.all(np.diff(ticks) == 1)  # whole rows, none lost in between
     policy_t = next(e["t"] for e in got["events"] if e.get("dst") == "POLICY")
     assert t[-1] - policy_t >= 3.0 - 1.0 - 0.5  # at most ~1 s (sync period + a drain) lost at the kill
+
+
+class SlowPolicy(torch.nn.Module):
+    """A policy that takes ~0.1 s per call (zero actions): far past the drivers' 25 ms watchdog."""
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = torch.ones(256, 256)
+        for _ in range(400):
+            x = torch.tanh(x @ x * 1e-3)
+        return torch.zeros(obs.size(0), 12) + 0.0 * x.sum()
+
+
+def test_damping_frames_never_wait_for_a_slow_policy(tmp_path):
+    """The slow policy overruns in STAND_UP and the supervisor damps; from then on each motor gets
+    its damping frame every tick, well inside the 25 ms watchdog (the policy is not run)."""
+    import can
+
+    from hound_deploy.stand import stand_manifest
+
+    slow = tmp_path / "slow.pt"
+    torch.jit.save(torch.jit.script(SlowPolicy()), str(slow),
+                   _extra_files={"manifest.json": json.dumps(stand_manifest().to_dict())})
+    log = tmp_path / "run.mcap"
+    r = deploy("--hw", "sim", "--policy", str(slow), "--duration", "6", "--no-dashboard", "--log", str(log),
+               "--report", str(tmp_path / "r.json"), "--policy-runtime", "torchscript", timeout=180)
+    rep = json.loads((tmp_path / "r.json").read_text())
+    # its first calls hold the loop so long that a timing fault damps the robot
+    assert r.returncode == 3 and rep["faults"][0]["kind"] in ("overrun_streak", "stale_imu", "missing_replies"), r.stderr
+    damped_at = next(t["t"] for t in rep["transitions"] if t["dst"] == "DAMPING" and t["tick"] > 1)
+    frames = [m for m in can.LogReader(str(log.with_suffix(".can.log")))
+              if m.arbitration_id == 1 and not m.is_rx]
+    t = np.array([m.timestamp for m in frames])
+    t0 = time.time() - time.monotonic()  # the log's wall-clock stamps against the report's monotonic times
+    after = t[t > damped_at + t0 + 0.2]
+    gaps = np.diff(after)
+    assert len(after) > 200 and np.mean(gaps) < 0.015, (len(after), gaps.mean())
+    assert (gaps > 0.025).sum() <= 5, np.sort(gaps)[-10:]  # a loaded machine may stall now and then
