@@ -18,6 +18,7 @@ KINDS = {
     "tilt": "tilt",
     "joint_limit": "joint limit approach",
     "height": "height outside",
+    "estimate_lost": "state estimate invalid",
     "overrun_streak": "loop overrun streak",
     "non_finite_action": "non-finite action from the policy",
     "action_range": "action out of range",

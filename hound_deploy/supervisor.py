@@ -47,6 +47,7 @@ class SupervisorConfig:
     action_bound: float = 100.0  # |action| beyond this (far past any clip) is a fault
     overrun_streak: int = 5  # consecutive overrun ticks that are a fault
     stale_motors_allowed: int = 0  # motors past their miss budget tolerated at once
+    estimate_invalid_s: float = 0.5  # s the state estimate may stay invalid in POLICY (a dead estimator)
 
 
 def target_limits(config: SupervisorConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -94,6 +95,7 @@ class SafetySupervisor:
         self._stand_t0 = 0.0
         self._last_target: np.ndarray | None = None
         self._overruns = 0
+        self._estimate_valid_t = 0.0  # s: when the estimate was last valid in POLICY (or POLICY began)
         self.lo, self.hi = target_limits(self.config)
         self._near_lo = robot.JOINT_LOWER + self.config.joint_limit_margin  # measured joint below: fault
         self._near_hi = robot.JOINT_UPPER - self.config.joint_limit_margin
@@ -169,10 +171,17 @@ class SafetySupervisor:
             if near.any():
                 names = tuple(robot.JOINT_NAMES[i] for i in np.flatnonzero(near))
                 found.append(Fault("joint_limit", ", ".join(names), names))
-        if estimate is not None and self.mode == Mode.POLICY and getattr(estimate, "valid", False):
-            lo, hi = self.config.height_range
-            if not lo <= estimate.height <= hi:
-                found.append(Fault("height", f"[{lo}, {hi}] m: {estimate.height:.2f} m"))
+        if estimate is not None and self.mode == Mode.POLICY:
+            if getattr(estimate, "valid", False):
+                self._estimate_valid_t = t
+                lo, hi = self.config.height_range
+                if not lo <= estimate.height <= hi:
+                    found.append(Fault("height", f"[{lo}, {hi}] m: {estimate.height:.2f} m"))
+            elif t - self._estimate_valid_t > self.config.estimate_invalid_s:
+                found.append(Fault("estimate_lost", f"for {t - self._estimate_valid_t:.2f} s (the height check needs "
+                                                    f"it): {getattr(estimate, 'reason', '') or 'no reason given'}"))
+        else:
+            self._estimate_valid_t = t
         self._overruns = self._overruns + 1 if overrun else 0
         if self._overruns >= self.config.overrun_streak:
             found.append(Fault("overrun_streak", f"({self.config.overrun_streak} ticks in a row)"))
@@ -216,5 +225,6 @@ class SafetySupervisor:
     def enter_policy(self, tick: int, t: float) -> bool:
         if self.mode == Mode.STAND_UP and self._stand_progress(t) >= 1.0 and not self.latched:
             self._go(Mode.POLICY, tick, t, "stand-up done: policy in control")
+            self._estimate_valid_t = t  # the estimate's budget starts with the policy
             return True
         return False

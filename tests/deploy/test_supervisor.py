@@ -96,3 +96,23 @@ def test_overrun_streak_and_estop():
     sup = _in_policy()
     sup.fault(5, 0.5, Fault("estop", "dashboard"))
     assert sup.mode == Mode.DAMPING and sup.transitions[-1].reason == "fault: e-stop: dashboard"
+
+
+def test_an_estimate_invalid_too_long_is_its_own_fault():
+    """A dead estimator (estimates invalid, with their reason) is a fault of its own after
+    estimate_invalid_s; a low robot with a valid estimate is the height fault."""
+    from types import SimpleNamespace
+
+    lost = SimpleNamespace(valid=False, height=0.0, reason="estimate 0.31 s old: its process is behind or gone")
+    sup = _in_policy(SupervisorConfig(stand_up_time=0.1, estimate_invalid_s=0.5))
+    for k in range(40):  # 0.4 s: within the budget
+        sup.check(3 + k, 0.2 + 0.01 * (k + 1), _state(), overrun=False, estimate=lost)
+    assert sup.mode == Mode.POLICY
+    for k in range(40, 70):
+        sup.check(3 + k, 0.2 + 0.01 * (k + 1), _state(), overrun=False, estimate=lost)
+    assert sup.mode == Mode.DAMPING
+    f = sup.faults[0]
+    assert f["kind"] == "estimate_lost" and "behind or gone" in f["reason"] and f["tick"] == 3 + 50
+    low = _in_policy()
+    low.check(3, 0.21, _state(), overrun=False, estimate=SimpleNamespace(valid=True, height=0.1, reason=""))
+    assert low.faults[0]["kind"] == "height"
