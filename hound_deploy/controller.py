@@ -88,9 +88,9 @@ class Controller:
                  truth: Callable[[], dict] | None = None, auto_policy: bool = True,
                  idle_lead: float | None = IDLE_LEAD_S) -> None:
         """``idle_lead`` [s]: the extra ``robot.idle()`` before each deadline (None: none)."""
-        import torch
-
-        torch.set_num_threads(1)
+        torch = sys.modules.get("torch")  # a TorchScript policy loaded it; an ONNX one runs without it
+        if torch is not None:
+            torch.set_num_threads(1)
         self.robot = robot_if
         self.bundle = bundle
         self.manifest = m = bundle.manifest

@@ -300,3 +300,23 @@ def test_damping_frames_never_wait_for_a_slow_policy(tmp_path):
     gaps = np.diff(after)
     assert len(after) > 200 and np.mean(gaps) < 0.015, (len(after), gaps.mean())
     assert (gaps > 0.025).sum() <= 5, np.sort(gaps)[-10:]  # a loaded machine may stall now and then
+
+
+@pytest.mark.parametrize("name", ["stand", "trot"])
+def test_shipped_onnx_exports_act_as_their_bundles(name):
+    from hound_deploy import bundle
+
+    pt, ox = bundle.load(f"policies/{name}.pt"), bundle.load(f"policies/{name}.onnx", runtime="onnx")
+    assert ox.manifest.to_dict() == pt.manifest.to_dict()
+    obs = np.random.default_rng(0).normal(size=(64, pt.manifest.observation_size)).astype(np.float32)
+    np.testing.assert_allclose(ox.act(obs), pt.act(obs), atol=1e-5)
+
+
+def test_an_onnx_bundle_deploys_without_torch():
+    """The robot's computer needs no torch for an ONNX export (and starts much faster)."""
+    code = ("import sys; from hound_deploy.cli import deploy_main; "
+            "rc = deploy_main(['--hw', 'sim', '--policy', 'policies/stand.onnx', '--duration', '1', '--no-dashboard']); "
+            "print('torch imported:', 'torch' in sys.modules); sys.exit(rc)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "policy runtime onnx" in r.stdout and "torch imported: False" in r.stdout
