@@ -32,6 +32,8 @@ def _train_parser() -> argparse.ArgumentParser:
                        help="warm start from a checkpoint of any task or a policy bundle (e.g. policies/trot.pt) "
                             "of the same observation/action contract: its policy weights, a fresh run otherwise")
     p.add_argument("--baseline", action="store_true", help="paper's baseline: no barrier reward, air-time reward")
+    p.add_argument("--lifted-leg", choices=("RH", "LH", "RF", "LF"), default=None,
+                   help="tripod: the leg held up (default LF, as in the paper's experiment)")
     p.add_argument("--save-interval", type=int, default=50, help="iterations between checkpoints")
     p.add_argument("--max-minutes", type=float, default=None, help="stop after this much training wall time")
     p.add_argument("--torch-threads", type=int, default=2,
@@ -90,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.iterations < 1:
             raise HoundInputError(f"--iterations must be >= 1, got {args.iterations}")
         overrides = {} if args.num_envs is None else {"num_envs": args.num_envs}
-        task = get_task(args.task, baseline=args.baseline, **overrides)
+        task = get_task(args.task, baseline=args.baseline, lifted_leg=args.lifted_leg, **overrides)
         runner = Runner(task, seed=args.seed, out=args.out or f"runs/{task.name}{'_baseline' if task.baseline else ''}")
         if args.resume:
             runner.resume(args.resume)

@@ -360,11 +360,16 @@ class UnknownTaskError(TaskConfigError):
     pass
 
 
-def get_task(name: str, *, baseline: bool = False, **env_overrides) -> TaskConfig:
-    """The validated config of task ``name``; ``env_overrides`` replace EnvConfig fields (e.g. num_envs)."""
+def get_task(name: str, *, baseline: bool = False, lifted_leg: str | None = None, **env_overrides) -> TaskConfig:
+    """The validated config of task ``name``; ``lifted_leg``: the leg a tripod task holds up
+    (default its gait's, LF); ``env_overrides`` replace EnvConfig fields (e.g. num_envs)."""
     if name not in TASKS:
         raise UnknownTaskError(f"unknown task {name!r}; tasks are {sorted(TASKS)}")
     task = TASKS[name]()
+    if lifted_leg is not None:
+        if task.gait.lifted_leg is None:
+            raise TaskConfigError(f"task {name!r} holds no leg up (lifted_leg is for the tripod task)")
+        task = replace(task, gait=replace(task.gait, lifted_leg=lifted_leg))
     if env_overrides:
         bad = set(env_overrides) - set(EnvConfig.__dataclass_fields__)
         if bad:

@@ -164,3 +164,14 @@ def test_warm_start_refuses_another_contract(tmp_path, capsys):
     assert main(["--task", "gallop", "--num-envs", "2", "--iterations", "1", "--init-from", "README.md",
                  "--out", str(tmp_path / "run")]) == 2
     assert "README.md" in capsys.readouterr().err
+
+
+def test_the_tripods_lifted_leg_is_a_task_parameter(capsys):
+    assert get_task("tripod").gait.lifted_leg == "LF"  # the paper's experiment
+    assert get_task("tripod", lifted_leg="RF").gait.lifted_leg == "RF"
+    with pytest.raises(TaskConfigError, match="holds no leg up"):
+        get_task("trot", lifted_leg="RF")
+    with pytest.raises(ValueError, match="unknown leg 'XX'"):
+        get_task("tripod", lifted_leg="XX")
+    assert main(["--task", "trot", "--lifted-leg", "RF", "--iterations", "1"]) == 2
+    assert "holds no leg up" in capsys.readouterr().err
