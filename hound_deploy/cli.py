@@ -108,6 +108,8 @@ def deploy_main(argv: list[str] | None = None) -> int:
     # --- validate everything before touching a bus --------------------------------------------
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         return _fail(f"--duration must be a positive number of seconds, got {args.duration}")
+    if not (math.isfinite(args.stand_up_time) and args.stand_up_time > 0):
+        return _fail(f"--stand-up-time must be a positive number of seconds, got {args.stand_up_time}")
     if not (math.isfinite(args.start_timeout) and args.start_timeout > 0):
         return _fail(f"--start-timeout must be a positive number of seconds, got {args.start_timeout}")
     if not (math.isfinite(args.dashboard_rate) and args.dashboard_rate > 0):
@@ -140,9 +142,12 @@ def deploy_main(argv: list[str] | None = None) -> int:
     for text in args.sim_fault:
         spec, _, at = text.rpartition("@") if "@" in text else (text, "", "0")
         try:
-            sim_faults.append((float(at), spec))
+            t_fault = float(at)
         except ValueError:
-            return _fail(f"--sim-fault {text!r}: the time after @ must be seconds")
+            t_fault = math.nan
+        if not (math.isfinite(t_fault) and t_fault >= 0):
+            return _fail(f"--sim-fault {text!r}: the time after @ must be seconds >= 0")
+        sim_faults.append((t_fault, spec))
     try:
         backend = robot_backend(args.hw)
         backend.prepare(RobotOptions(None if args.hw == "sim" else tuple(args.hw.split(",")), args.interface,

@@ -20,6 +20,15 @@ class CommandError(HoundInputError):
     """A command string or schedule file is malformed (the message names the problem)."""
 
 
+COMMAND_LIMIT = 10.0
+"""|v_x|, |v_y| [m/s] and |ω_z| [rad/s] beyond this are not commands for this robot (a typo or an
+overflow); a bundle's trained ranges clamp what lies within."""
+
+
+def _plausible(values) -> bool:
+    return all(math.isfinite(v) and abs(v) <= COMMAND_LIMIT for v in np.ravel(values))
+
+
 def parse_command(text: str) -> tuple[float, float, float]:
     """``"VX,VY,WZ"`` -> floats; CommandError if not three finite numbers."""
     parts = text.split(",")
@@ -27,8 +36,8 @@ def parse_command(text: str) -> tuple[float, float, float]:
         values = tuple(float(p) for p in parts)
     except ValueError:
         raise CommandError(f"bad command {text!r}: expected VX,VY,WZ numbers, e.g. 0.5,0,0") from None
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise CommandError(f"bad command {text!r}: expected three finite numbers VX,VY,WZ")
+    if len(values) != 3 or not _plausible(values):
+        raise CommandError(f"bad command {text!r}: expected three finite numbers VX,VY,WZ within ±{COMMAND_LIMIT:g}")
     return values  # type: ignore[return-value]
 
 
@@ -45,9 +54,11 @@ class CommandSchedule:
     def from_file(cls, path: str | Path) -> "CommandSchedule":
         path = Path(path)
         try:
-            rows = list(csv.DictReader(path.read_text().splitlines()))
+            rows = list(csv.DictReader(path.read_text(encoding="utf-8").splitlines()))
         except OSError as e:
             raise CommandError(f"{path}: cannot read command file ({e.strerror})") from None
+        except UnicodeDecodeError:
+            raise CommandError(f"{path}: not a text (UTF-8) CSV file") from None
         if not rows or set(rows[0]) != {"t", "vx", "vy", "wz"}:
             raise CommandError(f"{path}: expected a CSV header t,vx,vy,wz and at least one row")
         try:
@@ -56,6 +67,8 @@ class CommandSchedule:
             raise CommandError(f"{path}: every cell must be a number") from None
         if not np.all(np.isfinite(data)) or np.any(np.diff(data[:, 0]) <= 0) or data[0, 0] < 0:
             raise CommandError(f"{path}: times must be finite, start at >= 0 and increase")
+        if not _plausible(data[:, 1:]):
+            raise CommandError(f"{path}: commands must be finite and within ±{COMMAND_LIMIT:g}")
         if data[0, 0] > 0:
             data = np.vstack([[0, 0, 0, 0], data])
         return cls(data[:, 0], data[:, 1:])

@@ -92,9 +92,11 @@ def validate_fault(spec: str) -> None:
     name, _, value = spec.partition("=")
     if name == "tilt":
         try:
-            float(value)
+            ok = math.isfinite(float(value)) and abs(float(value)) <= 180.0
         except ValueError:
-            raise HoundInputError(f"bad fault {spec!r}: use tilt=DEGREES") from None
+            ok = False
+        if not ok:
+            raise HoundInputError(f"bad fault {spec!r}: use tilt=DEGREES (a finite angle within ±180)")
     else:
         SimFaults().apply(spec)
 

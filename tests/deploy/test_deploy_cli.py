@@ -148,6 +148,13 @@ def test_sigint_damps_then_switches_off(tmp_path):
     (["--hw", "sim", "--cpu", "first"], "--cpu must be a CPU number"),
     (["--hw", "sim", "--sim-fault", "explode@1"], "bad fault"),
     (["--hw", "vcan0", "--sim-fault", "drop=0.1@1"], "--sim-fault needs --hw sim"),
+    (["--hw", "sim", "--command-file", "policies/stand.pt"], "not a text (UTF-8) CSV file"),
+    (["--hw", "sim", "--command", "1e300,0,0"], "within ±10"),
+    (["--hw", "sim", "--stand-up-time", "nan"], "--stand-up-time must be a positive"),
+    (["--hw", "sim", "--stand-up-time", "0"], "--stand-up-time must be a positive"),
+    (["--hw", "sim", "--stand-up-time", "-1"], "--stand-up-time must be a positive"),
+    (["--hw", "sim", "--sim-fault", "drop=0.1@nan"], "the time after @ must be seconds"),
+    (["--hw", "sim", "--sim-fault", "tilt=nan@1"], "a finite angle"),
 ])
 def test_bad_input_one_line_nonzero(args, message):
     r = deploy(*args, "--no-dashboard", "--duration" if "--duration" not in args else "--report",
