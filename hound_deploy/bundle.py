@@ -138,6 +138,12 @@ class Manifest:
         if missing:
             raise BundleError(f"manifest lacks fields {missing}")
         names = d["joint_names"]
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise BundleError(f"manifest field joint_names must be a list of joint names, got {type(names).__name__}")
+        for key, kind in (("provenance", dict), ("estimator_outputs", list), ("normalizer", str), ("robot", str)):
+            if key in d and not isinstance(d[key], kind):
+                raise BundleError(f"manifest field {key} must be a JSON {'object' if kind is dict else kind.__name__}, "
+                                  f"got {type(d[key]).__name__}")
         if list(names) != list(robot.JOINT_NAMES):
             extra = sorted(set(names) - set(robot.JOINT_NAMES))
             absent = sorted(set(robot.JOINT_NAMES) - set(names))
@@ -250,41 +256,47 @@ class Bundle:
             raise BundleError(f"{self.path or 'bundle'}: cannot export ONNX: {e}") from None
 
 
+def _checked_write(path: Path, write, check) -> Path:
+    """``write(tmp)`` beside ``path``, ``check(tmp)`` (BundleError: nothing is left, an existing
+    ``path`` untouched), then move it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial{path.suffix}")
+    try:
+        write(tmp)
+        check(tmp)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
 def save(module, manifest: Manifest, path: str | Path) -> Path:
-    """Script (if needed) and write ``module`` with ``manifest`` as a bundle; check it loads."""
+    """Script (if needed) and write ``module`` with ``manifest`` as a bundle, once it loads (a
+    refused bundle is not left behind, and does not replace an existing file)."""
     import torch
 
     with quiet_jit():
         scripted = module if isinstance(module, torch.jit.ScriptModule) else torch.jit.script(module)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     extra = {MANIFEST_FILE: json.dumps(manifest.to_dict(), indent=2)}
-    with quiet_jit():
-        torch.jit.save(scripted, str(path), _extra_files=extra)
-    try:
-        load(path)
-    except BundleError:
-        path.unlink()  # a refused bundle is not left behind
-        raise
-    return path
+
+    def write(tmp: Path) -> None:
+        with quiet_jit():
+            torch.jit.save(scripted, str(tmp), _extra_files=extra)
+
+    return _checked_write(Path(path), write, load)
 
 
 def save_onnx(bundle: Bundle, path: str | Path) -> Path:
-    """Write ``bundle`` as an ONNX model with its manifest in the metadata; check it loads and
+    """Write ``bundle`` as an ONNX model with its manifest in the metadata, once it loads and
     reproduces the bundle's actions (``policy_runtime.TOLERANCE``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(bundle.onnx_bytes())
-    try:
-        exported = load(path, runtime="onnx")
+    def check(tmp: Path) -> None:
+        exported = load(tmp, runtime="onnx")
         obs = battery(bundle.manifest.observation_size)
         diff = float(np.max(np.abs(exported.act(obs) - bundle.act(obs))))
         if not diff <= TOLERANCE:
             raise BundleError(f"{path}: the ONNX export differs from the bundle by {diff:.3g} > {TOLERANCE:g}")
-    except BundleError:
-        path.unlink()
-        raise
-    return path
+
+    return _checked_write(Path(path), lambda tmp: tmp.write_bytes(bundle.onnx_bytes()), check)
 
 
 def read_manifest(path: str | Path) -> Manifest:

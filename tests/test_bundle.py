@@ -25,7 +25,8 @@ class Mlp(torch.nn.Module):
 def _write_raw(path, manifest_dict, module=None):
     """Write a TorchScript file with an arbitrary manifest dict (bypassing validation)."""
     module = torch.jit.script(module or StandPolicy(132))
-    torch.jit.save(module, str(path), _extra_files={"manifest.json": json.dumps(manifest_dict)})
+    text = manifest_dict if isinstance(manifest_dict, str) else json.dumps(manifest_dict)  # str: as written
+    torch.jit.save(module, str(path), _extra_files={"manifest.json": text})
     return path
 
 
@@ -168,6 +169,10 @@ def test_other_field_errors(tmp_path):
         "terms": (base | {"observation_terms": [{"name": "bogus", "size": 1}]}, "unknown observation term"),
         "size": (base | {"observation_size": 7}, "observation_size 7"),
         "missing": ({k: v for k, v in base.items() if k != "gait"}, r"lacks fields \['gait'\]"),
+        "null_names": (base | {"joint_names": None}, "joint_names must be a list of joint names"),
+        "int_names": (base | {"joint_names": 5}, "joint_names must be a list"),
+        "provenance": (base | {"provenance": [1]}, "provenance must be a JSON object"),
+        "deep": ("[" * 100000 + "]" * 100000, "not valid JSON"),  # RecursionError inside, one line out
     }
     for name, (d, msg) in cases.items():
         with pytest.raises(BundleError, match=msg):
@@ -192,3 +197,18 @@ def test_manifest_readable_by_standard_tools():
         name = next(n for n in z.namelist() if n.endswith("extra/manifest.json"))
         d = json.loads(z.read(name))
     assert d["schema"] == "hound-policy-bundle" and d["schema_version"] == 2 and d["training"] is None
+
+
+def test_a_refused_bundle_is_neither_left_nor_written_over_a_good_one(tmp_path):
+    class NanPolicy(torch.nn.Module):
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            return torch.full((obs.size(0), 12), float("nan"))
+
+    good = bundle.save(StandPolicy(132), stand_manifest(), tmp_path / "p.pt")
+    before = good.read_bytes()
+    with pytest.raises(BundleError, match="non-finite actions"):
+        bundle.save(NanPolicy(), stand_manifest(), good)
+    assert good.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["p.pt"]
+    with pytest.raises(BundleError, match="non-finite actions"):
+        bundle.save(NanPolicy(), stand_manifest(), tmp_path / "new.pt")
+    assert not (tmp_path / "new.pt").exists()
