@@ -152,6 +152,9 @@ def deploy_main(argv: list[str] | None = None) -> int:
         backend = robot_backend(args.hw)
         backend.prepare(RobotOptions(None if args.hw == "sim" else tuple(args.hw.split(",")), args.interface,
                                      args.config, tuple(sorted(sim_faults)), args.start_timeout))
+        if backend.config.reply_timeout >= policy.manifest.control_period:
+            raise HoundInputError(f"the config's reply_timeout {backend.config.reply_timeout:g} s is not shorter than "
+                                  f"the policy's {policy.manifest.control_period:g} s control period")
         contract = _check_contract(args, policy, schedule, backend.config)
         if not args.no_dashboard:
             _check_port(args.dashboard_host, args.dashboard_port)

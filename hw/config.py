@@ -26,6 +26,25 @@ class ConfigError(HoundInputError):
     """A hardware configuration entry is missing or wrong."""
 
 
+MAX_REPLY_TIMEOUT_S = 1.0
+"""The longest reply deadline or IMU stale limit a config may set [s] (test benches under
+emulation need ~0.1 s; a robot's loop needs less than its control period, which hound-deploy checks)."""
+
+
+def _integer(x: Any, name: str) -> int:
+    """An integer id or count from TOML (not a bool, a fraction or a string)."""
+    if isinstance(x, bool) or not isinstance(x, int):
+        raise ConfigError(f"{name} must be an integer, got {x!r}")
+    return x
+
+
+def _real(x: Any, name: str) -> float:
+    """A finite number from TOML (not a bool or a string)."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        raise ConfigError(f"{name} must be a finite number, got {x!r}")
+    return float(x)
+
+
 @dataclass(frozen=True)
 class BusConfig:
     """One CAN channel and the motors on it (joint names and driver ids, same order)."""
@@ -76,8 +95,17 @@ class HardwareConfig:
             raise ConfigError("motor ids must be 1..0x7FF and differ from master_id")
         if self.imu.channel not in self.channels:
             raise ConfigError(f"imu channel {self.imu.channel!r} is not one of the buses {self.channels}")
-        if not (self.reply_timeout > 0 and self.miss_budget >= 1):
-            raise ConfigError("reply_timeout must be > 0 s and miss_budget >= 1")
+        if not (isinstance(self.reply_timeout, (int, float)) and 0 < self.reply_timeout <= MAX_REPLY_TIMEOUT_S):
+            raise ConfigError(f"reply_timeout must be in (0, {MAX_REPLY_TIMEOUT_S:g}] s, got {self.reply_timeout!r}")
+        if not (isinstance(self.miss_budget, int) and self.miss_budget >= 1):
+            raise ConfigError(f"miss_budget must be an integer >= 1, got {self.miss_budget!r}")
+        imu_ids = range(self.imu.base_id, self.imu.base_id + 3) if isinstance(self.imu.base_id, int) else range(0)
+        if not imu_ids or not (1 <= imu_ids[0] and imu_ids[-1] <= 0x7FF):
+            raise ConfigError(f"imu.base_id must be an integer id with base_id + 2 <= 0x7FF, got {self.imu.base_id!r}")
+        if clash := sorted(set(imu_ids) & (set(ids) | {self.master_id})):
+            raise ConfigError(f"imu ids {[hex(i) for i in imu_ids]} collide with motor or master ids {clash}")
+        if not (isinstance(self.imu.stale_after, (int, float)) and 0 < self.imu.stale_after <= MAX_REPLY_TIMEOUT_S):
+            raise ConfigError(f"imu.stale_after must be in (0, {MAX_REPLY_TIMEOUT_S:g}] s, got {self.imu.stale_after!r}")
         if set(self.motor_range) != set(JOINT_KINDS):
             raise ConfigError(f"motor_range needs exactly the kinds {JOINT_KINDS}")
 
@@ -120,9 +148,13 @@ def load_config(path: str | Path | None = None) -> HardwareConfig:
     """Read a hardware TOML file (default: the shipped HOUND config)."""
     path = Path(path) if path else DEFAULT_CONFIG_PATH
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such config file") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a text (UTF-8) TOML file") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read the config ({e.strerror})") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML ({e})") from None
     try:
@@ -136,9 +168,11 @@ def _from_dict(raw: dict[str, Any]) -> HardwareConfig:
     if unknown := set(raw) - known:
         raise ConfigError(f"unknown entries {sorted(unknown)}")
     try:
-        buses = tuple(BusConfig(str(b["channel"]), tuple(b["joints"]), tuple(int(i) for i in b["motor_ids"]))
-                      for b in raw["buses"])
-        ranges = {k: MotorRange(**{f: float(x) for f, x in v.items()}) for k, v in raw["motor_range"].items()}
+        buses = tuple(BusConfig(str(b["channel"]), tuple(b["joints"]),
+                                tuple(_integer(i, f"buses[{k}].motor_ids") for i in b["motor_ids"]))
+                      for k, b in enumerate(raw["buses"]))
+        ranges = {k: MotorRange(**{f: _real(x, f"motor_range.{k}.{f}") for f, x in v.items()})
+                  for k, v in raw["motor_range"].items()}
         tr = raw.get("transmission", {})
         sign = tr.get("sign", {})
         offset = tr.get("offset", {})
@@ -155,13 +189,21 @@ def _from_dict(raw: dict[str, Any]) -> HardwareConfig:
             raise ConfigError("transmission.coupling must be an invertible 3x3 matrix")
         if not all(math.isfinite(o) for o in offsets):
             raise ConfigError("transmission.offset entries must be finite")
-        imu = ImuConfig(**raw.get("imu", {}))
+        imu_raw = dict(raw.get("imu", {}))
+        if bad := set(imu_raw) - {"channel", "base_id", "stale_after"}:
+            raise ConfigError(f"imu: unknown entries {sorted(bad)}")
+        imu = ImuConfig(channel=str(imu_raw.get("channel", ImuConfig.channel)),
+                        base_id=_integer(imu_raw.get("base_id", ImuConfig.base_id), "imu.base_id"),
+                        stale_after=_real(imu_raw.get("stale_after", ImuConfig.stale_after), "imu.stale_after"))
         return HardwareConfig(
             buses=buses, motor_range=ranges, transmission=TransmissionConfig(coupling, signs, offsets), imu=imu,
-            interface=str(raw.get("interface", "socketcan")), master_id=int(raw.get("master_id", 0)),
-            reply_timeout=float(raw.get("reply_timeout", 0.002)), miss_budget=int(raw.get("miss_budget", 3)),
+            interface=str(raw.get("interface", "socketcan")), master_id=_integer(raw.get("master_id", 0), "master_id"),
+            reply_timeout=_real(raw.get("reply_timeout", 0.002), "reply_timeout"),
+            miss_budget=_integer(raw.get("miss_budget", 3), "miss_budget"),
         )
     except KeyError as e:
         raise ConfigError(f"missing entry {e}") from None
-    except (TypeError, ProtocolError) as e:
+    except (TypeError, ValueError, ProtocolError) as e:
+        if isinstance(e, ConfigError):
+            raise
         raise ConfigError(str(e)) from None

@@ -327,3 +327,12 @@ def test_an_onnx_bundle_deploys_without_torch():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "policy runtime onnx" in r.stdout and "torch imported: False" in r.stdout
+
+
+def test_a_reply_deadline_beyond_the_control_period_is_refused(tmp_path):
+    from hw.config import DEFAULT_CONFIG_PATH
+
+    cfg = tmp_path / "slow.toml"
+    cfg.write_text(DEFAULT_CONFIG_PATH.read_text().replace("reply_timeout = 0.002", "reply_timeout = 0.02"))
+    r = deploy("--hw", "vcan0", "--config", str(cfg), "--no-dashboard", "--duration", "1")
+    assert r.returncode == 2 and "not shorter than the policy's 0.01 s control period" in r.stderr, r.stderr

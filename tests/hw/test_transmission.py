@@ -83,10 +83,27 @@ def _edit_default(tmp_path, old, new):
     ("RH_roll = 1", "RH_roll = 2", r"\+1 or -1"),
     ("p_min = -12.5", "p_min = 12.5", "p_min"),
     ('channel = "can0"\nbase_id', 'channel = "can9"\nbase_id', "imu channel"),
+    ("p_min = -12.5", 'p_min = "low"', "motor_range.roll.p_min must be a finite number"),
+    ("base_id = 0x700", "base_id = 0x7FF", "base_id \\+ 2 <= 0x7FF"),
+    ("base_id = 0x700", "base_id = 11", "collide with motor or master ids"),
+    ("base_id = 0x700", 'base_id = "0x700"', "imu.base_id must be an integer"),
+    ("motor_ids = [1, 2, 3]", "motor_ids = [1.5, 2, 3]", "motor_ids must be an integer"),
+    ("stale_after = 0.02", "stale_after = nan", "imu.stale_after must be a finite number"),
+    ("stale_after = 0.02", "stale_after = -0.1", "imu.stale_after must be in"),
+    ("reply_timeout = 0.002", "reply_timeout = 10.0", "reply_timeout must be in"),
+    ("miss_budget = 3", "miss_budget = 2.5", "miss_budget must be an integer"),
+    ("[imu]", "[imu]\nrate = 5", "imu: unknown entries"),
 ])
 def test_bad_config_entries(tmp_path, old, new, message):
     with pytest.raises(ConfigError, match=message):
         load_config(_edit_default(tmp_path, old, new))
+
+
+def test_a_config_that_is_not_text(tmp_path):
+    p = tmp_path / "bin.toml"
+    p.write_bytes(b"interface = \xff\xfe\n")
+    with pytest.raises(ConfigError, match="not a text"):
+        load_config(p)
 
 
 def test_missing_config_file(tmp_path):
