@@ -168,13 +168,16 @@ def _check_contract(args, policy, schedule, config) -> dict:
     transmission mismatch unless ``--accept-mismatch``; notes and warnings said once, returned
     for the report."""
     from hound_deploy.training_contract import COMMAND_AXES
-    from hw.contract import mismatches
+    from hw.contract import gains_beyond_range, mismatches
 
     m = policy.manifest
     out: dict = {"notes": list(m.notes), "warnings": [], "trained_command_ranges": None}
     for note in m.notes:
         print(f"hound-deploy: note: {policy.path.name}: {note}", file=sys.stderr)
+    out["warnings"] += gains_beyond_range(m.kp, m.kd, config)
     if m.training is None:
+        for w in out["warnings"]:
+            print(f"hound-deploy: warning: {w}", file=sys.stderr)
         return out
     found = mismatches(m.training, config.transmission)
     if found and not args.accept_mismatch:

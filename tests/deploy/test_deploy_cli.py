@@ -336,3 +336,16 @@ def test_a_reply_deadline_beyond_the_control_period_is_refused(tmp_path):
     cfg.write_text(DEFAULT_CONFIG_PATH.read_text().replace("reply_timeout = 0.002", "reply_timeout = 0.02"))
     r = deploy("--hw", "vcan0", "--config", str(cfg), "--no-dashboard", "--duration", "1")
     assert r.returncode == 2 and "not shorter than the policy's 0.01 s control period" in r.stderr, r.stderr
+
+
+def test_gains_the_frames_cannot_carry_are_said_once_at_load(tmp_path):
+    from hound_deploy.stand import StandPolicy, stand_manifest
+
+    d = stand_manifest().to_dict()
+    d["kp"] = [900.0] + d["kp"][1:]
+    p = tmp_path / "stiff.pt"
+    torch.jit.save(torch.jit.script(StandPolicy(132)), str(p), _extra_files={"manifest.json": json.dumps(d)})
+    r = deploy("--hw", "sim", "--policy", str(p), "--no-dashboard", "--duration", "1", "--report", str(tmp_path / "r.json"))
+    warned = [x for x in r.stderr.splitlines() if "beyond the frame's" in x]
+    assert len(warned) == 1 and "RH_roll kp 900" in warned[0] and "the drivers get 500" in warned[0], r.stderr
+    assert json.loads((tmp_path / "r.json").read_text())["contract"]["warnings"] == [warned[0].split("warning: ")[1]]
