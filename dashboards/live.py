@@ -137,8 +137,12 @@ class LiveDashboard:
     ``handle(msg)`` carries out one operator action. ``start()`` runs both on threads."""
 
     def __init__(self, controller, ring: TelemetryRing, send: Callable[[bytes], None], *,
-                 actions: IO[str] | None = None, rate_hz: float = MAX_RATE_HZ) -> None:
+                 actions: IO[str] | None = None, rate_hz: float = MAX_RATE_HZ, allow_control: bool = False) -> None:
+        """``allow_control``: whether operator requests and commands are carried out (checked here,
+        in the loop's process, whatever the page sends); the e-stop always is."""
         self.controller = controller
+        self.allow_control = allow_control
+        self.limits = np.array(command_limits(controller.manifest), dtype=float)  # (2, 3) low, high
         self.reader = ring.reader()
         self.send = send
         self.actions = actions
@@ -192,18 +196,38 @@ class LiveDashboard:
             self.child_stats = msg["stats"]
             return
         if do == "stop":
-            c.request_stop(str(msg.get("reason", "dashboard e-stop")))
+            c.request_stop("dashboard e-stop")
             what = "e-stop"
+        elif do in ("request", "command") and not self.allow_control:
+            what = f"refused {do}: control is not enabled (--allow-control)"
         elif do == "request" and msg.get("action") in ("stand", "walk", "damping"):
             c.request(msg["action"], "dashboard")
             what = f"{msg['action']} requested"
         elif do == "command":
             v = msg.get("value")
-            c.set_command(None if v is None else np.asarray(v, float).reshape(3))
-            what = "follow the command schedule" if v is None else f"command {v}"
+            if v is None:
+                c.set_command(None)
+                what = "follow the command schedule"
+            else:
+                cmd = self._bounded(v)
+                if cmd is None:
+                    what = f"refused command {v!r}: not three finite numbers"
+                else:
+                    c.set_command(cmd)
+                    what = f"command {cmd.tolist()}"
         else:
-            what = f"ignored unknown action {msg!r}"
+            what = f"ignored unknown action {str(msg)[:200]}"
         print(f"dashboard: {what}", file=sys.stderr, flush=True)
+
+    def _bounded(self, value) -> np.ndarray | None:
+        """A command (3,) clamped to the policy's trained ranges, or None if not three finite numbers."""
+        try:
+            cmd = np.asarray(value, dtype=float).reshape(3)
+        except (TypeError, ValueError):
+            return None
+        if not np.isfinite(cmd).all():
+            return None
+        return np.clip(cmd, np.minimum(self.limits[0], 0.0), np.maximum(self.limits[1], 0.0))
 
     def _bridge(self) -> None:
         leave_the_loop_alone(self.avoid_cpus)
@@ -280,7 +304,7 @@ def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.
         stdin.flush()
 
     dash = LiveDashboard(controller, ring, send, actions=io.TextIOWrapper(proc.stdout, encoding="utf-8"),
-                         rate_hz=rate_hz)
+                         rate_hz=rate_hz, allow_control=allow_control)
     dash.proc, dash.host, dash.port = proc, host, int(first["port"])
     print(f"dashboard: {dash.url}" + (" (control enabled)" if allow_control else ""), file=sys.stderr, flush=True)
     return dash.start()

@@ -21,6 +21,7 @@ import viser
 
 from dashboards.live import (DEFAULT_COMMAND_LIMITS, MAX_RATE_HZ, SLIDER_STEP, DashboardPortError, check_port,
                              leave_the_loop_alone, mode_name, read_frame)
+from dashboards.origin import guard_origins
 from dashboards.panels import Panels
 from dashboards.rows import FIELDS_USED, Rows, window
 from dashboards.scene import RobotScene
@@ -35,6 +36,7 @@ def open_server(host: str, port: int, label: str) -> viser.ViserServer:
     """
     if port:
         check_port(host, port)
+    guard_origins(host)  # only the page this server serves may open its websocket
     with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner; callers print one line
         server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
     if port and server.get_port() != port:

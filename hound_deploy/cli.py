@@ -399,8 +399,8 @@ def _check_port(host: str, port: int) -> None:
         with socket.create_server((host, port), reuse_port=False):
             pass
     except OSError as e:
-        raise HoundInputError(f"the dashboard cannot listen on {host}:{port} ({e.strerror or e}): another "
-                              "--dashboard-port, or --no-dashboard") from None
+        raise HoundInputError(f"the dashboard cannot listen on port {port} of {host} ({e.strerror or e}): "
+                              "another --dashboard-port, or --no-dashboard") from None
 
 
 def _start_dashboard(args, controller, ring, config):

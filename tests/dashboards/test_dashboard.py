@@ -215,12 +215,31 @@ def test_estop_always_controls_only_with_allow_control(server):
         stop_server(s2)
     # what the bridge in the loop's process makes of them: the controller's thread-safe methods only
     c = FakeController()
-    bridge = LiveDashboard(c, TelemetryRing(), lambda b: None)
+    bridge = LiveDashboard(c, TelemetryRing(), lambda b: None, allow_control=True)
     for msg in sent + [{"do": "request", "action": "reboot"}, {"do": "shell", "cmd": "rm"}]:
         bridge.handle(msg)
     assert c.calls == [("request", "stand", "dashboard"), ("request", "walk", "dashboard"),
                        ("request", "damping", "dashboard"), ("command", [0.5, 0.0, -0.3]), ("command", None),
                        ("stop", "dashboard e-stop")]
+
+
+def test_the_loop_side_enforces_control_and_bounds_whatever_the_page_sends(capsys):
+    """A page (or any websocket client) may send anything: without --allow-control only the e-stop
+    is carried out; commands are clamped to the policy's ranges and non-finite ones refused."""
+    c = FakeController()
+    closed = LiveDashboard(c, TelemetryRing(), lambda b: None)
+    for msg in ({"do": "request", "action": "walk"}, {"do": "command", "value": [1.0, 0, 0]},
+                {"do": "stop", "reason": "<script>"}):
+        closed.handle(msg)
+    assert c.calls == [("stop", "dashboard e-stop")]
+    assert capsys.readouterr().err.count("control is not enabled") == 2
+    c = FakeController()
+    open_ = LiveDashboard(c, TelemetryRing(), lambda b: None, allow_control=True)
+    (lo, hi) = open_.limits
+    for v in ([1e300, 0, 0], [-1e300, 5, -5], [float("nan"), 0, 0], ["a", 0, 0], [1, 2]):
+        open_.handle({"do": "command", "value": v})
+    assert c.calls == [("command", [hi[0], 0.0, 0.0]), ("command", [lo[0], hi[1], lo[2]])]
+    assert capsys.readouterr().err.count("refused command") == 3
 
 
 def test_bridge_sends_only_new_rows_and_status():
@@ -326,3 +345,32 @@ def test_export_png(tmp_path, synthetic_log):
 
     h, w = matplotlib.image.imread(out).shape[:2]
     assert w > 1000 and h > 500
+
+
+def test_a_websocket_from_another_site_is_refused(server):
+    """A page elsewhere (or a DNS-rebound name) cannot open the dashboard's websocket; its own page can."""
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    port = server.get_port()
+    url = f"ws://127.0.0.1:{port}"
+    for origin in ("http://evil.example", "null", f"http://127.0.0.1:{port + 1}"):
+        with pytest.raises(InvalidStatus) as refused:
+            connect(url, origin=origin, open_timeout=10).close()
+        assert refused.value.response.status_code == 403, origin
+    with pytest.raises(InvalidStatus):  # rebinding: the page's own name points here, but it is not ours
+        connect(url, origin=f"http://rebind.example:{port}", additional_headers={"Host": f"rebind.example:{port}"},
+                open_timeout=10).close()
+    with connect(url, origin=f"http://127.0.0.1:{port}", open_timeout=10) as ws:  # the page it served
+        assert ws.protocol.state.name == "OPEN"
+
+
+def test_origin_rule():
+    from dashboards.origin import allowed
+
+    assert allowed("http://127.0.0.1:8080", "127.0.0.1:8080", {"127.0.0.1"})
+    assert allowed("http://localhost:8080", "localhost:8080", {"127.0.0.1"})
+    assert allowed("http://robot.lan:8080", "robot.lan:8080", {"robot.lan"})  # --host robot.lan
+    assert not allowed("http://robot.lan:8080", "robot.lan:8080", {"127.0.0.1"})
+    assert not allowed(None, "127.0.0.1:8080", {"127.0.0.1"})
+    assert not allowed("https://127.0.0.1:8080", "127.0.0.1:8080", {"127.0.0.1"})

@@ -211,7 +211,7 @@ def test_a_busy_dashboard_port_is_found_before_anything_starts():
     with socket.create_server(("127.0.0.1", 0)) as busy:
         port = busy.getsockname()[1]
         r = deploy("--hw", "sim", "--dashboard-port", str(port), "--duration", "1")
-    assert r.returncode == 2 and f"127.0.0.1:{port}" in r.stderr and "--dashboard-port" in r.stderr, r.stderr
+    assert r.returncode == 2 and f"port {port} of 127.0.0.1" in r.stderr and "--dashboard-port" in r.stderr, r.stderr
     assert "hound-deploy: stand.pt on sim" not in r.stdout  # the loop never started
 
 
