@@ -24,6 +24,7 @@ import contextlib
 import io
 import json
 import os
+import secrets
 import socket
 import struct
 import subprocess
@@ -155,12 +156,14 @@ class LiveDashboard:
         self.proc: subprocess.Popen | None = None
         self.port: int | None = None
         self.host = "127.0.0.1"
+        self.token = ""
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}"
+        """The page to open: with this run's token (the websocket needs it)."""
+        return f"http://{self.host}:{self.port}/?token={self.token}"
 
     def status(self) -> dict:
         sup = self.controller.supervisor
@@ -288,7 +291,8 @@ def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.
            + (["vel_true"] if controller.truth is not None else []),
            "period": controller.period, "allow_control": allow_control,
            "command_limits": command_limits(controller.manifest),
-           "rate_hz": rate_hz, "avoid_cpus": loop_cpus()}
+           "rate_hz": rate_hz, "avoid_cpus": loop_cpus(),
+           "token": secrets.token_urlsafe(16)}  # per run: the page's URL carries it, the websocket needs it
     proc = _spawn([sys.executable, "-m", "dashboards.live_view", json.dumps(cfg)], cfg["avoid_cpus"])
     first = _first_line(proc)
     if not first.get("ready"):
@@ -305,7 +309,7 @@ def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.
 
     dash = LiveDashboard(controller, ring, send, actions=io.TextIOWrapper(proc.stdout, encoding="utf-8"),
                          rate_hz=rate_hz, allow_control=allow_control)
-    dash.proc, dash.host, dash.port = proc, host, int(first["port"])
+    dash.proc, dash.host, dash.port, dash.token = proc, host, int(first["port"]), cfg["token"]
     print(f"dashboard: {dash.url}" + (" (control enabled)" if allow_control else ""), file=sys.stderr, flush=True)
     return dash.start()
 

@@ -28,7 +28,7 @@ from dashboards.scene import RobotScene
 from hound_deploy.telemetry import FIELDS
 
 
-def open_server(host: str, port: int, label: str) -> viser.ViserServer:
+def open_server(host: str, port: int, label: str, token: str | None = None) -> viser.ViserServer:
     """A viser server on exactly ``host:port`` (port 0: any free port).
 
     viser itself moves on to the next free port when one is taken; a dashboard whose address
@@ -36,7 +36,7 @@ def open_server(host: str, port: int, label: str) -> viser.ViserServer:
     """
     if port:
         check_port(host, port)
-    guard_origins(host)  # only the page this server serves may open its websocket
+    guard_origins(host, token)  # only the page this server serves (with this run's token) may open its websocket
     with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner; callers print one line
         server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
     if port and server.get_port() != port:
@@ -181,7 +181,7 @@ def _child_main(argv: list[str]) -> int:
             proto.write(json.dumps(msg) + "\n")
 
     try:
-        server = open_server(cfg["host"], cfg["port"], "HOUND live")
+        server = open_server(cfg["host"], cfg["port"], "HOUND live", token=cfg["token"])
     except DashboardPortError as e:
         send({"error": str(e), "port_busy": True})
         return 2

@@ -101,9 +101,10 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
     try:
         # the software-rendered page takes a core of its own: open it once the robot has stood up
         _wait(lambda: "hound-deploy: stand.pt on sim" in out.read_text(), 60, "the loop to start", proc)
-        assert f"dashboard: http://127.0.0.1:{port} (control enabled)" in err.read_text()
+        said = re.search(rf"dashboard: (http://127\.0\.0\.1:{port}/\?token=[\w-]+) \(control enabled\)", err.read_text())
+        assert said, err.read_text()
         time.sleep(2.0)
-        page = _open(browser, f"http://127.0.0.1:{port}", proc)
+        page = _open(browser, said.group(1), proc)  # the URL with this run's token
         stands = 0
         for _ in range(3):  # the screenshot takes a while: make sure it shows the robot under the policy
             reached, n = _reach_policy(page, proc)

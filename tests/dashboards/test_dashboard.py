@@ -287,12 +287,22 @@ def _one_line_error(r) -> str:
     return lines[0]
 
 
-def test_truncated_mcap_is_one_clear_error(tmp_path, deploy_log):
-    bad = tmp_path / "cut.mcap"
+def test_a_cut_log_replays_what_it_holds(tmp_path, deploy_log):
+    """A log cut short (a killed run: no footer, a record cut in two) gives back every whole row."""
+    from hound_deploy.runlog import read_log
+
+    full = read_log(deploy_log)["telemetry"]["t"]
+    cut = tmp_path / "cut.mcap"
     data = deploy_log.read_bytes()
-    bad.write_bytes(data[: len(data) // 2])
-    line = _one_line_error(_cli("--log", str(bad)))
-    assert str(bad) in line and "hound run log" in line
+    for share in (0.999, 0.5):  # the footer gone (every row there), then half the rows
+        cut.write_bytes(data[: int(len(data) * share)])
+        rows = read_log(cut)["telemetry"]["t"]
+        assert 0 < len(rows) <= len(full) and (rows[:, 0] == full[: len(rows), 0]).all()
+        assert share > 0.9 or len(rows) < 0.9 * len(full)
+    r = _cli("--log", str(cut), "--export-png", str(tmp_path / "cut.png"))
+    assert r.returncode == 0 and (tmp_path / "cut.png").stat().st_size > 0, r.stderr
+    cut.write_bytes(data[:20])  # nothing whole in it
+    assert str(cut) in _one_line_error(_cli("--log", str(cut)))
 
 
 def test_foreign_mcap_and_non_mcap_are_one_clear_error(tmp_path):
@@ -347,22 +357,36 @@ def test_export_png(tmp_path, synthetic_log):
     assert w > 1000 and h > 500
 
 
+def _upgrade(port: int, origin: str | None, host: str, cookie: str | None = None) -> int:
+    """The HTTP status of a websocket upgrade request with these headers (101: accepted)."""
+    import base64
+    import http.client
+
+    c = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    headers = {"Host": host, "Upgrade": "websocket", "Connection": "Upgrade", "Sec-WebSocket-Version": "13",
+               "Sec-WebSocket-Key": base64.b64encode(b"0123456789abcdef").decode()}
+    if origin is not None:
+        headers["Origin"] = origin
+    if cookie is not None:
+        headers["Cookie"] = cookie
+    c.putrequest("GET", "/", skip_host=True, skip_accept_encoding=True)
+    for k, v in headers.items():
+        c.putheader(k, v)
+    c.endheaders()
+    status = c.getresponse().status
+    c.close()
+    return status
+
+
 def test_a_websocket_from_another_site_is_refused(server):
     """A page elsewhere (or a DNS-rebound name) cannot open the dashboard's websocket; its own page can."""
-    from websockets.exceptions import InvalidStatus
-    from websockets.sync.client import connect
-
     port = server.get_port()
-    url = f"ws://127.0.0.1:{port}"
-    for origin in ("http://evil.example", "null", f"http://127.0.0.1:{port + 1}"):
-        with pytest.raises(InvalidStatus) as refused:
-            connect(url, origin=origin, open_timeout=10).close()
-        assert refused.value.response.status_code == 403, origin
-    with pytest.raises(InvalidStatus):  # rebinding: the page's own name points here, but it is not ours
-        connect(url, origin=f"http://rebind.example:{port}", additional_headers={"Host": f"rebind.example:{port}"},
-                open_timeout=10).close()
-    with connect(url, origin=f"http://127.0.0.1:{port}", open_timeout=10) as ws:  # the page it served
-        assert ws.protocol.state.name == "OPEN"
+    here = f"127.0.0.1:{port}"
+    for origin, host in (("http://evil.example", here), ("null", here), (None, here),
+                         (f"http://127.0.0.1:{port + 1}", here),
+                         (f"http://rebind.example:{port}", f"rebind.example:{port}")):  # DNS rebinding
+        assert _upgrade(port, origin, host) == 403, (origin, host)
+    assert _upgrade(port, f"http://{here}", here) == 101  # the page it served
 
 
 def test_origin_rule():
@@ -374,3 +398,23 @@ def test_origin_rule():
     assert not allowed("http://robot.lan:8080", "robot.lan:8080", {"127.0.0.1"})
     assert not allowed(None, "127.0.0.1:8080", {"127.0.0.1"})
     assert not allowed("https://127.0.0.1:8080", "127.0.0.1:8080", {"127.0.0.1"})
+
+
+def test_the_live_dashboards_websocket_needs_this_runs_token():
+    """The page loaded with the printed URL gets the token as a cookie; a websocket without it is refused."""
+    import urllib.request
+
+    d = start_live_dashboard(FakeController(), TelemetryRing(), host="127.0.0.1", port=0)
+    try:
+        assert "/?token=" in d.url and len(d.token) >= 16
+        here = f"127.0.0.1:{d.port}"
+        assert _upgrade(d.port, f"http://{here}", here) == 403
+        assert _upgrade(d.port, f"http://{here}", here, cookie="hound_dashboard=guess") == 403
+        page = urllib.request.urlopen(d.url, timeout=10)
+        cookie = page.headers["Set-Cookie"].split(";")[0]
+        assert cookie == f"hound_dashboard={d.token}" and "SameSite=Strict" in page.headers["Set-Cookie"]
+        assert "Set-Cookie" not in urllib.request.urlopen(f"http://{here}/?token=guess", timeout=10).headers
+        assert _upgrade(d.port, f"http://{here}", here, cookie=cookie) == 101
+        assert _upgrade(d.port, "http://evil.example", here, cookie=cookie) == 403  # the Origin still counts
+    finally:
+        d.stop()
