@@ -1,7 +1,9 @@
-"""Trainer throughput: env-steps/s end to end (physics + observations + rewards + policy) and PPO update
-time, at a few batch sizes. Prints a table; nothing is asserted.
+"""Trainer throughput: env-steps/s end to end (physics + observations + rewards + policy), PPO update
+time and whole iterations (rollout + update), at a few batch sizes and torch thread counts side by
+side, with the host's CPU named. Prints a table; nothing is asserted. Issue 16's target: >= 15 k
+end-to-end env-steps/s on 2 cores.
 
-    python benchmarks/bench_trainer.py [--envs 256 512 1024 2048] [--steps 20] [--torch-threads 1]
+    python benchmarks/bench_trainer.py [--envs 512 1024] [--steps 24] [--torch-threads 1 2]
 """
 
 from __future__ import annotations
@@ -57,17 +59,21 @@ def bench(num_envs: int, steps: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--envs", type=int, nargs="+", default=[256, 512, 1024, 2048])
-    ap.add_argument("--steps", type=int, default=20)
-    ap.add_argument("--torch-threads", type=int, default=1)
+    ap.add_argument("--envs", type=int, nargs="+", default=[512, 1024])
+    ap.add_argument("--steps", type=int, default=24)
+    ap.add_argument("--torch-threads", type=int, nargs="+", default=[1, 2])
     args = ap.parse_args()
-    torch.set_num_threads(args.torch_threads)
-    print(f"cores: {os.cpu_count()}  torch threads: {torch.get_num_threads()}  load: {os.getloadavg()[0]:.2f}")
-    print(f"{'envs':>6} {'env-steps/s':>12} {'env only':>10} {'policy ms':>10} {'batch':>7} {'PPO update s':>13} {'train steps/s':>14}")
+    from hound_deploy.realtime import cpu_model
+
+    print(f"host: {cpu_model()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}")
+    print(f"{'envs':>6} {'threads':>7} {'env-steps/s':>12} {'env only':>10} {'policy ms':>10} {'batch':>7} "
+          f"{'PPO update s':>13} {'train steps/s':>14}")
     for n in args.envs:
-        r = bench(n, args.steps)
-        print(f"{r['envs']:>6} {r['env_steps_s']:>12.0f} {r['env_only_s']:>10.0f} {r['policy_ms']:>10.2f} {r['batch']:>7} "
-              f"{r['update_s']:>13.2f} {r['iter_steps_s']:>14.0f}")
+        for threads in args.torch_threads:
+            torch.set_num_threads(threads)
+            r = bench(n, args.steps)
+            print(f"{r['envs']:>6} {threads:>7} {r['env_steps_s']:>12.0f} {r['env_only_s']:>10.0f} {r['policy_ms']:>10.2f} "
+                  f"{r['batch']:>7} {r['update_s']:>13.2f} {r['iter_steps_s']:>14.0f}")
     print("env-steps/s: physics (5 ms, 2 substeps) + observations + rewards + policy sampling, end to end;\n"
           "train steps/s: one iteration (rollout of steps_per_env x envs + one PPO update).")
 
