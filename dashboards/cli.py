@@ -1,6 +1,6 @@
 """``hound-dashboard``: replay a run log in the browser dashboard, or export its contact figure.
 
-    hound-dashboard --log run.mcap                      # http://127.0.0.1:8080, time slider, speed
+    hound-dashboard --log run.mcap                      # http://127.0.0.1:8081, time slider, speed
     hound-dashboard --log run.mcap --export-png fig.png # paper-style contact / pitch figure, no server
 
 The live dashboard is started by ``hound-deploy`` itself (see its --dashboard-* options).
@@ -14,13 +14,16 @@ import signal
 import sys
 import threading
 
+from dashboards.live import REPLAY_PORT
+
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hound-dashboard", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--log", required=True, metavar="RUN.mcap", help="run log written by hound-deploy --log")
     p.add_argument("--host", default="127.0.0.1", help="bind address (default %(default)s)")
-    p.add_argument("--port", type=int, default=8080, help="port (default %(default)s)")
+    p.add_argument("--port", type=int, default=REPLAY_PORT,
+                   help="port (default %(default)s, beside a live run's 8080)")
     p.add_argument("--export-png", metavar="OUT.png", help="write the contact / pitch figure and exit")
     p.add_argument("--range", metavar="START:END", help="with --export-png: seconds from the log's start")
     p.add_argument("--gait-bound", type=float, default=None,
@@ -60,13 +63,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hound-dashboard: wrote {out} (gait bound {bound:g}, {source})")
         return 0
 
-    from dashboards.live import DashboardError
+    from dashboards.live import DashboardError, exposure_warning
     from dashboards.live_view import open_server, stop_server
 
     try:
-        server = open_server(args.host, args.port, "HOUND replay")
+        server = open_server(args.host, args.port, "HOUND replay", port_flag="--port")
     except DashboardError as e:
         return _fail(str(e))
+    if (warning := exposure_warning(args.host, False)) is not None:
+        print(f"hound-dashboard: warning: {warning}", file=sys.stderr)
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())

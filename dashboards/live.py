@@ -65,15 +65,30 @@ class DashboardError(HoundInitError):
 class DashboardPortError(DashboardError):
     """The dashboard's port is taken (or cannot be bound) on the requested host."""
 
-    def __init__(self, host: str, port: int, detail: str) -> None:
+    def __init__(self, host: str, port: int, detail: str, flag: str = "--dashboard-port") -> None:
         super().__init__(f"dashboard port {port} on {host} is not available ({detail}); "
-                         f"pick another with --dashboard-port or stop what holds it")
+                         f"pick another with {flag} or stop what holds it")
         self.host, self.port = host, port
 
 
+REPLAY_PORT = 8081
+"""``hound-dashboard``'s default port: beside a live run on ``hound-deploy``'s 8080."""
+LOOPBACK = ("127.0.0.1", "::1", "localhost")
+
+
+def exposure_warning(host: str, allow_control: bool) -> str | None:
+    """The warning for a dashboard bound beyond this machine, or None on loopback."""
+    if host in LOOPBACK:
+        return None
+    return (f"the dashboard listens on {host}: anyone who can reach it and has the printed URL"
+            + (" can drive the robot (--allow-control)" if allow_control else " sees the robot") + "; "
+            "the default, 127.0.0.1, keeps it on this machine")
+
+
 # --- the server (both halves' errors start here) ----------------------------------------------
-def check_port(host: str, port: int) -> None:
-    """Raise ``DashboardPortError`` unless ``host:port`` can be bound right now."""
+def check_port(host: str, port: int, flag: str = "--dashboard-port") -> None:
+    """Raise ``DashboardPortError`` (naming ``flag``, the option that sets the port) unless
+    ``host:port`` can be bound right now."""
     try:
         fam, typ, proto, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
     except socket.gaierror as e:
@@ -83,7 +98,7 @@ def check_port(host: str, port: int) -> None:
         try:
             s.bind(addr)
         except OSError as e:
-            raise DashboardPortError(host, port, e.strerror or str(e)) from None
+            raise DashboardPortError(host, port, e.strerror or str(e), flag) from None
 
 
 def loop_cpus() -> list[int]:
@@ -310,6 +325,8 @@ def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.
     dash = LiveDashboard(controller, ring, send, actions=io.TextIOWrapper(proc.stdout, encoding="utf-8"),
                          rate_hz=rate_hz, allow_control=allow_control)
     dash.proc, dash.host, dash.port, dash.token = proc, host, int(first["port"]), cfg["token"]
+    if (warning := exposure_warning(host, allow_control)) is not None:
+        print(f"dashboard: warning: {warning}", file=sys.stderr, flush=True)
     print(f"dashboard: {dash.url}" + (" (control enabled)" if allow_control else ""), file=sys.stderr, flush=True)
     return dash.start()
 

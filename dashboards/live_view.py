@@ -28,20 +28,21 @@ from dashboards.scene import RobotScene
 from hound_deploy.telemetry import FIELDS
 
 
-def open_server(host: str, port: int, label: str, token: str | None = None) -> viser.ViserServer:
+def open_server(host: str, port: int, label: str, token: str | None = None,
+                port_flag: str = "--dashboard-port") -> viser.ViserServer:
     """A viser server on exactly ``host:port`` (port 0: any free port).
 
     viser itself moves on to the next free port when one is taken; a dashboard whose address
     silently changes is worse than a clear error, so the port is checked first and again after.
     """
     if port:
-        check_port(host, port)
+        check_port(host, port, port_flag)
     guard_origins(host, token)  # only the page this server serves (with this run's token) may open its websocket
     with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner; callers print one line
         server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
     if port and server.get_port() != port:
         stop_server(server)
-        raise DashboardPortError(host, port, "taken while starting")
+        raise DashboardPortError(host, port, "taken while starting", port_flag)
     server.gui.configure_theme(show_share_button=False)
     return server
 

@@ -336,7 +336,19 @@ def test_busy_port_raises_an_error_naming_it(busy_port):
 
 
 def test_busy_port_replay_exits_2_naming_it(busy_port, synthetic_log):
-    assert f"port {busy_port}" in _one_line_error(_cli("--log", str(synthetic_log), "--port", str(busy_port)))
+    line = _one_line_error(_cli("--log", str(synthetic_log), "--port", str(busy_port)))
+    assert f"port {busy_port}" in line and "with --port" in line  # its own flag
+
+
+def test_replay_and_live_default_to_different_ports():
+    from dashboards.cli import parser
+    from dashboards.live import exposure_warning
+    from hound_deploy.cli import deploy_parser
+
+    live = deploy_parser().parse_args(["--hw", "sim"]).dashboard_port
+    assert parser().parse_args(["--log", "x.mcap"]).port != live
+    assert exposure_warning("127.0.0.1", True) is None
+    assert "can drive the robot" in exposure_warning("0.0.0.0", True)
 
 
 def test_busy_port_hound_deploy_fails_clearly(busy_port, tmp_path):
