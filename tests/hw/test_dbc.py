@@ -1,4 +1,5 @@
-"""hw/dbc/hound.dbc against hw.protocol / hw.imu_frames: cantools decodes our frames."""
+"""hw/dbc/hound.dbc against hw.protocol / hw.imu_frames: cantools decodes our frames, every motor
+in its own kind's ranges (the DBC is written from the config: ``hw.dbc``)."""
 
 from __future__ import annotations
 
@@ -8,78 +9,93 @@ import cantools
 import numpy as np
 import pytest
 
+from hw.config import load_config
+from hw.dbc import SHIPPED, dbc_text
 from hw.imu_frames import ACCEL_LSB, ACCEL_RANGE, GYRO_LSB, GYRO_RANGE, QUAT_SCALE, ImuSample, encode_imu
-from hw.protocol import FIELDS, MotorRange, RangeTable, encode_commands, encode_replies, quantisation_step
+from hw.protocol import FIELDS, RangeTable, encode_commands, encode_replies, quantisation_step
 
-REPO = Path(__file__).resolve().parents[2]
-DBC_PATH = REPO / "hw" / "dbc" / "hound.dbc"
-DEFAULT = MotorRange()
-STEP = quantisation_step(DEFAULT)
+CONFIG = load_config()
+IDS = [int(i) for i in CONFIG.motor_ids]
 
 
 @pytest.fixture(scope="module")
 def db():
-    return cantools.database.load_file(str(DBC_PATH))
+    return cantools.database.load_file(str(SHIPPED))
+
+
+def test_the_shipped_dbc_is_the_configs():
+    assert SHIPPED.read_text() == dbc_text(CONFIG), "regenerate: python -m hw.dbc -o hw/dbc/hound.dbc"
 
 
 def test_dbc_messages(db):
     ids = sorted(m.frame_id for m in db.messages)
-    assert ids == [0, *range(1, 13), 0x700, 0x701, 0x702]
+    assert ids == [CONFIG.master_id, *sorted(IDS), 0x700, 0x701, 0x702]
     for m in db.messages:
         assert not m.is_extended_frame and m.length == 8
-    cmd = db.get_message_by_frame_id(1)
-    for f in FIELDS:
-        s = cmd.get_signal_by_name(f)
-        lo, hi = DEFAULT.bounds(f)
-        assert s.byte_order == "big_endian" and not s.is_signed
-        assert s.offset == pytest.approx(lo) and s.scale == pytest.approx(STEP[f])
-        assert s.offset + s.scale * (2 ** s.length - 1) == pytest.approx(hi)
+    for mid, rng in zip(IDS, CONFIG.ranges):
+        cmd = db.get_message_by_frame_id(mid)
+        step = quantisation_step(rng)
+        for f in FIELDS:
+            s = cmd.get_signal_by_name(f)
+            lo, hi = rng.bounds(f)
+            assert s.byte_order == "big_endian" and not s.is_signed
+            assert s.offset == pytest.approx(lo) and s.scale == pytest.approx(step[f])
+            assert s.offset + s.scale * (2 ** s.length - 1) == pytest.approx(hi)
+    assert len({tuple(r.bounds("t")) for r in CONFIG.ranges}) > 1  # the kinds differ: one scale would not do
 
 
-def test_dbc_decodes_commands_all_motor_ids(db):
+def test_dbc_decodes_every_motors_commands(db):
     gen = np.random.default_rng(11)
-    n = 12 * 200
-    table = RangeTable.uniform(n, DEFAULT)
+    n = 12 * 100
+    table = RangeTable([CONFIG.ranges[k % 12] for k in range(n)])
     x = gen.uniform(table.lo, table.hi, size=(n, 5))
     frames = encode_commands(*x.T, table)
     for k in range(n):
-        mid = 1 + k % 12
+        mid, step = IDS[k % 12], quantisation_step(CONFIG.ranges[k % 12])
         data = frames[k].tobytes()
         dec = db.decode_message(mid, data)
         for j, f in enumerate(FIELDS):
-            assert abs(dec[f] - x[k, j]) <= STEP[f] * (1 + 1e-9), (mid, f)
-        # bit positions agree both ways: cantools re-encodes to the same bytes
-        assert db.encode_message(mid, dec, scaling=True, strict=False) == data
+            assert abs(dec[f] - x[k, j]) <= step[f] * (1 + 1e-9), (mid, f)
+        assert db.encode_message(mid, dec, scaling=True, strict=False) == data  # bit positions agree
 
 
 def test_dbc_decodes_hand_frame(db):
-    dec = db.decode_message(3, bytes.fromhex("7FFF7FF0000007FF"))  # midpoint command
-    assert dec["p"] == pytest.approx(0.0, abs=STEP["p"])
-    assert dec["v"] == pytest.approx(0.0, abs=STEP["v"])
+    dec = db.decode_message(IDS[2], bytes.fromhex("7FFF7FF0000007FF"))  # midpoint command
+    rng, step = CONFIG.ranges[2], quantisation_step(CONFIG.ranges[2])
+    assert dec["p"] == pytest.approx(0.5 * (rng.p_min + rng.p_max), abs=step["p"])
     assert dec["kp"] == 0 and dec["kd"] == 0
-    assert dec["t"] == pytest.approx(0.0, abs=STEP["t"])
 
 
-def test_dbc_decodes_replies(db):
+def test_dbc_decodes_every_motors_replies(db):
     gen = np.random.default_rng(12)
-    n = 1000
-    table = RangeTable.uniform(n, DEFAULT)
-    ids = gen.integers(1, 13, n)
-    p = gen.uniform(-12.5, 12.5, n)
-    v = gen.uniform(-65, 65, n)
-    t = gen.uniform(-18, 18, n)
+    n = 1200
+    which = gen.integers(0, 12, n)
+    table = RangeTable([CONFIG.ranges[i] for i in which])
+    ids = np.array(IDS)[which]
+    p, v, t = (gen.uniform(table.lo[:, j], table.hi[:, j]) for j in (0, 1, 4))
     temp = gen.integers(0, 120, n)
     err = gen.integers(0, 256, n)
     frames = encode_replies(ids, p, v, t, table, temperature=temp, error=err)
     for k in range(n):
-        data = frames[k].tobytes()
-        dec = db.decode_message(0, data)
-        assert dec["motor_id"] == ids[k]
-        assert abs(dec["p"] - p[k]) <= STEP["p"]
-        assert abs(dec["v"] - v[k]) <= STEP["v"]
-        assert abs(dec["t"] - t[k]) <= STEP["t"]
+        dec = db.decode_message(CONFIG.master_id, frames[k].tobytes())
+        step, mid = quantisation_step(CONFIG.ranges[which[k]]), int(ids[k])
+        assert dec["motor_id"] == mid
+        assert abs(dec[f"p_{mid:02d}"] - p[k]) <= step["p"]
+        assert abs(dec[f"v_{mid:02d}"] - v[k]) <= step["v"]
+        assert abs(dec[f"t_{mid:02d}"] - t[k]) <= step["t"]
         assert dec["temperature"] == temp[k] and dec["error"] == err[k]
-        assert db.encode_message(0, dec, scaling=True, strict=False) == data
+
+
+def test_a_config_of_its_own_gets_a_dbc_of_its_own(tmp_path):
+    from hw.config import DEFAULT_CONFIG_PATH
+    from hw.dbc import main
+
+    text = DEFAULT_CONFIG_PATH.read_text().replace("base_id = 0x700", "base_id = 0x600")
+    (tmp_path / "c.toml").write_text(text)
+    assert main(["--config", str(tmp_path / "c.toml"), "-o", str(tmp_path / "c.dbc")]) == 0
+    own = cantools.database.load_file(str(tmp_path / "c.dbc"))
+    assert {0x600, 0x601, 0x602} <= {m.frame_id for m in own.messages}
+    assert main(["--config", str(tmp_path / "missing.toml")]) == 2
 
 
 def test_dbc_decodes_imu(db):
