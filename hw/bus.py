@@ -70,7 +70,7 @@ class MotorReadings:
     temperature: np.ndarray  # °C, NaN unknown
     error: np.ndarray  # driver error code, -1 unknown
     fresh: np.ndarray  # bool: replied in this exchange
-    stale: np.ndarray  # bool: missed miss_budget exchanges in a row
+    stale: np.ndarray  # bool: missed miss_budget exchanges in a row, or over miss_share of the window
     latency: np.ndarray  # s, request -> reply, NaN if no reply
     imu: ImuSample | None
     imu_age: float  # s since the last complete IMU sample (inf if none)
@@ -239,6 +239,9 @@ class MotorBus:
         self.bus_stats = {"foreign_frames": 0, "imu_malformed": 0, "imu_lost": 0, "imu_samples": 0,
                           "error_frames": np.zeros(len(self.channels), dtype=np.int64)}
         self.consecutive_misses = np.zeros(len(self.ids), dtype=np.int64)
+        self._miss_ring = np.zeros((config.miss_window, len(self.ids)), dtype=np.int64)  # 1: asked, no reply
+        self._miss_sum = np.zeros(len(self.ids), dtype=np.int64)  # misses in the window
+        self._miss_i = 0
         self.latencies: deque[float] = deque(maxlen=360_000)  # s, worst motor per exchange (1 h at 100 Hz)
         self._rx = _Receiver(self._bus_list, self.channels, frame_log)
         self._pending: _Pending | None = None
@@ -426,12 +429,21 @@ class MotorBus:
         misses = self.consecutive_misses
         misses += missed
         misses[fresh] = 0
+        ring, k = self._miss_ring, self._miss_i % len(self._miss_ring)  # misses over the window, in or out of a row
+        self._miss_sum += missed
+        self._miss_sum -= ring[k]
+        ring[k] = missed
+        self._miss_i += 1
         bad_code = fresh & (err > 0)
         self.stats["driver_errors"] += bad_code
-        stale = misses >= self.config.miss_budget
+        in_row = misses >= self.config.miss_budget
+        lossy = self._miss_sum > self.config.miss_share * len(ring)
+        stale = in_row | lossy
         if stale.any():
             faults.extend(f"motor {JOINT_NAMES[i]} (id {self.ids[i]}): no reply for {misses[i]} exchanges"
-                          for i in np.flatnonzero(stale))
+                          if in_row[i] else
+                          f"motor {JOINT_NAMES[i]} (id {self.ids[i]}): {self._miss_sum[i]} of the last {len(ring)} "
+                          "replies missing" for i in np.flatnonzero(stale))
         if bad_code.any():
             faults.extend(f"motor {JOINT_NAMES[i]} (id {self.ids[i]}): driver error code {err[i]}"
                           for i in np.flatnonzero(bad_code))
@@ -506,6 +518,8 @@ class MotorBus:
                               "copy of the config, --config; README: 'On a slow machine')")
         if answered.all():
             self.consecutive_misses[:] = 0
+            self._miss_ring[:] = 0
+            self._miss_sum[:] = 0
             return r
         silent = [f"{JOINT_NAMES[i]} (id {self.ids[i]})" for i in np.flatnonzero(~answered)]
         self.special(protocol.EXIT_MOTOR_MODE, timeout=min(wait, 0.05))

@@ -80,6 +80,11 @@ class HardwareConfig:
     master_id: int = 0
     reply_timeout: float = 0.002
     miss_budget: int = 3
+    miss_window: int = 100
+    """Exchanges over which a motor's share of missing replies is judged (1 s at 100 Hz)."""
+    miss_share: float = 0.2
+    """A motor missing more than this share of the replies of the last ``miss_window`` exchanges
+    counts as stale, whether or not the misses came in a row."""
 
     def __post_init__(self) -> None:
         joints = [j for b in self.buses for j in b.joints]
@@ -99,6 +104,10 @@ class HardwareConfig:
             raise ConfigError(f"reply_timeout must be in (0, {MAX_REPLY_TIMEOUT_S:g}] s, got {self.reply_timeout!r}")
         if not (isinstance(self.miss_budget, int) and self.miss_budget >= 1):
             raise ConfigError(f"miss_budget must be an integer >= 1, got {self.miss_budget!r}")
+        if not (isinstance(self.miss_window, int) and self.miss_window >= 1
+                and isinstance(self.miss_share, (int, float)) and 0 < self.miss_share < 1):
+            raise ConfigError(f"miss_window must be an integer >= 1 and miss_share in (0, 1), got "
+                              f"{self.miss_window!r}, {self.miss_share!r}")
         imu_ids = range(self.imu.base_id, self.imu.base_id + 3) if isinstance(self.imu.base_id, int) else range(0)
         if not imu_ids or not (1 <= imu_ids[0] and imu_ids[-1] <= 0x7FF):
             raise ConfigError(f"imu.base_id must be an integer id with base_id + 2 <= 0x7FF, got {self.imu.base_id!r}")
@@ -164,7 +173,8 @@ def load_config(path: str | Path | None = None) -> HardwareConfig:
 
 
 def _from_dict(raw: dict[str, Any]) -> HardwareConfig:
-    known = {"interface", "master_id", "reply_timeout", "miss_budget", "buses", "imu", "motor_range", "transmission"}
+    known = {"interface", "master_id", "reply_timeout", "miss_budget", "miss_window", "miss_share", "buses", "imu",
+             "motor_range", "transmission"}
     if unknown := set(raw) - known:
         raise ConfigError(f"unknown entries {sorted(unknown)}")
     try:
@@ -200,6 +210,8 @@ def _from_dict(raw: dict[str, Any]) -> HardwareConfig:
             interface=str(raw.get("interface", "socketcan")), master_id=_integer(raw.get("master_id", 0), "master_id"),
             reply_timeout=_real(raw.get("reply_timeout", 0.002), "reply_timeout"),
             miss_budget=_integer(raw.get("miss_budget", 3), "miss_budget"),
+            miss_window=_integer(raw.get("miss_window", HardwareConfig.miss_window), "miss_window"),
+            miss_share=_real(raw.get("miss_share", HardwareConfig.miss_share), "miss_share"),
         )
     except KeyError as e:
         raise ConfigError(f"missing entry {e}") from None

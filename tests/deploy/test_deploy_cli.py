@@ -69,6 +69,7 @@ def test_stand_bundle_30s_holds_the_pose(tmp_path):
 FAULTS = [
     ("silent=RH_knee@3", "missing motor replies past budget: RH_knee", 12),  # sim's budget: 10 misses
     ("drop=0.97@3", "missing motor replies past budget", 15),
+    ("drop=0.5@3", "missing motor replies past budget", 60),  # rarely 10 in a row: the window's share
     ("error=LF_hip:3@3", "motor error code: LF_hip=3", 2),
     ("imu-stale@3", "stale IMU", 8),  # sim's IMU stale limit: 50 ms
     ("tilt=70@3", "tilt", 3),
