@@ -10,6 +10,7 @@ Exit status: 0 clean, 2 bad input (unreadable / foreign / truncated log, busy po
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 import threading
@@ -56,9 +57,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.range:
             try:
                 a, b = (float(v) for v in args.range.split(":"))
-                t_range = (a, b)
             except ValueError:
                 return _fail(f"--range {args.range!r}: expected START:END in seconds")
+            t = log_rows(log)["t"][:, 0]
+            length = float(t[-1] - t[0])
+            if not (math.isfinite(a) and math.isfinite(b) and a < b):
+                return _fail(f"--range {args.range!r}: START must be before END")
+            if a > length or b < 0:
+                return _fail(f"--range {args.range!r}: the log spans 0 to {length:.1f} s")
+            t_range = (a, b)
         out = contact_pitch_figure(log_rows(log), bound, args.export_png, t_range=t_range)
         print(f"hound-dashboard: wrote {out} (gait bound {bound:g}, {source})")
         return 0

@@ -430,3 +430,11 @@ def test_the_live_dashboards_websocket_needs_this_runs_token():
         assert _upgrade(d.port, "http://evil.example", here, cookie=cookie) == 403  # the Origin still counts
     finally:
         d.stop()
+
+
+@pytest.mark.parametrize("rng, message", [("5:2", "START must be before END"), ("3:3", "START must be before END"),
+                                         ("500:600", "the log spans 0 to"), ("a:b", "expected START:END")])
+def test_an_empty_or_inverted_range_is_an_error(tmp_path, synthetic_log, rng, message):
+    out = tmp_path / "fig.png"
+    assert message in _one_line_error(_cli("--log", str(synthetic_log), "--export-png", str(out), "--range", rng))
+    assert not out.exists()
