@@ -183,9 +183,10 @@ class LiveDashboard:
     def status(self) -> dict:
         sup = self.controller.supervisor
         tr = sup.transitions[-1] if sup.transitions else None  # list reads: atomic under the GIL
-        fault = sup.faults[-1] if sup.faults else None
+        faults = list(sup.faults)  # a copy: the loop appends
         return {"transition": (tr.src, tr.dst, tr.reason) if tr else None,
-                "fault": (fault["reason"], fault["tick"]) if fault else None, "lost": self.reader.lost}
+                "fault": (faults[-1]["reason"], faults[-1]["tick"]) if faults else None,
+                "faults": [(f["reason"], f["tick"]) for f in faults], "lost": self.reader.lost}
 
     def update(self) -> bool:
         """Poll the ring and send the new rows; False when there was nothing new."""

@@ -23,7 +23,7 @@ from dashboards.live import (DEFAULT_COMMAND_LIMITS, MAX_RATE_HZ, SLIDER_STEP, D
                              leave_the_loop_alone, mode_name, read_frame)
 from dashboards.origin import guard_origins
 from dashboards.panels import Panels
-from dashboards.rows import FIELDS_USED, Rows, window
+from dashboards.rows import FIELDS_USED, Rows, fault_lines, window
 from dashboards.scene import RobotScene
 from hound_deploy.telemetry import FIELDS
 
@@ -125,13 +125,13 @@ class LiveView:
     def status_text(self) -> str:
         r, s = self.rows, self.status
         cmd = r["command"][-1]
-        tr, fault = s.get("transition"), s.get("fault")
+        tr = s.get("transition")
         return "  \n".join([
             f"**{mode_name(r['state'][-1, 0])}** · t {r['t'][-1, 0] - self.t0:.1f} s · overruns {self.overruns}"
             + (f" · lost rows {s['lost']}" if s.get("lost") else ""),
             f"command ({cmd[0]:.2f}, {cmd[1]:.2f}, {cmd[2]:.2f})",
             f"last transition: {tr[0]} → {tr[1]} ({tr[2]})" if tr else "last transition: —",
-            f"last fault: {fault[0]} (tick {fault[1]})" if fault else "last fault: none"])
+            *fault_lines([tuple(f) for f in s.get("faults", [])])])
 
     def draw(self) -> None:
         """One refresh: the robot always, panels and text every ``plot_every``-th time."""

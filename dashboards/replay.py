@@ -21,7 +21,7 @@ from dashboards.live import MAX_RATE_HZ, mode_name
 from dashboards.live_view import View
 from dashboards.panels import VELOCITY_SOURCES
 from hound_deploy.runlog import event_type
-from dashboards.rows import FIELDS_USED, WINDOW_S, Rows, window
+from dashboards.rows import FIELDS_USED, WINDOW_S, Rows, fault_lines, window
 from hound_deploy.gait import GaitSpec
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
@@ -104,13 +104,13 @@ class Replay:
     def status_text(self, end: int) -> str:
         t = self.rows["t"][end - 1, 0]
         tr = next((e for e in reversed(self.transitions) if (e.get("t") or -np.inf) <= t), None)
-        fault = next((e for e in reversed(self.faults) if (e.get("t") or -np.inf) <= t), None)
+        faults = [(e["reason"], e["tick"]) for e in self.faults if (e.get("t") or -np.inf) <= t]
         cmd = self.rows["command"][end - 1]
         return "  \n".join([
             f"**{mode_name(self.rows['state'][end - 1, 0])}** · replay t {self.x[end - 1]:.2f} / {self.duration:.2f} s",
             f"command ({cmd[0]:.2f}, {cmd[1]:.2f}, {cmd[2]:.2f})",
             f"last transition: {tr['src']} → {tr['dst']} ({tr['reason']})" if tr else "last transition: —",
-            f"last fault: {fault['reason']} (tick {fault['tick']})" if fault else "last fault: none"])
+            *fault_lines(faults)])
 
     def show_at(self, t: float, *, plots: bool = True) -> int:
         """Draw the instant ``t`` [s]; returns the number of rows up to it."""

@@ -21,3 +21,20 @@ def window(rows: Rows, end: int, seconds: float = WINDOW_S) -> Rows:
     t = rows["t"][:end, 0]
     start = int(np.searchsorted(t, t[end - 1] - seconds, side="left")) if end else 0
     return {k: v[start:end] for k, v in rows.items()}
+
+
+MAX_FAULTS_SHOWN = 8
+
+
+def fault_lines(faults: list[tuple[str, int]]) -> list[str]:
+    """The status lines for every fault so far, (reason, tick) each, the first first (the one that
+    damped the robot) and at most ``MAX_FAULTS_SHOWN`` of them."""
+    if not faults:
+        return ["last fault: none"]
+    reason, tick = faults[-1]
+    lines = [f"last fault: {reason} (tick {tick})"]
+    if len(faults) > 1:
+        shown = faults[:MAX_FAULTS_SHOWN]
+        lines.append(f"all {len(faults)} faults: " + "; ".join(f"tick {k}: {r}" for r, k in shown)
+                     + (f"; and {len(faults) - len(shown)} more" if len(faults) > len(shown) else ""))
+    return lines

@@ -438,3 +438,18 @@ def test_an_empty_or_inverted_range_is_an_error(tmp_path, synthetic_log, rng, me
     out = tmp_path / "fig.png"
     assert message in _one_line_error(_cli("--log", str(synthetic_log), "--export-png", str(out), "--range", rng))
     assert not out.exists()
+
+
+def test_every_fault_is_listed_with_its_tick():
+    from dashboards.rows import MAX_FAULTS_SHOWN, fault_lines
+
+    assert fault_lines([]) == ["last fault: none"]
+    assert fault_lines([("stale IMU", 7)]) == ["last fault: stale IMU (tick 7)"]
+    many = [(f"fault {k}", 10 + k) for k in range(MAX_FAULTS_SHOWN + 3)]
+    last, every = fault_lines(many)
+    assert last == f"last fault: fault {MAX_FAULTS_SHOWN + 2} (tick {MAX_FAULTS_SHOWN + 12})"
+    assert every.startswith(f"all {len(many)} faults: tick 10: fault 0; tick 11: fault 1") and every.endswith("and 3 more")
+    c = FakeController()
+    c.supervisor.faults += [{"reason": "stale IMU", "tick": 5}, {"reason": "tilt beyond 50 deg", "tick": 9}]
+    status = LiveDashboard(c, TelemetryRing(), lambda b: None).status()
+    assert status["faults"] == [("stale IMU", 5), ("tilt beyond 50 deg", 9)] and status["fault"] == ("tilt beyond 50 deg", 9)
