@@ -4,7 +4,13 @@ The lines that start ``hound-sim-robot`` and ``hound-deploy`` in the README's "A
 SocketCAN bus" block are read from README.md and run in their own processes (the simulated robot
 in the background, as ``&`` says), from the repository root. Each report must show a run to its
 duration through DAMPING → STAND_UP → POLICY → DAMPING → DISABLED with no fault but timing faults
-(which the VM's software-emulated CPUs cause; they are counted and printed).
+(which a slow machine causes; they are counted and printed).
+
+Run it where the loop can keep its 10 ms deadlines: a Linux machine with the vcan module
+(``sudo modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0; HOUND_VCAN=vcan0
+pytest -m realtime_vcan``) or a KVM guest. The CI's VM emulates its CPUs in software (no KVM on
+its host): there a Python import of the toolkit takes minutes and a tick takes longer than its
+period, so CI leaves this out (``-m "socketcan and not realtime_vcan"``).
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ import pytest
 
 IFACE = os.environ.get("HOUND_VCAN", "").strip()
 ROOT = Path(__file__).resolve().parents[2]
-pytestmark = [pytest.mark.socketcan, pytest.mark.skipif(
+pytestmark = [pytest.mark.socketcan, pytest.mark.realtime_vcan, pytest.mark.skipif(
     not IFACE or not Path("/sys/class/net", IFACE).exists(), reason="needs a real vcan0 (run via .ci/vcan_vm.sh)")]
 
 TIMING_FAULTS = {"overrun_streak", "missing_replies", "stale_imu"}
