@@ -101,6 +101,14 @@ def _fail(msg: str, code: int = EXIT_INPUT) -> int:
 
 
 def deploy_main(argv: list[str] | None = None) -> int:
+    try:
+        return _deploy(argv)
+    except KeyboardInterrupt:  # Ctrl-C before the loop's own handler: whatever started was stopped
+        print("hound-deploy: interrupted during start-up (everything started has been stopped)", file=sys.stderr)
+        return EXIT_STARTUP
+
+
+def _deploy(argv: list[str] | None) -> int:
     args = deploy_parser().parse_args(argv)
     from hound_deploy import bundle as bundle_mod
     from hound_deploy.commands import CommandError, CommandSchedule, parse_command

@@ -8,6 +8,7 @@ import signal
 import sys
 import threading
 import time
+from pathlib import Path
 
 from hound_deploy.errors import HoundError, HoundInputError
 
@@ -124,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     from hound_deploy.commands import parse_command
 
     try:
+        out = getattr(args, "out", None)
+        if out is not None and Path(out).exists() and not Path(out).is_dir():
+            raise HoundInputError(f"--out {out} is a file: give a folder for the results")
         if args.scenario == "estimator":
             command = parse_command(args.command)
             if not args.duration > 0:
@@ -140,8 +144,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hound-eval: {e}", file=sys.stderr)
         return 2
     if args.scenario == "estimator":
-        from pathlib import Path
-
         from sim2sim.estimator_eval import evaluate, plot, to_json
 
         try:
@@ -185,7 +187,6 @@ def _runner(args):
 def _policies(paths: list[str]) -> list[str]:
     """Load each bundle once here (a clear error before any worker starts); absolute paths, which
     workers in another directory (Ray) also find."""
-    from pathlib import Path
 
     from hound_deploy.bundle import load
 
@@ -196,7 +197,6 @@ def _policies(paths: list[str]) -> list[str]:
 
 def _write(out, name: str, report: dict):
     import json
-    from pathlib import Path
 
     path = Path(out) / f"{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -205,7 +205,6 @@ def _write(out, name: str, report: dict):
 
 
 def _push(args) -> int:
-    from pathlib import Path
 
     from sim2sim.push import evaluate
 
@@ -236,7 +235,6 @@ def _track_config(args):
 
 
 def _track(args) -> int:
-    from pathlib import Path
 
     from sim2sim.terrain import Scene, parse_terrain
     from sim2sim.track import AXES, evaluate
@@ -257,7 +255,6 @@ def _track(args) -> int:
 
 
 def _steps(args) -> int:
-    from pathlib import Path
 
     from sim2sim.steps import StepsConfig, evaluate
     from sim2sim.terrain import Scene
@@ -277,7 +274,6 @@ def _steps(args) -> int:
 def _sweep(args) -> int:
     import csv
     import itertools
-    from pathlib import Path
 
     from sim2sim.episode import FIDELITIES
     from sim2sim.terrain import Scene, parse_terrain
@@ -309,7 +305,6 @@ def _sweep(args) -> int:
 
 
 def _scorecard(args) -> int:
-    from pathlib import Path
 
     from sim2sim.gates import Gates
     from sim2sim.scorecard import run
@@ -324,7 +319,6 @@ def _scorecard(args) -> int:
 
 
 def _treadmill(args) -> int:
-    from pathlib import Path
 
     from sim2sim.treadmill import evaluate
 
@@ -344,7 +338,6 @@ def _treadmill(args) -> int:
 
 def _analyze(args) -> int:
     import json
-    from pathlib import Path
 
     from hound_deploy.bundle import read_manifest
     from hound_deploy.runlog import LogError, read_log

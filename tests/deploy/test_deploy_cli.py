@@ -350,3 +350,24 @@ def test_gains_the_frames_cannot_carry_are_said_once_at_load(tmp_path):
     warned = [x for x in r.stderr.splitlines() if "beyond the frame's" in x]
     assert len(warned) == 1 and "RH_roll kp 900" in warned[0] and "the drivers get 500" in warned[0], r.stderr
     assert json.loads((tmp_path / "r.json").read_text())["contract"]["warnings"] == [warned[0].split("warning: ")[1]]
+
+
+def test_ctrl_c_during_start_up_is_one_line_and_stops_everything(tmp_path):
+    """SIGINT while the simulated robot and the estimator's process start: one line, exit 4, no
+    helper process left behind, the log closed (readable)."""
+    log = tmp_path / "run.mcap"
+    p = subprocess.Popen([*DEPLOY, "--hw", "sim", "--duration", "30", "--no-dashboard", "--log", str(log)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.0)  # in the imports or the helpers' start-up
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    lines = [x for x in err.splitlines() if x.strip()]
+    if "hound-deploy: stand.pt on sim" in out:  # a fast machine was already running: a clean stop
+        assert p.returncode in (0, 3), err
+    else:
+        assert p.returncode == 4 and len(lines) == 1 and "interrupted during start-up" in lines[0], err
+    assert "Traceback" not in err
+    time.sleep(1.0)
+    left = subprocess.run(["pgrep", "-f", "sim2sim.sim_process|hound_deploy.estimation.process"],
+                          capture_output=True, text=True).stdout.split()
+    assert not left, left

@@ -110,6 +110,7 @@ def test_analyze_a_run_log(tmp_path):
     (["scorecard", "--gates", "README.md"], 2),
     (["scorecard", "--policy", "policies/none.pt"], 2),
     (["push", "--workers", "0"], 2),
+    (["treadmill", "--out", "README.md"], 2),  # a file, not a folder
 ])
 def test_bad_input(argv, code, capsys):
     try:
