@@ -21,7 +21,7 @@ import functools
 import hmac
 import http
 import ipaddress
-from http.cookies import SimpleCookie
+from http.cookies import CookieError, SimpleCookie
 from urllib.parse import parse_qs, urlsplit
 
 import websockets.asyncio.server
@@ -38,7 +38,7 @@ def _cookie_token(headers) -> str | None:
     jar = SimpleCookie()
     try:
         jar.load(headers.get("Cookie", ""))
-    except Exception:  # a malformed cookie header is no token
+    except (CookieError, MultipleValuesError):  # a malformed or doubled cookie header is no token
         return None
     return jar[COOKIE].value if COOKIE in jar else None
 

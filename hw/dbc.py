@@ -23,7 +23,14 @@ from pathlib import Path
 from hound_deploy.errors import HoundError
 from hound_deploy.robot import JOINT_NAMES
 from hw.config import HardwareConfig, load_config
-from hw.imu_frames import ACCEL_LSB, ACCEL_RANGE, GYRO_LSB, GYRO_RANGE, QUAT_SCALE, imu_ids
+from hw.imu_frames import (
+    ACCEL_LSB,
+    ACCEL_RANGE,
+    GYRO_LSB,
+    GYRO_RANGE,
+    QUAT_SCALE,
+    imu_ids,
+)
 from hw.protocol import BITS, MotorRange, quantisation_step
 
 SHIPPED = Path(__file__).with_name("dbc") / "hound.dbc"

@@ -7,6 +7,8 @@ analyses serve hardware experiments too.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from hound_deploy.gait import GaitClock, GaitSpec, desirable_stance_range, effective_cycle, enforced_phases, percent_of_range
@@ -67,7 +69,7 @@ def footfall_agreement(contact: np.ndarray, t: np.ndarray, order: tuple[str, ...
     if len(events) < 2:
         return float("nan")
     following = {leg: order[(order.index(leg) + 1) % len(order)] for leg in order}
-    return float(np.mean([following[a] == b for (_, a), (_, b) in zip(events, events[1:])]))
+    return float(np.mean([following[a] == b for (_, a), (_, b) in itertools.pairwise(events)]))
 
 
 def effective_g(tele: dict) -> np.ndarray:

@@ -217,7 +217,7 @@ class HoundEnv:
             return
         top = self.command[ids, 0] >= self.vx_max - k.band
         steps = self._segment_steps[ids]
-        judged = top & (failed | (steps >= int(round(self.cfg.commands.resample_s / self.dt)) // 2))
+        judged = top & (failed | (steps >= round(self.cfg.commands.resample_s / self.dt) // 2))
         if not judged.any():
             return
         mean_error = self._segment_error[ids] / np.maximum(steps, 1)

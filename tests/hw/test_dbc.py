@@ -3,7 +3,6 @@ in its own kind's ranges (the DBC is written from the config: ``hw.dbc``)."""
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import cantools
 import numpy as np

@@ -38,7 +38,7 @@ PATH = ["DISABLED", "DAMPING", "STAND_UP", "POLICY", "DAMPING", "DISABLED"]
 def readme_sequence() -> list[str]:
     """The README's vcan0 command lines: the hound-* ones of the block after 'A virtual SocketCAN bus'."""
     text = (ROOT / "README.md").read_text()
-    block = re.search(r"A virtual SocketCAN bus.*?```bash\n(.*?)```", text, re.S).group(1)
+    block = re.search(r"A virtual SocketCAN bus.*?```bash\n(.*?)```", text, re.DOTALL).group(1)
     return [line.split("  #")[0].strip() for line in block.splitlines() if line.startswith("hound-")]
 
 
