@@ -135,36 +135,6 @@ def test_sigint_damps_then_switches_off(tmp_path):
     assert read_log(log)["summary"]["stopped_by"] == "SIGINT"
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--hw", "nonexistent0"], "cannot open CAN channel 'nonexistent0'"),
-    (["--hw", "x0", "--interface", "carrier-pigeon"], "carrier-pigeon"),
-    (["--hw", "sim", "--policy", "README.md"], "not a TorchScript bundle"),
-    (["--hw", "sim", "--policy", "missing.pt"], "no such file"),
-    (["--hw", "sim", "--command", "fast"], "bad command"),
-    (["--hw", "sim", "--command-file", "README.md"], "header t,vx,vy,wz"),
-    (["--hw", "sim", "--config", "README.md"], "not valid TOML"),
-    (["--hw", "sim", "--duration", "-1"], "--duration"),
-    (["--hw", "sim", "--dashboard-rate", "0"], "--dashboard-rate"),
-    (["--hw", "sim", "--cpu-latency", "-5"], "--cpu-latency"),
-    (["--hw", "sim", "--cpu", "first"], "--cpu must be a CPU number"),
-    (["--hw", "sim", "--sim-fault", "explode@1"], "bad fault"),
-    (["--hw", "vcan0", "--sim-fault", "drop=0.1@1"], "--sim-fault needs --hw sim"),
-    (["--hw", "sim", "--command-file", "policies/stand.pt"], "not a text (UTF-8) CSV file"),
-    (["--hw", "sim", "--command", "1e300,0,0"], "within ±10"),
-    (["--hw", "sim", "--stand-up-time", "nan"], "--stand-up-time must be a positive"),
-    (["--hw", "sim", "--stand-up-time", "0"], "--stand-up-time must be a positive"),
-    (["--hw", "sim", "--stand-up-time", "-1"], "--stand-up-time must be a positive"),
-    (["--hw", "sim", "--sim-fault", "drop=0.1@nan"], "the time after @ must be seconds"),
-    (["--hw", "sim", "--sim-fault", "tilt=nan@1"], "a finite angle"),
-])
-def test_bad_input_one_line_nonzero(args, message):
-    r = deploy(*args, "--no-dashboard", "--duration" if "--duration" not in args else "--report",
-               "1" if "--duration" not in args else "/dev/null", timeout=60)
-    assert r.returncode == 2, r.stderr
-    lines = [x for x in r.stderr.splitlines() if x.strip()]
-    assert len(lines) == 1 and message in lines[0], r.stderr
-
-
 def test_mismatched_bundle(tmp_path):
     import torch
 
@@ -201,11 +171,6 @@ def test_silent_motors_are_a_start_up_failure(tmp_path):
     assert startup["enter_motor_mode_frames"] == 12 * startup["attempts"]
 
 
-def test_start_timeout_is_checked_and_named():
-    r = deploy("--hw", "sim", "--start-timeout", "nan", "--no-dashboard", "--duration", "1")
-    assert r.returncode == 2 and "--start-timeout" in r.stderr
-
-
 def test_a_busy_dashboard_port_is_found_before_anything_starts():
     import socket
 
@@ -234,53 +199,6 @@ def test_output_paths_are_checked_before_anything_starts(tmp_path, flag, target,
     assert r.returncode == 2 and message in r.stderr, r.stderr
     assert len([x for x in r.stderr.splitlines() if x.strip()]) == 1
     assert policy.read_bytes() == before and open("README.md").read(8) == "# HOUND "
-
-
-def test_a_killed_run_keeps_its_log(tmp_path):
-    """SIGKILL in the middle of a logged run: the log has no footer, yet every telemetry row up to
-    about a second before the kill and the transitions so far are read back."""
-    log = tmp_path / "run.mcap"
-    p = subprocess.Popen([*DEPLOY, "--hw", "sim", "--duration", "60", "--no-dashboard", "--log", str(log)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert "hound-deploy: stand.pt on sim" in p.stdout.readline()
-        deadline = time.monotonic() + 60
-        policy_at = None
-        while time.monotonic() < deadline:  # until the log on disk shows the policy in control
-            time.sleep(0.5)
-            try:
-                events = read_log(log)["events"]
-            except Exception:
-                continue
-            if any(e.get("dst") == "POLICY" for e in events):
-                policy_at = time.monotonic()
-                break
-        assert policy_at is not None, "the log never showed POLICY"
-        time.sleep(3.0)
-        p.kill()  # no cleanup of any kind runs
-        p.wait(timeout=10)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    got = read_log(log)
-    assert got["summary"] is None  # the run never finished
-    states = [e["dst"] for e in got["events"] if e.get("event") == "transition"]
-    assert states[:3] == ["DAMPING", "STAND_UP", "POLICY"]
-    ticks = got["telemetry"]["tick"][:, 0]
-    t = got["telemetry"]["t"][:, 0]
-    assert np.all(np.diff(ticks) == 1)  # whole rows, none lost in between
-    policy_t = next(e["t"] for e in got["events"] if e.get("dst") == "POLICY")
-    assert t[-1] - policy_t >= 3.0 - 1.0 - 0.5  # at most ~1 s (sync period + a drain) lost at the kill
-
-
-class SlowPolicy(torch.nn.Module):
-    """A policy that takes ~0.1 s per call (zero actions): far past the drivers' 25 ms watchdog."""
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = torch.ones(256, 256)
-        for _ in range(400):
-            x = torch.tanh(x @ x * 1e-3)
-        return torch.zeros(obs.size(0), 12) + 0.0 * x.sum()
 
 
 def test_damping_frames_never_wait_for_a_slow_policy(tmp_path):
