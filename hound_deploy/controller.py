@@ -102,7 +102,8 @@ class Controller:
         self.auto_policy = auto_policy
         self.idle_lead = idle_lead
         self.supervisor = SafetySupervisor(kp=m.kp.copy(), kd=m.kd.copy(), default_pose=m.default_pose.copy(),
-                                           config=supervisor_config or SupervisorConfig())
+                                           config=supervisor_config or SupervisorConfig(),
+                                           locomotion=m.training.mode if m.training is not None else "quadruped")
         self.obs = ObservationBuilder(m.observation_terms, num_envs=1)
         self.gait = GaitClock(m.gait, num_envs=1)
         self.kin = Kinematics()

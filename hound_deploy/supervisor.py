@@ -24,6 +24,7 @@ from hound_deploy import robot
 from hound_deploy.faults import Fault
 from hound_deploy.interface import JointCommand, RobotState
 from hound_deploy.rotations import gravity_in_body
+from hound_deploy.training_contract import NOMINAL_ORIENTATION
 
 
 class Mode(enum.IntEnum):
@@ -39,8 +40,9 @@ class SupervisorConfig:
 
     damping_kd: float = 3.0
     stand_up_time: float = 2.0
-    max_tilt: float = math.radians(50)  # trunk z axis from vertical
-    height_range: tuple[float, float] = (0.25, 0.85)  # estimated base height
+    max_tilt: float = math.radians(50)  # trunk from its nominal orientation (the mode's)
+    height_range: tuple[float, float] = (0.25, 0.85)  # estimated base height, quadruped
+    biped_height_range: tuple[float, float] = (0.45, 1.40)  # upright on the hind legs (ASSUMED)
     joint_limit_margin: float = 0.05  # measured joint within this of a limit: fault
     target_margin: float = 0.08  # targets clamped this far inside the limits
     max_target_rate: float = 20.0  # rad/s: per-tick target change limit in POLICY
@@ -85,8 +87,15 @@ class SafetySupervisor:
     kd: np.ndarray
     default_pose: np.ndarray
     config: SupervisorConfig = field(default_factory=SupervisorConfig)
+    locomotion: str = "quadruped"
+    """The policy's mode (its manifest's training contract): the nominal orientation the tilt is
+    measured from and the height range."""
 
     def __post_init__(self) -> None:
+        if self.locomotion not in NOMINAL_ORIENTATION:
+            raise ValueError(f"unknown locomotion mode {self.locomotion!r}; modes are {sorted(NOMINAL_ORIENTATION)}")
+        self._gravity_nominal = gravity_in_body(np.array([NOMINAL_ORIENTATION[self.locomotion]]))[0]
+        self._height_range = self.config.biped_height_range if self.locomotion == "biped" else self.config.height_range
         self.mode = Mode.DISABLED
         self.transitions: list[Transition] = []
         self.faults: list[dict] = []
@@ -161,8 +170,8 @@ class SafetySupervisor:
         if not state.imu_fresh or not np.isfinite(state.quat_wxyz).all():
             found.append(Fault("stale_imu"))
         else:
-            g = gravity_in_body(state.quat_wxyz[None])[0]
-            tilt = math.acos(min(1.0, max(-1.0, -float(g[2]))))
+            g = gravity_in_body(state.quat_wxyz[None])[0]  # against where gravity points when nominal
+            tilt = math.acos(min(1.0, max(-1.0, float(g @ self._gravity_nominal))))
             if tilt > self.config.max_tilt:
                 found.append(Fault("tilt", f"beyond {math.degrees(self.config.max_tilt):.0f} deg: "
                                            f"{math.degrees(tilt):.0f} deg"))
@@ -174,7 +183,7 @@ class SafetySupervisor:
         if estimate is not None and self.mode == Mode.POLICY:
             if getattr(estimate, "valid", False):
                 self._estimate_valid_t = t
-                lo, hi = self.config.height_range
+                lo, hi = self._height_range
                 if not lo <= estimate.height <= hi:
                     found.append(Fault("height", f"[{lo}, {hi}] m: {estimate.height:.2f} m"))
             elif t - self._estimate_valid_t > self.config.estimate_invalid_s:

@@ -116,3 +116,30 @@ def test_an_estimate_invalid_too_long_is_its_own_fault():
     low = _in_policy()
     low.check(3, 0.21, _state(), overrun=False, estimate=SimpleNamespace(valid=True, height=0.1, reason=""))
     assert low.faults[0]["kind"] == "height"
+
+
+def test_tilt_and_height_are_judged_from_the_policys_mode():
+    """A biped bundle's robot stands pitched 90° nose up (its manifest's nominal orientation): that
+    is no tilt for its supervisor, and its trunk stands higher; a quadruped's is the reverse."""
+    from types import SimpleNamespace
+
+    from hound_deploy.training_contract import NOMINAL_ORIENTATION
+
+    upright = _state(quat_wxyz=np.array(NOMINAL_ORIENTATION["biped"]))
+    tall = SimpleNamespace(valid=True, height=1.0, reason="")
+
+    def supervised(mode):
+        sup = SafetySupervisor(DEFAULT_KP, DEFAULT_KD, robot.NOMINAL_POSE.copy(), SupervisorConfig(stand_up_time=0.1),
+                               locomotion=mode)
+        sup.enable(0, 0.0)
+        sup.stand_up(1, 0.0, robot.NOMINAL_POSE)
+        sup.command(2, 0.2, _state(), None, None, 0.01)
+        assert sup.enter_policy(2, 0.2)
+        sup.check(3, 0.21, upright, overrun=False, estimate=tall)
+        return sup
+
+    assert supervised("biped").mode == Mode.POLICY
+    quad = supervised("quadruped")
+    assert quad.mode == Mode.DAMPING and [f["kind"] for f in quad.faults] == ["tilt", "height"]
+    with pytest.raises(ValueError, match="unknown locomotion mode"):
+        SafetySupervisor(DEFAULT_KP, DEFAULT_KD, robot.NOMINAL_POSE.copy(), locomotion="hexapod")
