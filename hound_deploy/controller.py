@@ -28,6 +28,7 @@ from hound_deploy.faults import Fault
 from hound_deploy.interface import RobotInterface, RobotState
 from hound_deploy.kinematics import Kinematics
 from hound_deploy.observation import ObservationBuilder, raw_inputs
+from hound_deploy.rotations import nominal_frame
 from hound_deploy.supervisor import Mode, SafetySupervisor, SupervisorConfig
 from hound_deploy.telemetry import TelemetryRing
 
@@ -106,6 +107,8 @@ class Controller:
                                            locomotion=m.training.mode if m.training is not None else "quadruped")
         self.obs = ObservationBuilder(m.observation_terms, num_envs=1)
         self.gait = GaitClock(m.gait, num_envs=1)
+        self.frame = nominal_frame(m.training.nominal_orientation) if m.training is not None else None
+        """The frame the policy observes in (its mode's, ``rotations.nominal_frame``): as in training."""
         self.kin = Kinematics()
         self.tick_index = 0
         self.prev_action = np.zeros((1, 12))
@@ -203,7 +206,7 @@ class Controller:
             raw = raw_inputs(quat_wxyz=state.quat_wxyz[None], gyro=state.gyro[None], q=state.q[None],
                              dq=state.dq[None], q_target_prev=self.prev_target[None], foot_pos_body=feet[None],
                              prev_action=self.prev_action, command=command[None], cyclic=gait_state.cyclic,
-                             stand=gait_state.stand, nominal_pose=self.manifest.default_pose)
+                             stand=gait_state.stand, nominal_pose=self.manifest.default_pose, frame=self.frame)
             action = self.bundle.act(self.obs.build(raw))
             targets = self.manifest.joint_targets(action)[0]
         c3 = pc()

@@ -97,17 +97,22 @@ DEFAULT_TERMS: tuple[ObsTerm, ...] = (
 
 
 def raw_inputs(*, quat_wxyz, gyro, q, dq, q_target_prev, foot_pos_body, prev_action, command,
-               cyclic, stand, nominal_pose) -> dict[str, np.ndarray]:
+               cyclic, stand, nominal_pose, frame: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Raw (unscaled) term inputs from robot state, batched: every array has a leading n axis.
 
     quat_wxyz (n,4); gyro (n,3) [rad/s] body; q, dq, q_target_prev (n,12) JOINT_NAMES order;
     foot_pos_body (n,4,3) [m]; prev_action (n,12); command (n,3); cyclic (n,2) (GaitState.cyclic);
-    stand (n,) bool; nominal_pose (12,) [rad].
+    stand (n,) bool; nominal_pose (12,) [rad]; frame: the mode's ``rotations.nominal_frame`` (the
+    biped's), gravity, gyro and feet then in it; None: the body frame.
     """
     q = np.asarray(q, dtype=float)
+    gravity, gyro = gravity_in_body(quat_wxyz), np.asarray(gyro, dtype=float)
+    if frame is not None:
+        gravity, gyro = gravity @ frame.T, gyro @ frame.T
+        foot_pos_body = np.asarray(foot_pos_body, dtype=float) @ frame.T
     return {
-        "gravity_body": gravity_in_body(quat_wxyz),
-        "base_ang_vel": np.asarray(gyro, dtype=float),
+        "gravity_body": gravity,
+        "base_ang_vel": gyro,
         "joint_pos": q - nominal_pose,
         "joint_vel": np.asarray(dq, dtype=float),
         "joint_pos_error_history": np.asarray(q_target_prev, dtype=float) - q,

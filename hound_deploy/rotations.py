@@ -59,3 +59,16 @@ def yaw(quat_wxyz: np.ndarray) -> np.ndarray:
     q = np.asarray(quat_wxyz, dtype=float)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def nominal_frame(orientation_wxyz) -> np.ndarray | None:
+    """R (3, 3) that takes body-frame vectors into a mode's frame, or None for the level trunk.
+
+    A mode's frame is the body frame turned by its nominal orientation q_n (``training_contract.
+    NOMINAL_ORIENTATION``): in it a robot in its nominal orientation reads as level, so an upright
+    biped walking forward reads +v_x, its gravity (0, 0, −1). v_mode = R(q_n) · v_body; the
+    orientation in it is q ⊗ q_n⁻¹ (the paper's "measured orientation times a −90° pitch")."""
+    q = np.asarray(orientation_wxyz, dtype=float)
+    if np.allclose(q, (1.0, 0.0, 0.0, 0.0)):
+        return None
+    return quat_to_rot(q)

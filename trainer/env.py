@@ -28,9 +28,10 @@ import numpy as np
 from hound_deploy import robot
 from hound_deploy.gait import GaitClock
 from hound_deploy.observation import ObservationBuilder, raw_inputs
-from hound_deploy.rotations import quat_to_rot
+from hound_deploy.rotations import nominal_frame, quat_to_rot
 from hound_deploy.stand import DEFAULT_KD, DEFAULT_KP
 from hound_deploy.supervisor import SupervisorConfig, shape_targets, target_limits
+from hound_deploy.training_contract import NOMINAL_ORIENTATION
 from hw.config import load_config
 from hw.protocol import RangeTable
 from hw.transmission import Transmission
@@ -134,6 +135,9 @@ class HoundEnv:
         self.step_height = np.zeros(n)
         self.step_x0 = np.full(n, 1e9)
 
+        self.frame = nominal_frame(NOMINAL_ORIENTATION[task.mode])
+        """The mode's frame (``rotations.nominal_frame``): the biped's turned 90° nose up, None for
+        the quadruped; base velocities, gravity and the observation are expressed in it."""
         self.gait = GaitClock(task.gait, n)
         self.obs_builder = ObservationBuilder(task.observation_terms, n)
         self.obs_size = self.obs_builder.size
@@ -303,7 +307,12 @@ class HoundEnv:
         self.quat = qpos[:, 3:7].copy()
         self.rot = quat_to_rot(self.quat)
         self.lin_vel = np.einsum("nji,nj->ni", self.rot, qvel[:, 0:3])  # body frame
-        self.ang_vel = qvel[:, 3:6].copy()  # body frame (MuJoCo free joint)
+        self.gyro = qvel[:, 3:6].copy()  # body frame (MuJoCo free joint): what the IMU reads
+        self.ang_vel = self.gyro
+        self.gravity = -self.rot[:, 2, :]  # gravity direction, body frame (third row of R, negated)
+        if self.frame is not None:  # the mode's frame: an upright biped walking forward reads +v_x
+            self.lin_vel, self.ang_vel, self.gravity = (v @ self.frame.T for v in (self.lin_vel, self.ang_vel,
+                                                                                  self.gravity))
         self.q = qpos[:, self.iq].copy()
         self.dq = qvel[:, self.iv].copy()
         self.foot_world = self.site_xpos[:, self.foot_sites].copy()
@@ -329,13 +338,13 @@ class HoundEnv:
             quat = quat + rng.normal(0, 0.01 * s, quat.shape)
             quat /= np.linalg.norm(quat, axis=1, keepdims=True)
         kw = dict(
-            quat_wxyz=quat, gyro=self.ang_vel + rng.normal(0, 0.1 * s, (n, 3)),
+            quat_wxyz=quat, gyro=self.gyro + rng.normal(0, 0.1 * s, (n, 3)),
             q=self.q + rng.normal(0, 0.005 * s, (n, 12)), dq=self.dq + rng.normal(0, 0.3 * s, (n, 12)),
             q_target_prev=self.target, foot_pos_body=self.feet_body + rng.normal(0, 0.003 * s, (n, 4, 3)),
             prev_action=self.actions, command=self.command, cyclic=gstate.cyclic, stand=gstate.stand,
             nominal_pose=self.nominal)
         fresh0 = bool(self.obs_builder._fresh[0])
-        obs = self.obs_builder.build(raw_inputs(**kw))
+        obs = self.obs_builder.build(raw_inputs(**kw, frame=self.frame))  # the IMU's body-frame readings, turned
         if self.record is not None:
             self.record.append({"inputs": {k: np.array(v[0:1]) if isinstance(v, np.ndarray) and v.ndim and len(v) == n
                                            else np.array(v) for k, v in kw.items()},
@@ -430,11 +439,8 @@ class HoundEnv:
         slip = (self.contact * np.sum(foot_vel[..., :2] ** 2, axis=-1)).sum(1)
         torque_sq = np.sum(self.act_force[:, self.iact] ** 2, axis=1)
         smooth = np.sum((self.actions - 2 * self.prev_actions + self.prev2_actions) ** 2, axis=1)
-        g = -self.rot[:, 2, :]  # gravity direction in body frame (third row of R, negated)
-        if task.mode == "biped":  # upright nominal: body x axis points up, gravity along body -x... +x
-            orient = g[:, 1] ** 2 + g[:, 2] ** 2
-        else:
-            orient = g[:, 0] ** 2 + g[:, 1] ** 2
+        g = self.gravity  # in the mode's frame: (0, 0, -1) when the trunk is nominal
+        orient = g[:, 0] ** 2 + g[:, 1] ** 2
         hdiff = (self.height_front - self.height_hind) ** 2
         fpos = np.sum((self.feet_body[..., :2] - self._nominal_feet[None, :, :2]) ** 2, axis=(1, 2))
         first = self.contact & ~self.last_contact

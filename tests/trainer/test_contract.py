@@ -7,14 +7,16 @@ import torch
 
 from hound_deploy import bundle as bundle_mod
 from hound_deploy.observation import ObservationBuilder, raw_inputs
+from hound_deploy.rotations import nominal_frame
 from trainer.config import get_task
 from trainer.runner import Runner, export
 
 
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory):
+@pytest.fixture(scope="module", params=["trot", "biped"])
+def trained(tmp_path_factory, request):
+    """A one-iteration run and its bundle: the quadruped's body frame and the biped's turned one."""
     tmp = tmp_path_factory.mktemp("contract")
-    runner = Runner(get_task("trot", num_envs=4), seed=3, out=tmp / "run", log=False)
+    runner = Runner(get_task(request.param, num_envs=4), seed=3, out=tmp / "run", log=False)
     runner.train(1, progress=False)
     ck = runner.save(tmp / "ck.pt")
     path = export(ck, tmp / "policy.pt")
@@ -36,7 +38,10 @@ def test_manifest_fields(trained):
     assert t.command_ranges == {"vx": env.commands.vx, "vy": env.commands.vy, "wz": env.commands.wz}
     lo, hi = env.latency_substeps
     assert t.action_latency_s == pytest.approx((lo * env.physics_dt, hi * env.physics_dt))
-    assert t.mode == "quadruped" and t.nominal_orientation == (1.0, 0.0, 0.0, 0.0) and t.actuation == "motor_pd"
+    from hound_deploy.training_contract import NOMINAL_ORIENTATION
+
+    mode = runner.task.mode
+    assert t.mode == mode and t.nominal_orientation == NOMINAL_ORIENTATION[mode] and t.actuation == "motor_pd"
     from hw.config import load_config
 
     tr = load_config().transmission
@@ -60,7 +65,8 @@ def test_logged_observations_replay_term_by_term(trained):
     for rec in log:
         if rec["reset"]:
             builder.reset()
-        replay = builder.build(raw_inputs(**rec["inputs"])).copy()
+        frame = nominal_frame(b.manifest.training.nominal_orientation)  # what the deploy side reads
+        replay = builder.build(raw_inputs(**rec["inputs"], frame=frame)).copy()
         got, want = builder.split(replay), builder.split(rec["obs"])
         for name in want:
             np.testing.assert_allclose(got[name], want[name], atol=1e-5, err_msg=name)

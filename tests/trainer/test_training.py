@@ -175,3 +175,25 @@ def test_the_tripods_lifted_leg_is_a_task_parameter(capsys):
         get_task("tripod", lifted_leg="XX")
     assert main(["--task", "trot", "--lifted-leg", "RF", "--iterations", "1"]) == 2
     assert "holds no leg up" in capsys.readouterr().err
+
+
+def test_the_biped_frame_reads_an_upright_robot_walking_forward_as_forward():
+    """Paper, biped setting: the body frame turned by the −90° pitch of the upright stance. An
+    upright trunk moving at +1 m/s along the world x axis reads v_x = +1 and gravity (0, 0, −1) in
+    it (in the plain body frame forward would read as v_z); the quadruped's frame is the body's."""
+    from hound_deploy.training_contract import NOMINAL_ORIENTATION
+    from trainer.env import HoundEnv
+
+    env = HoundEnv(get_task("biped", num_envs=2), seed=0)
+    env.qpos[:, 3:7] = NOMINAL_ORIENTATION["biped"]
+    env.qvel[:, :6] = 0.0
+    env.qvel[:, 0] = 1.0  # world +x
+    env.qvel[:, 4] = 0.5  # world y: pitching up/down about the lateral axis
+    env._update_state()
+    np.testing.assert_allclose(env.lin_vel[0], [1.0, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(env.gravity[0], [0.0, 0.0, -1.0], atol=1e-9)
+    assert abs(env.ang_vel[0, 1]) == pytest.approx(0.5)  # the lateral axis stays the lateral axis
+    obs_gravity = env._observe(env.gait.state(env.command))  # the observation's gravity is this frame's too
+    assert obs_gravity.shape == (2, env.obs_size)
+    quad = HoundEnv(get_task("trot", num_envs=2), seed=0)
+    assert quad.frame is None
