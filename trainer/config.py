@@ -85,6 +85,10 @@ def _quadruped_table() -> tuple[BarrierTerm, ...]:
 
 
 def _biped_table() -> tuple[BarrierTerm, ...]:
+    """Table I's biped column, with one change said here: the paper lists h_F 0.35–0.85 m and
+    h_H 1.05–1.55 m, but standing on its hind legs the robot's front roll joints are the high ones
+    (1.28 m in the nominal biped stance, the hind ones 0.58 m: ``trainer.env`` at reset), so the
+    rows are taken as swapped in the table."""
     return (
         BarrierTerm("gait", FROM_GAIT, 2.0, 0.1),
         BarrierTerm("foot_clearance", FROM_GAIT, 1.0, 0.01),
@@ -340,7 +344,10 @@ def _gallop() -> TaskConfig:
 
 
 def _biped() -> TaskConfig:
-    cmd = CommandConfig(vx=(-0.3, 0.8), vy=(-0.2, 0.2), wz=(-0.5, 0.5), zero_fraction=0.0)
+    """Biped mode (paper III-D): upright on the hind legs in the turned frame, stand mode off, the
+    stance-time heuristic above 1.75 m/s, walking to running (3.6 m/s) with a speed curriculum."""
+    cmd = CommandConfig(vx=(-0.3, 3.6), vy=(-0.2, 0.2), wz=(-0.5, 0.5), zero_fraction=0.0,
+                        curriculum=SpeedCurriculum(start=1.0))
     return TaskConfig("biped", PRESETS["biped"], BIPED_BARRIERS, mode="biped",
                       standard=StandardRewardConfig(orientation=1.0, height_difference=0.0), env=EnvConfig(commands=cmd))
 

@@ -28,7 +28,7 @@ import numpy as np
 from hound_deploy import robot
 from hound_deploy.gait import GaitClock
 from hound_deploy.observation import ObservationBuilder, raw_inputs
-from hound_deploy.rotations import nominal_frame, quat_to_rot
+from hound_deploy.rotations import nominal_frame, quat_mul, quat_to_rot
 from hound_deploy.stand import DEFAULT_KD, DEFAULT_KP
 from hound_deploy.supervisor import SupervisorConfig, shape_targets, target_limits
 from hound_deploy.training_contract import NOMINAL_ORIENTATION
@@ -41,6 +41,8 @@ PRIVILEGED = (("base_lin_vel", 3), ("foot_contact", 4), ("foot_clearance", 4))
 """Privileged state x_t: the critics' extra inputs and the estimator's outputs, in this order."""
 PRIVILEGED_SIZE = sum(s for _, s in PRIVILEGED)
 TERRAIN_SAMPLE_RADIUS = 0.05
+RESET_CLEARANCE = 0.004
+"""[m] the lowest foot above the ground at an episode's start (it drops onto its feet)."""
 _STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 
 
@@ -126,7 +128,8 @@ class HoundEnv:
         self.bad_bodies = np.array([m.body(x).id for x in bad])
         """Bodies whose contact ends the episode: trunk, roll links, thighs (calves and feet may touch)."""
         self.trunk = m.body("trunk").id
-        self.nominal = robot.NOMINAL_POSE.copy()
+        self.nominal = robot.NOMINAL_POSES[task.mode].copy()  # the mode's posture (quadruped, biped)
+        self.nominal_quat = np.array(NOMINAL_ORIENTATION[task.mode])
         self.kp0 = m.actuator_gainprm[self.iact, 0].copy()  # motor gains (see build_model)
         self.kd0 = -m.actuator_biasprm[self.iact, 2].copy()
         self.coupling_t = motor_coupling().T  # joint targets (n, 12) @ Cᵀ = motor targets
@@ -168,6 +171,7 @@ class HoundEnv:
         self.episode_return = {c: z() for c in ("barrier", "standard")}
         self.record: list | None = None
         """Set to a list to record env 0's raw inputs, reset flag and observation at every step."""
+        self._reset_qpos = self._nominal_qpos()
         self._nominal_feet = self._nominal_foot_positions()
         self.reset_all()
 
@@ -192,12 +196,25 @@ class HoundEnv:
         self.biasprm[np.ix_(ids, self.iact, [1])] = -kp[..., None]
         self.biasprm[np.ix_(ids, self.iact, [2])] = -kd[..., None]
 
-    def _nominal_foot_positions(self) -> np.ndarray:
+    def _nominal_qpos(self) -> np.ndarray:
+        """qpos (19,) of the mode's nominal stance: its posture and trunk orientation, the lowest
+        foot ``RESET_CLEARANCE`` above the ground (the quadruped's trunk at 0.58 m)."""
+        qpos = robot.NOMINAL_QPOS.copy()
+        qpos[3:7], qpos[7:], qpos[2] = self.nominal_quat, self.nominal, 0.0
         d = mujoco.MjData(self.model)
-        d.qpos[:] = robot.NOMINAL_QPOS
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, d)
+        qpos[2] = -d.site_xpos[self.foot_sites, 2].min() + robot.FOOT_RADIUS + RESET_CLEARANCE
+        return qpos
+
+    def _nominal_foot_positions(self) -> np.ndarray:
+        """Foot positions (4, 3) [m] of the nominal stance in the mode's frame."""
+        d = mujoco.MjData(self.model)
+        d.qpos[:] = self._nominal_qpos()
         mujoco.mj_kinematics(self.model, d)
         rot = d.xmat[self.trunk].reshape(1, 3, 3)
-        return foot_positions_body(d.site_xpos[self.foot_sites][None], d.xpos[self.trunk][None], rot)[0]
+        feet = foot_positions_body(d.site_xpos[self.foot_sites][None], d.xpos[self.trunk][None], rot)[0]
+        return feet if self.frame is None else feet @ self.frame.T
 
     # --- commands, terrain ------------------------------------------------------------------------
     def _sample_commands(self, ids: np.ndarray) -> None:
@@ -273,10 +290,10 @@ class HoundEnv:
             gpos, gsize = self.batch.expand("geom_pos"), self.batch.expand("geom_size")
             gpos[ids, self.steps_box] = np.stack([self.step_x0[ids] + 1.5, np.zeros(k), h - 0.1], axis=-1)
             gsize[ids, self.steps_box] = np.stack([np.full(k, 1.5), np.full(k, 2.0), np.full(k, 0.1)], axis=-1)
-        qpos = np.tile(robot.NOMINAL_QPOS, (k, 1))
-        qpos[:, 2] = 0.58
+        qpos = np.tile(self._reset_qpos, (k, 1))  # the mode's nominal stance, turned to a random heading
         yaw = rng.uniform(-np.pi, np.pi, k) if self.steps_box is None else rng.uniform(-0.3, 0.3, k)
-        qpos[:, 3:7] = np.stack([np.cos(yaw / 2), np.zeros(k), np.zeros(k), np.sin(yaw / 2)], axis=-1)
+        heading = np.stack([np.cos(yaw / 2), np.zeros(k), np.zeros(k), np.sin(yaw / 2)], axis=-1)
+        qpos[:, 3:7] = quat_mul(heading, np.broadcast_to(self.nominal_quat, (k, 4)))
         qpos[:, 7:] += rng.uniform(-1, 1, (k, 12)) * cfg.init_noise
         qpos[:, 7:] = np.clip(qpos[:, 7:], robot.JOINT_LOWER, robot.JOINT_UPPER)
         qvel = np.zeros((k, self.model.nv))
@@ -442,7 +459,8 @@ class HoundEnv:
         g = self.gravity  # in the mode's frame: (0, 0, -1) when the trunk is nominal
         orient = g[:, 0] ** 2 + g[:, 1] ** 2
         hdiff = (self.height_front - self.height_hind) ** 2
-        fpos = np.sum((self.feet_body[..., :2] - self._nominal_feet[None, :, :2]) ** 2, axis=(1, 2))
+        feet = self.feet_body if self.frame is None else self.feet_body @ self.frame.T  # the mode's frame
+        fpos = np.sum((feet[..., :2] - self._nominal_feet[None, :, :2]) ** 2, axis=(1, 2))
         first = self.contact & ~self.last_contact
         self.air_time += self.dt
         air = (first * np.minimum(self.air_time, 0.5 * gstate.period[:, None])).sum(1)

@@ -296,7 +296,10 @@ def export(checkpoint: str | Path, output: str | Path) -> Path:
     ac = make_actor_critic(task, obs_size, PRIVILEGED_SIZE)
     ac.load_state_dict(ck["model"])
     module = ExportedPolicy(ac, task.env.action_clip).eval()
+    from hound_deploy import robot
+
     manifest = stand_manifest(
+        default_pose=robot.NOMINAL_POSES[trained["mode"]].copy(),
         gait=task.gait, observation_terms=task.observation_terms, action_scale=task.env.action_scale,
         action_clip=task.env.action_clip, kp=DEFAULT_KP.copy(), kd=DEFAULT_KD.copy(), control_period=task.env.physics_dt * task.env.decimation,
         normalizer="baked", estimator_outputs=tuple({"name": n, "size": s} for n, s in PRIVILEGED), training=training,

@@ -11,6 +11,8 @@ MuJoCo, which it needs only for ``--hw sim``; a test checks them against MuJoCo'
 
 from __future__ import annotations
 
+import math
+
 import xml.etree.ElementTree as ET
 from functools import lru_cache
 from pathlib import Path
@@ -151,6 +153,14 @@ NOMINAL_POSE: np.ndarray = _frozen(_figures()["nominal"])
 """Nominal quadruped joint pose (12,) [rad], JOINT_NAMES order (the file's ``nominal`` key)."""
 NOMINAL_QPOS: np.ndarray = _frozen(_figures()["nominal_qpos"])
 """Full MuJoCo qpos (19,) of the nominal standing key: base xyz, quaternion wxyz, joints."""
+BIPED_HIP_TURN = math.pi / 2
+"""[rad] the biped posture's hips, turned from the nominal quadruped pose: with the trunk pitched
+90° nose up (``training_contract.NOMINAL_ORIENTATION["biped"]``) the hind legs then point down
+along the trunk and the front legs fold along it (ASSUMED: the paper gives no joint angles)."""
+BIPED_POSE: np.ndarray = _frozen(NOMINAL_POSE + np.tile([0.0, BIPED_HIP_TURN, 0.0], 4))
+"""Nominal biped joint pose (12,) [rad], JOINT_NAMES order."""
+NOMINAL_POSES: dict[str, np.ndarray] = {"quadruped": NOMINAL_POSE, "biped": BIPED_POSE}
+"""The nominal posture of each mode (the mode names of ``training_contract.MODES``)."""
 JOINT_LOWER: np.ndarray = _frozen(_figures()["lower"])
 JOINT_UPPER: np.ndarray = _frozen(_figures()["upper"])
 EFFORT_LIMIT: np.ndarray = _frozen(_figures()["effort"])

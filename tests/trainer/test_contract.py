@@ -41,6 +41,9 @@ def test_manifest_fields(trained):
     from hound_deploy.training_contract import NOMINAL_ORIENTATION
 
     mode = runner.task.mode
+    from hound_deploy import robot
+
+    np.testing.assert_allclose(m.default_pose, robot.NOMINAL_POSES[mode])  # the posture the policy acts around
     assert t.mode == mode and t.nominal_orientation == NOMINAL_ORIENTATION[mode] and t.actuation == "motor_pd"
     from hw.config import load_config
 

@@ -197,3 +197,21 @@ def test_the_biped_frame_reads_an_upright_robot_walking_forward_as_forward():
     assert obs_gravity.shape == (2, env.obs_size)
     quad = HoundEnv(get_task("trot", num_envs=2), seed=0)
     assert quad.frame is None
+
+
+def test_biped_episodes_start_upright_in_the_biped_posture():
+    from hound_deploy import robot
+
+    env = HoundEnv_of("biped")
+    np.testing.assert_allclose(env.gravity, np.tile([0.0, 0.0, -1.0], (len(env.gravity), 1)), atol=0.2)  # init noise
+    table = {b.name: b for b in get_task("biped").barrier_table}
+    for name, h in (("body_height_front", env.height_front), ("body_height_hind", env.height_hind)):
+        assert np.all((table[name].lower < h) & (h < table[name].upper)), (name, h)
+    np.testing.assert_allclose(env.nominal, robot.BIPED_POSE)
+    assert not env.bad_contact.any()  # on its hind feet only
+
+
+def HoundEnv_of(task: str):
+    from trainer.env import HoundEnv
+
+    return HoundEnv(get_task(task, num_envs=4), seed=0)
