@@ -303,6 +303,7 @@ def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.
     if port:
         check_port(host, port)
     cfg = {"host": host, "port": port, "gait_bound": controller.manifest.gait.gait_bound,
+           "gait": controller.manifest.gait.to_dict(),
            "velocity": ["command"] + (["vel_est"] if getattr(controller, "estimator", None) is not None else [])
            + (["vel_true"] if controller.truth is not None else []),
            "period": controller.period, "allow_control": allow_control,

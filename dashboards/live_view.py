@@ -23,8 +23,9 @@ from dashboards.live import (DEFAULT_COMMAND_LIMITS, MAX_RATE_HZ, SLIDER_STEP, D
                              leave_the_loop_alone, mode_name, read_frame)
 from dashboards.origin import guard_origins
 from dashboards.panels import Panels
-from dashboards.rows import FIELDS_USED, Rows, fault_lines, window
+from dashboards.rows import FIELDS_USED, Rows, fault_lines, stance_line, window
 from dashboards.scene import RobotScene
+from hound_deploy.gait import PRESETS, GaitSpec
 from hound_deploy.telemetry import FIELDS
 
 
@@ -95,8 +96,11 @@ class LiveView:
 
     def __init__(self, server: viser.ViserServer, *, gait_bound: float, velocity: tuple[str, ...], period: float,
                  allow_control: bool, act: Callable[[dict], None], window_s: float = 10.0, plot_every: int = 3,
-                 command_limits: tuple[tuple[float, ...], tuple[float, ...]] = DEFAULT_COMMAND_LIMITS) -> None:
+                 command_limits: tuple[tuple[float, ...], tuple[float, ...]] = DEFAULT_COMMAND_LIMITS,
+                 gait: GaitSpec = PRESETS["trot"]) -> None:
+        """``gait``: the policy's (its manifest's), for the stance line's desirable range."""
         self.server = server
+        self.gait = gait
         self.view = View.create(server, gait_bound, velocity=velocity)
         self.window_s = window_s
         self.plot_every = max(1, plot_every)
@@ -131,6 +135,7 @@ class LiveView:
             + (f" · lost rows {s['lost']}" if s.get("lost") else ""),
             f"command ({cmd[0]:.2f}, {cmd[1]:.2f}, {cmd[2]:.2f})",
             f"last transition: {tr[0]} → {tr[1]} ({tr[2]})" if tr else "last transition: —",
+            stance_line(r, self.gait),
             *fault_lines([tuple(f) for f in s.get("faults", [])])])
 
     def draw(self) -> None:
@@ -190,7 +195,8 @@ def _child_main(argv: list[str]) -> int:
         send({"error": f"{type(e).__name__}: {e}"})
         return 2
     live = LiveView(server, gait_bound=cfg["gait_bound"], velocity=tuple(cfg["velocity"]), period=cfg["period"],
-                    allow_control=cfg["allow_control"], act=send, command_limits=cfg["command_limits"])
+                    allow_control=cfg["allow_control"], act=send, command_limits=cfg["command_limits"],
+                    gait=GaitSpec.from_dict(cfg["gait"]))
     send({"ready": True, "port": server.get_port()})
     fresh = threading.Event()
     done = threading.Event()

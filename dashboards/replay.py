@@ -21,8 +21,8 @@ from dashboards.live import MAX_RATE_HZ, mode_name
 from dashboards.live_view import View
 from dashboards.panels import VELOCITY_SOURCES
 from hound_deploy.runlog import event_type
-from dashboards.rows import FIELDS_USED, WINDOW_S, Rows, fault_lines, window
-from hound_deploy.gait import GaitSpec
+from dashboards.rows import FIELDS_USED, WINDOW_S, Rows, fault_lines, stance_line, window
+from hound_deploy.gait import PRESETS, GaitSpec
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
 
@@ -34,20 +34,27 @@ def log_rows(log: dict) -> Rows:
     return {k: tele[k][ok] for k in FIELDS_USED}
 
 
-def gait_bound_of(log: dict, override: float | None = None) -> tuple[float, str]:
-    """The gait bound d for the stance window, and where it came from: the override, the
-    manifest of the policy named in the log's summary, else the GaitSpec default."""
-    if override is not None:
-        return override, "--gait-bound"
+def logged_gait(log: dict) -> tuple[GaitSpec, str]:
+    """The gait of the policy named in the log's summary (its manifest), and where it came from;
+    the trot preset's where the bundle cannot be read."""
     policy = (log.get("summary") or {}).get("policy")
     if policy:
         try:
             from hound_deploy.bundle import read_manifest
 
-            return read_manifest(policy).gait.gait_bound, f"manifest of {Path(policy).name}"
+            return read_manifest(policy).gait, f"manifest of {Path(policy).name}"
         except Exception:  # the bundle moved or is unreadable: fall back, say so
             pass
-    return GaitSpec.__dataclass_fields__["gait_bound"].default, "default (policy bundle not found)"
+    return PRESETS["trot"], "default (policy bundle not found)"
+
+
+def gait_bound_of(log: dict, override: float | None = None) -> tuple[float, str]:
+    """The gait bound d for the stance window, and where it came from: the override, the
+    manifest of the policy named in the log's summary, else the GaitSpec default."""
+    if override is not None:
+        return override, "--gait-bound"
+    gait, source = logged_gait(log)
+    return gait.gait_bound, source
 
 
 class Replay:
@@ -57,6 +64,7 @@ class Replay:
                  rate_hz: float = MAX_RATE_HZ, plot_every: int = 3, window_s: float = WINDOW_S) -> None:
         self.server = server
         self.rows = log_rows(log)
+        self.gait = logged_gait(log)[0]  # its desirable stance range in the status
         if not len(self.rows["t"]):
             raise HoundInputError("the log has no telemetry rows with a time")
         self.t0 = float(self.rows["t"][0, 0])
@@ -110,6 +118,7 @@ class Replay:
             f"**{mode_name(self.rows['state'][end - 1, 0])}** · replay t {self.x[end - 1]:.2f} / {self.duration:.2f} s",
             f"command ({cmd[0]:.2f}, {cmd[1]:.2f}, {cmd[2]:.2f})",
             f"last transition: {tr['src']} → {tr['dst']} ({tr['reason']})" if tr else "last transition: —",
+            stance_line(window(self.rows, end, self.window_s), self.gait),
             *fault_lines(faults)])
 
     def show_at(self, t: float, *, plots: bool = True) -> int:

@@ -5,6 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from hound_deploy.gait import GaitSpec, desirable_stance_range, percent_of_range, stance_durations
+from hound_deploy.robot import LEG_NAMES
+from hound_deploy.telemetry import foot_contacts
+
 WINDOW_S = 10.0
 """Seconds of telemetry the panels show."""
 
@@ -38,3 +42,16 @@ def fault_lines(faults: list[tuple[str, int]]) -> list[str]:
         lines.append(f"all {len(faults)} faults: " + "; ".join(f"tick {k}: {r}" for r, k in shown)
                      + (f"; and {len(faults) - len(shown)} more" if len(faults) > len(shown) else ""))
     return lines
+
+
+def stance_line(rows: Rows, gait: GaitSpec) -> str:
+    """The paper's stance report over ``rows``: each leg's mean stance time [s] (the estimated
+    contacts) and where it falls in the clock's desirable range at the command, in percent."""
+    t = rows["t"][:, 0]
+    if not len(t) or np.nanmedian(np.nan_to_num(rows["stand"][:, 0], nan=1.0)) > 0.5:
+        return "stance: stand mode (every foot down)"
+    lo, hi = desirable_stance_range(gait, np.nan_to_num(np.nanmedian(rows["command"], axis=0)))
+    legs = []
+    for leg, d in zip(LEG_NAMES, stance_durations(foot_contacts(rows, prefer="estimate"), t)):
+        legs.append(f"{leg} {d.mean():.2f} s ({percent_of_range(d.mean(), (lo, hi)):.0f} %)" if len(d) else f"{leg} —")
+    return f"stance, desirable {lo:.2f}–{hi:.2f} s: " + ", ".join(legs)

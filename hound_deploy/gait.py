@@ -167,6 +167,35 @@ def desirable_stance_range(spec: GaitSpec, command: np.ndarray) -> tuple[float, 
     return stance_time_range(float(period[0]), spec.gait_bound, float(share[0]))
 
 
+def debounce_contact(c: np.ndarray, t: np.ndarray, min_gap: float) -> np.ndarray:
+    """One leg's contact (n,) bool with swing gaps shorter than ``min_gap`` [s] filled (a foot
+    bouncing at touchdown is one stance); t (n,) [s]."""
+    c = c.copy()
+    edges = np.diff(c.astype(int))
+    ups = np.flatnonzero(edges == -1) + 1  # first swing sample
+    downs = np.flatnonzero(edges == 1) + 1  # first stance sample
+    for u in ups:
+        nxt = downs[downs > u]
+        if len(nxt) and t[nxt[0]] - t[u] < min_gap:
+            c[u:nxt[0]] = True
+    return c
+
+
+def stance_durations(contact: np.ndarray, t: np.ndarray, min_gap: float = 0.03) -> list[np.ndarray]:
+    """Per leg, the durations [s] of complete stance phases (touchdown to lift-off); swing gaps
+    under ``min_gap`` s are bounces, not lift-offs."""
+    out = []
+    for leg in range(contact.shape[1]):
+        c = debounce_contact(contact[:, leg], t, min_gap).astype(int)
+        edges = np.diff(c)
+        down = np.flatnonzero(edges == 1) + 1
+        up = np.flatnonzero(edges == -1) + 1
+        up = up[up > (down[0] if len(down) else len(c))]
+        k = min(len(down), len(up))
+        out.append(t[up[:k]] - t[down[:k]])
+    return out
+
+
 def percent_of_range(stance_time: float | np.ndarray, time_range: tuple[float, float]) -> float | np.ndarray:
     """Where a measured stance time falls in a desirable range, in percent (0 = lower bound)."""
     lo, hi = time_range

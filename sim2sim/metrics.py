@@ -11,7 +11,8 @@ import itertools
 
 import numpy as np
 
-from hound_deploy.gait import GaitClock, GaitSpec, desirable_stance_range, effective_cycle, enforced_phases, percent_of_range
+from hound_deploy.gait import (GaitClock, GaitSpec, debounce_contact, desirable_stance_range, effective_cycle,
+                               enforced_phases, percent_of_range, stance_durations)
 from hound_deploy.robot import LEG_NAMES
 from hound_deploy.rotations import pitch
 from hound_deploy.telemetry import foot_contacts
@@ -20,34 +21,6 @@ from hound_deploy.telemetry import foot_contacts
 def contacts(tele: dict) -> np.ndarray:
     """(n, 4) bool: the simulator's true contacts (scoring a policy), the estimate where not logged."""
     return foot_contacts(tele, prefer="truth")
-
-
-def _debounce(c: np.ndarray, t: np.ndarray, min_gap: float) -> np.ndarray:
-    """Fill swing gaps shorter than ``min_gap`` [s] (a foot bouncing at touchdown is one stance)."""
-    c = c.copy()
-    edges = np.diff(c.astype(int))
-    ups = np.flatnonzero(edges == -1) + 1  # first swing sample
-    downs = np.flatnonzero(edges == 1) + 1  # first stance sample
-    for u in ups:
-        nxt = downs[downs > u]
-        if len(nxt) and t[nxt[0]] - t[u] < min_gap:
-            c[u:nxt[0]] = True
-    return c
-
-
-def stance_durations(contact: np.ndarray, t: np.ndarray, min_gap: float = 0.03) -> list[np.ndarray]:
-    """Per leg, the durations [s] of complete stance phases (touchdown to lift-off); swing gaps
-    under ``min_gap`` s are bounces, not lift-offs."""
-    out = []
-    for leg in range(contact.shape[1]):
-        c = _debounce(contact[:, leg], t, min_gap).astype(int)
-        edges = np.diff(c)
-        down = np.flatnonzero(edges == 1) + 1
-        up = np.flatnonzero(edges == -1) + 1
-        up = up[up > (down[0] if len(down) else len(c))]
-        k = min(len(down), len(up))
-        out.append(t[up[:k]] - t[down[:k]])
-    return out
 
 
 def clock_footfall_order(offsets: np.ndarray) -> tuple[str, ...]:
@@ -63,7 +36,7 @@ def footfall_agreement(contact: np.ndarray, t: np.ndarray, order: tuple[str, ...
     asks for scores near 1, another gait's far below (a trot's pairs land together: ~0.5)."""
     events = []
     for leg in range(contact.shape[1]):
-        c = _debounce(contact[:, leg], t, min_gap).astype(int)
+        c = debounce_contact(contact[:, leg], t, min_gap).astype(int)
         events += [(t[i], LEG_NAMES[leg]) for i in np.flatnonzero(np.diff(c) == 1) + 1]
     events.sort()
     if len(events) < 2:

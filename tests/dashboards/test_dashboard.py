@@ -453,3 +453,24 @@ def test_every_fault_is_listed_with_its_tick():
     c.supervisor.faults += [{"reason": "stale IMU", "tick": 5}, {"reason": "tilt beyond 50 deg", "tick": 9}]
     status = LiveDashboard(c, TelemetryRing(), lambda b: None).status()
     assert status["faults"] == [("stale IMU", 5), ("tilt beyond 50 deg", 9)] and status["fault"] == ("tilt beyond 50 deg", 9)
+
+
+def test_the_stance_line_reports_the_papers_figures():
+    """A rotary gallop at 1.26 m/s whose legs each stand 0.40 s: the line says the clock's
+    desirable range [0.29, 0.43] s and 79 %, as the paper reports."""
+    from hound_deploy.gait import PRESETS
+    from dashboards.rows import stance_line
+
+    dt, n = 0.01, 600
+    t = np.arange(n) * dt
+    rows = _rows()
+    rows = {k: np.full((n, v.shape[1]), np.nan) for k, v in rows.items()}
+    rows["t"][:, 0] = t
+    rows["stand"][:, 0] = 0.0
+    rows["command"][:] = (1.26, 0.0, 0.0)
+    stance = np.arange(n) % 72 < 40  # 0.40 s stance in a 0.72 s cycle
+    rows["contact_est"][:] = np.repeat(stance[:, None], 4, axis=1)
+    line = stance_line(rows, PRESETS["rotary_gallop"])
+    assert "desirable 0.29–0.43 s" in line and "RH 0.40 s (79 %)" in line, line
+    rows["stand"][:, 0] = 1.0
+    assert "stand mode" in stance_line(rows, PRESETS["rotary_gallop"])

@@ -13,7 +13,8 @@ from hound_deploy.supervisor import SupervisorConfig
 from hound_deploy.telemetry import TelemetryRing
 from sim2sim.cli import main as hound_eval
 from sim2sim.lockstep import LockstepRobot
-from sim2sim.metrics import schedule_agreement, stance_durations
+from hound_deploy.gait import stance_durations
+from sim2sim.metrics import schedule_agreement
 from sim2sim.push import run_cell
 
 
