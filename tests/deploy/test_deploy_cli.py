@@ -201,6 +201,16 @@ def test_output_paths_are_checked_before_anything_starts(tmp_path, flag, target,
     assert policy.read_bytes() == before and open("README.md").read(8) == "# HOUND "
 
 
+class SlowPolicy(torch.nn.Module):
+    """A policy that takes ~0.1 s per call (zero actions): far past the drivers' 25 ms watchdog."""
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = torch.ones(256, 256)
+        for _ in range(400):
+            x = torch.tanh(x @ x * 1e-3)
+        return torch.zeros(obs.size(0), 12) + 0.0 * x.sum()
+
+
 def test_damping_frames_never_wait_for_a_slow_policy(tmp_path):
     """The slow policy overruns in STAND_UP and the supervisor damps; from then on each motor gets
     its damping frame every tick, well inside the 25 ms watchdog (the policy is not run)."""
