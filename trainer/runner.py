@@ -247,9 +247,10 @@ class Runner:
 
 
 # --- export -------------------------------------------------------------------------------------
-def training_contract(trained: dict):
+def training_contract(trained: dict, curriculum: dict | None = None):
     """What a run assumed about the robot (``TrainingContract``), from its task config as saved in
-    the checkpoint (``TaskConfig.to_dict``) and the hardware config its env was built from."""
+    the checkpoint (``TaskConfig.to_dict``) and the hardware config its env was built from; with a
+    speed curriculum, the forward range is the one it reached (``curriculum["vx_max"]``)."""
     from hound_deploy import robot
     from hound_deploy.supervisor import SupervisorConfig
     from hound_deploy.training_contract import NOMINAL_ORIENTATION, TrainingContract
@@ -257,8 +258,11 @@ def training_contract(trained: dict):
 
     env, tr, sup = trained["env"], load_config().transmission, SupervisorConfig()
     substeps = env["latency_substeps"]
+    ranges = {a: tuple(env["commands"][a]) for a in ("vx", "vy", "wz")}
+    if curriculum and curriculum.get("vx_max") is not None:
+        ranges["vx"] = (ranges["vx"][0], min(ranges["vx"][1], float(curriculum["vx_max"])))
     return TrainingContract(
-        command_ranges={a: tuple(env["commands"][a]) for a in ("vx", "vy", "wz")},
+        command_ranges=ranges,
         coupling=tuple(tuple(r) for r in tr.coupling), sign=tuple(tr.sign),
         action_latency_s=(substeps[0] * env["physics_dt"], substeps[1] * env["physics_dt"]),
         max_target_rate=sup.max_target_rate, target_margin=sup.target_margin, contact_force_n=robot.CONTACT_FORCE_N,
@@ -289,7 +293,7 @@ def export(checkpoint: str | Path, output: str | Path) -> Path:
         raise CheckpointError(f"{checkpoint}: checkpoint config has no valid gait/observation terms ({e})") from None
     task = replace(task, gait=gait, observation_terms=terms)
     try:
-        training = training_contract(trained)
+        training = training_contract(trained, ck.get("curriculum"))
     except (KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{checkpoint}: checkpoint config does not say what training assumed ({e})") from None
     obs_size = int(ck["obs_size"])

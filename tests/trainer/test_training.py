@@ -215,3 +215,13 @@ def HoundEnv_of(task: str):
     from trainer.env import HoundEnv
 
     return HoundEnv(get_task(task, num_envs=4), seed=0)
+
+
+def test_a_curriculum_bundle_records_the_speeds_it_reached(tmp_path):
+    from hound_deploy.bundle import load
+    from trainer.runner import export
+
+    r = Runner(get_task("gallop", num_envs=2), seed=0, log=False)
+    r.env.vx_max = 2.75
+    m = load(export(r.save(tmp_path / "ck.pt"), tmp_path / "gallop.pt")).manifest
+    assert m.training.command_ranges["vx"] == (0.0, 2.75)  # not the task's 5 m/s: deploy clamps to it
