@@ -35,7 +35,8 @@ def test_manifest_fields(trained):
     # what training assumed travels in the bundle (schema 2)
     t, env = m.training, runner.task.env
     assert m.schema_version == 2 and not m.notes
-    assert t.command_ranges == {"vx": env.commands.vx, "vy": env.commands.vy, "wz": env.commands.wz}
+    reached = (env.commands.vx[0], min(env.commands.vx[1], runner.env.vx_max))  # a curriculum's level
+    assert t.command_ranges == {"vx": reached, "vy": env.commands.vy, "wz": env.commands.wz}
     lo, hi = env.latency_substeps
     assert t.action_latency_s == pytest.approx((lo * env.physics_dt, hi * env.physics_dt))
     from hound_deploy.training_contract import NOMINAL_ORIENTATION
