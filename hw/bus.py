@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from hound_deploy.child import START_TIMEOUT_S
 from hound_deploy.errors import HoundInitError, HoundOperationError
 from hound_deploy.interface import CONTROL_PERIOD_S
 from hound_deploy.robot import JOINT_NAMES
@@ -54,9 +55,6 @@ class MotorStartupError(MotorBusError, HoundInitError):
         self.startup = startup
 
 
-START_WAIT_S = 30.0
-"""Default start-up budget [s]: enter-motor-mode is asked again, each wait twice the last, until
-every motor answered or this much time passed (``hound-deploy --start-timeout``)."""
 START_ATTEMPTS_MIN = 5
 
 
@@ -477,7 +475,7 @@ class MotorBus:
         frames = np.tile(np.frombuffer(frame, dtype=np.uint8), (len(motors), 1))
         return self.exchange_frames(frames, motors, timeout=timeout)
 
-    def start(self, budget: float = START_WAIT_S, first_wait: float | None = None) -> MotorReadings:
+    def start(self, budget: float = START_TIMEOUT_S, first_wait: float | None = None) -> MotorReadings:
         """Enter motor mode and confirm every motor answers; ``MotorStartupError`` names the silent ones.
 
         Motors that did not answer are asked again, each wait twice the last (from ``first_wait``,

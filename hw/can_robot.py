@@ -7,7 +7,8 @@ import numpy as np
 import can
 
 from hound_deploy.interface import JointCommand, RobotInterface, RobotState
-from hw.bus import START_WAIT_S, FrameLog, MotorBus, MotorReadings, MotorStartupError
+from hound_deploy.child import START_TIMEOUT_S
+from hw.bus import FrameLog, MotorBus, MotorReadings, MotorStartupError
 from hw.config import HardwareConfig, load_config
 from hw.imu_frames import imu_ids
 from hw.transmission import Transmission
@@ -17,7 +18,7 @@ class CanRobot(RobotInterface):
     """HOUND over CAN: joint-space commands in, joint-space state out (JOINT_NAMES order)."""
 
     def __init__(self, config: HardwareConfig | None = None, buses: dict[str, can.BusABC] | None = None,
-                 damping_kd: float = 2.0, can_log: str | None = None, start_timeout: float = START_WAIT_S) -> None:
+                 damping_kd: float = 2.0, can_log: str | None = None, start_timeout: float = START_TIMEOUT_S) -> None:
         """``can_log``: path of a candump-format .log that records every frame sent and received;
         ``start_timeout`` [s]: the longest ``start`` waits for the drivers' answers and the IMU."""
         self.start_timeout = start_timeout
