@@ -54,11 +54,12 @@ def main() -> None:
     lat = h["latency_ms"]
     print(f"  worst reply     p50 {lat['p50']:.3f} ms  p99 {lat['p99']:.3f} ms  max {lat['max']:.3f} ms")
     print(f"  missed replies  {misses} of {12 * args.ticks} ({100 * misses / (12 * args.ticks):.2f} %)")
-    print("Bus load at 1 Mbit/s (command + 8-byte reply per motor; min = no stuffing, max = worst case):")
+    print("Bus load at 1 Mbit/s (command + 8-byte reply per motor, the config's probes; min = no stuffing, "
+          "max = worst case):")
     print("  rate     motors/bus  frames/s   load %")
     for rate in (100, 500, 1000):
         for per_bus in (12, 6, 3):
-            b = motor_bus_load(rate, per_bus)
+            b = motor_bus_load(rate, per_bus, probe_every=cfg.probe_every)
             flag = "" if b.percent_max < 100 else "  (over capacity)"
             print(f"  {rate:5d} Hz  {per_bus:5d}      {b.frames_per_s:7.0f}   {b.percent_min:5.1f}-{b.percent_max:5.1f}{flag}")
 

@@ -16,6 +16,16 @@ exchanges they wait in the interface's own queue (the kernel's socket buffer on 
 in a Python process every extra thread's wake-up (~4,000 frames/s here) would compete with the
 control loop for the interpreter lock. Frame times are the interface's receive timestamps.
 
+Replies carry no sequence number (MIT protocol), so a reply delayed by whole exchanges lands in a
+later exchange's window looking on time, and from timing and counts alone it cannot be told from
+an on-time reply after lost ones. A **probe** tells them apart: now and then (``probe_every``
+exchanges, per motor in turn) a motor's command goes out twice, so its drivers answer twice. Both
+answers in the same window: the motor is in step. The pair arriving d windows later (d ≤
+``PROBE_HORIZON``), or late between windows: its replies are d exchanges late; they count as out of step (not fresh, so
+the miss budget makes the motor stale, with the reason) and it is probed every ``PROBE_HORIZON`` + 1
+exchanges until a probe's pair comes back in its own window. The duplicate is the same command, so the driver's
+setpoint is unchanged; it adds one frame and one reply per probe.
+
 The protocol code (``hw.protocol``) never sees a bus; this module never sees joint space.
 """
 
@@ -36,10 +46,12 @@ from hound_deploy.errors import HoundInitError, HoundOperationError
 from hound_deploy.interface import CONTROL_PERIOD_S
 from hound_deploy.robot import JOINT_NAMES
 from hw import protocol
-from hw.config import HardwareConfig
+from hw.config import PROBE_HORIZON, HardwareConfig
 from hw.imu_frames import ImuDecoder, ImuSample, ImuSampleLost, imu_ids
 
-FIELDS_PER_MOTOR = ("replies", "misses", "late", "malformed", "driver_errors", "bus_errors", "send_failures")
+FIELDS_PER_MOTOR = ("replies", "misses", "late", "out_of_step", "malformed", "driver_errors", "bus_errors",
+                    "send_failures")
+
 
 
 class MotorBusError(HoundOperationError):
@@ -197,7 +209,9 @@ class _Pending:
     deadline: float  # monotonic [s]: replies stamped later are late
     faults: list[str]
     bus_error: bool = False  # a send or receive failure, or an error frame, during the exchange
-    replies: dict[int, tuple[float, bytes]] = field(default_factory=dict)
+    replies: dict[int, tuple[float, bytes]] = field(default_factory=dict)  # motor index -> the last reply
+    counts: np.ndarray = field(default_factory=lambda: np.zeros(len(JOINT_NAMES), dtype=np.int64))  # replies in window
+    probed: np.ndarray | None = None  # (12,) bool: command sent twice (a probe); None: not a command exchange
 
 
 class MotorBus:
@@ -241,6 +255,12 @@ class MotorBus:
         self._miss_sum = np.zeros(len(self.ids), dtype=np.int64)  # misses in the window
         self._miss_i = 0
         self.latencies: deque[float] = deque(maxlen=360_000)  # s, worst motor per exchange (1 h at 100 Hz)
+        self.exchanges = 0  # command exchanges sent
+        self.reply_delay = np.zeros(len(self.ids), dtype=np.int64)  # exchanges late, as the last probe found
+        self._probe_age = np.full(len(self.ids), -1)  # windows since a probe whose pair is awaited, -1: none
+        self._next_probe = np.arange(len(self.ids)) % max(config.probe_every, 1)  # exchange number
+        self._late_in_probe = np.zeros(len(self.ids), dtype=np.int64)  # late replies since the motor's probe
+        self._probe_sent = np.zeros(len(self.ids), dtype=np.int64)  # exchange number of the motor's last probe
         self._rx = _Receiver(self._bus_list, self.channels, frame_log)
         self._pending: _Pending | None = None
         self._last = None
@@ -273,7 +293,8 @@ class MotorBus:
                               is_extended_id=False, is_rx=False, timestamp=time.time(), check=False)
             try:
                 self._motor_bus[i].send(msg, timeout=0.001)
-                sent_at[i] = time.monotonic()
+                if sent_at[i] != sent_at[i]:  # a probe's second frame: its window opens at the first
+                    sent_at[i] = time.monotonic()
                 if log is not None:
                     log(msg, self._motor_channel[i])
             except (can.CanError, OSError) as e:
@@ -325,8 +346,10 @@ class MotorBus:
         p = self._pending
         if p is None or not p.sent_at[idx] <= stamp <= p.deadline:  # outside its window (NaN: not asked)
             self.stats["late"][idx] += 1
+            self._late_in_probe[idx] += 1
             return False
-        if idx in p.replies:  # a second reply in one window: the first was late
+        p.counts[idx] += 1
+        if p.counts[idx] > (1 + bool(p.probed[idx]) if p.probed is not None else 1):  # more than asked: late ones
             self.stats["late"][idx] += 1
         p.replies[int(idx)] = (stamp, data)
         return False
@@ -341,18 +364,32 @@ class MotorBus:
         """An exchange was sent and its readings not yet collected."""
         return self._pending is not None
 
-    def send_frames(self, frames: np.ndarray, motors: np.ndarray | None = None, timeout: float | None = None) -> None:
+    def send_frames(self, frames: np.ndarray, motors: np.ndarray | None = None, timeout: float | None = None,
+                    probe: bool = False) -> None:
         """Send (k, 8) frames to motors (default: all 12 in order); ``collect`` returns the
         replies that arrive within ``timeout`` (default ``reply_timeout``). An exchange not yet
-        collected is collected first."""
+        collected is collected first. ``probe``: a command exchange to all 12, whose motors due
+        for a probe get their frame twice (module docstring)."""
         if self._pending is not None:
             self.collect()
         motors = self._all_motors if motors is None else np.asarray(motors)
         timeout = self.config.reply_timeout if timeout is None else timeout
+        probed = None
+        if probe:
+            n = self.exchanges
+            probed = (self.config.probe_every > 0) & (self._next_probe <= n) & (self._probe_age < 0)
+            self._next_probe[probed] = n + self.config.probe_every
+            self._late_in_probe[probed] = 0
+            self._probe_sent[probed] = n
+            self.exchanges += 1
+            if probed.any():
+                twice = np.flatnonzero(probed)
+                motors, frames = np.concatenate([motors, twice]), np.concatenate([frames, frames[twice]])
         self._send_error = None
         sent_at = self._send(motors, frames)
         faults = [f"bus {self._send_error}"] if self._send_error else []
-        self._pending = _Pending(motors, sent_at, time.monotonic() + timeout, faults, bus_error=bool(faults))
+        self._pending = _Pending(motors, sent_at, time.monotonic() + timeout, faults, bus_error=bool(faults),
+                                 probed=probed)
 
     def poll(self) -> None:
         """Handle the frames queued now (replies into the exchange being collected, IMU samples)
@@ -365,11 +402,13 @@ class MotorBus:
             for item in self._rx.drain():
                 p.bus_error |= self._handle(item, p.faults)
             if self._final is None and (self._complete(p) or time.monotonic() > p.deadline):
-                self._final = self._readings(p.motors, p.sent_at, p.replies, p.faults)
+                self._final = self._readings(p)
 
     @staticmethod
     def _complete(p: _Pending) -> bool:
-        """Every motor asked (and sent to) has replied."""
+        """Every motor asked (and sent to) has replied, a probed one twice."""
+        if p.probed is not None and (p.counts[p.probed] < 2).any():
+            return False
         return len(p.replies) == np.count_nonzero(np.isfinite(p.sent_at))
 
     def collect(self) -> MotorReadings:
@@ -386,7 +425,7 @@ class MotorBus:
                     break
                 for item in self._rx.wait(remaining):
                     p.bus_error |= self._handle(item, p.faults)
-            r = self._readings(p.motors, p.sent_at, p.replies, p.faults)
+            r = self._readings(p)
         self._pending = None
         return self._stamped(r, p.bus_error)
 
@@ -396,8 +435,30 @@ class MotorBus:
         self.send_frames(frames, motors, timeout)
         return self.collect()
 
-    def _readings(self, motors, sent_at, replies, faults) -> MotorReadings:
+    def _judge_step(self, p: _Pending) -> np.ndarray:
+        """Update the probes from a command exchange's reply counts; (12,) bool: the motor replied,
+        but its replies answer an earlier exchange (out of step)."""
+        age, delay = self._probe_age, self.reply_delay
+        waiting = age >= 0
+        age[waiting] += 1
+        pair = waiting & (p.counts >= 2)  # a probe's pair in a later window: that many exchanges late
+        delay[pair] = age[pair]
+        in_step = p.probed & (p.counts >= 2)
+        delay[in_step] = 0
+        age[p.probed & ~in_step] = 0
+        waiting = (age >= 0) & ~pair
+        came_late = waiting & (self._late_in_probe >= 2)  # the pair arrived between windows
+        delay[came_late] = np.maximum(age[came_late], 1)
+        given_up = waiting & ~came_late & (age > PROBE_HORIZON)  # its pair lost, or later than the horizon
+        done = pair | came_late | given_up
+        age[done] = -1
+        again = done & (delay > 0)  # out of step: probe again once no pair of the last probe can be in flight
+        self._next_probe[again] = self._probe_sent[again] + PROBE_HORIZON + 1
+        return (p.counts > 0) & (delay > 0)
+
+    def _readings(self, p: _Pending) -> MotorReadings:
         """The motor part of an exchange's readings (``_stamped`` adds the IMU)."""
+        motors, sent_at, replies, faults = p.motors, p.sent_at, p.replies, p.faults
         n = len(self.ids)
         last = self._last
         if last is not None:
@@ -418,7 +479,12 @@ class MotorBus:
             err[idx] = batch.error
             latency[idx] = np.array(stamps) - sent_at[idx]
             fresh[idx] = True
-            self.latencies.append(float(latency[idx].max()))
+        behind = self._judge_step(p) if p.probed is not None else np.zeros(n, dtype=bool)
+        fresh &= ~behind
+        latency[behind] = np.nan
+        self.stats["out_of_step"] += behind
+        if fresh.any():
+            self.latencies.append(float(latency[fresh].max()))
         asked = np.zeros(n, dtype=bool)
         asked[motors] = True
         missed = asked & ~fresh
@@ -438,15 +504,23 @@ class MotorBus:
         lossy = self._miss_sum > self.config.miss_share * len(ring)
         stale = in_row | lossy
         if stale.any():
-            faults.extend(f"motor {JOINT_NAMES[i]} (id {self.ids[i]}): no reply for {misses[i]} exchanges"
-                          if in_row[i] else
-                          f"motor {JOINT_NAMES[i]} (id {self.ids[i]}): {self._miss_sum[i]} of the last {len(ring)} "
-                          "replies missing" for i in np.flatnonzero(stale))
+            faults.extend(self._stale_reason(i, in_row[i]) for i in np.flatnonzero(stale))
         if bad_code.any():
             faults.extend(f"motor {JOINT_NAMES[i]} (id {self.ids[i]}): driver error code {err[i]}"
                           for i in np.flatnonzero(bad_code))
         self._last = MotorReadings(pos, vel, tau, temp, err, fresh, stale, latency, None, math.inf, math.nan, faults)
         return self._last
+
+    def _stale_reason(self, i: int, in_row: bool) -> str:
+        """Why motor i counts as stale (one fault line)."""
+        motor = f"motor {JOINT_NAMES[i]} (id {self.ids[i]})"
+        if self.reply_delay[i] > 0:
+            d = self.reply_delay[i]
+            return (f"{motor}: replies {d} exchange{'s' if d > 1 else ''} late (a probe's two replies came after its "
+                    f"window), none fresh for {self.consecutive_misses[i]} exchanges")
+        if in_row:
+            return f"{motor}: no reply for {self.consecutive_misses[i]} exchanges"
+        return f"{motor}: {self._miss_sum[i]} of the last {len(self._miss_ring)} replies missing"
 
     def _stamped(self, r: MotorReadings, bus_error: bool) -> MotorReadings:
         """``r`` with the latest IMU sample and its age, stamped now."""
@@ -462,7 +536,8 @@ class MotorBus:
     def send(self, p, v, kp, kd, t, timeout: float | None = None) -> None:
         """Send one command per motor in motor space: arrays (12,) in JOINT_NAMES order; clamps
         counted. ``collect`` returns the replies."""
-        self.send_frames(protocol.encode_commands(p, v, kp, kd, t, self.ranges, clamps=self.clamps), timeout=timeout)
+        self.send_frames(protocol.encode_commands(p, v, kp, kd, t, self.ranges, clamps=self.clamps), timeout=timeout,
+                         probe=True)
 
     def exchange(self, p, v, kp, kd, t, timeout: float | None = None) -> MotorReadings:
         """``send`` then ``collect``."""

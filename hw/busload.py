@@ -30,12 +30,14 @@ class BusLoad:
 
 
 def motor_bus_load(rate_hz: float, motors_per_bus: int, reply_bytes: int = 8, bitrate: float = 1e6,
-                   imu_frames_per_s: float = 0.0) -> BusLoad:
-    """Load of one bus: per tick one 8-byte command and one reply per motor, plus IMU frames."""
-    frames = rate_hz * 2 * motors_per_bus + imu_frames_per_s
+                   imu_frames_per_s: float = 0.0, probe_every: int = 0) -> BusLoad:
+    """Load of one bus: per tick one 8-byte command and one reply per motor, plus IMU frames;
+    ``probe_every`` > 0: each motor's command twice every that many ticks (``hw.bus`` probes)."""
+    exchanges = rate_hz * motors_per_bus * (1 + (1 / probe_every if probe_every else 0))  # per second
+    frames = 2 * exchanges + imu_frames_per_s
 
     def pct(stuff: bool) -> float:
-        bits = rate_hz * motors_per_bus * (frame_bits(8, stuff) + frame_bits(reply_bytes, stuff))
+        bits = exchanges * (frame_bits(8, stuff) + frame_bits(reply_bytes, stuff))
         bits += imu_frames_per_s * frame_bits(8, stuff)
         return 100.0 * bits / bitrate
 

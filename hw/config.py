@@ -31,6 +31,11 @@ MAX_REPLY_TIMEOUT_S = 1.0
 emulation need ~0.1 s; a robot's loop needs less than its control period, which hound-deploy checks)."""
 
 
+PROBE_HORIZON = 4
+"""Exchanges after a probe within which its second reply is looked for: replies up to this many
+exchanges late are found (40 ms at 100 Hz, beyond the drivers' 25 ms watchdog)."""
+
+
 def _integer(x: Any, name: str) -> int:
     """An integer id or count from TOML (not a bool, a fraction or a string)."""
     if isinstance(x, bool) or not isinstance(x, int):
@@ -85,6 +90,9 @@ class HardwareConfig:
     miss_share: float = 0.2
     """A motor missing more than this share of the replies of the last ``miss_window`` exchanges
     counts as stale, whether or not the misses came in a row."""
+    probe_every: int = 12
+    """Command exchanges between two probes of one motor (its command sent twice, to find replies
+    that come whole exchanges late: ``hw.bus``); 0: no probes."""
 
     def __post_init__(self) -> None:
         joints = [j for b in self.buses for j in b.joints]
@@ -108,6 +116,9 @@ class HardwareConfig:
                 and isinstance(self.miss_share, (int, float)) and 0 < self.miss_share < 1):
             raise ConfigError(f"miss_window must be an integer >= 1 and miss_share in (0, 1), got "
                               f"{self.miss_window!r}, {self.miss_share!r}")
+        if not (isinstance(self.probe_every, int) and (self.probe_every == 0 or self.probe_every > PROBE_HORIZON)):
+            raise ConfigError(f"probe_every must be 0 (no probes) or an integer > {PROBE_HORIZON} (a probe's replies "
+                              f"are looked for over {PROBE_HORIZON} exchanges), got {self.probe_every!r}")
         imu_ids = range(self.imu.base_id, self.imu.base_id + 3) if isinstance(self.imu.base_id, int) else range(0)
         if not imu_ids or not (1 <= imu_ids[0] and imu_ids[-1] <= 0x7FF):
             raise ConfigError(f"imu.base_id must be an integer id with base_id + 2 <= 0x7FF, got {self.imu.base_id!r}")
@@ -173,7 +184,7 @@ def load_config(path: str | Path | None = None) -> HardwareConfig:
 
 
 def _from_dict(raw: dict[str, Any]) -> HardwareConfig:
-    known = {"interface", "master_id", "reply_timeout", "miss_budget", "miss_window", "miss_share", "buses", "imu",
+    known = {"interface", "master_id", "reply_timeout", "miss_budget", "miss_window", "miss_share", "probe_every", "buses", "imu",
              "motor_range", "transmission"}
     if unknown := set(raw) - known:
         raise ConfigError(f"unknown entries {sorted(unknown)}")
@@ -212,6 +223,7 @@ def _from_dict(raw: dict[str, Any]) -> HardwareConfig:
             miss_budget=_integer(raw.get("miss_budget", 3), "miss_budget"),
             miss_window=_integer(raw.get("miss_window", HardwareConfig.miss_window), "miss_window"),
             miss_share=_real(raw.get("miss_share", HardwareConfig.miss_share), "miss_share"),
+            probe_every=_integer(raw.get("probe_every", HardwareConfig.probe_every), "probe_every"),
         )
     except KeyError as e:
         raise ConfigError(f"missing entry {e}") from None

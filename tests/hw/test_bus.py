@@ -11,7 +11,7 @@ from hound_deploy.interface import JointCommand
 from hw import protocol
 from hw.bus import MotorBusError, MotorStartupError
 from hw.can_robot import CanRobot
-from hw.config import load_config
+from hw.config import PROBE_HORIZON, load_config
 from tests.hw.conftest import EMULATED_MISS_SHARE, TIMING, eventually, make_config, start_sim
 
 KP = np.tile([300.0, 300.0, 400.0], 4)
@@ -166,8 +166,9 @@ def _error_code_reported(h: dict, s, joint: str, code: int) -> bool:
      and all(m["misses"] >= 3 for m in h["motors"].values())
      and (h["interface"] != "virtual" or sum(m["misses"] for m in h["motors"].values()) <= 240)),
     ("corrupt=0.3", lambda h, s: all(m["malformed"] >= 5 for m in h["motors"].values())),
-    ("delay=GAP", lambda h, s: all(m["misses"] >= (35 if h["interface"] == "virtual" else 20) and m["late"] >= 5
-                                   for m in h["motors"].values())),
+    # late, or (where the host's load moved them into the next window) found out of step by a probe
+    ("delay=GAP", lambda h, s: all(m["misses"] >= (35 if h["interface"] == "virtual" else 20)
+                                   and m["late"] + m["out_of_step"] >= 5 for m in h["motors"].values())),
     ("silent=RH_hip", lambda h, s: h["motors"]["RH_hip"]["misses"] == 50
      and (h["interface"] != "virtual" or h["motors"]["RH_knee"]["misses"] <= 3)
      and any("RH_hip (id 2): no reply" in f for f in s.faults) and not s.motor_fresh[1]),
@@ -190,10 +191,56 @@ def test_each_fault_is_detected_per_motor(rig, fault, check):
     time.sleep(3 * r.config.reply_timeout)
     before = r.health()["motors"]
     virtual = r.config.interface == "virtual"
-    _run(r, hold, 10 if virtual else 30)  # (the emulated VM stalls for whole exchanges at times)
+    # (a motor a probe found out of step is back at its next probe, up to PROBE_HORIZON + 1 exchanges
+    # later; the emulated VM stalls for whole exchanges at times)
+    _run(r, hold, (10 if virtual else 30) + PROBE_HORIZON + 1)
     after = r.health()["motors"]
     need = 7 if virtual else 3
     assert all(after[j]["replies"] - before[j]["replies"] >= need for j in after)  # recovers once cleared
+
+
+def test_replies_whole_exchanges_late_are_found_out_of_step(rig):
+    """A delay of two periods lands each reply inside the window of the exchange two later, on
+    time by the clock (it was taken as fresh before the probes): each motor's probe finds its pair
+    two exchanges late, and from then on its replies count as out of step, so the motor goes stale
+    with that reason; once the delay is gone the next probe puts it back in step."""
+    r, sim = rig
+    hold = JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD)
+    _run(r, hold, 20)
+    period = TIMING[r.config.interface]["period"]
+    before = r.health()["motors"]
+    sim.apply(f"delay={2 * period + r.config.reply_timeout / 3}")
+    s = _run(r, hold, 60)
+    after = r.health()["motors"]
+    fresh = {j: after[j]["replies"] - before[j]["replies"] for j in after}
+    # before its first probe (every 12 exchanges) and the pair's 2 exchanges, a motor cannot know
+    assert max(fresh.values()) <= r.config.probe_every + 4, fresh
+    assert s.motor_stale.all() and not s.motor_fresh.any()
+    virtual = r.config.interface == "virtual"
+    if virtual:  # (the emulated VM's own stalls move replies out of every window at times)
+        assert all(after[j]["out_of_step"] - before[j]["out_of_step"] >= 20 for j in after), after
+        assert (r.bus.reply_delay == 2).all(), r.bus.reply_delay
+        assert any("replies 2 exchanges late" in f for f in s.faults), s.faults
+    sim.apply("clear")
+    _run(r, hold, 2 * r.config.probe_every)  # each motor's next probe comes back in its own window
+    s = _run(r, hold, 10)
+    assert (r.bus.reply_delay == 0).all()
+    if virtual:  # fresh again; still stale by the share of misses in the last second, not by lateness
+        assert s.motor_fresh.all() and not any("late" in f for f in s.faults), s.faults
+
+
+def test_probes_leave_lost_replies_lost(rig):
+    """Dropped replies are misses, not a delay: a probe whose pair is incomplete is given up, and
+    no motor is ever judged out of step (a one-behind match after a loss would make every later
+    reply stale)."""
+    r, sim = rig
+    hold = JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD)
+    _run(r, hold, 10)
+    sim.apply("drop=0.3")
+    _run(r, hold, 60)
+    h = r.health()["motors"]
+    assert all(h[j]["out_of_step"] == 0 for j in h), h
+    assert (r.bus.reply_delay == 0).all()
 
 
 def test_bus_off_error_frames_on_virtual(can_channel):

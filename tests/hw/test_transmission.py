@@ -92,6 +92,8 @@ def _edit_default(tmp_path, old, new):
     ("stale_after = 0.02", "stale_after = -0.1", "imu.stale_after must be in"),
     ("reply_timeout = 0.002", "reply_timeout = 10.0", "reply_timeout must be in"),
     ("miss_budget = 3", "miss_budget = 2.5", "miss_budget must be an integer"),
+    ("probe_every = 12", "probe_every = 3", "probe_every must be 0 .* or an integer > 4"),
+    ("probe_every = 12", "probe_every = 1.5", "probe_every must be an integer"),
     ("[imu]", "[imu]\nrate = 5", "imu: unknown entries"),
 ])
 def test_bad_config_entries(tmp_path, old, new, message):
