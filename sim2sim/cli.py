@@ -79,7 +79,8 @@ def eval_parser() -> argparse.ArgumentParser:
                                    "sweep.json and sweep.csv (one row per condition).")
     w.add_argument("--policy", action="append", required=True, help="policy bundle; repeatable")
     w.add_argument("--seeds", default="0", metavar="S[,S...]", help="battery seeds (default %(default)s)")
-    w.add_argument("--fidelity", default="ideal,faithful", help="ideal and/or faithful (default %(default)s)")
+    w.add_argument("--fidelity", default="ideal,faithful", help="ideal and/or faithful (default %(default)s); "
+                   "ideal-reference, faithful-reference: the same with the drivers' law stepped in Python (slower)")
     w.add_argument("--terrain", default="flat", metavar="T[,T...]", help="terrains as for track (default %(default)s)")
     w.add_argument("--payload", default="0", metavar="KG[,KG...]", help="trunk payloads (default %(default)s)")
     _track_args(w)
@@ -275,16 +276,16 @@ def _sweep(args) -> int:
     import csv
     import itertools
 
-    from sim2sim.episode import FIDELITIES
+    from sim2sim.episode import NAMED_FIDELITIES
     from sim2sim.terrain import Scene, parse_terrain
     from sim2sim.track import AXES, Condition, battery
 
     config = _track_config(args)
     seeds = [int(x) for x in _numbers(args.seeds, "seeds")]
     fids = [f.strip() for f in args.fidelity.split(",")]
-    unknown = [f for f in fids if f not in FIDELITIES]
+    unknown = [f for f in fids if f not in NAMED_FIDELITIES]
     if unknown:
-        raise HoundInputError(f"unknown --fidelity {unknown}; known: {sorted(FIDELITIES)}")
+        raise HoundInputError(f"unknown --fidelity {unknown}; known: {sorted(NAMED_FIDELITIES)}")
     scenes = [Scene(parse_terrain(t), payload=m) for t in args.terrain.split(",")
               for m in _numbers(args.payload, "payload")]
     policies = _policies(args.policy)

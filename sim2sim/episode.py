@@ -28,6 +28,12 @@ from sim2sim.terrain import Scene
 
 FIDELITIES: dict[str, Fidelity] = {"ideal": IDEAL, "faithful": FAITHFUL}
 """The two fidelities every scenario reports; their ratio is the transfer ratio."""
+REFERENCE_FIDELITIES: dict[str, Fidelity] = {f"{n}-reference": dataclasses.replace(f, drivers="python")
+                                             for n, f in FIDELITIES.items()}
+"""The same models with the drivers' law stepped in Python around each physics step (the reference
+the drivers inside MuJoCo are tested against; slower)."""
+NAMED_FIDELITIES: dict[str, Fidelity] = FIDELITIES | REFERENCE_FIDELITIES
+"""Every fidelity a battery accepts by name."""
 STAND_UP = 1.0  # s
 
 
@@ -78,8 +84,8 @@ def make_episode(policy: str | Path, duration: float, fidelity: Fidelity = IDEAL
     """Everything for one run of up to ``duration`` [s]; ``seed`` replaces the fidelity's (noise,
     jitter, drops); ``estimator``: the deploy loop's default state estimator runs in the loop."""
     b = load_bundle(policy)
-    if fidelity is IDEAL:
-        fidelity = training_like(b.manifest, _physics_dt())
+    if fidelity is IDEAL or fidelity is REFERENCE_FIDELITIES["ideal-reference"]:  # the bundle's trained latency
+        fidelity = dataclasses.replace(training_like(b.manifest, _physics_dt()), drivers=fidelity.drivers)
     if seed is not None:
         fidelity = dataclasses.replace(fidelity, seed=seed)
     clock = SimClock()

@@ -1,8 +1,10 @@
 """``LockstepRobot``: the ``RobotInterface`` over ``HoundPhysics`` stepped inside ``write``.
 
 No wall clock and no bus: each ``write`` applies the command to the emulated drivers (through
-the same transmission as ``hw.CanRobot``) and steps the physics for one control period, then
-advances the injected ``SimClock``. The runtime's ``Controller`` runs on it unchanged, faster
+the same transmission as ``hw.CanRobot``) and steps the physics for one control period
+(``HoundPhysics.run``: one MuJoCo call with the drivers inside it, or the per-step reference), then
+advances the injected ``SimClock``. The action latency picks, per physics step, which written
+command the drivers hold (``Delay`` over write numbers: the same draws whichever drivers run). The runtime's ``Controller`` runs on it unchanged, faster
 than real time. The IMU reports the mean of gyro and accelerometer over each control period (its
 output filter). ``Fidelity`` switches on the models of ``sim2sim.models`` one by one; the
 default is ideal (training-like).
@@ -38,6 +40,7 @@ class Fidelity:
     imu_noise: ImuNoise | None = None
     encoder_noise: float = 0.0  # rad, std on joint angles
     seed: int = 0
+    drivers: str = "mujoco"  # where the drivers' law runs (``sim2sim.physics.DRIVERS``); "python": the reference
 
 
 IDEAL = Fidelity(transmission=True, action_delay=7)
@@ -70,7 +73,7 @@ class LockstepRobot(RobotInterface):
             config = dataclasses.replace(config, transmission=TransmissionConfig(
                 coupling=((1, 0, 0), (0, 1, 0), (0, 0, 1))))
         self.physics = HoundPhysics(config, fixed_base, motor_region=f.motor_region, belt_length=belt_length,
-                                    scene=scene)
+                                    scene=scene, drivers=f.drivers)
         self.steps_per_write = max(1, int(round(control_period / self.physics.dt)))
         self.control_period = control_period
         self.imu_stale = False  # fault switch, as on the bus robot
@@ -82,6 +85,8 @@ class LockstepRobot(RobotInterface):
             seed=f.seed + 3)  # a fresh bias state per robot
         self._obs.push(self._snapshot())
         self._imu_mean: tuple[np.ndarray, np.ndarray] | None = None
+        self._writes = 0
+        self._held = np.zeros((f.action_delay // self.steps_per_write + 2, 12, 5))  # the last writes' setpoints
 
     def _snapshot(self) -> tuple:
         ph = self.physics
@@ -116,18 +121,20 @@ class LockstepRobot(RobotInterface):
         fields = ph.transmission.command_to_motor(c.q, c.dq, c.kp, c.kd, c.tau)
         if self.fidelity.quantise:
             fields = quantise_command(*fields, ph.ranges)
-        sp = np.stack(fields, axis=1)
-        gyro_sum, accel_sum = np.zeros(3), np.zeros(3)
-        for _ in range(self.steps_per_write):
-            self._act.push(sp)
-            ph.set_setpoints(slice(None), self._act.get())
-            ph.step()
-            snap = self._snapshot()
-            self._obs.push(snap)
-            gyro_sum += snap[4]
-            accel_sum += snap[5]
-        self._imu_mean = (gyro_sum / self.steps_per_write, accel_sum / self.steps_per_write)
-        self.clock.advance(self.steps_per_write * ph.dt)
+        self._writes += 1
+        held = self._held
+        held[self._writes % len(held)] = np.stack(fields, axis=1)
+        n = self.steps_per_write
+        version = np.empty(n, dtype=np.intp)  # the write each step's drivers hold
+        for k in range(n):
+            self._act.push(self._writes)
+            version[k] = self._act.get()
+        rec = ph.run(held[version % len(held)])
+        for k in range(n):
+            self._obs.push((rec.motor_pos[k], rec.motor_vel[k], rec.motor_tau[k], rec.quat[k], rec.gyro[k],
+                            rec.accel[k]))
+        self._imu_mean = (rec.gyro.mean(axis=0), rec.accel.mean(axis=0))
+        self.clock.advance(n * ph.dt)
 
     def stop(self) -> None:
         self.physics.enabled[:] = False

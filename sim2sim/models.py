@@ -45,6 +45,11 @@ class MotorRegion:
         hi = np.minimum(np.maximum((self.v_bus - emf) * self._kt_r, -peak), peak)
         return lo, np.maximum(hi, lo)  # beyond the no-load speed only the current limit is left
 
+    def contains(self, tau: np.ndarray, omega: np.ndarray, tol: float = 1e-9) -> bool:
+        """Every motor torque τ (..., 12) lies in the region at its speed ω (..., 12)."""
+        lo, hi = self.bounds(omega)
+        return bool(((tau >= lo - tol) & (tau <= hi + tol)).all())
+
     def limit(self, tau: np.ndarray, omega: np.ndarray) -> np.ndarray:
         lo, hi = self.bounds(omega)
         return np.clip(tau, lo, hi)

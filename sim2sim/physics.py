@@ -5,14 +5,30 @@ Shared by the simulated robot on a CAN bus (``sim2sim.bus_robot``) and the locks
 τ_m = kp (p* − θ_m) + kd (v* − ω_m) + t_ff at the physics rate, clamped to the driver's torque
 range, zero when disabled or when the watchdog (25 ms without a command) expired; joint
 torques are Mᵀ τ_m through the configured transmission.
+
+Two places run that law (``DRIVERS``):
+
+- ``"mujoco"``: inside MuJoCo. Each motor is a tendon whose length is θ_m − θ_0 (row i of M)
+  with three actuators, so that a command is nothing but controls: ``{joint}`` exerts
+  kp θ* + kd ω* + t_ff, ``{joint}_kp`` −kp θ and ``{joint}_kd`` −kd ω (affine gains), and the
+  tendon's actuator-force range is the driver's torque range. ``run`` steps a whole control
+  period in one ``mujoco.rollout`` call, the per-step commands (latency) as a control sequence.
+  MuJoCo integrates the kd term implicitly (as the trainer's servos), nearer the drivers' 40 kHz
+  loop than an explicit 1 ms step. The motor region (``sim2sim.models.MotorRegion``) depends on
+  the speed at every step: a period in which any step's torque left it is run again from its
+  start by the per-step law, so the region is never violated.
+- ``"python"``: the per-step law above in Python around each ``mj_step`` (``step``): the
+  reference the fast path is tested against, and what the real-time simulated robot runs.
 """
 
 from __future__ import annotations
 
 import math
 import threading
+from dataclasses import dataclass
 
 import mujoco
+import mujoco.rollout
 import numpy as np
 
 from hound_deploy.errors import HoundInputError
@@ -28,13 +44,40 @@ BELT_HALF_WIDTH = 10.0
 simulation) does not walk the robot off its side within a run (0.5 °/s drift at 1 m/s: ~1.2 m in 15 s)."""
 
 
+DRIVERS = ("mujoco", "python")
+"""Where the drivers' law runs (module docstring)."""
+_PD_GAIN_COLUMN = {"kp": 1, "kd": 2}  # affine gain = gainprm[1]·length + gainprm[2]·velocity
+
+
+def _add_drivers(spec: mujoco.MjSpec, matrix: np.ndarray, t_range: tuple[np.ndarray, np.ndarray]) -> None:
+    """The drivers as actuators on motor tendons (module docstring): ``{joint}`` feed-forward,
+    ``{joint}_kp`` and ``{joint}_kd``; each tendon's total actuator force limited to t_range."""
+    robot.add_motor_tendons(spec, matrix)
+    for i, joint in enumerate(robot.JOINT_NAMES):
+        tendon = spec.tendon(robot.motor_tendon_name(joint))
+        tendon.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        tendon.actfrcrange = [t_range[0][i], t_range[1][i]]
+        ff = spec.actuator(joint)
+        ff.gaintype, ff.biastype = mujoco.mjtGain.mjGAIN_FIXED, mujoco.mjtBias.mjBIAS_NONE
+        ff.gainprm = [1.0] + [0.0] * 9
+        ff.biasprm = [0.0] * 10
+        ff.ctrllimited = ff.forcelimited = mujoco.mjtLimited.mjLIMITED_FALSE
+        for term, column in _PD_GAIN_COLUMN.items():
+            gain = [0.0] * 10
+            gain[column] = -1.0
+            spec.add_actuator(name=f"{joint}_{term}", trntype=mujoco.mjtTrn.mjTRN_TENDON, target=tendon.name,
+                              gaintype=mujoco.mjtGain.mjGAIN_AFFINE, gainprm=gain)
+
+
 def load_sim_model(fixed_base: bool = False, base_height: float = 1.0, belt_length: float = 0.0,
-                   scene: Scene | None = None) -> mujoco.MjModel:
+                   scene: Scene | None = None, drivers: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
+                   ) -> mujoco.MjModel:
     """The robot on flat ground. ``fixed_base`` welds the trunk in the air (a test stand);
     ``belt_length`` > 0 replaces the floor by a treadmill belt that long [m] (slide joint and
     velocity servo named ``belt``, top surface at z = 0, starting ahead of the robot); ``scene``
-    adds terrain and a trunk payload (``sim2sim.terrain``)."""
-    if not fixed_base and belt_length <= 0 and scene is None:
+    adds terrain and a trunk payload (``sim2sim.terrain``); ``drivers`` = (M, torque range):
+    the drivers inside MuJoCo (module docstring)."""
+    if not fixed_base and belt_length <= 0 and scene is None and drivers is None:
         return robot.load_mujoco()
     spec = mujoco.MjSpec.from_file(str(robot.SCENE_PATH))
     if fixed_base:
@@ -56,20 +99,46 @@ def load_sim_model(fixed_base: bool = False, base_height: float = 1.0, belt_leng
         if belt_length > 0 and scene.terrain is not None:
             raise HoundInputError("terrain on a treadmill belt is not supported")
         add_to_spec(spec, scene)
+    if drivers is not None:
+        _add_drivers(spec, *drivers)
     return spec.compile()
+
+
+@dataclass
+class PeriodRecord:
+    """What a control period's physics steps leave, per step (nstep rows), as ``step`` leaves it:
+    motor state after the step, the torque it applied, the IMU sensors (computed at its start)."""
+
+    motor_pos: np.ndarray  # (nstep, 12) rad
+    motor_vel: np.ndarray  # (nstep, 12) rad/s
+    motor_tau: np.ndarray  # (nstep, 12) N·m
+    quat: np.ndarray  # (nstep, 4) wxyz
+    gyro: np.ndarray  # (nstep, 3) rad/s, IMU frame
+    accel: np.ndarray  # (nstep, 3) m/s², IMU frame
+    rerun: bool = False  # the motor region bound: the period ran on the per-step law
 
 
 class HoundPhysics:
     """MuJoCo model + data + 12 driver states. ``lock`` guards the driver arrays."""
 
     def __init__(self, config: HardwareConfig, fixed_base: bool = False, motor_region=None,
-                 belt_length: float = 0.0, scene: Scene | None = None) -> None:
+                 belt_length: float = 0.0, scene: Scene | None = None, drivers: str = "python") -> None:
         """``motor_region``: a ``sim2sim.models.MotorRegion`` limiting τ_m by ω_m (None: only the
         drivers' torque range). ``belt_length`` > 0: a treadmill instead of the floor. ``scene``:
-        terrain and payload (``sim2sim.terrain``)."""
+        terrain and payload (``sim2sim.terrain``). ``drivers``: one of ``DRIVERS``."""
+        if drivers not in DRIVERS:
+            raise HoundInputError(f"drivers must be one of {DRIVERS}, got {drivers!r}")
         self.config = config
         self.motor_region = motor_region
-        self.model = load_sim_model(fixed_base, belt_length=belt_length, scene=scene)
+        self.drivers = drivers
+        self.transmission = Transmission(config.transmission)
+        self.ranges = RangeTable(config.ranges)
+        self._t_lo, self._t_hi = self.ranges.t_min.copy(), self.ranges.t_max.copy()
+        inside = (self.transmission.matrix, (self._t_lo, self._t_hi)) if drivers == "mujoco" else None
+        self.model = load_sim_model(fixed_base, belt_length=belt_length, scene=scene, drivers=inside)
+        # the drivers limit motor torques; a joint's torque is the sum over the motors that move it (Mᵀ τ_m), with
+        # no limit of its own: the robot file's actuator ranges are not applied on top (nor in training)
+        self.model.actuator_ctrllimited[robot.actuator_indices(self.model)] = 0
         self.data = mujoco.MjData(self.model)
         self.fixed_base = fixed_base
         if not fixed_base:
@@ -77,12 +146,10 @@ class HoundPhysics:
         else:
             self.data.qpos[robot.qpos_indices(self.model)] = robot.NOMINAL_POSE
         mujoco.mj_forward(self.model, self.data)
-        self.transmission = Transmission(config.transmission)
-        self.ranges = RangeTable(config.ranges)
-        self._t_lo, self._t_hi = self.ranges.t_min.copy(), self.ranges.t_max.copy()
         self.dt = self.model.opt.timestep
         m = self.model
-        self._iq, self._iv, self._ia = (robot.as_slice(i) for i in (robot.qpos_indices(m), robot.dof_indices(m),
+        self._iq_array, self._iv_array = robot.qpos_indices(m), robot.dof_indices(m)
+        self._iq, self._iv, self._ia = (robot.as_slice(i) for i in (self._iq_array, self._iv_array,
                                                                     robot.actuator_indices(m)))
         self._sensor = {n: slice(m.sensor_adr[m.sensor(n).id], m.sensor_adr[m.sensor(n).id] + m.sensor_dim[m.sensor(n).id])
                         for n in ("imu_quat", "imu_gyro", "imu_acc")}
@@ -103,6 +170,14 @@ class HoundPhysics:
         self._push_steps = 0
         self.lock = threading.RLock()
         self._update_motor_state()
+        if drivers == "mujoco":
+            self._pd = np.array([[m.actuator(f"{j}_{t}").id for j in robot.JOINT_NAMES] for t in _PD_GAIN_COLUMN])
+            self._rollout = mujoco.rollout.Rollout(nthread=0)
+            self._spec = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+            self._control_spec = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+            nq = mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_TIME))
+            self._qpos_at = nq + self._iq_array
+            self._qvel_at = nq + m.nq + self._iv_array
 
     def _update_motor_state(self) -> None:
         self.motor_pos = self.transmission.to_motor_position(self.data.qpos[self._iq])
@@ -122,7 +197,11 @@ class HoundPhysics:
             if self.motor_region is not None:
                 tau_m = self.motor_region.limit(tau_m, self.motor_vel)
             self.motor_tau = tau_m
-            self.data.ctrl[self._ia] = self.transmission.to_joint_torque(tau_m)
+            if self.drivers == "mujoco":  # the actuators act on the motor tendons: a torque, no PD terms
+                self.data.ctrl[self._ia] = tau_m
+                self.data.ctrl[self._pd] = 0.0
+            else:
+                self.data.ctrl[self._ia] = self.transmission.to_joint_torque(tau_m)
             if self._push_steps > 0:
                 self._push_steps -= 1
                 self.data.xfrc_applied[self._trunk, :3] = self._push_force if self._push_steps else 0.0
@@ -135,6 +214,72 @@ class HoundPhysics:
         with self.lock:
             self.setpoint[motors] = setpoint
             self.last_command[motors] = self.sim_time
+
+    def run(self, setpoints: np.ndarray) -> PeriodRecord:
+        """Step once per row of ``setpoints`` (nstep, 12, 5): before step k the drivers parse
+        command k (``set_setpoints``); returns what the steps left (``PeriodRecord``)."""
+        with self.lock:
+            if self.drivers == "python":
+                return self._run_per_step(setpoints)
+            return self._run_inside(setpoints)
+
+    def _run_per_step(self, setpoints: np.ndarray, rerun: bool = False) -> PeriodRecord:
+        n = len(setpoints)
+        rec = PeriodRecord(np.empty((n, 12)), np.empty((n, 12)), np.empty((n, 12)), np.empty((n, 4)),
+                           np.empty((n, 3)), np.empty((n, 3)), rerun)
+        for k in range(n):
+            self.set_setpoints(slice(None), setpoints[k])
+            self.step()
+            rec.motor_pos[k], rec.motor_vel[k], rec.motor_tau[k] = self.motor_pos, self.motor_vel, self.motor_tau
+            rec.quat[k], rec.gyro[k], rec.accel[k] = self.imu()
+        return rec
+
+    def _run_inside(self, setpoints: np.ndarray) -> PeriodRecord:
+        """One ``mujoco.rollout`` call for the period (module docstring)."""
+        m, d = self.model, self.data
+        if self.pending_tilt is not None:
+            self._tilt(self.pending_tilt)
+            self.pending_tilt = None
+        n, sim_time = len(setpoints), self.sim_time
+        start = np.empty(mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_INTEGRATION)))
+        mujoco.mj_getState(m, d, start, int(mujoco.mjtState.mjSTATE_INTEGRATION))
+        p, v, kp, kd, t = np.moveaxis(setpoints, -1, 0)  # (n, 12) each
+        alive = self.enabled  # commanded at every step: the watchdog cannot expire in a period
+        control = np.zeros((1, n, m.nu + 6 * m.nbody))
+        ctrl, xfrc = control[0, :, :m.nu], control[0, :, m.nu:].reshape(n, m.nbody, 6)
+        ctrl[:] = d.ctrl
+        ctrl[:, self._ia] = np.where(alive, kp * (p - self.transmission.offset) + kd * v + t, 0.0)
+        ctrl[:, self._pd[0]] = np.where(alive, kp, 0.0)
+        ctrl[:, self._pd[1]] = np.where(alive, kd, 0.0)
+        xfrc[:] = d.xfrc_applied
+        pushing = min(max(self._push_steps - 1, 0), n)  # steps that still carry a push (as ``step``)
+        if self._push_steps > 0:
+            xfrc[pushing:, self._trunk, :3] = 0.0
+        state0 = np.empty((1, mujoco.mj_stateSize(m, self._spec)))
+        mujoco.mj_getState(m, d, state0[0], self._spec)
+        states = np.empty((1, n, state0.shape[1]))
+        sensors = np.empty((1, n, m.nsensordata))
+        self._rollout.rollout([m], [d], state0, control, control_spec=self._control_spec, skip_checks=True, nstep=n,
+                              initial_warmstart=d.qacc_warmstart[None].copy(), state=states, sensordata=sensors)
+        tr = self.transmission
+        pos, vel = tr.to_motor_position(states[0][:, self._qpos_at]), tr.to_motor_velocity(states[0][:, self._qvel_at])
+        pos_before = np.vstack([self.motor_pos, pos[:-1]])  # the state each step's torque was computed from
+        vel_before = np.vstack([self.motor_vel, vel[:-1]])
+        tau = kp * (p - pos_before) + kd * (v - vel_before) + t
+        tau = np.clip(np.where(alive, tau, 0.0), self._t_lo, self._t_hi)
+        if self.motor_region is not None and not self.motor_region.contains(tau, vel_before):
+            mujoco.mj_setState(m, d, start, int(mujoco.mjtState.mjSTATE_INTEGRATION))
+            self.sim_time = sim_time
+            return self._run_per_step(setpoints, rerun=True)
+        self._push_steps = max(self._push_steps - n, 0)
+        if self._push_steps == 0:
+            d.xfrc_applied[self._trunk, :3] = 0.0
+        self.sim_time += n * self.dt
+        self.last_command[:] = self.sim_time - self.dt
+        self.motor_pos, self.motor_vel, self.motor_tau = pos[-1].copy(), vel[-1].copy(), tau[-1].copy()
+        s = sensors[0]
+        return PeriodRecord(pos, vel, tau, s[:, self._sensor["imu_quat"]], s[:, self._sensor["imu_gyro"]],
+                            s[:, self._sensor["imu_acc"]])
 
     def push(self, force: np.ndarray, duration: float) -> None:
         """Apply a world-frame force [N] at the trunk's centre of mass for ``duration`` [s]."""

@@ -24,7 +24,7 @@ from hound_deploy.errors import HoundInputError
 from hound_deploy.commands import CommandSchedule
 from hound_deploy.robot import TRUNK_BODY
 from hound_deploy.supervisor import Mode
-from sim2sim.episode import FIDELITIES, fall_reason, make_episode
+from sim2sim.episode import FIDELITIES, NAMED_FIDELITIES, fall_reason, make_episode
 from sim2sim.lockstep import Fidelity
 from sim2sim.models import MotorRegion
 from sim2sim.sweep import Runner, run_all
@@ -142,7 +142,7 @@ class Condition:
     """One row of a sweep: a policy at a fidelity on a scene, battery seed ``seed``."""
 
     policy: str
-    fidelity: str = "ideal"  # a FIDELITIES name
+    fidelity: str = "ideal"  # a NAMED_FIDELITIES name
     scene: Scene = field(default_factory=Scene)
     seed: int = 0
 
@@ -156,13 +156,13 @@ def battery(conditions: list[Condition], config: TrackConfig, runner: Runner = R
     aggregate and the episodes. The commands depend only on the seed, so conditions that share a
     seed see the same commands."""
     for cond in conditions:
-        if cond.fidelity not in FIDELITIES:
-            raise HoundInputError(f"unknown fidelity {cond.fidelity!r}; known: {sorted(FIDELITIES)}")
+        if cond.fidelity not in NAMED_FIDELITIES:
+            raise HoundInputError(f"unknown fidelity {cond.fidelity!r}; known: {sorted(NAMED_FIDELITIES)}")
     tasks = []
     for cond, i in itertools.product(conditions, range(config.episodes)):
         seed = episode_seed(cond.seed, i)
         tasks.append({"policy": cond.policy, "command": config.ranges.sample(np.random.default_rng(seed)),
-                      "fidelity": FIDELITIES[cond.fidelity], "seed": seed, "duration": config.duration,
+                      "fidelity": NAMED_FIDELITIES[cond.fidelity], "seed": seed, "duration": config.duration,
                       "scene": cond.scene, "estimator": config.estimator})
     results = run_all(run_episode, tasks, runner, desc="track")
     n = config.episodes

@@ -60,13 +60,7 @@ def build_model(terrain: str = "flat", physics_dt: float = 0.005, kp=DEFAULT_KP,
                                 pos=[3.0, 0.0, -0.2], contype=1, conaffinity=2, friction=[0.9, 0.02, 0.01])
     hw = load_config()
     transmission = Transmission(hw.transmission)
-    coupling = transmission.coupling
-    for i, joint in enumerate(robot.JOINT_NAMES):
-        tendon = spec.add_tendon(name=f"{joint}_motor")
-        for j in np.flatnonzero(coupling[i]):
-            tendon.wrap_joint(robot.JOINT_NAMES[j], float(coupling[i, j]))
-        act = spec.actuator(joint)
-        act.trntype, act.target = mujoco.mjtTrn.mjTRN_TENDON, tendon.name
+    robot.add_motor_tendons(spec, transmission.coupling)
     model = spec.compile()
     robot._check_names(model)
     model.opt.timestep = physics_dt

@@ -64,6 +64,25 @@ def load_mujoco(scene: bool = True) -> "mujoco.MjModel":
     return model
 
 
+def motor_tendon_name(joint: str) -> str:
+    return f"{joint}_motor"
+
+
+def add_motor_tendons(spec: "mujoco.MjSpec", matrix: np.ndarray) -> None:
+    """One fixed tendon per motor, ``{joint}_motor``, whose length is row i of ``matrix`` (12, 12,
+    JOINT_NAMES order) times the joint angles (the motor angle less its offset, for the
+    transmission's M), and each joint's actuator moved onto its motor's tendon: what it exerts
+    is then a motor torque, acting on the joints as Mᵀ τ_m."""
+    import mujoco
+
+    for i, joint in enumerate(JOINT_NAMES):
+        tendon = spec.add_tendon(name=motor_tendon_name(joint))
+        for j in np.flatnonzero(matrix[i]):
+            tendon.wrap_joint(JOINT_NAMES[j], float(matrix[i, j]))
+        act = spec.actuator(joint)
+        act.trntype, act.target = mujoco.mjtTrn.mjTRN_TENDON, tendon.name
+
+
 def _check_names(model: "mujoco.MjModel") -> None:
     import mujoco
 
