@@ -1,22 +1,28 @@
-"""Benchmark: lockstep speed of the full evaluation stack, and batched evaluation throughput.
+"""Benchmark: lockstep speed of the full evaluation stack against the bare script users write,
+and batched evaluation throughput.
 
     python benchmarks/bench_lockstep.py                        # policies/trot.pt, 20 s + 16 episodes × 5 s
     python benchmarks/bench_lockstep.py --policy P --duration 20 --episodes 16 --episode-s 5 --json out.json
 
-1. Lockstep speed (× real time) on one core (this process pinned to one CPU): the deploy
-   ``Controller`` with the state estimator and the policy on a FAITHFUL ``LockstepRobot`` (motor
-   region, CAN quantisation, latency with jitter and drops, IMU and encoder noise), walking at
-   0.5 m/s; then the same with the IDEAL robot and without the estimator, to show what each costs.
-   Per-tick stage medians (read, estimate, policy, supervise, write = 10 physics steps + models);
-   each configuration runs ``--repeats`` times and the fastest (least disturbed) is shown.
+1. Lockstep speed (× real time) on one core (this process pinned to one CPU), side by side in this
+   process: the **bare peer**, a deploy_mujoco-style loop (one ``mj_step`` at a time, joint PD in
+   Python, the policy every control period on the bundle's observation of the true state, no
+   viewer, no models: the public sim2sim pattern), then the deploy ``Controller`` with the state
+   estimator and the policy on a FAITHFUL ``LockstepRobot`` (motor region, CAN quantisation,
+   latency with jitter and drops, IMU and encoder noise), the same without the estimator, the
+   IDEAL robot, and the faithful robot with the drivers' per-step reference law, walking at
+   0.5 m/s; each with its ratio to the bare peer. Per-tick stage medians (read, estimate, policy,
+   supervise, write = one control period of physics + models); each configuration runs
+   ``--repeats`` times and the fastest (least disturbed) is shown.
 2. Throughput: velocity-tracking batteries (``sim2sim.track``: faithful + estimator, faithful,
    ideal) of ``--episodes`` episodes × ``--episode-s`` s on the local process pool (2 workers), as
    episodes per minute and simulated seconds per wall second, with and without the pool's start-up
    (spawn, imports, bundle; measured on its own), and the time a 1000-episode × 20 s battery would
    take, EXTRAPOLATED from the measured steady rate plus one start-up (said so).
 
-Targets (issue 6): lockstep ≥ 10× real time on one core with every model on; the 1000 × 20 s
-battery in ≤ 15 min on 2 cores. Other processes show up in every figure: the load average is printed.
+Targets (issue 18): faithful + estimator ≥ 1.0× the bare peer and ≥ 25× real time on one core;
+ideal ≥ 2× the bare peer. Other processes show up in every figure: the load average and the CPU
+model are printed.
 """
 
 from __future__ import annotations
@@ -26,25 +32,75 @@ import json
 import os
 import time
 
+import mujoco
 import numpy as np
 
+from hound_deploy import robot
 from hound_deploy.commands import CommandSchedule
 from hound_deploy.controller import STAGES
+from hound_deploy.gait import GaitClock
+from hound_deploy.kinematics import Kinematics
+from hound_deploy.observation import ObservationBuilder, raw_inputs
 from sim2sim import track
-from sim2sim.episode import make_episode
+from sim2sim.episode import REFERENCE_FIDELITIES, load_bundle, make_episode
 from sim2sim.lockstep import FAITHFUL, IDEAL
 from sim2sim.sweep import Runner, run_all
 
-LOCKSTEP_TARGET = 10.0  # × real time, one core
+LOCKSTEP_TARGET = 25.0  # × real time, one core, faithful + estimator
+PEER_TARGETS = {"faithful+estimator": 1.0, "ideal": 2.0}  # × the bare peer's speed
 BATTERY = (1000, 20.0)  # episodes, s each
-BATTERY_TARGET_MIN = 15.0
+BATTERY_TARGET_MIN = 3.0
+WALK = 0.5  # m/s
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        import platform
+
+        return platform.processor() or "unknown CPU"
+
+
+def bare_peer(policy: str, duration: float) -> dict:
+    """× real time of the public sim2sim script's loop (module docstring), walking at ``WALK``."""
+    b = load_bundle(policy)
+    man = b.manifest
+    m = robot.load_mujoco()
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("nominal").id)
+    mujoco.mj_forward(m, d)
+    iq, iv, ia = robot.qpos_indices(m), robot.dof_indices(m), robot.actuator_indices(m)
+    gyro = m.sensor_adr[m.sensor("imu_gyro").id] + np.arange(3)
+    kin, obs, gait = Kinematics(), ObservationBuilder(man.observation_terms), GaitClock(man.gait)
+    command = np.array([[WALK, 0.0, 0.0]])
+    prev_action, target = np.zeros((1, 12)), man.default_pose.copy()
+    steps = int(round(man.control_period / m.opt.timestep))
+    ticks = int(round(duration / man.control_period))
+    t0 = time.perf_counter()
+    for _ in range(ticks):
+        q, dq = d.qpos[iq], d.qvel[iv]
+        g = gait.step(man.control_period, command)
+        raw = raw_inputs(quat_wxyz=d.qpos[3:7][None], gyro=d.sensordata[gyro][None], q=q[None], dq=dq[None],
+                         q_target_prev=target[None], foot_pos_body=kin.foot_positions_body(q)[None],
+                         prev_action=prev_action, command=command, cyclic=g.cyclic, stand=g.stand,
+                         nominal_pose=man.default_pose)
+        prev_action = b.act(obs.build(raw))
+        target = man.joint_targets(prev_action)[0]
+        for _ in range(steps):
+            d.ctrl[ia] = man.kp * (target - d.qpos[iq]) - man.kd * d.qvel[iv]
+            mujoco.mj_step(m, d)
+    wall = time.perf_counter() - t0
+    return {"sim_s": ticks * man.control_period, "wall_s": wall, "x_real_time": ticks * man.control_period / wall,
+            "upright_at_end": bool(d.qpos[2] > 0.3)}
 
 
 def lockstep_speed(policy: str, duration: float, fidelity, estimator: bool) -> dict:
     """× real time of one episode (stand-up, then 0.5 m/s), and the per-tick stage medians [ms]."""
     ep = make_episode(policy, duration, fidelity, estimator=estimator)
     t0, c0 = time.perf_counter(), time.process_time()
-    res = ep.controller.run(duration, CommandSchedule(np.array([0.0, 2.0]), np.array([[0, 0, 0], [0.5, 0, 0]])),
+    res = ep.controller.run(duration, CommandSchedule(np.array([0.0, 2.0]), np.array([[0, 0, 0], [WALK, 0, 0]])),
                             damp_time=0.0)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     sim = res.ticks * ep.bundle.manifest.control_period
@@ -95,25 +151,35 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    print(f"load average before: {os.getloadavg()}, {os.cpu_count()} CPUs")
+    print(f"{cpu_model()}, {os.cpu_count()} CPUs; load average before: {os.getloadavg()}")
     cpu = sorted(os.sched_getaffinity(0))
     os.sched_setaffinity(0, {cpu[-1]})  # one core for the lockstep runs
-    out = {"policy": args.policy, "load_before": os.getloadavg(), "lockstep": {}}
-    for name, fid, est in (("faithful+estimator", FAITHFUL, True), ("faithful", FAITHFUL, False),
-                           ("ideal", IDEAL, False)):
+    out = {"policy": args.policy, "cpu": cpu_model(), "load_before": os.getloadavg(), "lockstep": {}}
+    peers = [bare_peer(args.policy, args.duration) for _ in range(args.repeats)]
+    peer = out["bare_peer"] = max(peers, key=lambda x: x["x_real_time"])
+    print(f"bare peer (mj_step by step, joint PD in Python, policy every period): {peer['x_real_time']:5.1f}x real "
+          f"time (best of {args.repeats}: {', '.join(f'{x:.1f}' for x in [p['x_real_time'] for p in peers])}) over "
+          f"{peer['sim_s']:.0f} s{'' if peer['upright_at_end'] else ' (it fell: no stand-up, no supervisor)'}")
+    configurations = (("faithful+estimator", FAITHFUL, True), ("faithful", FAITHFUL, False), ("ideal", IDEAL, False),
+                      ("faithful-reference", REFERENCE_FIDELITIES["faithful-reference"], False))
+    for name, fid, est in configurations:
         runs = [lockstep_speed(args.policy, args.duration, fid, est) for _ in range(args.repeats)]
         r = out["lockstep"][name] = max(runs, key=lambda x: x["x_real_time"])  # the least disturbed run
         r["x_real_time_all"] = [x["x_real_time"] for x in runs]
+        r["x_bare_peer"] = r["x_real_time"] / peer["x_real_time"]
         st = r["stage_median_ms"]
-        print(f"lockstep {name:18s}: {r['x_real_time']:5.1f}x real time (wall; best of {args.repeats}: "
-              f"{', '.join(f'{x:.1f}' for x in r['x_real_time_all'])}), {r['x_real_time_cpu']:5.1f}x "
-              f"(process CPU) over {r['sim_s']:.0f} s; per tick [ms] read {st['read']:.2f} estimate "
-              f"{st['estimate']:.2f} policy {st['policy']:.2f} supervise {st['supervise']:.2f} write+physics "
+        print(f"lockstep {name:18s}: {r['x_real_time']:5.1f}x real time = {r['x_bare_peer']:.2f}x the bare peer "
+              f"(wall; best of {args.repeats}: {', '.join(f'{x:.1f}' for x in r['x_real_time_all'])}), "
+              f"{r['x_real_time_cpu']:5.1f}x (process CPU) over {r['sim_s']:.0f} s; per tick [ms] read {st['read']:.2f} "
+              f"estimate {st['estimate']:.2f} policy {st['policy']:.2f} supervise {st['supervise']:.2f} write+physics "
               f"{st['write']:.2f}, outside the stages {r['other_ms_per_tick']:.2f}"
               + (f"; faults {r['faults']}" if r["faults"] else ""))
     full = out["lockstep"]["faithful+estimator"]["x_real_time"]
-    print(f"  full stack vs target {LOCKSTEP_TARGET:g}x: {full / LOCKSTEP_TARGET:.2f} of target "
+    print(f"  faithful+estimator vs target {LOCKSTEP_TARGET:g}x real time: {full / LOCKSTEP_TARGET:.2f} of target "
           f"({'met' if full >= LOCKSTEP_TARGET else 'NOT met'})")
+    for name, target in PEER_TARGETS.items():
+        x = out["lockstep"][name]["x_bare_peer"]
+        print(f"  {name} vs target {target:g}x the bare peer: {x:.2f}x ({'met' if x >= target else 'NOT met'})")
     os.sched_setaffinity(0, set(cpu))
     out["throughput"] = []
     for fidelity, estimator in (("faithful", True), ("faithful", False), ("ideal", False)):

@@ -12,6 +12,10 @@ from abc import ABC, abstractmethod
 
 
 class Clock(ABC):
+    realtime = True
+    """Ticks keep wall-clock deadlines: the loop then holds the garbage collector and shortens the
+    interpreter's switch interval while it runs (a simulated clock needs neither)."""
+
     @abstractmethod
     def now(self) -> float:
         """Seconds on this clock's monotonic time line."""
@@ -40,6 +44,8 @@ class WallClock(Clock):
 
 class SimClock(Clock):
     """Simulated time, advanced by whoever steps the physics (``advance``); sleeping is free."""
+
+    realtime = False
 
     def __init__(self, start: float = 0.0) -> None:
         self.t = start

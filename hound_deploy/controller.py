@@ -274,11 +274,13 @@ class Controller:
         sup = self.supervisor
         self.robot.start()
         self._warm_up(self.robot.read())
-        gc.collect()
-        gc.freeze()
-        gc.disable()
+        realtime = self.clock.realtime
+        if realtime:  # no collection inside a tick: one now, then young generations in the slack
+            gc.collect()
+            gc.freeze()
+            gc.disable()
         switch_interval = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        sys.setswitchinterval(SWITCH_INTERVAL_S if realtime else switch_interval)
         t0 = self.t0 = self.clock.now()  # after the collection above: tick 0 is on time
         sup.enable(0, t0)
         stopped_by = "duration"
@@ -321,8 +323,9 @@ class Controller:
                 self.clock.sleep_until(deadline)
         finally:
             sys.setswitchinterval(switch_interval)
-            gc.enable()
-            gc.unfreeze()
+            if realtime:
+                gc.enable()
+                gc.unfreeze()
             self.robot.stop()
             sup.disable(self.tick_index, self.clock.now(), "motors off")
         return RunResult(self.tick_index, self.overruns, sup.mode.name, self._times.values.copy(),

@@ -328,6 +328,10 @@ def quantisation_step(rng: MotorRange | RangeTable) -> dict[str, float | np.ndar
 # --------------------------------------------------------------------------- commands
 
 _BITS_ROW = np.array([BITS[f] for f in FIELDS], dtype=np.int64)
+FIELD_BITS = _BITS_ROW
+"""Bits of each command field, FIELDS order (p, v, kp, kd, t)."""
+REPLY_FIELDS = _REPLY_COLS = np.array([0, 1, 4])
+"""The FIELDS columns a reply carries (p, v, t)."""
 
 
 def _stack_inputs(values: Sequence, names: Sequence[str]) -> np.ndarray:
@@ -463,7 +467,6 @@ def decode_command(data: bytes, rng: MotorRange) -> tuple[float, float, float, f
 
 # --------------------------------------------------------------------------- replies
 
-_REPLY_COLS = np.array([0, 1, 4])  # p, v, t columns of the range table
 _REPLY_BITS = _BITS_ROW[_REPLY_COLS]
 
 

@@ -18,6 +18,8 @@ import numpy as np
 
 from hound_deploy import bundle as bundle_mod
 from hound_deploy.bundle import Bundle
+from hound_deploy.errors import HoundInputError
+from hound_deploy.policy_runtime import RuntimeUnavailable
 from hound_deploy.clock import SimClock
 from hound_deploy.controller import Controller
 from hound_deploy.robot import LEG_NAMES
@@ -48,9 +50,18 @@ def load_bundle(policy: str | Path) -> Bundle:
     return _load(str(p), p.stat().st_mtime_ns if p.exists() else 0)
 
 
+EVAL_RUNTIME = "onnx"
+"""The policy runtime evaluations use where the bundle allows it: ONNX Runtime, a third of
+TorchScript's per-call time here and equal to it within ``policy_runtime.TOLERANCE``; a stateful
+module keeps its TorchScript (only it reproduces its state)."""
+
+
 @lru_cache(maxsize=4)
 def _load(path: str, mtime_ns: int) -> Bundle:
-    return bundle_mod.load(path)
+    try:
+        return bundle_mod.load(path, runtime=EVAL_RUNTIME)
+    except (RuntimeUnavailable, HoundInputError):
+        return bundle_mod.load(path)
 
 
 @dataclass

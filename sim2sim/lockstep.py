@@ -20,7 +20,7 @@ import numpy as np
 from hound_deploy.clock import SimClock
 from hound_deploy.interface import CONTROL_PERIOD_S, JointCommand, RobotInterface, RobotState
 from hw.config import HardwareConfig, TransmissionConfig, load_config
-from sim2sim.models import Delay, ImuNoise, MotorRegion, quantise_command, quantise_reply
+from sim2sim.models import Delay, ImuNoise, MotorRegion, Quantiser
 from sim2sim.physics import HoundPhysics
 from sim2sim.terrain import Scene
 
@@ -86,6 +86,7 @@ class LockstepRobot(RobotInterface):
         self._obs.push(self._snapshot())
         self._imu_mean: tuple[np.ndarray, np.ndarray] | None = None
         self._writes = 0
+        self._quantiser = Quantiser(self.physics.ranges)
         self._held = np.zeros((f.action_delay // self.steps_per_write + 2, 12, 5))  # the last writes' setpoints
 
     def _snapshot(self) -> tuple:
@@ -103,7 +104,7 @@ class LockstepRobot(RobotInterface):
         if self._imu_mean is not None:  # the IMU's output filter: mean over the last control period
             gyro, accel = self._imu_mean
         if f.quantise:
-            pos, vel, tau = quantise_reply(pos, vel, tau, ph.ranges, ph.config.motor_ids)
+            pos, vel, tau = self._quantiser.reply(pos, vel, tau)
         q = tr.to_joint_position(pos)
         if f.encoder_noise:
             q = q + self._rng.normal(0, f.encoder_noise, q.shape)
@@ -120,7 +121,7 @@ class LockstepRobot(RobotInterface):
         c = command
         fields = ph.transmission.command_to_motor(c.q, c.dq, c.kp, c.kd, c.tau)
         if self.fidelity.quantise:
-            fields = quantise_command(*fields, ph.ranges)
+            fields = self._quantiser.command(*fields)
         self._writes += 1
         held = self._held
         held[self._writes % len(held)] = np.stack(fields, axis=1)

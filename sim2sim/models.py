@@ -5,8 +5,8 @@
   transmission). Values are ASSUMED (HOUND's motors are not published).
 - ``Delay``: a fixed delay of d steps with optional jitter (±j steps) and dropped frames (the
   previous value is held), for observations and actions.
-- ``quantise_command`` / ``quantise_reply``: the 16/12-bit fields of the CAN frames, exactly the
-  codec's round trip (``hw.protocol``).
+- ``Quantiser``: the 16/12-bit fields of the CAN frames, exactly the codec's round trip
+  (``hw.protocol``).
 - ``ImuNoise``: white noise and a random-walk bias on gyro and accelerometer readings.
 """
 
@@ -90,17 +90,28 @@ class Delay:
         return self._held
 
 
-def quantise_command(p, v, kp, kd, t, ranges: protocol.RangeTable):
-    """Motor-space command fields after a trip through the CAN command frame (12,) each."""
-    frames = protocol.encode_commands(p, v, kp, kd, t, ranges, clamps=protocol.ClampCounter(len(ranges)))
-    return protocol.decode_commands(frames, ranges)
+class Quantiser:
+    """The 16/12-bit fields of the CAN frames, through the codec's own mapping (``hw.protocol``
+    ``float_to_uint`` then ``uint_to_float``: the frames' bit packing is lossless, so this is the
+    frames' round trip without building them), for n motors' ranges."""
 
+    def __init__(self, ranges: protocol.RangeTable) -> None:
+        self.lo, self.hi = ranges.lo, ranges.hi  # (n, 5)
+        cols = protocol.REPLY_FIELDS
+        self._reply = self.lo[:, cols], self.hi[:, cols], protocol.FIELD_BITS[cols]
 
-def quantise_reply(p, v, t, ranges: protocol.RangeTable, ids: np.ndarray):
-    """Motor-space state after a trip through the CAN reply frame: (p, v, t) (12,) each."""
-    frames = protocol.encode_replies(ids, p, v, t, ranges)
-    batch = protocol.decode_replies(frames, np.full(len(ids), 6), {int(i): ranges[k] for k, i in enumerate(ids)})
-    return batch.position, batch.velocity, batch.torque
+    def command(self, p, v, kp, kd, t) -> tuple[np.ndarray, ...]:
+        """Motor-space command fields (n,) each as the drivers parse them (bins' lower edges)."""
+        x = np.stack((p, v, kp, kd, t), axis=1)
+        u = protocol.float_to_uint(x, self.lo, self.hi, protocol.FIELD_BITS)
+        return tuple(protocol.uint_to_float(u, self.lo, self.hi, protocol.FIELD_BITS).T)
+
+    def reply(self, p, v, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Motor state (n,) each as the host decodes a reply (bins' centres)."""
+        lo, hi, bits = self._reply
+        u = protocol.float_to_uint(np.stack((p, v, t), axis=1), lo, hi, bits)
+        x = protocol.uint_to_float(u, lo, hi, bits, centre=True)
+        return x[:, 0], x[:, 1], x[:, 2]
 
 
 @dataclass

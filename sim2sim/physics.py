@@ -47,6 +47,9 @@ simulation) does not walk the robot off its side within a run (0.5 °/s drift at
 DRIVERS = ("mujoco", "python")
 """Where the drivers' law runs (module docstring)."""
 _PD_GAIN_COLUMN = {"kp": 1, "kd": 2}  # affine gain = gainprm[1]·length + gainprm[2]·velocity
+_INTEGRATION = int(mujoco.mjtState.mjSTATE_INTEGRATION)
+_CTRL = int(mujoco.mjtState.mjSTATE_CTRL)
+_CTRL_XFRC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
 
 
 def _add_drivers(spec: mujoco.MjSpec, matrix: np.ndarray, t_range: tuple[np.ndarray, np.ndarray]) -> None:
@@ -174,7 +177,7 @@ class HoundPhysics:
             self._pd = np.array([[m.actuator(f"{j}_{t}").id for j in robot.JOINT_NAMES] for t in _PD_GAIN_COLUMN])
             self._rollout = mujoco.rollout.Rollout(nthread=0)
             self._spec = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
-            self._control_spec = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+            self._period_buffers: dict[int, dict] = {}
             nq = mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_TIME))
             self._qpos_at = nq + self._iq_array
             self._qvel_at = nq + m.nq + self._iv_array
@@ -234,52 +237,68 @@ class HoundPhysics:
             rec.quat[k], rec.gyro[k], rec.accel[k] = self.imu()
         return rec
 
+    def _buffers(self, n: int) -> dict:
+        """Arrays for a period of n steps, made once per length (the rollout's inputs and outputs)."""
+        b = self._period_buffers.get(n)
+        if b is None:
+            m = self.model
+            nstate = mujoco.mj_stateSize(m, self._spec)
+            b = self._period_buffers[n] = {
+                "ctrl": np.zeros((1, n, m.nu)), "ctrl_xfrc": np.zeros((1, n, m.nu + 6 * m.nbody)),
+                "state0": np.empty((1, nstate)), "warm": np.empty((1, m.nv)), "states": np.empty((1, n, nstate)),
+                "sensors": np.empty((1, n, m.nsensordata)), "before": np.empty((2, n, 12))}
+        return b
+
     def _run_inside(self, setpoints: np.ndarray) -> PeriodRecord:
         """One ``mujoco.rollout`` call for the period (module docstring)."""
         m, d = self.model, self.data
         if self.pending_tilt is not None:
             self._tilt(self.pending_tilt)
             self.pending_tilt = None
-        n, sim_time = len(setpoints), self.sim_time
-        start = np.empty(mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_INTEGRATION)))
-        mujoco.mj_getState(m, d, start, int(mujoco.mjtState.mjSTATE_INTEGRATION))
+        n, sim_time, region = len(setpoints), self.sim_time, self.motor_region
+        b = self._buffers(n)
+        if region is not None:  # to run the period again if the region bounds it
+            start = np.empty(mujoco.mj_stateSize(m, _INTEGRATION))
+            mujoco.mj_getState(m, d, start, _INTEGRATION)
         p, v, kp, kd, t = np.moveaxis(setpoints, -1, 0)  # (n, 12) each
-        alive = self.enabled  # commanded at every step: the watchdog cannot expire in a period
-        control = np.zeros((1, n, m.nu + 6 * m.nbody))
-        ctrl, xfrc = control[0, :, :m.nu], control[0, :, m.nu:].reshape(n, m.nbody, 6)
+        if not self.enabled.all():  # a disabled driver exerts nothing (commanded at every step: no watchdog)
+            kp, kd, t = kp * self.enabled, kd * self.enabled, t * self.enabled
+        pushing = self._push_steps > 0
+        control = b["ctrl_xfrc"] if pushing else b["ctrl"]
+        ctrl = control[0, :, :m.nu]
         ctrl[:] = d.ctrl
-        ctrl[:, self._ia] = np.where(alive, kp * (p - self.transmission.offset) + kd * v + t, 0.0)
-        ctrl[:, self._pd[0]] = np.where(alive, kp, 0.0)
-        ctrl[:, self._pd[1]] = np.where(alive, kd, 0.0)
-        xfrc[:] = d.xfrc_applied
-        pushing = min(max(self._push_steps - 1, 0), n)  # steps that still carry a push (as ``step``)
-        if self._push_steps > 0:
-            xfrc[pushing:, self._trunk, :3] = 0.0
-        state0 = np.empty((1, mujoco.mj_stateSize(m, self._spec)))
+        ctrl[:, self._ia] = kp * (p - self.transmission.offset) + kd * v + t
+        ctrl[:, self._pd[0]], ctrl[:, self._pd[1]] = kp, kd
+        if pushing:  # the steps that still carry the push (as ``step``), then none
+            xfrc = control[0, :, m.nu:].reshape(n, m.nbody, 6)
+            xfrc[:] = d.xfrc_applied
+            xfrc[min(self._push_steps - 1, n):, self._trunk, :3] = 0.0
+        state0, warm, states, sensors = b["state0"], b["warm"], b["states"], b["sensors"]
         mujoco.mj_getState(m, d, state0[0], self._spec)
-        states = np.empty((1, n, state0.shape[1]))
-        sensors = np.empty((1, n, m.nsensordata))
-        self._rollout.rollout([m], [d], state0, control, control_spec=self._control_spec, skip_checks=True, nstep=n,
-                              initial_warmstart=d.qacc_warmstart[None].copy(), state=states, sensordata=sensors)
+        warm[0] = d.qacc_warmstart
+        self._rollout.rollout([m], [d], state0, control, control_spec=_CTRL_XFRC if pushing else _CTRL,
+                              skip_checks=True, nstep=n, initial_warmstart=warm, state=states, sensordata=sensors)
         tr = self.transmission
         pos, vel = tr.to_motor_position(states[0][:, self._qpos_at]), tr.to_motor_velocity(states[0][:, self._qvel_at])
-        pos_before = np.vstack([self.motor_pos, pos[:-1]])  # the state each step's torque was computed from
-        vel_before = np.vstack([self.motor_vel, vel[:-1]])
+        pos_before, vel_before = b["before"]  # the state each step's torque was computed from
+        pos_before[0], vel_before[0] = self.motor_pos, self.motor_vel
+        pos_before[1:], vel_before[1:] = pos[:-1], vel[:-1]
         tau = kp * (p - pos_before) + kd * (v - vel_before) + t
-        tau = np.clip(np.where(alive, tau, 0.0), self._t_lo, self._t_hi)
-        if self.motor_region is not None and not self.motor_region.contains(tau, vel_before):
-            mujoco.mj_setState(m, d, start, int(mujoco.mjtState.mjSTATE_INTEGRATION))
+        np.clip(tau, self._t_lo, self._t_hi, out=tau)
+        if region is not None and not region.contains(tau, vel_before):
+            mujoco.mj_setState(m, d, start, _INTEGRATION)
             self.sim_time = sim_time
             return self._run_per_step(setpoints, rerun=True)
-        self._push_steps = max(self._push_steps - n, 0)
-        if self._push_steps == 0:
-            d.xfrc_applied[self._trunk, :3] = 0.0
+        if pushing:
+            self._push_steps = max(self._push_steps - n, 0)
+            if self._push_steps == 0:
+                d.xfrc_applied[self._trunk, :3] = 0.0
         self.sim_time += n * self.dt
         self.last_command[:] = self.sim_time - self.dt
-        self.motor_pos, self.motor_vel, self.motor_tau = pos[-1].copy(), vel[-1].copy(), tau[-1].copy()
+        self.motor_pos, self.motor_vel, self.motor_tau = pos[-1], vel[-1], tau[-1]
         s = sensors[0]
-        return PeriodRecord(pos, vel, tau, s[:, self._sensor["imu_quat"]], s[:, self._sensor["imu_gyro"]],
-                            s[:, self._sensor["imu_acc"]])
+        return PeriodRecord(pos, vel, tau, s[:, self._sensor["imu_quat"]].copy(), s[:, self._sensor["imu_gyro"]].copy(),
+                            s[:, self._sensor["imu_acc"]].copy())
 
     def push(self, force: np.ndarray, duration: float) -> None:
         """Apply a world-frame force [N] at the trunk's centre of mass for ``duration`` [s]."""

@@ -11,7 +11,7 @@ from hound_deploy.interface import JointCommand
 from hw import protocol
 from hw.config import load_config
 from sim2sim.lockstep import FAITHFUL, IDEAL, Fidelity, LockstepRobot
-from sim2sim.models import Delay, ImuNoise, MotorRegion, quantise_command, quantise_reply
+from sim2sim.models import Delay, ImuNoise, MotorRegion, Quantiser
 
 
 def test_motor_region_is_a_speed_dependent_trapezoid():
@@ -64,12 +64,13 @@ def test_quantisation_is_the_codec_round_trip():
     rng = np.random.default_rng(0)
     p, v, kp, kd, t = (rng.uniform(-1, 1, 12) * s for s in (3, 10, 0, 0, 50))
     kp, kd = np.abs(rng.normal(100, 10, 12)), np.abs(rng.normal(2, 0.5, 12))
-    q = quantise_command(p, v, kp, kd, t, ranges)
+    quantiser = Quantiser(ranges)
+    q = quantiser.command(p, v, kp, kd, t)
     frames = protocol.encode_commands(p, v, kp, kd, t, ranges, clamps=protocol.ClampCounter(12))
     for a, b in zip(q, protocol.decode_commands(frames, ranges)):
         np.testing.assert_array_equal(a, b)
     ids = load_config().motor_ids
-    qp, qv, qt = quantise_reply(p, v, t, ranges, ids)
+    qp, qv, qt = quantiser.reply(p, v, t)
     for k in range(12):
         rep = protocol.decode_reply(protocol.encode_reply(int(ids[k]), p[k], v[k], t[k], ranges[k]),
                                     {int(ids[k]): ranges[k]})
