@@ -23,7 +23,8 @@ exchanges, per motor in turn) a motor's command goes out twice, so its drivers a
 answers in the same window: the motor is in step. The pair arriving d windows later (d ≤
 ``PROBE_HORIZON``), or late between windows: its replies are d exchanges late; they count as out of step (not fresh, so
 the miss budget makes the motor stale, with the reason) and it is probed every ``PROBE_HORIZON`` + 1
-exchanges until a probe's pair comes back in its own window. The duplicate is the same command, so the driver's
+exchanges until a probe's pair comes back in its own window (as is a motor whose probe's pair was
+lost: nothing was learnt). The duplicate is the same command, so the driver's
 setpoint is unchanged; it adds one frame and one reply per probe.
 
 The protocol code (``hw.protocol``) never sees a bus; this module never sees joint space.
@@ -346,13 +347,21 @@ class MotorBus:
         p = self._pending
         if p is None or not p.sent_at[idx] <= stamp <= p.deadline:  # outside its window (NaN: not asked)
             self.stats["late"][idx] += 1
-            self._late_in_probe[idx] += 1
+            if p is not None and p.probed is not None and self._after_probe_window(p, idx, stamp):
+                self._late_in_probe[idx] += 1
             return False
         p.counts[idx] += 1
         if p.counts[idx] > (1 + bool(p.probed[idx]) if p.probed is not None else 1):  # more than asked: late ones
             self.stats["late"][idx] += 1
         p.replies[int(idx)] = (stamp, data)
         return False
+
+    def _after_probe_window(self, p: _Pending, idx: int, stamp: float) -> bool:
+        """A late reply of motor idx arrived between its probe's window and the next exchange's
+        send (``p`` the exchange being collected): none but the probe's can be that late and no later."""
+        if p.probed[idx]:
+            return stamp > p.deadline
+        return self._probe_sent[idx] == self.exchanges - 2 and self._probe_age[idx] >= 0 and stamp < p.sent_at[idx]
 
     @property
     def final(self) -> MotorReadings | None:
@@ -452,7 +461,8 @@ class MotorBus:
         given_up = waiting & ~came_late & (age > PROBE_HORIZON)  # its pair lost, or later than the horizon
         done = pair | came_late | given_up
         age[done] = -1
-        again = done & (delay > 0)  # out of step: probe again once no pair of the last probe can be in flight
+        # out of step, or nothing learnt (the pair lost): probe again once none of its replies can be in flight
+        again = (done & (delay > 0)) | given_up
         self._next_probe[again] = self._probe_sent[again] + PROBE_HORIZON + 1
         return (p.counts > 0) & (delay > 0)
 
