@@ -127,6 +127,7 @@ class SimulatedHound:
         self.config = config
         self.physics = HoundPhysics(config, fixed_base)
         self.faults = SimFaults()
+        self._imu_lock = threading.Lock()  # an IMU sample goes out whole, before or after a fault switches
         self.ids = config.motor_ids
         self.index_of_id = {int(i): k for k, i in enumerate(self.ids)}
         self.reply_bytes = reply_bytes
@@ -159,7 +160,8 @@ class SimulatedHound:
             except ValueError:
                 raise HoundInputError(f"bad fault {spec!r}: use tilt=DEGREES") from None
         else:
-            self.faults.apply(spec)
+            with self._imu_lock:
+                self.faults.apply(spec)
 
     def imu_sample(self, seq: int) -> ImuSample:
         quat, gyro, accel = self.physics.imu()
@@ -184,10 +186,11 @@ class SimulatedHound:
             now = time.monotonic()
             if now >= next_imu:
                 next_imu = max(next_imu + self.imu_period, now - self.imu_period)
-                if not self.faults.imu_stale and not self.faults.bus_off:
-                    for aid, data in encode_imu(self.imu_sample(seq), self.config.imu.base_id):
-                        self._send(self._imu_bus, can.Message(arbitration_id=aid, data=data, is_extended_id=False))
-                    seq += 1
+                with self._imu_lock:  # a fault switched on is in force from its apply_fault on
+                    if not self.faults.imu_stale and not self.faults.bus_off:
+                        for aid, data in encode_imu(self.imu_sample(seq), self.config.imu.base_id):
+                            self._send(self._imu_bus, can.Message(arbitration_id=aid, data=data, is_extended_id=False))
+                        seq += 1
             next_t += dt
             delay = next_t - time.monotonic()
             if delay > 0:

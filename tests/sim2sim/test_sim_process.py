@@ -34,6 +34,11 @@ def _run(r: CanRobot, command: JointCommand, ticks: int):
     return r.read()
 
 
+def _answers(m: dict) -> int:
+    """Replies a motor sent that arrived: fresh, late, or in a later exchange's window."""
+    return m["replies"] + m["late"] + m["out_of_step"]
+
+
 @pytest.fixture
 def rig():
     cfg = _config()
@@ -54,8 +59,9 @@ def test_the_robot_answers_from_its_own_process(rig):
     s = _run(r, JointCommand(q=target, kp=KP, kd=KD), 100)
     assert s.imu_fresh and np.abs(s.q - target).max() < 0.05  # every joint moved to its target (fixed base)
     motors = r.health()["motors"]
-    # every driver answered each of the 100 commands (on a loaded machine some answers come late)
-    assert all(m["replies"] + m["late"] >= 100 for m in motors.values()), motors
+    # every driver answered each of the 100 commands (on a loaded machine some answers come late, or
+    # in a later exchange's window, where a probe finds them out of step)
+    assert all(_answers(m) >= 100 for m in motors.values()), motors
     truth = sim.truth()
     assert set(truth) == {"velocity_body", "height", "contact", "roll_heights"}
     assert truth["height"] == pytest.approx(1.0, abs=0.2) and truth["contact"].dtype == bool  # the test stand
@@ -70,11 +76,10 @@ def test_faults_reach_the_other_process(rig):
     before = r.health()["motors"]
     _run(r, command, 20)
     after = r.health()["motors"]
-    gained = {j: after[j]["replies"] - before[j]["replies"] for j in after}
-    # the silenced motor never answers; every other one answers, most exchanges in all (on a slow
-    # host the first motor of an exchange, RH_roll, misses some of its replies' deadlines)
-    assert gained.pop("RH_knee") == 0 and min(gained.values()) >= 3, gained
-    assert sum(gained.values()) >= 0.8 * 20 * len(gained), gained
+    gained = {j: _answers(after[j]) - _answers(before[j]) for j in after}
+    # the silenced motor never answers; every other one answers each command, in time or not (counted
+    # as answers whatever the host's load: the last exchanges' may still be on their way)
+    assert gained.pop("RH_knee") == 0 and min(gained.values()) >= 15, gained
 
 
 def test_a_dead_robot_process_is_a_bus_error_not_a_hang(rig):
