@@ -42,7 +42,8 @@ from sim2sim.physics import HoundPhysics
 
 WAKE_PERIOD_S = 0.002
 """The physics thread wakes every 2 ms and runs the steps due (each wake-up of a Python thread
-costs the host loop interpreter-lock time); a command takes effect at the next wake-up."""
+costs the host loop interpreter-lock time) in one MuJoCo call, the drivers inside it
+(``HoundPhysics.advance``); a command takes effect at the next wake-up."""
 
 
 @dataclass
@@ -125,7 +126,7 @@ class SimulatedHound:
         self.set_zero_dead_time = set_zero_dead_time
         self.realtime_factor = realtime_factor
         self.config = config
-        self.physics = HoundPhysics(config, fixed_base)
+        self.physics = HoundPhysics(config, fixed_base, drivers="mujoco")  # a wake-up: one MuJoCo call
         self.faults = SimFaults()
         self._imu_lock = threading.Lock()  # an IMU sample goes out whole, before or after a fault switches
         self.ids = config.motor_ids
@@ -179,8 +180,7 @@ class SimulatedHound:
         next_t = time.monotonic()
         next_imu, seq = next_t, 0
         while self._running:
-            for _ in range(n):
-                self.physics.step()
+            self.physics.advance(n)
             if self.on_wake is not None:
                 self.on_wake()
             now = time.monotonic()

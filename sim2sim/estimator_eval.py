@@ -111,8 +111,9 @@ class _EvalRobot(LockstepRobot):
     error), and a 1 kHz log of the true foot contacts (touchdowns: [leg, time, duration])."""
 
     def __init__(self, clock: SimClock, control_period: float, noise: SensorNoise, seed: int) -> None:
+        # the drivers' per-step law: its steps are where the true contacts are logged at 1 kHz
         super().__init__(clock, control_period, fidelity=dataclasses.replace(
-            IDEAL, quantise=True, imu_noise=noise.imu_noise(seed), seed=seed))
+            IDEAL, quantise=True, imu_noise=noise.imu_noise(seed), seed=seed, drivers="python"))
         rng = np.random.default_rng(seed)
         self.noise = noise
         self._err_rng = rng

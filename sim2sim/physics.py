@@ -224,7 +224,24 @@ class HoundPhysics:
         with self.lock:
             if self.drivers == "python":
                 return self._run_per_step(setpoints)
-            return self._run_inside(setpoints)
+            n = len(setpoints)
+            rec = self._run_inside(setpoints, np.broadcast_to(self.enabled, (n, len(self.enabled))),
+                                   lambda: self._run_per_step(setpoints, rerun=True))
+            self.last_command[:] = self.sim_time - self.dt  # each step's command was parsed before it
+            return rec
+
+    def advance(self, n: int) -> None:
+        """n steps on the commands the drivers last parsed (``set_setpoints``), each driver's
+        watchdog judged at every step, as n calls of ``step``: the simulated robot's wake-up."""
+        with self.lock:
+            if self.drivers == "python":
+                for _ in range(n):
+                    self.step()
+                return
+            t = np.cumsum(np.r_[self.sim_time, np.full(n - 1, self.dt)])[:, None]  # as ``step`` adds up its time
+            alive = self.enabled & (t - self.last_command <= DRIVER_WATCHDOG_S)
+            self._run_inside(np.broadcast_to(self.setpoint, (n, *self.setpoint.shape)), alive,
+                             lambda: [self.step() for _ in range(n)])
 
     def _run_per_step(self, setpoints: np.ndarray, rerun: bool = False) -> PeriodRecord:
         n = len(setpoints)
@@ -249,8 +266,10 @@ class HoundPhysics:
                 "sensors": np.empty((1, n, m.nsensordata)), "before": np.empty((2, n, 12))}
         return b
 
-    def _run_inside(self, setpoints: np.ndarray) -> PeriodRecord:
-        """One ``mujoco.rollout`` call for the period (module docstring)."""
+    def _run_inside(self, setpoints: np.ndarray, alive: np.ndarray, per_step) -> PeriodRecord | None:
+        """One ``mujoco.rollout`` call for the period (module docstring); ``alive`` (nstep, 12):
+        the drivers that exert their command at each step; ``per_step()`` runs the period on the
+        per-step law instead, from its start, when the motor region bounds it."""
         m, d = self.model, self.data
         if self.pending_tilt is not None:
             self._tilt(self.pending_tilt)
@@ -261,8 +280,8 @@ class HoundPhysics:
             start = np.empty(mujoco.mj_stateSize(m, _INTEGRATION))
             mujoco.mj_getState(m, d, start, _INTEGRATION)
         p, v, kp, kd, t = np.moveaxis(setpoints, -1, 0)  # (n, 12) each
-        if not self.enabled.all():  # a disabled driver exerts nothing (commanded at every step: no watchdog)
-            kp, kd, t = kp * self.enabled, kd * self.enabled, t * self.enabled
+        if not alive.all():  # disabled, or its watchdog expired: it exerts nothing
+            kp, kd, t = kp * alive, kd * alive, t * alive
         pushing = self._push_steps > 0
         control = b["ctrl_xfrc"] if pushing else b["ctrl"]
         ctrl = control[0, :, :m.nu]
@@ -288,13 +307,12 @@ class HoundPhysics:
         if region is not None and not region.contains(tau, vel_before):
             mujoco.mj_setState(m, d, start, _INTEGRATION)
             self.sim_time = sim_time
-            return self._run_per_step(setpoints, rerun=True)
+            return per_step()
         if pushing:
             self._push_steps = max(self._push_steps - n, 0)
             if self._push_steps == 0:
                 d.xfrc_applied[self._trunk, :3] = 0.0
         self.sim_time += n * self.dt
-        self.last_command[:] = self.sim_time - self.dt
         self.motor_pos, self.motor_vel, self.motor_tau = pos[-1], vel[-1], tau[-1]
         s = sensors[0]
         return PeriodRecord(pos, vel, tau, s[:, self._sensor["imu_quat"]].copy(), s[:, self._sensor["imu_gyro"]].copy(),

@@ -86,3 +86,28 @@ def test_push_verdicts_agree_with_the_reference():
                        for i in impulses] for name in ("ideal", "ideal-reference")}
     assert verdicts["ideal"] == verdicts["ideal-reference"]
     assert verdicts["ideal"][0] and not verdicts["ideal"][-1], verdicts
+
+
+def test_a_wake_up_of_the_simulated_robot_follows_the_reference_and_its_watchdog():
+    """``advance`` (the simulated robot's wake-up: the commands the drivers last parsed, the
+    watchdog judged per step) inside MuJoCo against the per-step law: the same motion, and a
+    driver whose watchdog expires in the middle of a wake-up goes limp at that step."""
+    cfg = load_config()
+    fast, ref = (HoundPhysics(cfg, fixed_base=True, drivers=x) for x in ("mujoco", "python"))
+    for ph in (fast, ref):
+        ph.enabled[:] = True
+        ph.set_setpoints(slice(None), np.stack([ph.motor_pos + 0.2, np.zeros(12), np.full(12, 150.0),
+                                                np.full(12, 4.0), np.zeros(12)], axis=1))
+        ph.advance(20)  # 20 ms: within the watchdog, mid-way through the step response
+    np.testing.assert_allclose(fast.motor_pos, ref.motor_pos, atol=6e-3)  # implicit vs explicit damping
+    assert np.abs(fast.motor_tau).max() > 1.0
+    limp = {}
+    for name, ph in (("fast", fast), ("ref", ref)):
+        ph.advance(5)  # up to 25 ms after the command: still driven
+        assert np.abs(ph.motor_tau).max() > 0.1
+        ph.advance(2)  # the watchdog expires within this wake-up
+        limp[name] = ph.motor_tau.copy()
+        ph.advance(3)
+    np.testing.assert_array_equal(limp["fast"], 0.0)
+    np.testing.assert_array_equal(limp["ref"], 0.0)
+    np.testing.assert_allclose(fast.motor_pos, ref.motor_pos, atol=1e-2)
