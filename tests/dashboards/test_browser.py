@@ -117,7 +117,9 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
         for b in ("E-STOP", "Stand", "Walk", "Damping", "Send command"):
             assert page.get_by_role("button", name=b).count() == 1, b
         page.get_by_role("button", name="E-STOP").click()
-        _wait(lambda: _state_is(page, "DAMPING") and "last fault: e-stop: dashboard e-stop" in _status(page), 20,
+        # (an event waited for, not a speed: with both cores busy the software-rendered page and a loop
+        # behind on its deadlines took more than 20 s to show it)
+        _wait(lambda: _state_is(page, "DAMPING") and "last fault: e-stop: dashboard e-stop" in _status(page), 90,
               "the state panel to show DAMPING after e-stop", proc, page)
         page.screenshot(path=str(ARTIFACTS / "live_estop.png"))
         page.close()
