@@ -205,7 +205,14 @@ def test_each_fault_is_detected_per_motor(rig, fault, check):
     assert all(after[j]["replies"] - before[j]["replies"] >= need for j in after)  # recovers once cleared
 
 
-def test_replies_whole_exchanges_late_are_found_out_of_step(rig):
+@pytest.fixture
+def probes(can_channel):
+    """Skips (before the rig starts) where the config has no probes (conftest.TIMING)."""
+    if TIMING[can_channel[0]]["probe_every"] == 0:
+        pytest.skip("probes judge replies by their timing: they run on the virtual interface (conftest.TIMING)")
+
+
+def test_replies_whole_exchanges_late_are_found_out_of_step(probes, rig):
     """A delay of two periods lands each reply inside the window of the exchange two later, on
     time by the clock (it was taken as fresh before the probes): each motor's probe finds its pair
     two exchanges late, and from then on its replies count as out of step, so the motor goes stale
@@ -236,7 +243,7 @@ def test_replies_whole_exchanges_late_are_found_out_of_step(rig):
         assert s.motor_fresh.all() and not any("late" in f for f in s.faults), s.faults
 
 
-def test_probes_leave_lost_replies_lost(rig):
+def test_probes_leave_lost_replies_lost(probes, rig):
     """Dropped replies are misses, not a delay: a probe whose pair is incomplete is given up, and
     motors are not judged out of step (a one-behind match after a loss would make every later
     reply stale)."""
