@@ -40,7 +40,9 @@ def make_config(interface: str, channel: str):
     t = TIMING[interface]
     # the probes judge replies by their timing, which the emulated VM's stalls make meaningless (its
     # runs check the kernel path): they run on the virtual interface, as every timing test does
-    return dataclasses.replace(cfg, reply_timeout=t["reply_timeout"], probe_every=t["probe_every"],
+    # (and the emulated VM misses a share of replies that the shipped window budget would call stale)
+    share = EMULATED_MISS_SHARE if interface == "socketcan" else cfg.miss_share
+    return dataclasses.replace(cfg, reply_timeout=t["reply_timeout"], probe_every=t["probe_every"], miss_share=share,
                                imu=dataclasses.replace(cfg.imu, stale_after=t["imu_stale"]))
 
 
