@@ -294,7 +294,7 @@ class MotorBus:
                               is_extended_id=False, is_rx=False, timestamp=time.time(), check=False)
             try:
                 self._motor_bus[i].send(msg, timeout=0.001)
-                if sent_at[i] != sent_at[i]:  # a probe's second frame: its window opens at the first
+                if math.isnan(sent_at[i]):  # not for a probe's second frame: its window opens at the first
                     sent_at[i] = time.monotonic()
                 if log is not None:
                     log(msg, self._motor_channel[i])
