@@ -184,8 +184,10 @@ class SafetySupervisor:
             if getattr(estimate, "valid", False):
                 self._estimate_valid_t = t
                 lo, hi = self._height_range
-                if not lo <= estimate.height <= hi:
-                    found.append(Fault("height", f"[{lo}, {hi}] m: {estimate.height:.2f} m"))
+                if not lo <= estimate.height <= hi:  # a valid estimate agrees with the legs' kinematics
+                    kin = getattr(estimate, "height_kinematic", math.nan)
+                    legs = f", the legs' kinematics {kin:.2f} m" if math.isfinite(kin) else ""
+                    found.append(Fault("height", f"[{lo}, {hi}] m: the robot is at {estimate.height:.2f} m (estimate{legs})"))
             elif t - self._estimate_valid_t > self.config.estimate_invalid_s:
                 found.append(Fault("estimate_lost", f"for {t - self._estimate_valid_t:.2f} s (the height check needs "
                                                     f"it): {getattr(estimate, 'reason', '') or 'no reason given'}"))

@@ -49,6 +49,7 @@ from hound_deploy.robot import JOINT_NAMES
 from hw import protocol
 from hw.config import PROBE_HORIZON, HardwareConfig
 from hw.imu_frames import ImuDecoder, ImuSample, ImuSampleLost, imu_ids
+from hw.miss_budget import MissBudget
 
 FIELDS_PER_MOTOR = ("replies", "misses", "late", "out_of_step", "malformed", "driver_errors", "bus_errors",
                     "send_failures")
@@ -251,10 +252,7 @@ class MotorBus:
         self.stats = {k: np.zeros(len(self.ids), dtype=np.int64) for k in FIELDS_PER_MOTOR}
         self.bus_stats = {"foreign_frames": 0, "imu_malformed": 0, "imu_lost": 0, "imu_samples": 0,
                           "error_frames": np.zeros(len(self.channels), dtype=np.int64)}
-        self.consecutive_misses = np.zeros(len(self.ids), dtype=np.int64)
-        self._miss_ring = np.zeros((config.miss_window, len(self.ids)), dtype=np.int64)  # 1: asked, no reply
-        self._miss_sum = np.zeros(len(self.ids), dtype=np.int64)  # misses in the window
-        self._miss_i = 0
+        self.misses = MissBudget(len(self.ids), config.miss_budget, config.miss_window, config.miss_share)
         self.latencies: deque[float] = deque(maxlen=360_000)  # s, worst motor per exchange (1 h at 100 Hz)
         self.exchanges = 0  # command exchanges sent
         self.reply_delay = np.zeros(len(self.ids), dtype=np.int64)  # exchanges late, as the last probe found
@@ -500,18 +498,9 @@ class MotorBus:
         missed = asked & ~fresh
         self.stats["replies"] += fresh
         self.stats["misses"] += missed
-        misses = self.consecutive_misses
-        misses += missed
-        misses[fresh] = 0
-        ring, k = self._miss_ring, self._miss_i % len(self._miss_ring)  # misses over the window, in or out of a row
-        self._miss_sum += missed
-        self._miss_sum -= ring[k]
-        ring[k] = missed
-        self._miss_i += 1
+        in_row, lossy = self.misses.update(missed, fresh)
         bad_code = fresh & (err > 0)
         self.stats["driver_errors"] += bad_code
-        in_row = misses >= self.config.miss_budget
-        lossy = self._miss_sum > self.config.miss_share * len(ring)
         stale = in_row | lossy
         if stale.any():
             faults.extend(self._stale_reason(i, in_row[i]) for i in np.flatnonzero(stale))
@@ -527,10 +516,10 @@ class MotorBus:
         if self.reply_delay[i] > 0:
             d = self.reply_delay[i]
             return (f"{motor}: replies {d} exchange{'s' if d > 1 else ''} late (a probe's two replies came after its "
-                    f"window), none fresh for {self.consecutive_misses[i]} exchanges")
+                    f"window), none fresh for {self.misses.consecutive[i]} exchanges")
         if in_row:
-            return f"{motor}: no reply for {self.consecutive_misses[i]} exchanges"
-        return f"{motor}: {self._miss_sum[i]} of the last {len(self._miss_ring)} replies missing"
+            return f"{motor}: no reply for {self.misses.consecutive[i]} exchanges"
+        return f"{motor}: {self.misses.in_window[i]} of the last {self.misses.window} replies missing"
 
     def _stamped(self, r: MotorReadings, bus_error: bool) -> MotorReadings:
         """``r`` with the latest IMU sample and its age, stamped now."""
@@ -600,9 +589,7 @@ class MotorBus:
                               "bus is slower than the config's timing (raise reply_timeout and miss_budget in a "
                               "copy of the config, --config; README: 'On a slow machine')")
         if answered.all():
-            self.consecutive_misses[:] = 0
-            self._miss_ring[:] = 0
-            self._miss_sum[:] = 0
+            self.misses.reset()
             return r
         silent = [f"{JOINT_NAMES[i]} (id {self.ids[i]})" for i in np.flatnonzero(~answered)]
         self.special(protocol.EXIT_MOTOR_MODE, timeout=min(wait, 0.05))

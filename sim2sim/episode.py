@@ -25,7 +25,9 @@ from hound_deploy.controller import Controller
 from hound_deploy.robot import LEG_NAMES
 from hound_deploy.supervisor import SupervisorConfig
 from hound_deploy.telemetry import TelemetryRing
+from hw.config import HardwareConfig
 from sim2sim.lockstep import FAITHFUL, IDEAL, Fidelity, LockstepRobot, training_like
+from sim2sim.models import EstimatorLag, LaggingEstimator
 from sim2sim.terrain import Scene
 
 FIDELITIES: dict[str, Fidelity] = {"ideal": IDEAL, "faithful": FAITHFUL}
@@ -91,23 +93,28 @@ def _physics_dt() -> float:
 
 
 def make_episode(policy: str | Path, duration: float, fidelity: Fidelity = IDEAL, *, seed: int | None = None,
-                 scene: Scene | None = None, belt_length: float = 0.0, estimator: bool = False) -> Episode:
+                 scene: Scene | None = None, belt_length: float = 0.0, estimator: bool = False,
+                 config: HardwareConfig | None = None, estimator_lag: EstimatorLag | None = None) -> Episode:
     """Everything for one run of up to ``duration`` [s]; ``seed`` replaces the fidelity's (noise,
-    jitter, drops); ``estimator``: the deploy loop's default state estimator runs in the loop."""
+    jitter, drops); ``estimator``: the deploy loop's default state estimator runs in the loop;
+    ``config``: the hardware config (default the shipped one; its miss budgets judge ``Fidelity.replies``);
+    ``estimator_lag``: the estimator falls behind as its process does on a loaded host."""
     b = load_bundle(policy)
     if fidelity is IDEAL or fidelity is REFERENCE_FIDELITIES["ideal-reference"]:  # the bundle's trained latency
         fidelity = dataclasses.replace(training_like(b.manifest, _physics_dt()), drivers=fidelity.drivers)
     if seed is not None:
         fidelity = dataclasses.replace(fidelity, seed=seed)
     clock = SimClock()
-    robot_if = LockstepRobot(clock, b.manifest.control_period, fidelity=fidelity, belt_length=belt_length,
-                             scene=scene)
+    robot_if = LockstepRobot(clock, b.manifest.control_period, config=config, fidelity=fidelity,
+                             belt_length=belt_length, scene=scene)
     ring = TelemetryRing(capacity=int(duration / b.manifest.control_period) + 200)
     est = None
     if estimator:
         from hound_deploy.estimation import default_estimator
 
         est = default_estimator()
+        if estimator_lag is not None:
+            est = LaggingEstimator(est, estimator_lag, seed=fidelity.seed + 5)
     c = Controller(robot_if, b, clock, estimator=est, truth=robot_if.truth, telemetry=ring,
                    supervisor_config=SupervisorConfig(stand_up_time=STAND_UP))
     m = robot_if.physics.model

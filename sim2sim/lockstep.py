@@ -20,7 +20,8 @@ import numpy as np
 from hound_deploy.clock import SimClock
 from hound_deploy.interface import CONTROL_PERIOD_S, JointCommand, RobotInterface, RobotState
 from hw.config import HardwareConfig, TransmissionConfig, load_config
-from sim2sim.models import Delay, ImuNoise, MotorRegion, Quantiser
+from hw.miss_budget import MissBudget
+from sim2sim.models import Delay, ImuNoise, MotorRegion, Quantiser, ReplyFaultModel, ReplyFaults
 from sim2sim.physics import HoundPhysics
 from sim2sim.terrain import Scene
 
@@ -41,6 +42,7 @@ class Fidelity:
     encoder_noise: float = 0.0  # rad, std on joint angles
     seed: int = 0
     drivers: str = "mujoco"  # where the drivers' law runs (``sim2sim.physics.DRIVERS``); "python": the reference
+    replies: ReplyFaults | None = None  # motor replies late or missing (held, not fresh, stale by the bus's rule)
 
 
 IDEAL = Fidelity(transmission=True, action_delay=7)
@@ -87,6 +89,9 @@ class LockstepRobot(RobotInterface):
         self._imu_mean: tuple[np.ndarray, np.ndarray] | None = None
         self._writes = 0
         self._quantiser = Quantiser(self.physics.ranges)
+        self._replies = None if f.replies is None else ReplyFaultModel(
+            f.replies, MissBudget(12, config.miss_budget, config.miss_window, config.miss_share), control_period,
+            seed=f.seed + 4)
         self._held = np.zeros((f.action_delay // self.steps_per_write + 2, 12, 5))  # the last writes' setpoints
 
     def _snapshot(self) -> tuple:
@@ -103,17 +108,21 @@ class LockstepRobot(RobotInterface):
         pos, vel, tau, quat, gyro, accel = self._obs.get()
         if self._imu_mean is not None:  # the IMU's output filter: mean over the last control period
             gyro, accel = self._imu_mean
+        if self._imu_noise is not None:
+            gyro, accel = self._imu_noise.apply(gyro, accel, self.control_period)
         if f.quantise:
             pos, vel, tau = self._quantiser.reply(pos, vel, tau)
+        n = len(ph.enabled)
+        fresh, stale = np.ones(n, bool), np.zeros(n, bool)
+        if self._replies is not None:  # what the host holds of replies and samples that came late
+            (pos, vel, tau), fresh, stale = self._replies.apply(pos, vel, tau)
+            quat, gyro, accel = self._replies.imu(quat, gyro, accel)
         q = tr.to_joint_position(pos)
         if f.encoder_noise:
             q = q + self._rng.normal(0, f.encoder_noise, q.shape)
-        if self._imu_noise is not None:
-            gyro, accel = self._imu_noise.apply(gyro, accel, self.control_period)
-        n = len(ph.enabled)
         return RobotState(
             stamp=self.clock.now(), q=q, dq=tr.to_joint_velocity(vel), tau=tr.to_joint_torque(tau),
-            quat_wxyz=quat, gyro=gyro, accel=accel, motor_fresh=np.ones(n, bool), motor_stale=np.zeros(n, bool),
+            quat_wxyz=quat, gyro=gyro, accel=accel, motor_fresh=fresh, motor_stale=stale,
             motor_error=np.zeros(n, int), motor_temperature=ph.temperature.copy(), imu_fresh=not self.imu_stale)
 
     def write(self, command: JointCommand) -> None:

@@ -8,6 +8,8 @@
 - ``Quantiser``: the 16/12-bit fields of the CAN frames, exactly the codec's round trip
   (``hw.protocol``).
 - ``ImuNoise``: white noise and a random-walk bias on gyro and accelerometer readings.
+- ``ReplyFaults``: motor replies late or missing in bursts (held, not fresh; stale by the bus's rule).
+- ``EstimatorLag``: the estimator's process falling behind (``LaggingEstimator``: newest reading, summed dt).
 """
 
 from __future__ import annotations
@@ -18,7 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from hound_deploy.errors import HoundInputError
+from hound_deploy.estimation import Estimate, Estimator
+from hound_deploy.gait import GaitState
+from hound_deploy.interface import RobotState
 from hw import protocol
+from hw.miss_budget import MissBudget
 
 
 @dataclass(frozen=True)
@@ -135,3 +141,113 @@ class ImuNoise:
         self.accel_bias += r.normal(0, self.accel_bias_walk * np.sqrt(dt), 3)
         return (gyro + self.gyro_bias + r.normal(0, self.gyro_std, 3),
                 accel + self.accel_bias + r.normal(0, self.accel_std, 3))
+
+
+@dataclass(frozen=True)
+class ReplyFaults:
+    """Motor replies that miss their window, as a loaded host or bus makes them: each reply late
+    (after its exchange's deadline: dropped, the motor's last reading held) with probability
+    ``late``; bursts of ``burst_ticks`` exchanges in which ``burst_motors`` motors (picked at
+    random) get no reply, starting ``burst_rate`` times per second on average (never sooner than
+    ``burst_ticks`` after the last one ended: bursts do not join into one). Staleness follows
+    the bus's own rule (``hw.miss_budget.MissBudget``, the hardware config's budgets). The IMU's
+    sample is late with probability ``imu_late``: the previous sample is read again, still fresh
+    (as on the bus within the IMU's stale limit)."""
+
+    late: float = 0.0
+    burst_rate: float = 0.0  # 1/s
+    burst_ticks: int = 0
+    burst_motors: int = 12
+    imu_late: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (0 <= self.late < 1 and self.burst_rate >= 0 and self.burst_ticks >= 0 and 1 <= self.burst_motors <= 12
+                and 0 <= self.imu_late < 1):
+            raise HoundInputError("reply faults need 0 <= late < 1, burst_rate >= 0, burst_ticks >= 0, "
+                                  "1 <= burst_motors <= 12, 0 <= imu_late < 1")
+
+
+class ReplyFaultModel:
+    """``ReplyFaults`` on one robot's readings: ``apply`` once per exchange."""
+
+    def __init__(self, faults: ReplyFaults, budget: MissBudget, period: float, seed: int = 0) -> None:
+        self.faults, self.budget, self.period = faults, budget, period
+        self._rng = np.random.default_rng(seed)
+        self._burst_left = 0  # exchanges left in the burst; negative: the quiet ones after it
+        self._burst = np.zeros(budget.consecutive.shape, dtype=bool)
+        self._held: tuple[np.ndarray, ...] | None = None
+        self._imu: tuple[np.ndarray, ...] | None = None
+        self.missed = np.zeros(budget.consecutive.shape, dtype=np.int64)  # replies held so far, per motor
+        self.imu_held = 0  # IMU samples read twice so far
+
+    def imu(self, *sample: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The IMU sample (quaternion, gyro, accel) as the host reads it: the previous one if late."""
+        if self._imu is not None and self._rng.random() < self.faults.imu_late:
+            self.imu_held += 1
+            return self._imu
+        self._imu = sample
+        return sample
+
+    def apply(self, *fields: np.ndarray) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
+        """Motor-space reply fields (n,) each → (the fields as the host holds them, fresh (n,),
+        stale (n,)): a motor without a reply in time keeps its previous fields."""
+        f, rng = self.faults, self._rng
+        n = len(fields[0])
+        missed = rng.random(n) < f.late
+        if self._burst_left == -f.burst_ticks and f.burst_ticks and rng.random() < f.burst_rate * self.period:
+            self._burst_left = f.burst_ticks
+            self._burst[:] = False
+            self._burst[rng.choice(n, f.burst_motors, replace=False)] = True
+        if self._burst_left > 0:
+            missed |= self._burst
+        if self._burst_left > -f.burst_ticks:
+            self._burst_left -= 1
+        if self._held is None:  # the first exchange: every motor answered (as after start-up)
+            missed[:] = False
+        else:
+            fields = tuple(np.where(missed, h, x) for h, x in zip(self._held, fields))
+        self._held = fields
+        self.missed += missed
+        in_row, lossy = self.budget.update(missed, ~missed)
+        return fields, ~missed, in_row | lossy
+
+
+@dataclass(frozen=True)
+class EstimatorLag:
+    """The estimator's process falling behind on a loaded host (``ProcessEstimator``): ``rate``
+    times per second on average it misses ``readings`` readings in a row (the loop keeps the last
+    estimate), then runs only the newest one with the skipped readings' dt summed."""
+
+    rate: float = 0.0  # 1/s
+    readings: int = 3
+
+    def __post_init__(self) -> None:
+        if not (self.rate >= 0 and isinstance(self.readings, int) and self.readings >= 1):
+            raise HoundInputError("an estimator lag needs rate >= 0 and readings >= 1")
+
+
+class LaggingEstimator(Estimator):
+    """``inner`` behind ``EstimatorLag``, deterministic for a seed (lockstep's stand-in for the
+    estimator's own process on a loaded host)."""
+
+    def __init__(self, inner: Estimator, lag: EstimatorLag, seed: int = 0) -> None:
+        self.inner, self.lag, self.name = inner, lag, inner.name
+        self._rng = np.random.default_rng(seed)
+        self._behind, self._dt = 0, 0.0
+        self._last: Estimate | None = None
+
+    def reset(self, state: RobotState | None = None) -> None:
+        self._behind, self._dt, self._last = 0, 0.0, None
+        self.inner.reset(state)
+
+    def update(self, state: RobotState, dt: float, gait: GaitState | None = None) -> Estimate:
+        self._dt += dt
+        if self._last is not None:
+            if not self._behind and self._rng.random() < self.lag.rate * dt:
+                self._behind = self.lag.readings
+            if self._behind:
+                self._behind -= 1
+                return self._last
+        self._last = self.inner.update(state, self._dt, gait)
+        self._dt = 0.0
+        return self._last

@@ -60,6 +60,10 @@ class Estimate:
     """(4,) vertical ground reaction force [N] from joint torques (quasi-static)."""
     trust: np.ndarray = field(default_factory=lambda: np.zeros(N_LEGS))
     """(4,) how much each leg's kinematics was trusted this tick (0..1)."""
+    height_kinematic: float = float("nan")
+    """Base height [m] over the trusted stance feet by this reading's leg kinematics alone (over
+    the lowest foot when no leg is trusted); NaN without usable joint readings. A cross-check of
+    ``height`` that no filter state can drift."""
     source: str = ""
     """Name of the estimator that produced it."""
 

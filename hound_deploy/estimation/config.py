@@ -96,6 +96,18 @@ class KalmanConfig:
     this much extra process noise) (*assumed*)."""
     max_velocity_std: float = 0.25
     """Estimates whose velocity std [m/s] (largest axis) exceeds this are marked invalid."""
+    accel_span: float = 0.01
+    """[s] how long one accelerometer reading stands for (its output filter's span: the control
+    period). A longer tick (a late reading, an estimator that fell behind and runs the newest
+    reading with the summed dt) integrates the reading over this span only and the rest of the
+    tick as unknown acceleration of std ``outage_accel_std``: one impact sample held over 40 ms
+    would otherwise put ~1 m/s into the velocity, the slip gate would then reject every leg and
+    the height would run away."""
+    height_consistency: float = 0.15
+    """[m] the estimate is invalid (with the reason) while its height differs from the trunk's
+    height over the trusted stance feet by leg kinematics alone by more than this, so the
+    supervisor's height check judges the robot, not a filter that lost track (*assumed*: well
+    above the foot-height noise, below the height range's margins)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -107,7 +119,7 @@ class KalmanConfig:
         for name in ("process_position", "process_velocity", "process_foot", "sensor_position",
                      "sensor_velocity", "sensor_velocity_vertical_scale", "sensor_foot_height", "initial_position_var",
                      "initial_velocity_var", "initial_accel_bias_var", "default_stance_time", "gravity",
-                     "max_velocity_std"):
+                     "max_velocity_std", "accel_span", "height_consistency"):
             if getattr(self, name) <= 0:
                 raise EstimatorConfigError(f"kalman.{name} must be > 0, got {getattr(self, name)}")
         if self.untrusted_scale < 0 or self.outage_accel_std < 0:

@@ -127,6 +127,7 @@ class LinearKalmanEstimator(Estimator):
         self._rot = np.eye(3)
         self._ground = self.config.kalman.ground_height
         self._trust = np.zeros(N_LEGS)
+        self._height_kin = math.nan
         self._last: Estimate | None = None
         if state is not None and check_inputs(state, self.config.input).ok:
             self._initialise(state)
@@ -147,20 +148,23 @@ class LinearKalmanEstimator(Estimator):
         self.initialised = True
 
     def _set_dt(self, dt: float) -> None:
-        """The parts of F, B and Q that depend on dt only (the bias columns of F are set per tick)."""
+        """The parts of F, B and Q that depend on dt only (the bias columns of F are set per tick).
+        The accelerometer reading is integrated over its own span s = min(dt, accel_span), the
+        newest part of the tick; the rest (dt − s) adds unknown acceleration to Q_v."""
         k, kf = self.config.kalman, self.kf
+        span = min(dt, k.accel_span)
         kf.F = np.eye(DIM_X)
         kf.F[0:3, 3:6] = dt * np.eye(3)
-        self._f_bias = kf.F[0:6, 18:21].reshape(2, 3, 3)  # view: −½ R dt² (position), −R dt (velocity)
-        self._f_bias_dt = np.array([-0.5 * dt * dt, -dt]).reshape(2, 1, 1)
+        self._f_bias = kf.F[0:6, 18:21].reshape(2, 3, 3)  # view: −½ R s² (position), −R s (velocity)
+        self._f_bias_dt = np.array([-0.5 * span * span, -span]).reshape(2, 1, 1)
         kf.B = np.zeros((DIM_X, DIM_U))
-        kf.B[0:3, 0:3] = 0.5 * dt * dt * np.eye(3)
-        kf.B[3:6, 0:3] = dt * np.eye(3)
+        kf.B[0:3, 0:3] = 0.5 * span * span * np.eye(3)
+        kf.B[3:6, 0:3] = span * np.eye(3)
         kf.B[6:18, 3:15] = dt * np.eye(12)
         self._q_pos[:] = dt / 20.0 * k.process_position
-        self._q_vel[:] = self._q_vel_nominal = dt * 9.8 / 20.0 * k.process_velocity
+        self._q_vel[:] = self._q_vel_nominal = dt * 9.8 / 20.0 * k.process_velocity + (k.outage_accel_std * (dt - span)) ** 2
         self._imu_outage = False
-        self._q_vel_outage = self._q_vel_nominal + (k.outage_accel_std * dt) ** 2
+        self._q_vel_outage = dt * 9.8 / 20.0 * k.process_velocity + (k.outage_accel_std * dt) ** 2
         self._q_foot = dt * k.process_foot
         self._q_bias[:] = dt * k.process_accel_bias
         self._dt = dt
@@ -255,7 +259,15 @@ class LinearKalmanEstimator(Estimator):
         s = sum(ts)
         if s > 0.5:  # the ground under the trusted feet
             self._ground = sum(t * z for t, z in zip(ts, kf.x[8:18:3, 0].tolist())) / s - cfg.foot_radius
+        self._height_kin = math.nan if m is None else self._kinematic_height(m.foot_rel_world[:, 2].tolist(), ts, s)
         return self._estimate(stamp, reasons)
+
+    def _kinematic_height(self, feet_z: list[float], trust: list[float], total: float) -> float:
+        """Base height [m] over the trusted feet (the lowest foot when fewer than half a leg is
+        trusted) from the leg kinematics alone; ``feet_z`` (4,) foot centre − base, world z."""
+        if total > 0.5:
+            return self.config.foot_radius - sum(t * z for t, z in zip(trust, feet_z)) / total
+        return self.config.foot_radius - min(feet_z)
 
     def _slip_weight(self, trust: np.ndarray, leg_velocity: np.ndarray) -> None:
         """Scale trust (4,) in place by min(1, (g / |ν_i|)²): ν_i = leg velocity − predicted
@@ -290,8 +302,13 @@ class LinearKalmanEstimator(Estimator):
         vcov = p[3:6, 3:6].copy()
         std = math.sqrt(max(vcov[0, 0], vcov[1, 1], vcov[2, 2], 0.0))
         reasons = list(reasons)
-        if self.initialised and std > self.config.kalman.max_velocity_std:
-            reasons.append(f"velocity std {std:.2f} m/s exceeds {self.config.kalman.max_velocity_std} m/s")
+        k = self.config.kalman
+        if self.initialised and std > k.max_velocity_std:
+            reasons.append(f"velocity std {std:.2f} m/s exceeds {k.max_velocity_std} m/s")
+        height, h_kin = float(x[2] - self._ground), self._height_kin
+        if self.initialised and abs(height - h_kin) > k.height_consistency:  # NaN: no joint readings, no check
+            reasons.append(f"height estimate {height:.2f} m disagrees with the legs' kinematics ({h_kin:.2f} m) "
+                           f"by more than {k.height_consistency} m: the filter lost track")
         pv = x[0:6].copy()
         v = pv[3:6]
         c = self.contact
@@ -299,9 +316,9 @@ class LinearKalmanEstimator(Estimator):
         self._last = Estimate(
             stamp=stamp, valid=self.initialised and not reasons, reason="; ".join(reasons),
             velocity_body=self._rot.T @ v, velocity_world=v, position=pv[0:3],
-            height=float(x[2] - self._ground), contact_probability=c.probability,
+            height=height, contact_probability=c.probability,
             contact=c.contact.copy(), covariance=p, velocity_covariance=vcov,
-            foot_force_z=c.force_z, trust=self._trust, source=self.name)
+            foot_force_z=c.force_z, trust=self._trust, height_kinematic=h_kin, source=self.name)
         return self._last
 
     def _held(self, stamp: float, reasons: list[str]) -> Estimate:

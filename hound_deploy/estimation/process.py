@@ -49,7 +49,7 @@ _IN = {"kind": 1, "time": 1, "dt": 1, "stamp": 1, "q": 12, "dq": 12, "tau": 12, 
        "stance_fraction": 1}
 # output record (float64); the reason follows as UTF-8 in the last REASON_BYTES
 REASON_BYTES = 1024
-_OUT = {"stamp": 1, "valid": 1, "height": 1, "velocity_body": 3, "velocity_world": 3, "position": 3,
+_OUT = {"stamp": 1, "valid": 1, "height": 1, "height_kinematic": 1, "velocity_body": 3, "velocity_world": 3, "position": 3,
         "contact_probability": N_LEGS, "contact": N_LEGS, "velocity_covariance": 9, "foot_force_z": N_LEGS,
         "trust": N_LEGS, "reason_bytes": 1, "reason": REASON_BYTES // 8}
 
@@ -80,7 +80,8 @@ class EstimateBuffer:
     def write(self, e: Estimate) -> None:
         v, s = self._values, OUT_SLICES
         reason = e.reason.encode()[:REASON_BYTES]
-        v[s["stamp"]], v[s["valid"]], v[s["height"]] = e.stamp, float(e.valid), e.height
+        v[s["stamp"]], v[s["valid"]], v[s["height"]], v[s["height_kinematic"]] = \
+            e.stamp, float(e.valid), e.height, e.height_kinematic
         for name in ("velocity_body", "velocity_world", "position", "contact_probability", "contact",
                      "foot_force_z", "trust"):
             v[s[name]] = getattr(e, name)
@@ -106,7 +107,8 @@ class EstimateBuffer:
             height=float(values[s["height"]][0]), contact_probability=values[s["contact_probability"]],
             contact=values[s["contact"]] > 0.5, covariance=None,
             velocity_covariance=values[s["velocity_covariance"]].reshape(3, 3),
-            foot_force_z=values[s["foot_force_z"]], trust=values[s["trust"]], source=source)
+            foot_force_z=values[s["foot_force_z"]], trust=values[s["trust"]],
+            height_kinematic=float(values[s["height_kinematic"]][0]), source=source)
 
     def close(self) -> None:
         self.record.close()

@@ -350,7 +350,10 @@ def test_bad_dt_and_uninitialised(kin):
     np.testing.assert_array_equal(est.kf.x, x)  # nothing done
     e = est.update(standing_reading(kin), 0.2, None)
     assert not e.valid and "exceeds" in e.reason
-    assert est.update(standing_reading(kin), DT, None).valid
+    # the 0.19 s beyond one accelerometer reading's span count as unknown acceleration: uncertain
+    # (invalid) until the legs pull the velocity back, a few ticks later
+    assert "velocity std" in est.update(standing_reading(kin), DT, None).reason
+    assert [est.update(standing_reading(kin), DT, None).valid for _ in range(10)][-1]
 
 
 def test_missed_reply_distrusts_only_that_leg(kin):
