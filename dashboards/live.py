@@ -307,6 +307,7 @@ def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.
            "velocity": ["command"] + (["vel_est"] if getattr(controller, "estimator", None) is not None else [])
            + (["vel_true"] if controller.truth is not None else []),
            "period": controller.period, "allow_control": allow_control,
+           "height_range": list(controller.supervisor.height_range),
            "command_limits": command_limits(controller.manifest),
            "rate_hz": rate_hz, "avoid_cpus": loop_cpus(),
            "token": secrets.token_urlsafe(16)}  # per run: the page's URL carries it, the websocket needs it

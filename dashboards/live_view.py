@@ -23,9 +23,12 @@ from dashboards.live import (DEFAULT_COMMAND_LIMITS, MAX_RATE_HZ, SLIDER_STEP, D
                              leave_the_loop_alone, mode_name, read_frame)
 from dashboards.origin import guard_origins
 from dashboards.panels import Panels
-from dashboards.rows import FIELDS_USED, Rows, fault_lines, stance_line, window
+from dashboards.panels import PITCH_RANGE_DEG
+from dashboards.rows import FIELDS_USED, MAX_WINDOW_S, WINDOW_S, Rows, fault_lines, stance_line, window
 from dashboards.scene import RobotScene
 from hound_deploy.gait import PRESETS, GaitSpec
+from hound_deploy.robot import LEG_NAMES
+from hound_deploy.supervisor import SupervisorConfig
 from hound_deploy.telemetry import FIELDS
 
 
@@ -61,30 +64,66 @@ class View:
     status: viser.GuiMarkdownHandle
     panels: Panels
     scene: RobotScene
+    window_input: viser.GuiNumberHandle
+    estops: tuple = ()
+    """The telemetry panel's E-STOP button and the space key's command (live only)."""
     _status_text: str = ""
 
     @classmethod
-    def create(cls, server: viser.ViserServer, gait_bound: float, *, velocity: tuple[str, ...]) -> "View":
+    def create(cls, server: viser.ViserServer, gait_bound: float, *, velocity: tuple[str, ...],
+               gait: GaitSpec | None = None, height_range: tuple[float, float] = SupervisorConfig().height_range,
+               estop: Callable[[], None] | None = None) -> "View":
+        """``estop``: an E-STOP button in the telemetry panel too (it stays visible with the
+        main panel collapsed), and the space key, both calling it."""
         status = server.gui.add_markdown("**waiting for telemetry**", order=0)
         panel = server.gui.add_panel()
         with panel.add_tab("Telemetry", viser.Icon.CHART_LINE):
-            panels = Panels.create(server.gui, gait_bound, velocity=velocity)
+            estops: list = []
+            if estop is not None:
+                estops.append(server.gui.add_button("E-STOP ", color="red", icon=viser.Icon.HAND_STOP,
+                                                    hint="damp every joint now (latched until Stand); key: space"))
+                estops[0].on_click(lambda _: estop())
+            panels = Panels.create(server.gui, gait_bound, velocity=velocity, gait=gait, height_range=height_range)
+            window_input = cls._add_view_controls(server.gui, panels)
         panel.dock_right()
         panel.set_width(560)
         server.initial_camera.position = (1.6, -2.0, 1.1)
         server.initial_camera.look_at = (0.0, 0.0, 0.35)
-        return cls(server, status, panels, RobotScene(server.scene))
+        if estop is not None:
+            estops.append(server.gui.add_command("E-STOP", description="damp every joint now", hotkey="space",
+                                                 icon=viser.Icon.HAND_STOP))
+            estops[1].on_trigger(lambda _: estop())
+        return cls(server, status, panels, RobotScene(server.scene), window_input, tuple(estops))
 
-    def show(self, rows: Rows, t0: float, status: str | None) -> None:
+    @staticmethod
+    def _add_view_controls(gui: viser.GuiApi, panels: Panels) -> viser.GuiNumberHandle:
+        """Which leg's joints, the window length and the pitch scale: the viewer's choice."""
+        with gui.add_folder("View", expand_by_default=False):
+            leg = gui.add_dropdown("joints of leg", LEG_NAMES, initial_value=panels.leg)
+            window_input = gui.add_number("window [s]", WINDOW_S, min=1.0, max=MAX_WINDOW_S, step=1.0)
+            pitch = gui.add_number("pitch ± [deg]", PITCH_RANGE_DEG, min=5.0, max=90.0, step=5.0)
+        leg.on_update(lambda _: panels.set_leg(str(leg.value)))
+        pitch.on_update(lambda _: panels.set_pitch_range(float(pitch.value)))
+        return window_input
+
+    @property
+    def window_s(self) -> float:
+        """The panels' window [s], as the viewer set it (1 s .. ``MAX_WINDOW_S``)."""
+        try:
+            return min(max(float(self.window_input.value), 1.0), MAX_WINDOW_S)
+        except (TypeError, ValueError):
+            return WINDOW_S
+
+    def show(self, rows: Rows, t0: float, status: str | None, fault_ticks=()) -> None:
         """Pose the robot from the last row; with ``status``, also the panels and the text."""
         last = {k: v[-1] for k, v in rows.items()}
         est = last["contact_est"]
         contact = np.where(np.isnan(est), last["contact_true"], est) > 0.5
         vel = last["vel_est"] if np.all(np.isfinite(last["vel_est"])) else last["vel_true"]
         height = last["height_true"][0] if np.isfinite(last["height_true"][0]) else last["height_est"][0]
-        data = self.panels.compute(rows, t0) if status is not None else None
+        data = self.panels.compute(rows, t0, fault_ticks) if status is not None else None
         with self.server.atomic():
-            self.scene.update(last["q"], last["quat"], height, contact, last["command"], vel)
+            self.scene.update(last["q"], last["quat"], height, contact, last["command"], vel, float(last["t"][0]))
             if data is not None:
                 self.panels.push(data)
             if status is not None and status != self._status_text:
@@ -95,16 +134,19 @@ class LiveView:
     """The drawing half: keeps the last window of rows fed to it and draws them."""
 
     def __init__(self, server: viser.ViserServer, *, gait_bound: float, velocity: tuple[str, ...], period: float,
-                 allow_control: bool, act: Callable[[dict], None], window_s: float = 10.0, plot_every: int = 3,
+                 allow_control: bool, act: Callable[[dict], None], plot_every: int = 3,
                  command_limits: tuple[tuple[float, ...], tuple[float, ...]] = DEFAULT_COMMAND_LIMITS,
-                 gait: GaitSpec = PRESETS["trot"]) -> None:
-        """``gait``: the policy's (its manifest's), for the stance line's desirable range."""
+                 gait: GaitSpec = PRESETS["trot"], height_range: tuple[float, float] = SupervisorConfig().height_range
+                 ) -> None:
+        """``gait``: the policy's (its manifest's), for the stance line's desirable range;
+        ``height_range``: the supervisor's [m]."""
         self.server = server
         self.gait = gait
-        self.view = View.create(server, gait_bound, velocity=velocity)
-        self.window_s = window_s
+        self._act = act
+        self.view = View.create(server, gait_bound, velocity=velocity, gait=gait, height_range=height_range,
+                                estop=self._estop)
         self.plot_every = max(1, plot_every)
-        self.capacity = int(window_s / period) + 2
+        self.capacity = int(MAX_WINDOW_S / period) + 2
         self.rows: Rows = {k: np.empty((0, FIELDS[k])) for k in FIELDS_USED}
         self.status: dict = {}
         self.t0: float | None = None
@@ -112,7 +154,6 @@ class LiveView:
         self.frames = 0
         self.draws = 0
         self.draw_times: deque[float] = deque(maxlen=10_000)
-        self._act = act
         self.controls: dict[str, viser.GuiButtonHandle | viser.GuiSliderHandle] = {}
         self._add_controls(allow_control, command_limits)
 
@@ -144,17 +185,22 @@ class LiveView:
             return
         t = time.perf_counter()
         plots = self.draws % self.plot_every == 0
-        rows = window(self.rows, len(self.rows["t"]), self.window_s) if plots else self.rows
-        self.view.show(rows, self.t0, self.status_text() if plots else None)
+        rows = window(self.rows, len(self.rows["t"]), self.view.window_s) if plots else \
+            {k: v[-1:] for k, v in self.rows.items()}
+        self.view.show(rows, self.t0, self.status_text() if plots else None,
+                       [tick for _, tick in self.status.get("faults", [])])
         self.draws += 1
         self.draw_times.append(time.perf_counter() - t)
+
+    def _estop(self) -> None:
+        self._act({"do": "stop", "reason": "dashboard e-stop"})
 
     def _add_controls(self, allow_control: bool, limits: tuple[tuple[float, ...], tuple[float, ...]]) -> None:
         gui, act = self.server.gui, self._act
         c = self.controls
         c["e-stop"] = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP, order=1,
                                      hint="damp every joint now (latched until Stand)")
-        c["e-stop"].on_click(lambda _: act({"do": "stop", "reason": "dashboard e-stop"}))
+        c["e-stop"].on_click(lambda _: self._estop())
         if not allow_control:
             return
         with gui.add_folder("Control", order=2):
@@ -196,7 +242,7 @@ def _child_main(argv: list[str]) -> int:
         return 2
     live = LiveView(server, gait_bound=cfg["gait_bound"], velocity=tuple(cfg["velocity"]), period=cfg["period"],
                     allow_control=cfg["allow_control"], act=send, command_limits=cfg["command_limits"],
-                    gait=GaitSpec.from_dict(cfg["gait"]))
+                    gait=GaitSpec.from_dict(cfg["gait"]), height_range=tuple(cfg["height_range"]))
     send({"ready": True, "port": server.get_port()})
     fresh = threading.Event()
     done = threading.Event()

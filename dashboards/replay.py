@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -23,8 +24,11 @@ from dashboards.panels import VELOCITY_SOURCES
 from hound_deploy.runlog import event_type
 from dashboards.rows import FIELDS_USED, WINDOW_S, Rows, fault_lines, stance_line, window
 from hound_deploy.gait import PRESETS, GaitSpec
+from hound_deploy.supervisor import SupervisorConfig
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
+MAX_FRAME_STEP = 0.5
+"""[s] the most wall time one replay frame advances by (a stalled process does not jump ahead)."""
 
 
 def log_rows(log: dict) -> Rows:
@@ -34,18 +38,34 @@ def log_rows(log: dict) -> Rows:
     return {k: tele[k][ok] for k in FIELDS_USED}
 
 
-def logged_gait(log: dict) -> tuple[GaitSpec, str]:
-    """The gait of the policy named in the log's summary (its manifest), and where it came from;
-    the trot preset's where the bundle cannot be read."""
+def _logged_manifest(log: dict):
+    """The manifest of the policy named in the log's summary, or None where it cannot be read."""
     policy = (log.get("summary") or {}).get("policy")
     if policy:
         try:
             from hound_deploy.bundle import read_manifest
 
-            return read_manifest(policy).gait, f"manifest of {Path(policy).name}"
-        except Exception:  # the bundle moved or is unreadable: fall back, say so
+            return read_manifest(policy)
+        except Exception:  # the bundle moved or is unreadable: the caller falls back and says so
             pass
+    return None
+
+
+def logged_gait(log: dict) -> tuple[GaitSpec, str]:
+    """The gait of the policy named in the log's summary (its manifest), and where it came from;
+    the trot preset's where the bundle cannot be read."""
+    m = _logged_manifest(log)
+    if m is not None:
+        return m.gait, f"manifest of {Path(log['summary']['policy']).name}"
     return PRESETS["trot"], "default (policy bundle not found)"
+
+
+def logged_height_range(log: dict) -> tuple[float, float]:
+    """The supervisor's height range [m] for the logged policy's mode (quadruped when unknown)."""
+    m = _logged_manifest(log)
+    mode = m.training.mode if m is not None and m.training is not None else "quadruped"
+    cfg = SupervisorConfig()
+    return cfg.biped_height_range if mode == "biped" else cfg.height_range
 
 
 def gait_bound_of(log: dict, override: float | None = None) -> tuple[float, str]:
@@ -70,14 +90,16 @@ class Replay:
         self.t0 = float(self.rows["t"][0, 0])
         self.x = self.rows["t"][:, 0] - self.t0
         self.duration = float(self.x[-1])
-        self.window_s = window_s
         self.rate_hz = min(rate_hz, MAX_RATE_HZ)
         self.plot_every = max(1, plot_every)
         ev = log.get("events") or []
         self.transitions = [e for e in ev if event_type(e) == "transition"]
         self.faults = [e for e in ev if event_type(e) == "fault"]
         velocity = tuple(k for k in VELOCITY_SOURCES if np.isfinite(self.rows[k]).any())  # what was recorded
-        self.view = View.create(server, gait_bound, velocity=velocity or ("command",))
+        self.fault_ticks = [e["tick"] for e in self.faults if e.get("tick") is not None]
+        self.view = View.create(server, gait_bound, velocity=velocity or ("command",), gait=self.gait,
+                                height_range=logged_height_range(log))
+        self.view.window_input.value = window_s
         gui = server.gui
         with gui.add_folder("Replay", order=1):
             self.cursor = min(self.duration, window_s)  # open on a full first window
@@ -87,13 +109,15 @@ class Replay:
             self.speed = gui.add_dropdown("speed", SPEEDS, initial_value="1")
         self.playing = False
         self._dirty = True
+        self._echo = False
         self._frames = 0
 
         @self.slider.on_update
         def _(event) -> None:
-            if event.client is not None:  # a user moved it (our own assignments come with client None)
-                self.cursor = float(self.slider.value)
+            if event.client is not None:  # a user moved it or typed a time (our assignments come with client None)
+                self.cursor = min(max(float(self.slider.value), 0.0), self.duration)
                 self._dirty = True
+                self._echo = True  # send the value back: a typed time moves the slider's knob too
 
         @self.play.on_click
         def _(_) -> None:
@@ -118,18 +142,22 @@ class Replay:
             f"**{mode_name(self.rows['state'][end - 1, 0])}** · replay t {self.x[end - 1]:.2f} / {self.duration:.2f} s",
             f"command ({cmd[0]:.2f}, {cmd[1]:.2f}, {cmd[2]:.2f})",
             f"last transition: {tr['src']} → {tr['dst']} ({tr['reason']})" if tr else "last transition: —",
-            stance_line(window(self.rows, end, self.window_s), self.gait),
+            stance_line(window(self.rows, end, self.view.window_s), self.gait),
             *fault_lines(faults)])
 
     def show_at(self, t: float, *, plots: bool = True) -> int:
         """Draw the instant ``t`` [s]; returns the number of rows up to it."""
         end = max(1, int(np.searchsorted(self.x, t, side="right")))
-        rows = window(self.rows, end, self.window_s) if plots else {k: v[end - 1:end] for k, v in self.rows.items()}
-        self.view.show(rows, self.t0, self.status_text(end) if plots else None)
+        rows = window(self.rows, end, self.view.window_s) if plots else {k: v[end - 1:end] for k, v in self.rows.items()}
+        self.view.show(rows, self.t0, self.status_text(end) if plots else None, self.fault_ticks)
         return end
 
     def step(self, dt: float) -> None:
-        """One frame of the replay thread: advance when playing, redraw when needed."""
+        """One frame of the replay thread: advance by ``dt`` [s of wall time] × the speed when
+        playing, redraw when needed."""
+        if self._echo:
+            self._echo = False
+            self.slider.value = round(self.cursor, 2)
         if self.playing:
             self.cursor = min(self.duration, self.cursor + dt * float(self.speed.value))
             self.slider.value = round(self.cursor, 2)
@@ -143,13 +171,18 @@ class Replay:
             self._frames += 1
 
     def _run(self) -> None:
+        """Frames at ``rate_hz``, each advancing by the wall time since the last (a slow frame
+        does not slow the replay: 1× keeps real time)."""
         period = 1.0 / self.rate_hz
+        last = time.monotonic()
         while not self._stop.wait(period):
+            now = time.monotonic()
             try:
-                self.step(period)
+                self.step(min(now - last, MAX_FRAME_STEP))
             except Exception as e:
                 print(f"hound-dashboard: replay frame failed: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
                 self._stop.wait(1.0)
+            last = now
 
     def start(self) -> "Replay":
         self._thread.start()

@@ -10,14 +10,19 @@ from hound_deploy.robot import LEG_NAMES
 from hound_deploy.telemetry import foot_contacts
 
 WINDOW_S = 10.0
-"""Seconds of telemetry the panels show."""
+"""Seconds of telemetry the panels show (the viewer may change it, up to ``MAX_WINDOW_S``)."""
+MAX_WINDOW_S = 60.0
 
-FIELDS_USED = ("t", "state", "q", "quat", "command", "vel_est", "vel_true", "contact_est", "contact_true",
-               "gait_g", "stand", "phase", "period_error", "overrun", "t_compute", "t_tick",
+FIELDS_USED = ("t", "tick", "state", "q", "q_target", "tau", "quat", "command", "vel_est", "vel_true", "contact_est",
+               "contact_true", "gait_g", "stand", "phase", "period_error", "overrun", "t_compute", "t_tick",
                "height_est", "height_true")
 """Telemetry fields the dashboard reads (a subset of ``hound_deploy.telemetry.FIELDS``)."""
 
 Rows = dict[str, np.ndarray]
+
+FIGURE_LAYOUTS = ("pitch", "velocity")
+"""The exported figure's lower panel: the paper's contact / pitch figures, or contacts over the
+x-velocity (its trot vs. tripod figure)."""
 
 
 def window(rows: Rows, end: int, seconds: float = WINDOW_S) -> Rows:

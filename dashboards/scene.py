@@ -67,6 +67,14 @@ class _Group:
     geoms: np.ndarray  # geom ids drawn by this batched mesh
 
 
+GROUND_SIZE = 6.0
+"""[m] side of the ground grid."""
+GROUND_SECTION = 1.0
+"""[m] the grid's section lines: it is shifted modulo this to show travel."""
+MAX_GROUND_STEP = 1.0
+"""[s] a longer gap between two drawn rows is a jump (a replay's seek), not travel."""
+
+
 class RobotScene:
     """Ground, robot, command / estimate arrows and contact markers; ``update`` poses them."""
 
@@ -76,7 +84,10 @@ class RobotScene:
         self.qpos = robot.NOMINAL_QPOS.copy()
         self._qadr = robot.qpos_indices(m)
         self._foot = np.array([m.site(s).id for s in robot.FOOT_SITES])
-        scene.add_grid("/ground", width=6.0, height=6.0, cell_size=0.25, section_size=1.0, plane="xy")
+        self.ground = scene.add_grid("/ground", width=GROUND_SIZE, height=GROUND_SIZE, cell_size=0.25,
+                                     section_size=GROUND_SECTION, plane="xy")
+        self.travel = np.zeros(2)  # [m] the base's planar travel over the ground, world axes
+        self._t_last: float | None = None
         mujoco.mj_kinematics(m, self.data)
         groups: dict[tuple, list[int]] = {}
         for g in range(m.ngeom):
@@ -122,10 +133,26 @@ class RobotScene:
         self.data.qpos[:] = self.qpos
         mujoco.mj_kinematics(self.model, self.data)
 
+    def move_ground(self, t: float, velocity_body: np.ndarray | None) -> None:
+        """The grid moves under the robot (drawn at the origin) by its planar velocity (body
+        frame, turned by the heading) since the last call at ``t`` [s]: forward travel shows. A
+        jump in time (a replay's seek) moves nothing."""
+        dt = 0.0 if self._t_last is None else t - self._t_last
+        self._t_last = t
+        if velocity_body is None or not np.all(np.isfinite(velocity_body[:2])) or not 0.0 < dt < MAX_GROUND_STEP:
+            return
+        c, s = np.cos(yaw(self.qpos[3:7])), np.sin(yaw(self.qpos[3:7]))
+        v = velocity_body
+        self.travel += dt * np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+        shift = -np.mod(self.travel, GROUND_SECTION)  # the grid repeats every section
+        self.ground.position = (float(shift[0]), float(shift[1]), 0.0)
+
     def update(self, q: np.ndarray, quat_wxyz: np.ndarray, height: float, contact: np.ndarray,
-               command: np.ndarray, velocity: np.ndarray | None) -> None:
-        """Pose everything from one telemetry row (call inside ``server.atomic()``)."""
+               command: np.ndarray, velocity: np.ndarray | None, t: float | None = None) -> None:
+        """Pose everything from one telemetry row at time ``t`` [s] (call inside ``server.atomic()``)."""
         self.set_pose(q, quat_wxyz, height)
+        if t is not None:
+            self.move_ground(t, velocity)
         pos, quat = self._geom_poses()
         for g in self.groups:
             g.handle.batched_positions = pos[g.geoms]

@@ -167,6 +167,10 @@ def desirable_stance_range(spec: GaitSpec, command: np.ndarray) -> tuple[float, 
     return stance_time_range(float(period[0]), spec.gait_bound, float(share[0]))
 
 
+BOUNCE_S = 0.03
+"""[s] a swing gap shorter than this is a foot bouncing at touchdown, not a lift-off."""
+
+
 def debounce_contact(c: np.ndarray, t: np.ndarray, min_gap: float) -> np.ndarray:
     """One leg's contact (n,) bool with swing gaps shorter than ``min_gap`` [s] filled (a foot
     bouncing at touchdown is one stance); t (n,) [s]."""
@@ -181,7 +185,7 @@ def debounce_contact(c: np.ndarray, t: np.ndarray, min_gap: float) -> np.ndarray
     return c
 
 
-def stance_durations(contact: np.ndarray, t: np.ndarray, min_gap: float = 0.03) -> list[np.ndarray]:
+def stance_durations(contact: np.ndarray, t: np.ndarray, min_gap: float = BOUNCE_S) -> list[np.ndarray]:
     """Per leg, the durations [s] of complete stance phases (touchdown to lift-off); swing gaps
     under ``min_gap`` s are bounces, not lift-offs."""
     out = []

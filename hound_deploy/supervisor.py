@@ -95,7 +95,8 @@ class SafetySupervisor:
         if self.locomotion not in NOMINAL_ORIENTATION:
             raise ValueError(f"unknown locomotion mode {self.locomotion!r}; modes are {sorted(NOMINAL_ORIENTATION)}")
         self._gravity_nominal = gravity_in_body(np.array([NOMINAL_ORIENTATION[self.locomotion]]))[0]
-        self._height_range = self.config.biped_height_range if self.locomotion == "biped" else self.config.height_range
+        self.height_range = self.config.biped_height_range if self.locomotion == "biped" else self.config.height_range
+        """[m] the estimated base height allowed in POLICY: the mode's range."""
         self.mode = Mode.DISABLED
         self.transitions: list[Transition] = []
         self.faults: list[dict] = []
@@ -183,7 +184,7 @@ class SafetySupervisor:
         if estimate is not None and self.mode == Mode.POLICY:
             if getattr(estimate, "valid", False):
                 self._estimate_valid_t = t
-                lo, hi = self._height_range
+                lo, hi = self.height_range
                 if not lo <= estimate.height <= hi:  # a valid estimate agrees with the legs' kinematics
                     kin = getattr(estimate, "height_kinematic", math.nan)
                     legs = f", the legs' kinematics {kin:.2f} m" if math.isfinite(kin) else ""

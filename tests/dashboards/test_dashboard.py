@@ -20,7 +20,7 @@ from dashboards.replay import Replay, gait_bound_of, log_rows
 from dashboards.scene import RobotScene
 from hound_deploy.gait import TROT
 from hound_deploy.robot import LEG_NAMES, NOMINAL_POSE, NOMINAL_QPOS, qpos_indices
-from hound_deploy.runlog import read_log
+from hound_deploy.runlog import event_type, read_log
 from hound_deploy.telemetry import FIELDS, TelemetryRing
 
 from .conftest import DASHBOARD, DEPLOY, ROOT
@@ -34,7 +34,7 @@ class FakeController:
         self.period = 0.01
         self.manifest = SimpleNamespace(gait=TROT, training=None)  # no trained ranges: default sliders
         self.truth = (lambda: {}) if truth else None
-        self.supervisor = SimpleNamespace(transitions=[], faults=[])
+        self.supervisor = SimpleNamespace(transitions=[], faults=[], height_range=(0.25, 0.85))
         self.calls: list[tuple] = []
 
     def request_stop(self, reason: str) -> None:
@@ -82,13 +82,14 @@ def test_panel_data_layout(synthetic_log):
     rows = log_rows(read_log(synthetic_log))
     d = panels.panel_data(rows, -0.6, rows["t"][0, 0])
     n = len(rows["t"])
-    assert {k: len(v) for k, v in d.items()} == {"contacts": 9, "phase": 3, "velocity": 10, "timing": 5}
+    assert {k: len(v) for k, v in d.items()} == {"contacts": 15, "phase": 5, "velocity": 12, "height": 8,
+                                                 "joints": 12, "timing": 7}  # each ending with the two marks
     assert all(a.shape == (n,) for v in d.values() for a in v)
     assert np.allclose(d["velocity"][1], rows["command"][:, 0]) and np.allclose(d["velocity"][9], rows["vel_true"][:, 2])
     # only what was recorded, and never a series without a finite value (it would blank the chart)
     rows["vel_est"][:] = np.nan
     d = panels.panel_data(rows, -0.6, rows["t"][0, 0], velocity=("command", "vel_est"))
-    assert len(d["velocity"]) == 7 and all(np.isfinite(v).any() for v in d["velocity"])
+    assert len(d["velocity"]) == 9 and all(np.isfinite(v).any() for v in d["velocity"][:-2])
 
 
 # --- scene --------------------------------------------------------------------------------------
@@ -136,7 +137,9 @@ def _live_vs_replay(path: Path, checkpoints: int = 4) -> None:
     s1, s2 = open_server("127.0.0.1", 0, "live"), open_server("127.0.0.1", 0, "replay")
     try:
         view = _live_view(s1, bound, plot_every=1)
-        bridge = LiveDashboard(FakeController(), ring, lambda b: view.feed(*read_frame(io.BytesIO(b))))
+        c = FakeController()  # the run's faults, as the loop's supervisor had them
+        c.supervisor.faults = [e for e in log.get("events") or [] if event_type(e) == "fault"]
+        bridge = LiveDashboard(c, ring, lambda b: view.feed(*read_frame(io.BytesIO(b))))
         replay = Replay(s2, log, bound)
         written = 0
         for end in np.linspace(n // checkpoints, n, checkpoints).astype(int):
@@ -147,16 +150,16 @@ def _live_vs_replay(path: Path, checkpoints: int = 4) -> None:
             view.draw()
             replay.show_at(replay.x[end - 1])
             got_live, got_replay = view.view.panels.last["contacts"], replay.view.panels.last["contacts"]
-            assert len(got_live) == len(got_replay) == 9
-            for a, b in zip(got_live, got_replay):
-                np.testing.assert_array_equal(a, b)
+            assert len(got_live) == len(got_replay) == 15
+            for i, (a, b) in enumerate(zip(got_live, got_replay)):
+                np.testing.assert_array_equal(a, b, err_msg=f"series {i}")
             # ... and both are the log's own contacts and schedule over the window before `end`
             t = tele["t"][:end, 0]
             w = slice(int(np.searchsorted(t, t[-1] - rows_mod.WINDOW_S)), end)
             est, true = tele["contact_est"][w], tele["contact_true"][w]
             contact = np.where(np.isnan(est), true, est) > 0.5
             sched = (tele["gait_g"][w] >= -bound) | (tele["stand"][w] > 0.5)
-            lanes = np.stack(got_replay[1:]).reshape(4, 2, -1)
+            lanes = np.stack(got_replay[1:13]).reshape(4, 3, -1)[:, :2]
             np.testing.assert_allclose(got_replay[0], t[w] - t[0])
             drawn = (lanes - panels.LANE_BASE[:, None, None]) / panels.LANE > 0.5  # lane base + 0.8 · state
             np.testing.assert_array_equal(drawn[:, 1], contact.T)
@@ -289,7 +292,7 @@ def _one_line_error(r) -> str:
 
 def test_a_cut_log_replays_what_it_holds(tmp_path, deploy_log):
     """A log cut short (a killed run: no footer, a record cut in two) gives back every whole row."""
-    from hound_deploy.runlog import read_log
+    from hound_deploy.runlog import event_type, read_log
 
     full = read_log(deploy_log)["telemetry"]["t"]
     cut = tmp_path / "cut.mcap"
@@ -367,6 +370,22 @@ def test_export_png(tmp_path, synthetic_log):
 
     h, w = matplotlib.image.imread(out).shape[:2]
     assert w > 1000 and h > 500
+
+
+def test_export_a_comparison_of_two_logs(tmp_path, synthetic_log, deploy_log):
+    """The paper's second layout (contacts over the x-velocity), two logs side by side."""
+    import matplotlib.image
+
+    out = tmp_path / "compare.png"
+    r = _cli("--log", str(deploy_log), "--compare", str(synthetic_log), "--layout", "velocity", "--export-png", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "2 logs, velocity layout" in r.stdout
+    h, w = matplotlib.image.imread(out).shape[:2]
+    assert w > 2000 and h > 500  # two columns
+    r = _cli("--log", str(deploy_log), "--compare", str(synthetic_log))
+    assert r.returncode == 2 and "go with --export-png" in r.stderr and "Traceback" not in r.stderr
+    r = _cli("--log", str(deploy_log), "--compare", str(tmp_path / "missing.mcap"), "--export-png", str(out))
+    assert r.returncode == 2 and "missing.mcap" in r.stderr and "Traceback" not in r.stderr
 
 
 def _upgrade(port: int, origin: str | None, host: str, cookie: str | None = None) -> int:
@@ -474,3 +493,104 @@ def test_the_stance_line_reports_the_papers_figures():
     assert "desirable 0.29–0.43 s" in line and "RH 0.40 s (79 %)" in line, line
     rows["stand"][:, 0] = 1.0
     assert "stand mode" in stance_line(rows, PRESETS["rotary_gallop"])
+
+
+# --- issue 21: the paper's figures and the field instrument ------------------------------------
+def _gallop_rows(n: int = 600, stance_ticks: int = 40) -> dict:
+    """A rotary gallop at 1.26 m/s whose legs each stand ``stance_ticks`` × 10 ms per 0.72 s cycle."""
+    rows = {k: np.full((n, FIELDS[k]), np.nan) for k in rows_mod.FIELDS_USED}
+    rows["t"][:, 0] = np.arange(n) * 0.01
+    rows["tick"][:, 0] = np.arange(n)
+    rows["state"][:, 0] = 3
+    rows["stand"][:, 0] = 0.0
+    rows["command"][:] = (1.26, 0.0, 0.0)
+    rows["contact_est"][:] = np.repeat((np.arange(n) % 72 < stance_ticks)[:, None], 4, axis=1)
+    return rows
+
+
+def test_the_lift_off_window_is_the_desirable_stance_range_after_each_touchdown():
+    from hound_deploy.gait import PRESETS
+
+    rows = _gallop_rows()
+    bars = panels.lift_off_windows(rows, PRESETS["rotary_gallop"])
+    t = rows["t"][:, 0]
+    on = np.isfinite(bars[:, 0])
+    first = t[on & (t < 1.44)] - 0.72  # after the touchdown at 0.72 s: 0.29–0.43 s on, the paper's range
+    assert first.min() == pytest.approx(0.29, abs=0.011) and first.max() == pytest.approx(0.43, abs=0.011)
+    assert np.isfinite(bars[72 + 40, 0])  # its lift-off 0.40 s later falls on the bar: a stance as desired
+    assert np.all(bars[on, 0] == panels.LANE_BASE[0] + panels.LIFT_OFF_LEVEL)
+    rows["stand"][:, 0] = 1.0
+    assert np.isnan(panels.lift_off_windows(rows, PRESETS["rotary_gallop"])).all()
+
+
+def test_mode_changes_and_faults_are_marked_on_every_panel():
+    rows = _gallop_rows(100)
+    rows["state"][:50, 0] = 2
+    rows["state"][80:, 0] = 1
+    d = panels.panel_data(rows, -0.6, 0.0, fault_ticks=[80])
+    for name, series in d.items():
+        change, fault = series[-2], series[-1]
+        assert np.flatnonzero(np.isfinite(change)).tolist() == [50, 80], name
+        assert np.flatnonzero(np.isfinite(fault)).tolist() == [80], name
+
+
+def test_height_heading_and_joint_panels(server):
+    rows = _gallop_rows(50)
+    rows["height_est"][:, 0], rows["height_true"][:, 0] = 0.52, 0.55
+    rows["quat"][:] = (np.cos(np.pi / 8), 0.0, 0.0, np.sin(np.pi / 8))  # heading 45 deg
+    rows["q"][:] = np.arange(12)
+    rows["q_target"][:] = np.arange(12) + 0.5
+    rows["tau"][:] = -np.arange(12)
+    p = panels.Panels.create(server.gui, -0.6, height_range=(0.3, 0.9))
+    d = p.compute(rows, 0.0)
+    x, est, true, lo, hi, heading = d["height"][:6]
+    assert (est == 0.52).all() and (true == 0.55).all() and (lo == 0.3).all() and (hi == 0.9).all()
+    assert heading == pytest.approx(np.full(50, 45.0))
+    assert [a[0] for a in d["joints"][1:10]] == [0, 1, 2, 0.5, 1.5, 2.5, 0, -1, -2]  # RH: q, target, torque
+    p.set_leg("LF")
+    assert [a[0] for a in p.compute(rows, 0.0)["joints"][1:4]] == [9, 10, 11]
+    assert p.handles["joints"].series[1]["label"].startswith("LF_")
+    p.set_pitch_range(60.0)
+    assert tuple(p.handles["phase"].scales["deg"]["range"]) == (-60.0, 60.0)
+
+
+def test_the_space_key_and_the_telemetry_panels_button_are_e_stops(server):
+    sent: list[dict] = []
+    v = _live_view(server, -0.6, act=sent.append)
+    button, command = v.view.estops
+    _click(button)
+    for cb in command._impl.trigger_cb:  # what viser runs when the page's hotkey fires
+        cb(SimpleNamespace(client=None, target=command))
+    assert command.hotkey == "space"
+    assert sent == [{"do": "stop", "reason": "dashboard e-stop"}] * 2
+
+
+def test_the_ground_moves_under_a_walking_robot(server):
+    s = RobotScene(server.scene)
+    s.move_ground(0.0, np.array([1.0, 0.0, 0.0]))
+    for k in range(1, 31):  # 0.3 s at 1 m/s, heading 0
+        s.move_ground(0.01 * k, np.array([1.0, 0.0, 0.0]))
+    assert s.travel == pytest.approx([0.3, 0.0])
+    assert s.ground.position[0] == pytest.approx(-0.3) and s.ground.position[1] == pytest.approx(0.0)
+    s.move_ground(50.0, np.array([1.0, 0.0, 0.0]))  # a seek: no travel
+    assert s.travel == pytest.approx([0.3, 0.0])
+
+
+def test_a_typed_replay_time_moves_the_slider_and_1x_keeps_real_time(server, synthetic_log):
+    r = Replay(server, read_log(synthetic_log), -0.6)
+    r.slider.value = 2.345  # what the page's number box sends ...
+    for cb in r.slider._impl.update_cb:
+        cb(SimpleNamespace(client=object(), target=r.slider))  # ... from a client
+    r.step(0.0)
+    assert r.cursor == pytest.approx(2.345) and r.slider.value == pytest.approx(2.35, abs=0.006)
+    r.set_playing(True)
+    r.step(0.25)  # a frame that came 0.25 s of wall time after the last advances 0.25 s at 1x
+    assert r.cursor == pytest.approx(2.595)
+
+
+def test_the_window_length_is_the_viewers(server, synthetic_log):
+    r = Replay(server, read_log(synthetic_log), -0.6)
+    r.view.window_input.value = 2.0
+    r.show_at(r.duration)
+    x = r.view.panels.last["contacts"][0]
+    assert x[-1] - x[0] == pytest.approx(2.0, abs=0.02)
