@@ -293,6 +293,12 @@ class LiveDashboard:
             t.join(timeout=2.0)
 
 
+def barrier_rows(manifest) -> list[dict] | None:
+    """The constraint bounds the policy was trained to keep, as JSON rows (None: not recorded)."""
+    t = manifest.training
+    return None if t is None or t.barriers is None else [b.to_dict() for b in t.barriers]
+
+
 def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.0.1", port: int = 8080,
                          allow_control: bool = False, rate_hz: float = MAX_RATE_HZ) -> LiveDashboard:
     """Start the dashboard process on ``host:port`` and the bridge threads; ``.stop()`` ends all.
@@ -308,6 +314,7 @@ def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.
            + (["vel_true"] if controller.truth is not None else []),
            "period": controller.period, "allow_control": allow_control,
            "height_range": list(controller.supervisor.height_range),
+           "barriers": barrier_rows(controller.manifest), "default_pose": controller.manifest.default_pose.tolist(),
            "command_limits": command_limits(controller.manifest),
            "rate_hz": rate_hz, "avoid_cpus": loop_cpus(),
            "token": secrets.token_urlsafe(16)}  # per run: the page's URL carries it, the websocket needs it

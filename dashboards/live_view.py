@@ -23,9 +23,11 @@ from dashboards.live import (DEFAULT_COMMAND_LIMITS, MAX_RATE_HZ, SLIDER_STEP, D
                              leave_the_loop_alone, mode_name, read_frame)
 from dashboards.origin import guard_origins
 from dashboards.panels import Panels
+from dashboards.margins import MarginsModel, margins_html
 from dashboards.panels import PITCH_RANGE_DEG
 from dashboards.rows import FIELDS_USED, MAX_WINDOW_S, WINDOW_S, Rows, fault_lines, stance_line, window
 from dashboards.scene import RobotScene
+from hound_deploy.constraints import ConstraintBounds
 from hound_deploy.gait import PRESETS, GaitSpec
 from hound_deploy.robot import LEG_NAMES
 from hound_deploy.supervisor import SupervisorConfig
@@ -67,14 +69,17 @@ class View:
     window_input: viser.GuiNumberHandle
     estops: tuple = ()
     """The telemetry panel's E-STOP button and the space key's command (live only)."""
+    margins: MarginsModel | None = None
+    margins_view: viser.GuiHtmlHandle | None = None
     _status_text: str = ""
 
     @classmethod
     def create(cls, server: viser.ViserServer, gait_bound: float, *, velocity: tuple[str, ...],
                gait: GaitSpec | None = None, height_range: tuple[float, float] = SupervisorConfig().height_range,
-               estop: Callable[[], None] | None = None) -> "View":
+               estop: Callable[[], None] | None = None, margins: MarginsModel | None = None) -> "View":
         """``estop``: an E-STOP button in the telemetry panel too (it stays visible with the
-        main panel collapsed), and the space key, both calling it."""
+        main panel collapsed), and the space key, both calling it; ``margins``: the policy's
+        trained constraint bounds, drawn as live margins (none: the panel says so)."""
         status = server.gui.add_markdown("**waiting for telemetry**", order=0)
         panel = server.gui.add_panel()
         with panel.add_tab("Telemetry", viser.Icon.CHART_LINE):
@@ -83,6 +88,7 @@ class View:
                 estops.append(server.gui.add_button("E-STOP ", color="red", icon=viser.Icon.HAND_STOP,
                                                     hint="damp every joint now (latched until Stand); key: space"))
                 estops[0].on_click(lambda _: estop())
+            margins_html_handle = server.gui.add_html(margins_html([]) if margins is None else "")
             panels = Panels.create(server.gui, gait_bound, velocity=velocity, gait=gait, height_range=height_range)
             window_input = cls._add_view_controls(server.gui, panels)
         panel.dock_right()
@@ -93,7 +99,8 @@ class View:
             estops.append(server.gui.add_command("E-STOP", description="damp every joint now", hotkey="space",
                                                  icon=viser.Icon.HAND_STOP))
             estops[1].on_trigger(lambda _: estop())
-        return cls(server, status, panels, RobotScene(server.scene), window_input, tuple(estops))
+        return cls(server, status, panels, RobotScene(server.scene), window_input, tuple(estops), margins,
+                   margins_html_handle)
 
     @staticmethod
     def _add_view_controls(gui: viser.GuiApi, panels: Panels) -> viser.GuiNumberHandle:
@@ -122,10 +129,13 @@ class View:
         vel = last["vel_est"] if np.all(np.isfinite(last["vel_est"])) else last["vel_true"]
         height = last["height_true"][0] if np.isfinite(last["height_true"][0]) else last["height_est"][0]
         data = self.panels.compute(rows, t0, fault_ticks) if status is not None else None
+        bars = margins_html(self.margins.margins(last)) if data is not None and self.margins is not None else None
         with self.server.atomic():
             self.scene.update(last["q"], last["quat"], height, contact, last["command"], vel, float(last["t"][0]))
             if data is not None:
                 self.panels.push(data)
+            if bars is not None and bars != self.margins_view.content:
+                self.margins_view.content = bars
             if status is not None and status != self._status_text:
                 self.status.content = self._status_text = status
 
@@ -136,15 +146,15 @@ class LiveView:
     def __init__(self, server: viser.ViserServer, *, gait_bound: float, velocity: tuple[str, ...], period: float,
                  allow_control: bool, act: Callable[[dict], None], plot_every: int = 3,
                  command_limits: tuple[tuple[float, ...], tuple[float, ...]] = DEFAULT_COMMAND_LIMITS,
-                 gait: GaitSpec = PRESETS["trot"], height_range: tuple[float, float] = SupervisorConfig().height_range
-                 ) -> None:
+                 gait: GaitSpec = PRESETS["trot"], height_range: tuple[float, float] = SupervisorConfig().height_range,
+                 margins: MarginsModel | None = None) -> None:
         """``gait``: the policy's (its manifest's), for the stance line's desirable range;
-        ``height_range``: the supervisor's [m]."""
+        ``height_range``: the supervisor's [m]; ``margins``: the live barrier margins."""
         self.server = server
         self.gait = gait
         self._act = act
         self.view = View.create(server, gait_bound, velocity=velocity, gait=gait, height_range=height_range,
-                                estop=self._estop)
+                                estop=self._estop, margins=margins)
         self.plot_every = max(1, plot_every)
         self.capacity = int(MAX_WINDOW_S / period) + 2
         self.rows: Rows = {k: np.empty((0, FIELDS[k])) for k in FIELDS_USED}
@@ -216,6 +226,14 @@ class LiveView:
         c["follow"].on_click(lambda _: act({"do": "command", "value": None}))
 
 
+def margins_model(barriers: list | None, gait: GaitSpec, default_pose) -> MarginsModel | None:
+    """The live margins for a policy's recorded bounds (``TrainingContract.barriers`` rows as
+    dicts), or None where the bundle records none."""
+    if not barriers or default_pose is None:
+        return None
+    return MarginsModel(tuple(ConstraintBounds.from_dict(b) for b in barriers), gait, np.asarray(default_pose, float))
+
+
 def _child_main(argv: list[str]) -> int:
     """``python -m dashboards.live CONFIG_JSON``: frames on stdin, one JSON line per event on stdout."""
     cfg = json.loads(argv[0])
@@ -242,7 +260,8 @@ def _child_main(argv: list[str]) -> int:
         return 2
     live = LiveView(server, gait_bound=cfg["gait_bound"], velocity=tuple(cfg["velocity"]), period=cfg["period"],
                     allow_control=cfg["allow_control"], act=send, command_limits=cfg["command_limits"],
-                    gait=GaitSpec.from_dict(cfg["gait"]), height_range=tuple(cfg["height_range"]))
+                    gait=GaitSpec.from_dict(cfg["gait"]), height_range=tuple(cfg["height_range"]),
+                    margins=margins_model(cfg.get("barriers"), GaitSpec.from_dict(cfg["gait"]), cfg.get("default_pose")))
     send({"ready": True, "port": server.get_port()})
     fresh = threading.Event()
     done = threading.Event()

@@ -18,8 +18,8 @@ import numpy as np
 import viser
 
 from hound_deploy.errors import HoundInputError
-from dashboards.live import MAX_RATE_HZ, mode_name
-from dashboards.live_view import View
+from dashboards.live import MAX_RATE_HZ, barrier_rows, mode_name
+from dashboards.live_view import View, margins_model
 from dashboards.panels import VELOCITY_SOURCES
 from hound_deploy.runlog import event_type
 from dashboards.rows import FIELDS_USED, WINDOW_S, Rows, fault_lines, stance_line, window
@@ -97,8 +97,10 @@ class Replay:
         self.faults = [e for e in ev if event_type(e) == "fault"]
         velocity = tuple(k for k in VELOCITY_SOURCES if np.isfinite(self.rows[k]).any())  # what was recorded
         self.fault_ticks = [e["tick"] for e in self.faults if e.get("tick") is not None]
+        m = _logged_manifest(log)
         self.view = View.create(server, gait_bound, velocity=velocity or ("command",), gait=self.gait,
-                                height_range=logged_height_range(log))
+                                height_range=logged_height_range(log),
+                                margins=None if m is None else margins_model(barrier_rows(m), self.gait, m.default_pose))
         self.view.window_input.value = window_s
         gui = server.gui
         with gui.add_folder("Replay", order=1):

@@ -13,7 +13,7 @@ WINDOW_S = 10.0
 """Seconds of telemetry the panels show (the viewer may change it, up to ``MAX_WINDOW_S``)."""
 MAX_WINDOW_S = 60.0
 
-FIELDS_USED = ("t", "tick", "state", "q", "q_target", "tau", "quat", "command", "vel_est", "vel_true", "contact_est",
+FIELDS_USED = ("t", "tick", "state", "q", "dq", "q_target", "tau", "quat", "gyro", "command", "vel_est", "vel_true", "contact_est",
                "contact_true", "gait_g", "stand", "phase", "period_error", "overrun", "t_compute", "t_tick",
                "height_est", "height_true")
 """Telemetry fields the dashboard reads (a subset of ``hound_deploy.telemetry.FIELDS``)."""

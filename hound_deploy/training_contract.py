@@ -13,6 +13,8 @@ trained ranges, and sim2sim's training-like fidelity takes its latency from here
     mode                  "quadruped" | "biped"
     nominal_orientation   (4,) wxyz: the trunk orientation the policy stands in
     target_shaping        {"max_target_rate": rad/s, "target_margin": rad}: ``supervisor.shape_targets``
+    barriers              [{"name", "lower", "upper", "fast"}, ...]: the constraint bounds training kept
+                          (``constraints.ConstraintBounds``; absent in bundles exported before it)
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from hound_deploy.constraints import ConstraintBounds, ConstraintBoundsError
 from hound_deploy.errors import HoundInputError
 
 COMMAND_AXES = ("vx", "vy", "wz")
@@ -50,6 +53,17 @@ def _numbers(v: Any, n: int, what: str) -> tuple[float, ...]:
     return tuple(float(x) for x in v)
 
 
+def _barriers(v: Any) -> tuple[ConstraintBounds, ...] | None:
+    if v is None:
+        return None
+    if not isinstance(v, list):
+        raise ContractError(f"training.barriers must be a list of rows, got {type(v).__name__}")
+    try:
+        return tuple(ConstraintBounds.from_dict(r) for r in v)
+    except ConstraintBoundsError as e:
+        raise ContractError(str(e)) from None
+
+
 @dataclass(frozen=True)
 class TrainingContract:
     """See the module docstring; ranges are (low, high) tuples."""
@@ -64,6 +78,7 @@ class TrainingContract:
     contact_force_n: float = 1.0
     mode: str = "quadruped"
     nominal_orientation: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    barriers: tuple[ConstraintBounds, ...] | None = None
 
     def command_limits(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
         """(low (3,), high (3,)) of (vx, vy, wz), or None when no range was recorded."""
@@ -72,7 +87,7 @@ class TrainingContract:
         return tuple(self.command_ranges[a][0] for a in COMMAND_AXES), tuple(self.command_ranges[a][1] for a in COMMAND_AXES)
 
     def to_dict(self) -> dict:
-        return {
+        d = {
             "command_ranges": None if self.command_ranges is None else {k: list(v) for k, v in self.command_ranges.items()},
             "transmission": {"coupling": [list(r) for r in self.coupling], "sign": list(self.sign)},
             "actuation": self.actuation, "action_latency_s": list(self.action_latency_s),
@@ -80,6 +95,9 @@ class TrainingContract:
             "mode": self.mode, "nominal_orientation": list(self.nominal_orientation),
             "target_shaping": {"max_target_rate": self.max_target_rate, "target_margin": self.target_margin},
         }
+        if self.barriers is not None:
+            d["barriers"] = [b.to_dict() for b in self.barriers]
+        return d
 
     @classmethod
     def from_dict(cls, d: Any) -> "TrainingContract":
@@ -107,7 +125,8 @@ class TrainingContract:
                     target_margin=_numbers([shaping["target_margin"]], 1, "target_shaping.target_margin")[0],
                     actuation=d["actuation"], contact_force_n=_numbers([contact["force_n"]], 1, "contact.force_n")[0],
                     mode=d["mode"],
-                    nominal_orientation=_numbers(d["nominal_orientation"], 4, "nominal_orientation"))
+                    nominal_orientation=_numbers(d["nominal_orientation"], 4, "nominal_orientation"),
+                    barriers=_barriers(d.get("barriers")))
         except KeyError as e:
             raise ContractError(f"training lacks field {e.args[0]!r}") from None
         if c.actuation not in ACTUATIONS:

@@ -216,10 +216,13 @@ class ReplyFaultModel:
 class EstimatorLag:
     """The estimator's process falling behind on a loaded host (``ProcessEstimator``): ``rate``
     times per second on average it misses ``readings`` readings in a row (the loop keeps the last
-    estimate), then runs only the newest one with the skipped readings' dt summed."""
+    estimate), then runs the newest one in full; the skipped ones only propagate
+    (``Estimator.propagate``), as the process does. ``propagate`` False: their dt is summed into
+    the newest reading's instead (one long tick, as after a stall of the loop itself)."""
 
     rate: float = 0.0  # 1/s
     readings: int = 3
+    propagate: bool = True
 
     def __post_init__(self) -> None:
         if not (self.rate >= 0 and isinstance(self.readings, int) and self.readings >= 1):
@@ -234,20 +237,25 @@ class LaggingEstimator(Estimator):
         self.inner, self.lag, self.name = inner, lag, inner.name
         self._rng = np.random.default_rng(seed)
         self._behind, self._dt = 0, 0.0
+        self._skipped: list[tuple[RobotState, float]] = []
         self._last: Estimate | None = None
 
     def reset(self, state: RobotState | None = None) -> None:
         self._behind, self._dt, self._last = 0, 0.0, None
+        self._skipped.clear()
         self.inner.reset(state)
 
     def update(self, state: RobotState, dt: float, gait: GaitState | None = None) -> Estimate:
-        self._dt += dt
         if self._last is not None:
             if not self._behind and self._rng.random() < self.lag.rate * dt:
                 self._behind = self.lag.readings
             if self._behind:
                 self._behind -= 1
+                self._skipped.append((state, dt))  # queued, as in the process's socket
                 return self._last
-        self._last = self.inner.update(state, self._dt, gait)
+        for s, d in self._skipped:  # caught up: the queued readings propagate, the newest runs
+            self._dt = self.inner.propagate(s, self._dt + d) if self.lag.propagate else self._dt + d
+        self._skipped.clear()
+        self._last = self.inner.update(state, self._dt + dt, gait)
         self._dt = 0.0
         return self._last

@@ -32,7 +32,7 @@ class TaskConfigError(HoundInputError):
 class BarrierTerm:
     """One row of Table I: constraint variable ``name`` with d_lower <= C <= d_upper, relaxation delta.
 
-    ``name`` selects the constraint variable the env computes (see ``trainer.rewards.CONSTRAINTS``);
+    ``name`` selects the constraint variable the env computes (see ``hound_deploy.constraints.CONSTRAINTS``);
     vector variables (per leg / per joint) contribute one constraint per element, each weighted alpha.
     """
 
@@ -259,7 +259,7 @@ def _finite(*xs) -> bool:
 
 def validate(task: TaskConfig) -> None:
     """Raise TaskConfigError naming the first bad value of ``task``."""
-    from trainer.rewards import CONSTRAINTS
+    from hound_deploy.constraints import CONSTRAINTS
 
     e, p = task.env, task.ppo
     _check(task.mode in ("quadruped", "biped"), f"task {task.name!r}: mode must be 'quadruped' or 'biped', got {task.mode!r}")

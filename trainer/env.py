@@ -428,7 +428,7 @@ class HoundEnv:
 
     # --- rewards --------------------------------------------------------------------------------
     def constraint_values(self, gstate) -> dict[str, np.ndarray]:
-        """Every constraint variable of ``trainer.rewards.CONSTRAINTS`` at the current state."""
+        """Every constraint variable of ``hound_deploy.constraints.CONSTRAINTS`` at the current state."""
         f, l = self.gait.constraints(gstate, self.contact, self.foot_height, self.terrain_max)
         err = self.command - np.concatenate([self.lin_vel[:, :2], self.ang_vel[:, 2:3]], axis=1)
         return {

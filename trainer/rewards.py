@@ -9,23 +9,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from hound_deploy.constraints import element_bounds
 from hound_deploy.errors import HoundInputError
-
-CONSTRAINTS: dict[str, str] = {
-    "gait": "f_i (n, 4): gait constraint variable from GaitClock.constraints",
-    "foot_clearance": "l_i (n, 4) [m]: foot clearance from GaitClock.constraints",
-    "joint_pos": "q - q_nom (n, 12) [rad], bounds per (roll, hip, knee) repeated per leg",
-    "body_height_front": "h_F (n, 1) [m]: mean height of the front roll joints above the terrain",
-    "body_height_hind": "h_H (n, 1) [m]: mean height of the hind roll joints above the terrain",
-    "vel_error_x": "v_x^cmd - v_x (n, 1) [m/s], body frame",
-    "vel_error_y": "v_y^cmd - v_y (n, 1) [m/s], body frame",
-    "yaw_rate_error": "w_z^cmd - w_z (n, 1) [rad/s], body frame",
-    "ang_vel_x": "w_x (n, 1) [rad/s], body frame",
-    "ang_vel_y": "w_y (n, 1) [rad/s], body frame",
-    "lin_vel_z": "v_z (n, 1) [m/s], body frame",
-    "joint_vel": "dq (n, 12) [rad/s]",
-}
-"""Constraint variables the env computes, by the names barrier tables use."""
 
 
 def relaxed_log_barrier(z: np.ndarray, delta: float | np.ndarray) -> np.ndarray:
@@ -38,16 +23,10 @@ def relaxed_log_barrier(z: np.ndarray, delta: float | np.ndarray) -> np.ndarray:
 
 def _bounds(term, width: int, speed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) (k,), or (n, k) where the term has ``fast`` bounds and ``speed`` (n,) is given."""
-    lo = np.atleast_1d(np.asarray(term.lower, dtype=float))
-    hi = np.atleast_1d(np.asarray(term.upper, dtype=float))
-    if width % len(lo) or width % len(hi):
-        raise HoundInputError(f"barrier {term.name!r}: {len(lo)} bounds do not divide the variable's {width} elements")
-    lo, hi = np.tile(lo, width // len(lo)), np.tile(hi, width // len(hi))
-    if term.fast is not None and speed is not None:
-        threshold, fast_lo, fast_hi = term.fast
-        fast = (np.asarray(speed) > threshold)[:, None]
-        lo, hi = np.where(fast, fast_lo, lo), np.where(fast, fast_hi, hi)
-    return lo, hi
+    try:
+        return element_bounds(term.lower, term.upper, term.fast, width, speed)
+    except HoundInputError as e:
+        raise HoundInputError(f"barrier {term.name!r}: {e}") from None
 
 
 def barrier_reward(values: Mapping[str, np.ndarray], table: Sequence, active: Mapping[str, np.ndarray] | None = None,

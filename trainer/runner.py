@@ -266,7 +266,22 @@ def training_contract(trained: dict, curriculum: dict | None = None):
         coupling=tuple(tuple(r) for r in tr.coupling), sign=tuple(tr.sign),
         action_latency_s=(substeps[0] * env["physics_dt"], substeps[1] * env["physics_dt"]),
         max_target_rate=sup.max_target_rate, target_margin=sup.target_margin, contact_force_n=robot.CONTACT_FORCE_N,
-        mode=trained["mode"], nominal_orientation=NOMINAL_ORIENTATION[trained["mode"]])
+        mode=trained["mode"], nominal_orientation=NOMINAL_ORIENTATION[trained["mode"]],
+        barriers=trained_bounds(trained))
+
+
+def trained_bounds(trained: dict):
+    """The constraint bounds a run kept (``ConstraintBounds`` rows), from its saved task config:
+    each barrier row with the gait's own lower bounds filled in (``config.GAIT_BOUNDS``)."""
+    from hound_deploy.constraints import ConstraintBounds
+    from trainer.config import GAIT_BOUNDS
+
+    rows = []
+    for b in trained["barriers"]:
+        lower = trained["gait"][GAIT_BOUNDS[b["name"]]] if b["name"] in GAIT_BOUNDS else b["lower"]
+        rows.append(ConstraintBounds.from_dict({"name": b["name"], "lower": lower, "upper": b["upper"],
+                                                "fast": b.get("fast")}))
+    return tuple(rows)
 
 
 def export(checkpoint: str | Path, output: str | Path) -> Path:

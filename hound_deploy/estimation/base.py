@@ -88,6 +88,13 @@ class Estimator(ABC):
         """Advance by ``dt`` [s] (time since the previous update) with one reading. ``gait``
         (the gait clock's state for this tick; batch of 1) gives the contact prior."""
 
+    def propagate(self, state: RobotState, dt: float) -> float:
+        """A reading there is no time to run in full (an estimator process that fell behind runs
+        only the newest): advance by ``dt`` [s] with what is cheap of it (the KF: its IMU
+        prediction), so the next ``update`` integrates every accelerometer reading. Returns the
+        part of ``dt`` not used, which the caller adds to the next call's. Default: none of it."""
+        return dt
+
     def close(self) -> None:
         """Release what it holds (a process, shared memory); nothing for an in-process estimator."""
 

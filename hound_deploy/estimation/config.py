@@ -95,7 +95,10 @@ class KalmanConfig:
     """Acceleration std [m/s²] assumed while the IMU is missing (predict at constant velocity with
     this much extra process noise) (*assumed*)."""
     max_velocity_std: float = 0.25
-    """Estimates whose velocity std [m/s] (largest axis) exceeds this are marked invalid."""
+    """Estimates whose horizontal velocity std [m/s] (the larger of world x, y) exceeds this are
+    marked invalid. The vertical velocity is left out: only the base − foot positions observe it,
+    so after a stall it takes ~0.5 s to settle while the height (checked on its own against the
+    legs' kinematics, ``height_consistency``) is already right again."""
     accel_span: float = 0.01
     """[s] how long one accelerometer reading stands for (its output filter's span: the control
     period). A longer tick (a late reading, an estimator that fell behind and runs the newest

@@ -196,11 +196,7 @@ class LinearKalmanEstimator(Estimator):
                 rot = m.rot
             else:
                 m, rot = None, quat_to_rot(state.quat_wxyz)
-            if self._imu_outage:
-                self._q_vel[:] = self._q_vel_nominal
-                self._imu_outage = False
-            np.subtract(rot @ state.accel, self._gravity, out=self._u_accel)
-            np.multiply(rot, self._f_bias_dt, out=self._f_bias)
+            self._imu_input(rot, state.accel)
         else:  # the accelerometer (and its bias) is not used
             m, rot = None, self._rot
             self._q_vel[:] = self._q_vel_outage
@@ -269,6 +265,31 @@ class LinearKalmanEstimator(Estimator):
             return self.config.foot_radius - sum(t * z for t, z in zip(trust, feet_z)) / total
         return self.config.foot_radius - min(feet_z)
 
+    def _imu_input(self, rot: np.ndarray, accel: np.ndarray) -> None:
+        """u's world acceleration R·accel − g and F's bias columns from one IMU reading."""
+        if self._imu_outage:
+            self._q_vel[:] = self._q_vel_nominal
+            self._imu_outage = False
+        np.subtract(rot @ accel, self._gravity, out=self._u_accel)
+        np.multiply(rot, self._f_bias_dt, out=self._f_bias)
+
+    def propagate(self, state: RobotState, dt: float) -> float:
+        """The KF prediction with this reading's IMU (no leg measurement; the feet held, their
+        process noise as last trusted): a skipped reading's acceleration is integrated, not lost.
+        A reading without a usable IMU, or before the filter started, leaves its dt to the next call."""
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            return 0.0
+        if not (self.initialised and dt > 0 and math.isfinite(dt)) or not check_inputs(state, self.config.input).imu_ok:
+            return dt if math.isfinite(dt) and dt > 0 else 0.0
+        if dt != self._dt:
+            self._set_dt(dt)
+        self._imu_input(quat_to_rot(state.quat_wxyz), state.accel)
+        self._u_roll[:] = 0.0
+        self.kf.predict(u=self._u)
+        return 0.0
+
     def _slip_weight(self, trust: np.ndarray, leg_velocity: np.ndarray) -> None:
         """Scale trust (4,) in place by min(1, (g / |ν_i|)²): ν_i = leg velocity − predicted
         velocity [m/s] (v + a dt, before ``predict``), g² = slip_gate² +
@@ -300,11 +321,11 @@ class LinearKalmanEstimator(Estimator):
     def _estimate(self, stamp: float, reasons: list[str]) -> Estimate:
         x, p = self.kf.x[:, 0], self.kf.P  # filterpy makes new x, P arrays each step: no copy needed
         vcov = p[3:6, 3:6].copy()
-        std = math.sqrt(max(vcov[0, 0], vcov[1, 1], vcov[2, 2], 0.0))
+        std = math.sqrt(max(vcov[0, 0], vcov[1, 1], 0.0))  # horizontal: KalmanConfig.max_velocity_std
         reasons = list(reasons)
         k = self.config.kalman
         if self.initialised and std > k.max_velocity_std:
-            reasons.append(f"velocity std {std:.2f} m/s exceeds {k.max_velocity_std} m/s")
+            reasons.append(f"horizontal velocity std {std:.2f} m/s exceeds {k.max_velocity_std} m/s")
         height, h_kin = float(x[2] - self._ground), self._height_kin
         if self.initialised and abs(height - h_kin) > k.height_consistency:  # NaN: no joint readings, no check
             reasons.append(f"height estimate {height:.2f} m disagrees with the legs' kinematics ({h_kin:.2f} m) "

@@ -8,7 +8,8 @@ reading k−1. The policy does not use it (its own estimator is inside the bundl
 height check and the telemetry see it 10 ms later than in-process.
 
 - Readings go over an AF_UNIX seqpacket socket, in order, with resets between them; a child that
-  falls behind runs only the newest reading, with dt summed over the ones it skipped.
+  falls behind runs only the newest reading in full; the ones it skips only propagate
+  (``Estimator.propagate``: the KF's IMU prediction), so no accelerometer reading is lost.
 - The estimate comes back in a ``hound_deploy.child.SharedRecord`` (a memfd under a seqlock): no
   syscall to read it.
 - An estimate older than ``max_age`` [s] than the reading handed over is returned marked invalid
@@ -286,10 +287,12 @@ def _child_main(argv: list[str]) -> int:
             m = np.frombuffer(raw, dtype=np.float64)
             kind = m[0]
             if kind == _UPDATE:
-                if i + 1 < len(batch) and np.frombuffer(batch[i + 1], dtype=np.float64)[0] == _UPDATE:
-                    continue  # a newer reading follows: this one's dt is counted with it
                 dt = float(m[2]) if done_time is None else float(m[1]) - done_time
                 done_time = float(m[1])
+                if i + 1 < len(batch) and np.frombuffer(batch[i + 1], dtype=np.float64)[0] == _UPDATE:
+                    # a newer reading follows: this one only propagates; what it leaves goes to the next
+                    done_time -= est.propagate(_reading(m), dt)
+                    continue
                 try:
                     e = est.update(_reading(m), dt, _gait(m))
                 except Exception as x:  # estimators never raise on bad values; anything else is reported

@@ -96,11 +96,12 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
         # loop and simulated robot it answered clicks too late (30 s timeouts in 2 of 3 runs), which
         # an operator's browser on another machine never meets
         proc = subprocess.Popen([*DEPLOY, "--hw", "sim", "--no-rt", "--allow-control", "--dashboard-port", str(port),
+                                 "--policy", "policies/tripod.pt", "--command", "0.3,0,0",  # its margins panel
                                  "--stand-up-time", "1", "--duration", "300", "--report", str(report), "--log", str(log)],
                                 stdout=fo, stderr=fe, text=True, cwd=ROOT)
     try:
         # the software-rendered page takes a core of its own: open it once the robot has stood up
-        _wait(lambda: "hound-deploy: stand.pt on sim" in out.read_text(), 60, "the loop to start", proc)
+        _wait(lambda: "hound-deploy: tripod.pt on sim" in out.read_text(), 60, "the loop to start", proc)
         said = re.search(rf"dashboard: (http://127\.0\.0\.1:{port}/\?token=[\w-]+) \(control enabled\)", err.read_text())
         assert said, err.read_text()
         time.sleep(2.0)
@@ -111,17 +112,20 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
             stands += n
             _wait(lambda: _plots_drawn(page), 30, "the four plots to draw data", proc, page)
             ARTIFACTS.mkdir(exist_ok=True)
-            page.screenshot(path=str(ARTIFACTS / "live.png"))
+            page.screenshot(path=str(ARTIFACTS / "live.png"), full_page=True)
             if reached and _state_is(page, "POLICY"):
                 break
-        for b in ("E-STOP", "Stand", "Walk", "Damping", "Send command"):
+        assert "Barrier margins" in _status(page)  # the tripod's trained bounds, live
+        assert page.get_by_role("button", name="E-STOP").count() == 2  # the main panel's and the telemetry panel's
+        for b in ("Stand", "Walk", "Damping", "Send command"):
             assert page.get_by_role("button", name=b).count() == 1, b
-        page.get_by_role("button", name="E-STOP").click()
+        page.mouse.click(150, 600)  # the 3D view has the focus (not a text box) ...
+        page.keyboard.press("Space")  # ... and the space key is the e-stop
         # (an event waited for, not a speed: with both cores busy the software-rendered page and a loop
         # behind on its deadlines took more than 20 s to show it)
         _wait(lambda: _state_is(page, "DAMPING") and "last fault: e-stop: dashboard e-stop" in _status(page), 90,
               "the state panel to show DAMPING after e-stop", proc, page)
-        page.screenshot(path=str(ARTIFACTS / "live_estop.png"))
+        page.screenshot(path=str(ARTIFACTS / "live_estop.png"), full_page=True)
         page.close()
     finally:
         if proc.poll() is None:
@@ -158,3 +162,60 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
         rp.send_signal(signal.SIGINT)
         out, err = rp.communicate(timeout=30)
     assert rp.returncode == 0, out + err
+
+
+WALK_S = 60.0
+
+
+def test_the_trot_walks_60_s_with_the_dashboard_open_under_rt(browser, tmp_path):
+    """Issue 21's acceptance: `hound-deploy --hw sim --rt` walks the trot at 1 m/s for 60 s with
+    the page open (the page renders in software on the same two cores: a loaded machine) and the
+    state panel says POLICY to the end, with no fault; a screenshot of the panels mid-walk (height,
+    joints, contacts with the lift-off windows, the stance line and the fault list) is kept."""
+    port = free_port()
+    report = tmp_path / "r.json"
+    out, err = tmp_path / "deploy.out", tmp_path / "deploy.err"
+    with open(out, "w") as fo, open(err, "w") as fe:
+        proc = subprocess.Popen([*DEPLOY, "--hw", "sim", "--rt", "--policy", "policies/trot.pt", "--command", "1,0,0",
+                                 "--stand-up-time", "1", "--duration", str(WALK_S + 20), "--dashboard-port",
+                                 str(port), "--report", str(report)], stdout=fo, stderr=fe, text=True, cwd=ROOT)
+    seen: list[tuple[str, float, str]] = []  # (mode, t [s], the status) as the page showed them
+    try:
+        said = _wait(lambda: re.search(rf"dashboard: (http://127\.0\.0\.1:{port}/\?token=[\w-]+)", err.read_text()),
+                     60, "the dashboard's URL", proc)
+        page = _open(browser, said.group(1), proc)
+        ARTIFACTS.mkdir(exist_ok=True)
+        shot = False
+        while proc.poll() is None:
+            try:
+                text = page.locator("text=/· overruns/").first.inner_text(timeout=20_000)
+            except Exception:  # the page is busy redrawing: ask again
+                continue
+            m = re.match(r"(\w+) · t ([0-9.]+) s", text)
+            if m:
+                seen.append((m.group(1), float(m.group(2)), text))
+                # after 60 s of walking, the panels full of the trot (a software-rendered page behind a
+                # real-time loop takes its time over a picture: only now, the walk already seen)
+                if not shot and m.group(1) == "POLICY" and float(m.group(2)) > WALK_S:
+                    try:
+                        page.screenshot(path=str(ARTIFACTS / "trot_60s.png"), timeout=60_000)
+                        shot = True
+                    except Exception:
+                        pass
+            time.sleep(1.0)
+        page.close()
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+    rep = json.loads(report.read_text())
+    assert proc.returncode == 0, (out.read_text() + err.read_text())[-2000:]
+    assert rep["faults"] == [], rep["faults"]
+    assert [t["dst"] for t in rep["transitions"]] == ["DAMPING", "STAND_UP", "POLICY", "DAMPING", "DISABLED"]
+    assert rep["transitions"][3]["reason"] == "stop: duration"
+    walking = [(t, text) for mode, t, text in seen if mode == "POLICY"]
+    assert shot and walking and max(t for t, _ in walking) > WALK_S, [(m, t) for m, t, _ in seen]
+    assert all("last fault: none" in text for _, text in walking)
+    last_policy = max(t for t, _ in walking)
+    assert all(mode == "POLICY" for mode, t, _ in seen if 3.0 < t <= last_policy)  # POLICY from stand-up to the end
+    assert re.search(r"stance, desirable [0-9.]+–[0-9.]+ s: RH [0-9.]+ s", walking[-1][1]), walking[-1][1]

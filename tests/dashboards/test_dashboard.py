@@ -32,7 +32,7 @@ class FakeController:
 
     def __init__(self, truth: bool = True) -> None:
         self.period = 0.01
-        self.manifest = SimpleNamespace(gait=TROT, training=None)  # no trained ranges: default sliders
+        self.manifest = SimpleNamespace(gait=TROT, training=None, default_pose=NOMINAL_POSE)  # no trained ranges or bounds
         self.truth = (lambda: {}) if truth else None
         self.supervisor = SimpleNamespace(transitions=[], faults=[], height_range=(0.25, 0.85))
         self.calls: list[tuple] = []
@@ -594,3 +594,61 @@ def test_the_window_length_is_the_viewers(server, synthetic_log):
     r.show_at(r.duration)
     x = r.view.panels.last["contacts"][0]
     assert x[-1] - x[0] == pytest.approx(2.0, abs=0.02)
+
+
+def _standing_row(model) -> dict:
+    """One telemetry row of the robot standing still in its nominal pose, in stand mode."""
+    import mujoco
+    from hound_deploy import robot
+
+    d = mujoco.MjData(model.model)
+    d.qpos[:] = robot.NOMINAL_QPOS
+    mujoco.mj_kinematics(model.model, d)
+    feet = d.site_xpos[[model.model.site(s).id for s in robot.FOOT_SITES], 2]
+    height = robot.NOMINAL_QPOS[2] - (feet.min() - robot.FOOT_RADIUS)  # the feet on the ground
+    return {"q": NOMINAL_POSE.copy(), "dq": np.zeros(12), "quat": np.array([1.0, 0, 0, 0]),
+            "height_est": np.array([height]), "height_true": np.array([np.nan]), "contact_est": np.ones(4),
+            "contact_true": np.full(4, np.nan), "phase": np.zeros(1), "gait_g": np.ones(4), "stand": np.ones(1),
+            "command": np.zeros(3), "vel_est": np.zeros(3), "gyro": np.zeros(3)}
+
+
+def test_barrier_margins_of_the_trained_bounds():
+    from hound_deploy.bundle import read_manifest
+    from dashboards.margins import MarginsModel, margins_html
+
+    m = read_manifest(ROOT / "policies" / "gallop.pt")
+    model = MarginsModel(m.training.barriers, m.gait, m.default_pose)
+    row = _standing_row(model)
+    got = {g.name: g for g in model.margins(row)}
+    assert set(got) == {b.name for b in m.training.barriers}
+    assert not [g.name for g in got.values() if g.violated]  # standing in the nominal pose keeps every bound
+    tripod = read_manifest(ROOT / "policies" / "tripod.pt")  # ... but not the tripod's: LF must stay up
+    bad = [g for g in MarginsModel(tripod.training.barriers, tripod.gait, tripod.default_pose).margins(row) if g.violated]
+    assert {(g.name, g.element) for g in bad} == {("gait", "LF"), ("foot_clearance", "LF")}
+    assert got["body_height_front"].value == pytest.approx(got["body_height_hind"].value, abs=0.05)
+    row["dq"] = np.zeros(12)
+    row["dq"][5] = 17.0  # LH_knee beyond the gallop's trained ±16 rad/s
+    row["command"] = np.array([0.5, 0.0, 0.0])  # 0.5 m/s asked, standing: a velocity error
+    got = {g.name: g for g in model.margins(row)}
+    assert got["joint_vel"].violated and got["joint_vel"].element == "LH_knee" and got["joint_vel"].value == 17.0
+    assert got["vel_error_x"].violated and got["vel_error_x"].value == pytest.approx(0.5)
+    text = margins_html(list(got.values()))
+    assert "2 violated" in text and "LH_knee" in text and "#d62728" in text
+    assert "records no trained constraint bounds" in margins_html([])
+
+
+def test_live_and_replay_show_the_margins_or_say_the_bundle_has_none(server, deploy_log):
+    from dashboards.live_view import margins_model
+    from hound_deploy.bundle import read_manifest
+
+    m = read_manifest(ROOT / "policies" / "tripod.pt")
+    model = margins_model([b.to_dict() for b in m.training.barriers], m.gait, m.default_pose.tolist())
+    v = _live_view(server, -0.6, margins=model)
+    rows = log_rows(read_log(deploy_log))
+    v.feed({k: a[:300] for k, a in rows.items()}, {})
+    v.draw()
+    assert "Barrier margins" in v.view.margins_view.content and "in [" in v.view.margins_view.content
+    assert margins_model(None, m.gait, m.default_pose.tolist()) is None  # trot.pt, stand.pt: none recorded
+    r = Replay(open_server("127.0.0.1", 0, "r"), read_log(deploy_log), -0.6)  # the stand bundle: no bounds
+    r.show_at(r.duration)
+    assert "records no trained constraint bounds" in r.view.margins_view.content

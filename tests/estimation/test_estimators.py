@@ -350,10 +350,10 @@ def test_bad_dt_and_uninitialised(kin):
     np.testing.assert_array_equal(est.kf.x, x)  # nothing done
     e = est.update(standing_reading(kin), 0.2, None)
     assert not e.valid and "exceeds" in e.reason
-    # the 0.19 s beyond one accelerometer reading's span count as unknown acceleration: uncertain
-    # (invalid) until the legs pull the velocity back, a few ticks later
-    assert "velocity std" in est.update(standing_reading(kin), DT, None).reason
-    assert [est.update(standing_reading(kin), DT, None).valid for _ in range(10)][-1]
+    # the 0.19 s beyond one accelerometer reading's span count as unknown acceleration (the
+    # velocity std grew), and the stance legs pull the horizontal velocity back at the next tick
+    assert np.sqrt(np.diag(e.velocity_covariance)).max() > 0.3
+    assert est.update(standing_reading(kin), DT, None).valid
 
 
 def test_missed_reply_distrusts_only_that_leg(kin):
@@ -369,3 +369,19 @@ def test_missed_reply_distrusts_only_that_leg(kin):
 def test_no_torch_in_the_estimator():
     code = "import sys, hound_deploy.estimation; sys.exit('torch' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_a_skipped_reading_propagates_its_acceleration(kin):
+    """``propagate`` (a reading an estimator process that fell behind has no time for) integrates
+    the reading's acceleration: a robot accelerating at 2 m/s² for five skipped readings reads the
+    velocity it reached, where summing their dt into the next update would lose four of them."""
+    est = LinearKalmanEstimator(kinematics=kin)
+    for _ in range(100):
+        est.update(standing_reading(kin), DT, None)
+    push = standing_reading(kin)
+    push.accel = push.accel + np.array([2.0, 0.0, 0.0])  # specific force: +2 m/s² forward, legs not yet telling
+    v0 = est.kf.x[3, 0]
+    assert [est.propagate(push, DT) for _ in range(5)] == [0.0] * 5
+    assert est.kf.x[3, 0] - v0 == pytest.approx(5 * DT * 2.0, rel=0.05)
+    fresh = LinearKalmanEstimator(kinematics=kin)
+    assert fresh.propagate(push, DT) == DT  # not started: the dt is left to the next update

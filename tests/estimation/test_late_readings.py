@@ -24,9 +24,9 @@ WALK = CommandSchedule(np.array([0.0, 1.5]), np.array([[0.0, 0.0, 0.0], [1.0, 0.
 CONFIG = dataclasses.replace(load_config(), miss_budget=SIM_MISS_BUDGET)  # what `--hw sim` runs with
 
 
-def _walk(duration: float, accel_span: float | None = None, seed: int = 1):
+def _walk(duration: float, accel_span: float | None = None, seed: int = 1, lag: EstimatorLag = LAG):
     ep = make_episode(TROT, duration + 3, dataclasses.replace(FAITHFUL, replies=LATE), seed=seed, estimator=True,
-                      config=CONFIG, estimator_lag=LAG)
+                      config=CONFIG, estimator_lag=lag)
     if accel_span is not None:  # the filter's integration of one accelerometer reading
         kf = ep.controller.estimator.inner
         kf.config = dataclasses.replace(kf.config, kalman=dataclasses.replace(kf.config.kalman, accel_span=accel_span))
@@ -53,11 +53,21 @@ def test_late_replies_and_a_lagging_estimator_leave_the_height_on_the_robot():
     assert valid[policy].mean() > 0.99
 
 
+LONG_TICKS = dataclasses.replace(LAG, propagate=False)  # the skipped readings' dt summed into one tick
+
+
+def test_long_ticks_integrate_one_reading_over_its_own_span():
+    """The skipped readings' dt summed into the newest one (a stalled loop: one reading for 40 ms):
+    that reading's acceleration counts for its own span, the rest as unknown, and the height stays."""
+    res, tele, policy, err, ep = _walk(30.0, lag=LONG_TICKS)
+    assert res.faults == [] and np.abs(err[policy]).max() < 0.1
+
+
 def test_the_old_integration_runs_away_and_is_marked_untrusted_not_low():
-    """The same walk with one accelerometer reading integrated over the whole (summed) tick: the
-    height leaves the robot by > 0.15 m, and the estimate says so (invalid, with the reason)
-    instead of a valid height that would damp a walking robot."""
-    ep_res, tele, policy, err, ep = _walk(30.0, accel_span=1.0)
+    """The same long ticks with one accelerometer reading integrated over the whole tick (what the
+    estimator did before): the height leaves the robot by > 0.15 m, and the estimate says so
+    (invalid, with the reason) instead of a valid height that would damp a walking robot."""
+    ep_res, tele, policy, err, ep = _walk(30.0, accel_span=1.0, lag=LONG_TICKS)
     assert np.abs(err[policy]).max() > 0.15
     valid = tele["est_valid"][:, 0] > 0
     assert np.abs(err[policy & valid]).max() < 0.2

@@ -81,8 +81,9 @@ def test_a_child_behind_runs_the_newest_reading(est, readings):
     while est.latest(last.stamp).stamp != last.stamp and time.monotonic() < deadline:
         time.sleep(0.001)
     e = est.latest(last.stamp)
-    assert e.stamp == last.stamp  # the newest reading, with dt over the skipped ones (up to the limit)
-    assert est.dropped == 0 and (e.valid or e.reason.startswith("tick of")), e.reason
+    assert e.stamp == last.stamp  # the newest reading in full, the skipped ones propagated (IMU only)
+    # valid, or uncertain for the right reason: up to ~0.8 s of readings without a leg update
+    assert est.dropped == 0 and (e.valid or e.reason.startswith(("tick of", "horizontal velocity std"))), e.reason
 
 
 def test_a_dead_child_ages_out_into_invalid_estimates():

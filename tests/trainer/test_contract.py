@@ -50,6 +50,13 @@ def test_manifest_fields(trained):
 
     tr = load_config().transmission
     assert t.coupling == tuple(tuple(float(x) for x in r) for r in tr.coupling) and t.sign == tuple(map(float, tr.sign))
+    # the constraint bounds training kept, the gait's own lower bounds filled in
+    table = {b.name: b for b in runner.task.barrier_table}
+    assert [b.name for b in t.barriers] == list(table)
+    for b in t.barriers:
+        assert b.lower == tuple(np.atleast_1d(table[b.name].lower).astype(float))
+        assert b.upper == tuple(np.atleast_1d(table[b.name].upper).astype(float))
+    assert dict((b.name, b.lower) for b in t.barriers)["gait"] == (m.gait.gait_bound,)
 
 
 def test_logged_observations_replay_term_by_term(trained):
