@@ -159,7 +159,7 @@ class LiveDashboard:
         self.controller = controller
         self.allow_control = allow_control
         self.limits = np.array(command_limits(controller.manifest), dtype=float)  # (2, 3) low, high
-        self.reader = ring.reader()
+        self.reader = ring.reader(FIELDS_USED)  # copies only what the dashboard draws
         self.send = send
         self.actions = actions
         self.rate_hz = min(rate_hz, MAX_RATE_HZ)
@@ -194,7 +194,7 @@ class LiveDashboard:
         new = self.reader.poll()
         if not len(new["t"]):
             return False
-        self.send(encode_frame({k: new[k] for k in FIELDS_USED}, self.status()))
+        self.send(encode_frame(new, self.status()))
         self.updates += 1
         self.update_times.append((time.perf_counter() - w0, time.thread_time() - c0))
         return True

@@ -56,8 +56,9 @@ class TelemetryRing:
                 arr[i] = v
         self.written += 1
 
-    def reader(self) -> "TelemetryReader":
-        return TelemetryReader(self)
+    def reader(self, fields: tuple[str, ...] | None = None) -> "TelemetryReader":
+        """A cursor over the ring; ``fields``: the only fields its polls copy (default all)."""
+        return TelemetryReader(self, fields)
 
     def latest(self, n: int) -> dict[str, np.ndarray]:
         """Copy of the last n rows (oldest first)."""
@@ -66,16 +67,17 @@ class TelemetryRing:
         return _copy(self, start, end)
 
 
-def _copy(ring: TelemetryRing, start: int, end: int) -> dict[str, np.ndarray]:
+def _copy(ring: TelemetryRing, start: int, end: int, fields: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
     idx = np.arange(start, end) % ring.capacity
-    return {k: v[idx] for k, v in ring.data.items()}
+    data = ring.data
+    return {k: data[k][idx] for k in (data if fields is None else fields)}
 
 
 class TelemetryReader:
     """A cursor over a ring: ``poll()`` returns the rows written since the last poll."""
 
-    def __init__(self, ring: TelemetryRing) -> None:
-        self.ring = ring
+    def __init__(self, ring: TelemetryRing, fields: tuple[str, ...] | None = None) -> None:
+        self.ring, self.fields = ring, fields
         self.cursor = ring.written
         self.lost = 0
 
@@ -85,6 +87,6 @@ class TelemetryReader:
             self.lost += end - self.cursor - (self.ring.capacity - 1)
             self.cursor = end - (self.ring.capacity - 1)
         # at most capacity - 1 rows: the row the loop may be writing right now is never among them
-        rows = _copy(self.ring, self.cursor, end)
+        rows = _copy(self.ring, self.cursor, end, self.fields)
         self.cursor = end
         return rows
