@@ -27,6 +27,8 @@ from hound_deploy.gait import PRESETS, GaitSpec
 from hound_deploy.supervisor import SupervisorConfig
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
+TIME_SLIDER_STEP = 0.01
+"""[s] the time slider's step."""
 MAX_FRAME_STEP = 0.5
 """[s] the most wall time one replay frame advances by (a stalled process does not jump ahead)."""
 
@@ -105,8 +107,8 @@ class Replay:
         gui = server.gui
         with gui.add_folder("Replay", order=1):
             self.cursor = min(self.duration, window_s)  # open on a full first window
-            self.slider = gui.add_slider("time [s]", 0.0, max(np.ceil(self.duration * 100) / 100, 0.01), 0.01,
-                                         round(self.cursor, 2))
+            self.slider = gui.add_slider("time [s]", 0.0, max(np.ceil(self.duration * 100) / 100, TIME_SLIDER_STEP),
+                                         TIME_SLIDER_STEP, round(self.cursor, 2))
             self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
             self.speed = gui.add_dropdown("speed", SPEEDS, initial_value="1")
         self.playing = False
@@ -157,9 +159,11 @@ class Replay:
     def step(self, dt: float) -> None:
         """One frame of the replay thread: advance by ``dt`` [s of wall time] × the speed when
         playing, redraw when needed."""
-        if self._echo:
+        if self._echo:  # the page's box shows what the server last sent, not what was typed: send it
             self._echo = False
-            self.slider.value = round(self.cursor, 2)
+            value = round(self.cursor, 2)
+            self.slider.value = value + TIME_SLIDER_STEP  # viser sends a value only when it changes ...
+            self.slider.value = value  # ... so the typed one is sent back after a nudge
         if self.playing:
             self.cursor = min(self.duration, self.cursor + dt * float(self.speed.value))
             self.slider.value = round(self.cursor, 2)
