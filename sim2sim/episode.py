@@ -38,7 +38,9 @@ REFERENCE_FIDELITIES: dict[str, Fidelity] = {f"{n}-reference": dataclasses.repla
 the drivers inside MuJoCo are tested against; slower)."""
 NAMED_FIDELITIES: dict[str, Fidelity] = FIDELITIES | REFERENCE_FIDELITIES
 """Every fidelity a battery accepts by name."""
-STAND_UP = 1.0  # s
+STAND_UP_S = {"quadruped": 1.0, "biped": 0.05}
+"""[s] the lockstep runs' stand-up per mode: a biped starts upright in its posture (as training's
+episodes do) and is handed to its policy at once: the PD pose alone does not balance it."""
 
 
 def fidelity_name(f: Fidelity) -> str:
@@ -105,8 +107,9 @@ def make_episode(policy: str | Path, duration: float, fidelity: Fidelity = IDEAL
     if seed is not None:
         fidelity = dataclasses.replace(fidelity, seed=seed)
     clock = SimClock()
+    mode = b.manifest.training.mode if b.manifest.training is not None else "quadruped"
     robot_if = LockstepRobot(clock, b.manifest.control_period, config=config, fidelity=fidelity,
-                             belt_length=belt_length, scene=scene)
+                             belt_length=belt_length, scene=scene, stance=mode)
     ring = TelemetryRing(capacity=int(duration / b.manifest.control_period) + 200)
     est = None
     if estimator:
@@ -116,7 +119,7 @@ def make_episode(policy: str | Path, duration: float, fidelity: Fidelity = IDEAL
         if estimator_lag is not None:
             est = LaggingEstimator(est, estimator_lag, seed=fidelity.seed + 5)
     c = Controller(robot_if, b, clock, estimator=est, truth=robot_if.truth, telemetry=ring,
-                   supervisor_config=SupervisorConfig(stand_up_time=STAND_UP))
+                   supervisor_config=SupervisorConfig(stand_up_time=STAND_UP_S[mode]))
     m = robot_if.physics.model
     return Episode(b, clock, robot_if, ring, c, np.array([m.geom(f"{leg}_foot_geom").id for leg in LEG_NAMES]))
 

@@ -66,8 +66,9 @@ FAITHFUL = Fidelity(transmission=True, motor_region=MotorRegion(), quantise=True
 class LockstepRobot(RobotInterface):
     def __init__(self, clock: SimClock, control_period: float = CONTROL_PERIOD_S, config: HardwareConfig | None = None,
                  fixed_base: bool = False, fidelity: Fidelity = IDEAL, belt_length: float = 0.0,
-                 scene: Scene | None = None) -> None:
-        """``belt_length`` > 0: a treadmill belt that long [m]; ``scene``: terrain and payload."""
+                 scene: Scene | None = None, stance: str = "quadruped") -> None:
+        """``belt_length`` > 0: a treadmill belt that long [m]; ``scene``: terrain and payload;
+        ``stance``: the mode whose nominal stance the robot starts in (a biped upright)."""
         self.clock = clock
         self.fidelity = f = fidelity
         config = config or load_config()
@@ -75,7 +76,7 @@ class LockstepRobot(RobotInterface):
             config = dataclasses.replace(config, transmission=TransmissionConfig(
                 coupling=((1, 0, 0), (0, 1, 0), (0, 0, 1))))
         self.physics = HoundPhysics(config, fixed_base, motor_region=f.motor_region, belt_length=belt_length,
-                                    scene=scene, drivers=f.drivers)
+                                    scene=scene, drivers=f.drivers, stance=stance)
         self.steps_per_write = max(1, int(round(control_period / self.physics.dt)))
         self.control_period = control_period
         self.imu_stale = False  # fault switch, as on the bus robot

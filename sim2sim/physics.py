@@ -125,10 +125,13 @@ class HoundPhysics:
     """MuJoCo model + data + 12 driver states. ``lock`` guards the driver arrays."""
 
     def __init__(self, config: HardwareConfig, fixed_base: bool = False, motor_region=None,
-                 belt_length: float = 0.0, scene: Scene | None = None, drivers: str = "python") -> None:
+                 belt_length: float = 0.0, scene: Scene | None = None, drivers: str = "python",
+                 stance: str = "quadruped") -> None:
         """``motor_region``: a ``sim2sim.models.MotorRegion`` limiting τ_m by ω_m (None: only the
         drivers' torque range). ``belt_length`` > 0: a treadmill instead of the floor. ``scene``:
-        terrain and payload (``sim2sim.terrain``). ``drivers``: one of ``DRIVERS``."""
+        terrain and payload (``sim2sim.terrain``). ``drivers``: one of ``DRIVERS``. ``stance``: the
+        mode whose nominal stance the robot starts in (``robot.nominal_qpos``; the quadruped's is the
+        robot file's ``nominal`` key)."""
         if drivers not in DRIVERS:
             raise HoundInputError(f"drivers must be one of {DRIVERS}, got {drivers!r}")
         self.config = config
@@ -146,6 +149,8 @@ class HoundPhysics:
         self.fixed_base = fixed_base
         if not fixed_base:
             mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("nominal").id)
+            if stance != "quadruped":  # another mode's nominal stance (the biped upright), feet on the ground
+                self.data.qpos[:] = robot.nominal_qpos(stance, self.model)
         else:
             self.data.qpos[robot.qpos_indices(self.model)] = robot.NOMINAL_POSE
         mujoco.mj_forward(self.model, self.data)

@@ -193,13 +193,7 @@ class HoundEnv:
     def _nominal_qpos(self) -> np.ndarray:
         """qpos (19,) of the mode's nominal stance: its posture and trunk orientation, the lowest
         foot ``RESET_CLEARANCE`` above the ground (the quadruped's trunk at 0.58 m)."""
-        qpos = robot.NOMINAL_QPOS.copy()
-        qpos[3:7], qpos[7:], qpos[2] = self.nominal_quat, self.nominal, 0.0
-        d = mujoco.MjData(self.model)
-        d.qpos[:] = qpos
-        mujoco.mj_kinematics(self.model, d)
-        qpos[2] = -d.site_xpos[self.foot_sites, 2].min() + robot.FOOT_RADIUS + RESET_CLEARANCE
-        return qpos
+        return robot.nominal_qpos(self.task.mode, self.model, RESET_CLEARANCE)
 
     def _nominal_foot_positions(self) -> np.ndarray:
         """Foot positions (4, 3) [m] of the nominal stance in the mode's frame."""

@@ -185,3 +185,23 @@ JOINT_UPPER: np.ndarray = _frozen(_figures()["upper"])
 EFFORT_LIMIT: np.ndarray = _frozen(_figures()["effort"])
 """Joint torque limits [N·m] (assumed values, see README); the motor region refines them."""
 TOTAL_MASS: float = float(_figures()["mass"])
+
+
+def nominal_qpos(mode: str, model: "mujoco.MjModel", clearance: float = 0.0) -> np.ndarray:
+    """qpos (model.nq,) of a mode's nominal stance in ``model`` (any model holding the robot
+    file, with a scene or not): its posture (``NOMINAL_POSES``) and trunk orientation
+    (``training_contract.NOMINAL_ORIENTATION``), heading +x, at the origin, the lowest foot
+    ``clearance`` [m] above z = 0; every other joint at the model's reference. Training's episodes
+    start from it; so does a lockstep run of a biped bundle."""
+    import mujoco
+
+    from hound_deploy.training_contract import NOMINAL_ORIENTATION
+
+    d = mujoco.MjData(model)
+    free = int(model.jnt_qposadr[model.body_jntadr[model.body(TRUNK_BODY).id]])
+    d.qpos[free:free + 3] = 0.0
+    d.qpos[free + 3:free + 7] = NOMINAL_ORIENTATION[mode]
+    d.qpos[qpos_indices(model)] = NOMINAL_POSES[mode]
+    mujoco.mj_kinematics(model, d)
+    d.qpos[free + 2] = -d.site_xpos[[model.site(s).id for s in FOOT_SITES], 2].min() + FOOT_RADIUS + clearance
+    return d.qpos.copy()

@@ -159,12 +159,19 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
         _wait(lambda: _replay_time(page) > t_start + 1.0, 30, "the replay to play", rp, page)
         page.screenshot(path=str(ARTIFACTS / "replay.png"))
         page.get_by_role("button", name="Pause").click()
+        _wait(lambda: page.get_by_role("button", name="Play").count() == 1, 60, "the replay to pause", rp, page)
         # a time typed into the slider's box moves the view there, and the slider stays there
         box = next(b for b in (page.locator("input:visible").nth(i) for i in range(page.locator("input:visible").count()))
                    if re.fullmatch(r"[0-9.]+", b.input_value() or ""))
-        box.fill("3.5")
-        box.press("Enter")
-        box.press("Tab")
+        for _ in range(3):  # a page rendering in software on a loaded machine may miss a keystroke: type again
+            box.fill("3.5")
+            box.press("Enter")
+            box.press("Tab")
+            try:
+                _wait(lambda: abs(_replay_time(page) - 3.5) < 0.02, 30, "the replay to go to the typed time", rp)
+                break
+            except AssertionError:
+                continue
         _wait(lambda: abs(_replay_time(page) - 3.5) < 0.02, 30, "the replay to go to the typed time", rp, page)
         time.sleep(3.0)
         assert abs(_replay_time(page) - 3.5) < 0.02 and box.input_value() == "3.5"

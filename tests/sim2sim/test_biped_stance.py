@@ -1,0 +1,41 @@
+"""A biped bundle's lockstep run starts in the biped's nominal stance (upright on the hind legs, as
+training's episodes do), so its evaluation begins where its training did."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hound_deploy import robot
+from hound_deploy.training_contract import NOMINAL_ORIENTATION
+from sim2sim.episode import STAND_UP_S, make_episode
+
+ROOT = Path(__file__).resolve().parents[2]
+CHECKPOINT = ROOT / "policies" / "checkpoints" / "biped_v1_891.pt"
+
+
+@pytest.fixture(scope="module")
+def biped_bundle(tmp_path_factory) -> Path:
+    from trainer.runner import export
+
+    return export(CHECKPOINT, tmp_path_factory.mktemp("biped") / "biped.pt")
+
+
+def test_a_biped_episode_starts_upright_in_its_posture(biped_bundle):
+    ep = make_episode(biped_bundle, 1.0)
+    ph = ep.robot.physics
+    free = ph.data.qpos
+    np.testing.assert_allclose(free[3:7], NOMINAL_ORIENTATION["biped"], atol=1e-9)
+    np.testing.assert_allclose(ph.data.qpos[robot.qpos_indices(ph.model)], robot.BIPED_POSE, atol=1e-9)
+    feet = ph.data.site_xpos[[ph.model.site(s).id for s in robot.FOOT_SITES], 2] - robot.FOOT_RADIUS
+    assert feet.min() == pytest.approx(0.0, abs=1e-6) and feet.max() > 0.5  # hind feet down, front ones up
+    assert ep.controller.supervisor.config.stand_up_time == STAND_UP_S["biped"]
+    ep.controller.run(0.03)  # DAMPING, STAND_UP: no tilt measured from the biped's nominal orientation
+    assert not ep.controller.supervisor.faults
+
+
+def test_a_quadruped_episode_still_starts_from_the_robot_files_key():
+    ep = make_episode(ROOT / "policies" / "trot.pt", 1.0)
+    np.testing.assert_allclose(ep.robot.physics.data.qpos[:19], robot.NOMINAL_QPOS, atol=1e-12)
