@@ -552,6 +552,9 @@ def test_height_heading_and_joint_panels(server):
     assert p.handles["joints"].series[1]["label"].startswith("LF_")
     p.set_pitch_range(60.0)
     assert tuple(p.handles["phase"].scales["deg"]["range"]) == (-60.0, 60.0)
+    for name, h in p.handles.items():  # every time axis says what it is
+        axis = h.axes[0]
+        assert (axis["label"] if isinstance(axis, dict) else axis.label) == "t [s]", name
 
 
 def test_the_space_key_and_the_telemetry_panels_button_are_e_stops(server):
