@@ -91,8 +91,7 @@ class MarginsModel:
         out = []
         for b in self.bounds:
             v = np.asarray(values[b.name], float)
-            lo, hi = element_bounds(b.lower, b.upper, b.fast, len(v), speed)
-            lo, hi = np.broadcast_to(lo, (1, len(v)))[0], np.broadcast_to(hi, (1, len(v)))[0]
+            lo, hi = (np.atleast_2d(x)[0] for x in element_bounds(b.lower, b.upper, b.fast, len(v), speed))
             if not np.isfinite(v).any():
                 continue
             room = np.minimum(v - lo, hi - v) / (hi - lo)  # < 0: violated

@@ -91,7 +91,7 @@ class LockstepRobot(RobotInterface):
         self._writes = 0
         self._quantiser = Quantiser(self.physics.ranges)
         self._replies = None if f.replies is None else ReplyFaultModel(
-            f.replies, MissBudget(12, config.miss_budget, config.miss_window, config.miss_share), control_period,
+            f.replies, MissBudget(len(self.physics.enabled), config.miss_budget, config.miss_window, config.miss_share), control_period,
             seed=f.seed + 4)
         self._held = np.zeros((f.action_delay // self.steps_per_write + 2, 12, 5))  # the last writes' setpoints
 

@@ -9,7 +9,8 @@
   (``hw.protocol``).
 - ``ImuNoise``: white noise and a random-walk bias on gyro and accelerometer readings.
 - ``ReplyFaults``: motor replies late or missing in bursts (held, not fresh; stale by the bus's rule).
-- ``EstimatorLag``: the estimator's process falling behind (``LaggingEstimator``: newest reading, summed dt).
+- ``EstimatorLag``: the estimator's process falling behind (``LaggingEstimator``: the skipped readings
+  propagated, the newest run in full).
 """
 
 from __future__ import annotations

@@ -162,9 +162,10 @@ class LinearKalmanEstimator(Estimator):
         kf.B[3:6, 0:3] = span * np.eye(3)
         kf.B[6:18, 3:15] = dt * np.eye(12)
         self._q_pos[:] = dt / 20.0 * k.process_position
-        self._q_vel[:] = self._q_vel_nominal = dt * 9.8 / 20.0 * k.process_velocity + (k.outage_accel_std * (dt - span)) ** 2
+        q_vel = dt * 9.8 / 20.0 * k.process_velocity
+        self._q_vel[:] = self._q_vel_nominal = q_vel + (k.outage_accel_std * (dt - span)) ** 2
         self._imu_outage = False
-        self._q_vel_outage = dt * 9.8 / 20.0 * k.process_velocity + (k.outage_accel_std * dt) ** 2
+        self._q_vel_outage = q_vel + (k.outage_accel_std * dt) ** 2
         self._q_foot = dt * k.process_foot
         self._q_bias[:] = dt * k.process_accel_bias
         self._dt = dt
