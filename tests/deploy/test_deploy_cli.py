@@ -231,12 +231,22 @@ def test_damping_frames_never_wait_for_a_slow_policy(tmp_path):
     damped_at = next(t["t"] for t in rep["transitions"] if t["dst"] == "DAMPING" and t["tick"] > 1)
     frames = [m for m in can.LogReader(str(log.with_suffix(".can.log")))
               if m.arbitration_id == 1 and not m.is_rx]
-    t = np.array([m.timestamp for m in frames])
     t0 = time.time() - time.monotonic()  # the log's wall-clock stamps against the report's monotonic times
-    after = t[t > damped_at + t0 + 0.2]
-    gaps = np.diff(after)
-    assert len(after) > 200 and np.mean(gaps) < 0.015, (len(after), gaps.mean())
-    assert (gaps > 0.025).sum() <= 5, np.sort(gaps)[-10:]  # a loaded machine may stall now and then
+    sent = np.array([m.timestamp for m in frames]) - t0
+    tele = read_log(log)["telemetry"]
+    ticks = tele["t"][:, 0]
+    window = ticks > damped_at + 0.2
+    assert window.sum() > 100, window.sum()
+    # damped, the policy is never called (it takes ~0.1 s a call) ...
+    assert (tele["state"][window, 0] <= 1).all() and (tele["t_policy"][window, 0] < 0.01).all()
+    # ... and every tick sends motor 1 its frame (a resend to a motor that missed a reply adds one), each
+    # within its tick. How fast the ticks come is the host's business (a starved CI host ran the loop
+    # at ~40 Hz): the frames follow the loop, not the policy.
+    after = sent[sent > damped_at + 0.2]
+    assert len(after) >= window.sum() - 2, (len(after), window.sum())
+    lag = after[:, None] - ticks[window][None, :]
+    first = np.where(lag >= 0, lag, np.inf).min(axis=0)[:-1]  # each tick to its first frame after it
+    assert np.median(first) < 0.005 and (first < 0.025).mean() > 0.95, np.sort(first)[-10:]
 
 
 @pytest.mark.parametrize("name", ["stand", "trot"])
