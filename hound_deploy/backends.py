@@ -55,9 +55,12 @@ class OpenedRobot:
 
 class RobotBackend(ABC):
     """How one kind of robot is set up. ``config`` (after ``prepare``): its hardware config, with
-    ``interface`` and ``transmission`` (what the bundle's training contract is checked against)."""
+    ``interface`` and ``transmission`` (what the bundle's training contract is checked against);
+    ``simulated`` (after ``prepare``): the other end is a simulated robot, so the loop may run in
+    slow motion (``hound_deploy.timebase``)."""
 
     config: Any
+    simulated: bool = False
 
     @abstractmethod
     def prepare(self, options: RobotOptions) -> None:

@@ -4,7 +4,7 @@
     hound-deploy --hw can0 --policy gallop.pt              # the robot (one bus; or can0,can1,can2,can3)
 
 Exit status: 0 clean run; 2 bad input (nothing was started on the bus); 3 the run ended on a
-fault (the report and log say which).
+fault (the report and log say which); 4 a start-up failure (the report says what answered).
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import signal
 import sys
 from pathlib import Path
 
+from hound_deploy import timebase
 from hound_deploy.child import START_TIMEOUT_S
 from hound_deploy.errors import HoundError, HoundInitError, HoundInputError
 from hound_deploy.policy_runtime import RUNTIMES
@@ -57,10 +58,15 @@ def deploy_parser() -> argparse.ArgumentParser:
                    help="with --hw sim: inject a fault at T s, e.g. silent=RH_knee@5, drop=0.5@3, error=LF_hip:3@4, "
                         "imu-stale@6, bus-off@2, tilt=70@5 (repeatable)")
     p.add_argument("--stand-up-time", type=float, default=2.0, help="seconds to interpolate to the default pose")
-    p.add_argument("--start-timeout", type=float, default=START_TIMEOUT_S, metavar="S",
-                   help="the longest wait for each part of the start-up: a helper process's ready message (the "
-                        "estimator's, the simulated robot's) and the motors' answers to enter-motor-mode, asked again "
-                        "with doubling waits (default %(default)g s)")
+    p.add_argument("--start-timeout", type=float, default=None, metavar="S",
+                   help="the longest wait [wall s] for each part of the start-up: a helper process's ready message "
+                        "(the estimator's, the simulated robot's) and the motors' answers to enter-motor-mode, asked "
+                        f"again with doubling waits (default {START_TIMEOUT_S:g} s / the realtime factor)")
+    p.add_argument("--realtime-factor", default=None, metavar="F",
+                   help="robot seconds per wall second, in (0, 1]: below 1 the loop runs in slow motion (every "
+                        "period, deadline and timeout stretched by 1/F) against a simulated robot run at the same "
+                        "factor, for a machine too slow for 10 ms deadlines; a real adapter always runs at 1 "
+                        "(default: $HOUND_REALTIME_FACTOR, else 1; README: 'On a slow machine')")
     p.add_argument("--rt", action=argparse.BooleanOptionalAction, default=None,
                    help="SCHED_FIFO 80 + mlockall for the loop (and its log and dashboard threads; the simulated "
                         "robot's threads just below it). Default: on where permitted (root or an rtprio limit), "
@@ -93,6 +99,29 @@ def deploy_parser() -> argparse.ArgumentParser:
 
 
 EXIT_OK, EXIT_INPUT, EXIT_FAULT, EXIT_STARTUP = 0, 2, 3, 4
+OVERRUN_SHARE_SLOW = 0.05
+"""A run with more of its ticks overrunning than this was on a machine too slow for the loop."""
+
+
+def slow_machine_hint(result, period: float, simulated: bool) -> str | None:
+    """What to change when the loop could not keep its deadlines (None when it did): against a
+    simulated robot, the realtime factor at which this run's compute p99 fits; on a robot, that
+    this computer is too slow."""
+    import numpy as np
+
+    from hound_deploy.controller import STAGES
+
+    if result.ticks == 0 or result.overruns <= OVERRUN_SHARE_SLOW * result.ticks:
+        return None
+    p99 = float(np.percentile(result.stage_times[:, STAGES.index("compute")], 99))
+    said = (f"{result.overruns} of {result.ticks} ticks overran (compute p99 {1e3 * p99:.1f} ms against a "
+            f"{1e3 * period / timebase.factor():.1f} ms period)")
+    if not simulated:
+        return f"{said}: this computer cannot keep the loop's deadlines (README: 'On a slow machine')"
+    f = timebase.factor_for(p99, period)
+    f = f if f < timebase.factor() else max(0.01, math.floor(50 * timebase.factor()) / 100)
+    return (f"{said}: this machine is too slow for the simulated robot in real time; run both in slow motion, "
+            f"e.g. HOUND_REALTIME_FACTOR={f:g} for hound-sim-robot and hound-deploy (README: 'On a slow machine')")
 
 
 def _fail(msg: str, code: int = EXIT_INPUT) -> int:
@@ -114,6 +143,13 @@ def _deploy(argv: list[str] | None) -> int:
     from hound_deploy.commands import CommandError, CommandSchedule, parse_command
 
     # --- validate everything before touching a bus --------------------------------------------
+    try:  # the time line first: every clock, timeout and helper process reads it
+        timebase.set_factor(timebase.from_environment() if args.realtime_factor is None
+                            else timebase.parse_factor(args.realtime_factor))
+    except HoundInputError as e:
+        return _fail(str(e))
+    if args.start_timeout is None:
+        args.start_timeout = START_TIMEOUT_S / timebase.factor()
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         return _fail(f"--duration must be a positive number of seconds, got {args.duration}")
     if not (math.isfinite(args.stand_up_time) and args.stand_up_time > 0):
@@ -303,7 +339,8 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
         print(f"hound-deploy: {policy.path.name} on {args.hw} ({config.interface}), "
               f"{1 / policy.manifest.control_period:.0f} Hz" + (f" for {args.duration} s" if args.duration else "")
               + f", {scheduler}" + (f", CPU {loop_cpu.cpu}" if loop_cpu.cpu is not None else "")
-              + f", policy runtime {policy.selection.describe()}", flush=True)
+              + f", policy runtime {policy.selection.describe()}"
+              + (f", slow motion at {timebase.factor():g}x real time" if timebase.factor() < 1 else ""), flush=True)
         try:
             result = controller.run(args.duration if args.duration else math.inf, schedule,
                                     should_stop=between_ticks)
@@ -319,7 +356,8 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
                 dashboard.stop()
         report = {
             "policy": str(policy.path), "hw": args.hw, "interface": config.interface,
-            "control_period_s": policy.manifest.control_period, "ticks": result.ticks,
+            "control_period_s": policy.manifest.control_period, "realtime_factor": timebase.factor(),
+            "ticks": result.ticks,
             "overruns": result.overruns, "skipped_ticks": result.skipped, "final_state": result.final_mode,
             "stopped_by": result.stopped_by,
             "faults": result.faults, "transitions": result.transitions, "injected_sim_faults": injected,
@@ -350,6 +388,8 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
               f"{tm['period_error'].get('p99', float('nan')):.3f} ms, final {result.final_mode}, "
               f"{len(result.faults)} faults" + "".join(f"\n  fault at tick {f['tick']}: {f['reason']}"
                                                         for f in result.faults), flush=True)
+        if hint := slow_machine_hint(result, policy.manifest.control_period, backend.simulated):
+            print(f"hound-deploy: {hint}", file=sys.stderr)
         return 3 if result.faults else 0
     finally:
         if log:

@@ -1,4 +1,4 @@
-"""Clocks for the control loop: the wall clock on the robot, a simulated clock in lockstep.
+"""Clocks for the control loop: robot time on the robot, a simulated clock in lockstep.
 
 The loop asks ``sleep_until(deadline)`` with absolute deadlines (k · period from the start),
 so compute time never accumulates into drift. ``WallClock`` sleeps until ``spin`` seconds
@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
+
+from hound_deploy import timebase
 
 
 class Clock(ABC):
@@ -26,16 +28,17 @@ class Clock(ABC):
 
 
 class WallClock(Clock):
-    """``time.monotonic_ns`` with sleep-then-spin waits."""
+    """Robot time (``timebase.now``: the monotonic clock, slowed for a simulated robot on a slow
+    machine) with sleep-then-spin waits; ``spin`` [s of wall time]."""
 
     def __init__(self, spin: float = 0.0003) -> None:
         self.spin = spin
 
     def now(self) -> float:
-        return time.monotonic_ns() * 1e-9
+        return timebase.now()
 
     def sleep_until(self, deadline: float) -> None:
-        remaining = deadline - self.now()
+        remaining = timebase.wall(deadline - self.now())
         if remaining > self.spin:
             time.sleep(remaining - self.spin)
         while self.now() < deadline:

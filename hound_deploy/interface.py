@@ -47,7 +47,7 @@ class JointCommand:
 class RobotState:
     """One reading of the robot. Joint arrays (12,), IMU in the body frame, quaternion wxyz."""
 
-    stamp: float  # s, time.monotonic() of the reading (simulated time in lockstep)
+    stamp: float  # s, robot time of the reading (hound_deploy.timebase; simulated time in lockstep)
     q: np.ndarray  # rad
     dq: np.ndarray  # rad/s
     tau: np.ndarray  # N·m, measured joint torque

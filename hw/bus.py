@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from hound_deploy import timebase
 from hound_deploy.child import START_TIMEOUT_S
 from hound_deploy.errors import HoundInitError, HoundOperationError
 from hound_deploy.interface import CONTROL_PERIOD_S
@@ -86,7 +87,7 @@ class MotorReadings:
     latency: np.ndarray  # s, request -> reply, NaN if no reply
     imu: ImuSample | None
     imu_age: float  # s since the last complete IMU sample (inf if none)
-    stamp: float  # time.monotonic() at the end of the exchange
+    stamp: float  # robot time (timebase.now) at the end of the exchange
     faults: list[str] = field(default_factory=list)
     bus_error: bool = False  # error frames, receive or send failures during this exchange
 
@@ -120,7 +121,7 @@ class FrameLog:
         self.writer.stop()
 
 
-Received = tuple  # (bus index, monotonic receive time [s], can.Message or the receive error)
+Received = tuple  # (bus index, receive time [s, robot time], can.Message or the receive error)
 
 
 class _Receiver:
@@ -129,7 +130,7 @@ class _Receiver:
     ``drain`` returns what is queued now; ``wait`` blocks until something arrives or the timeout
     passes: on the bus itself when there is one, with ``select`` over the sockets when every bus
     has a file descriptor (SocketCAN), else by polling every 0.2 ms. Receive times are the
-    interface's timestamps on the monotonic clock."""
+    interface's timestamps on robot time (``hound_deploy.timebase``)."""
 
     MAX_DRAIN = 4096  # frames per bus per call: a flooding bus cannot hold the caller forever
     POLL_S = 2e-4
@@ -156,16 +157,16 @@ class _Receiver:
     def _take(self, i: int, timeout: float, out: list) -> None:
         """Receive from bus i into ``out``: the first frame waits up to ``timeout``, the rest not."""
         bus = self.buses[i]
-        offset = time.monotonic() - time.time()  # the interfaces stamp frames with time.time()
         for _ in range(self.MAX_DRAIN):
             try:
-                msg = bus.recv(timeout=timeout)
+                msg = bus.recv(timeout=timebase.wall(timeout))
             except (can.CanError, OSError, ValueError) as e:  # a broken bus is reported, not raised
-                out.append((i, time.monotonic(), e))
+                out.append((i, timebase.now(), e))
                 return
             if msg is None:
                 return
-            stamp = msg.timestamp + offset if msg.timestamp else time.monotonic()
+            # the interfaces stamp frames with time.time()
+            stamp = timebase.from_epoch(msg.timestamp) if msg.timestamp else timebase.now()
             out.append((i, stamp, msg))
             if self.frame_log is not None:
                 self.frame_log(msg, self.channels[i])
@@ -182,11 +183,11 @@ class _Receiver:
             out: list[Received] = []
             self._take(0, max(timeout, 0.0), out)
             return out
-        deadline = time.monotonic() + timeout
+        deadline = timebase.now() + timeout
         while True:
             if self._fds is not None:
                 try:
-                    ready = select.select(self._fds, [], [], max(deadline - time.monotonic(), 0.0))[0]
+                    ready = select.select(self._fds, [], [], timebase.wall(max(deadline - timebase.now(), 0.0)))[0]
                 except (OSError, ValueError):
                     ready = self._fds
                 out = []
@@ -195,11 +196,11 @@ class _Receiver:
                         self._take(i, 0.0, out)
             else:
                 out = self.drain()
-            remaining = deadline - time.monotonic()
+            remaining = deadline - timebase.now()
             if out or remaining <= 0:
                 return out
             if self._fds is None:
-                time.sleep(min(self.POLL_S, remaining))
+                timebase.sleep(min(self.POLL_S, remaining))
 
 
 @dataclass
@@ -207,8 +208,8 @@ class _Pending:
     """A sent exchange whose replies are being collected."""
 
     motors: np.ndarray  # motor indices asked
-    sent_at: np.ndarray  # (12,) monotonic send time per motor [s], NaN if not sent
-    deadline: float  # monotonic [s]: replies stamped later are late
+    sent_at: np.ndarray  # (12,) send time per motor (robot time) [s], NaN if not sent
+    deadline: float  # robot time [s]: replies stamped later are late
     faults: list[str]
     bus_error: bool = False  # a send or receive failure, or an error frame, during the exchange
     replies: dict[int, tuple[float, bytes]] = field(default_factory=dict)  # motor index -> the last reply
@@ -293,7 +294,7 @@ class MotorBus:
             try:
                 self._motor_bus[i].send(msg, timeout=0.001)
                 if math.isnan(sent_at[i]):  # not for a probe's second frame: its window opens at the first
-                    sent_at[i] = time.monotonic()
+                    sent_at[i] = timebase.now()
                 if log is not None:
                     log(msg, self._motor_channel[i])
             except (can.CanError, OSError) as e:
@@ -395,7 +396,7 @@ class MotorBus:
         self._send_error = None
         sent_at = self._send(motors, frames)
         faults = [f"bus {self._send_error}"] if self._send_error else []
-        self._pending = _Pending(motors, sent_at, time.monotonic() + timeout, faults, bus_error=bool(faults),
+        self._pending = _Pending(motors, sent_at, timebase.now() + timeout, faults, bus_error=bool(faults),
                                  probed=probed)
 
     def poll(self) -> None:
@@ -408,7 +409,7 @@ class MotorBus:
         if p is not None:
             for item in self._rx.drain():
                 p.bus_error |= self._handle(item, p.faults)
-            if self._final is None and (self._complete(p) or time.monotonic() > p.deadline):
+            if self._final is None and (self._complete(p) or timebase.now() > p.deadline):
                 self._final = self._readings(p)
 
     @staticmethod
@@ -427,7 +428,7 @@ class MotorBus:
         r, self._final = self._final, None
         if r is None:
             while not self._complete(p):
-                remaining = p.deadline - time.monotonic()
+                remaining = p.deadline - timebase.now()
                 if remaining <= 0:
                     break
                 for item in self._rx.wait(remaining):
@@ -523,7 +524,7 @@ class MotorBus:
 
     def _stamped(self, r: MotorReadings, bus_error: bool) -> MotorReadings:
         """``r`` with the latest IMU sample and its age, stamped now."""
-        now = time.monotonic()
+        now = timebase.now()
         imu_age = now - self.imu_stamp
         faults = r.faults
         if imu_age > self.config.imu.stale_after:
@@ -564,10 +565,10 @@ class MotorBus:
         late0 = self.stats["late"].copy()
         rec = self.startup = {"budget_s": budget, "first_wait_s": wait, "reply_deadline_ms": 1e3 * self.config.reply_timeout,
                               "enter_motor_mode_frames": 0, "attempts": 0}
-        t0 = time.monotonic()
+        t0 = timebase.now()
         r = None
         while not answered.all():
-            if rec["attempts"] >= START_ATTEMPTS_MIN and time.monotonic() - t0 >= budget:
+            if rec["attempts"] >= START_ATTEMPTS_MIN and timebase.now() - t0 >= budget:
                 break
             asked = np.flatnonzero(~answered)
             r = self.special(protocol.ENTER_MOTOR_MODE, asked, timeout=wait)
@@ -576,9 +577,9 @@ class MotorBus:
             new = r.fresh & ~answered
             reply_ms[new] = 1e3 * r.latency[new]
             answered |= r.fresh
-            wait = min(2 * wait, max(0.05, budget - (time.monotonic() - t0)))
+            wait = min(2 * wait, max(0.05, budget - (timebase.now() - t0)))
         late = self.stats["late"] - late0
-        rec.update({"seconds": time.monotonic() - t0,
+        rec.update({"seconds": timebase.now() - t0,
                     "reply_ms": {JOINT_NAMES[i]: round(float(reply_ms[i]), 3) for i in np.flatnonzero(answered)},
                     "silent": [JOINT_NAMES[i] for i in np.flatnonzero(~answered)],
                     "late_replies": {JOINT_NAMES[i]: int(late[i]) for i in np.flatnonzero(late)}})
@@ -600,10 +601,10 @@ class MotorBus:
 
     def wait_imu(self, timeout: float) -> bool:
         """Process incoming frames until a fresh IMU sample arrived (True) or ``timeout`` s passed."""
-        deadline = time.monotonic() + timeout
+        deadline = timebase.now() + timeout
         faults: list[str] = []
-        while self.imu is None or time.monotonic() - self.imu_stamp > self.config.imu.stale_after:
-            remaining = deadline - time.monotonic()
+        while self.imu is None or timebase.now() - self.imu_stamp > self.config.imu.stale_after:
+            remaining = deadline - timebase.now()
             if remaining <= 0:
                 return False
             for item in self._rx.wait(remaining):
@@ -618,9 +619,9 @@ class MotorBus:
         kd = np.broadcast_to(np.asarray(kd, float), zeros.shape)
         try:
             for _ in range(max(1, int(round(damp_time / period)))):
-                t0 = time.monotonic()
+                t0 = timebase.now()
                 self.exchange(zeros, zeros, zeros, kd, zeros)
-                time.sleep(max(0.0, period - (time.monotonic() - t0)))
+                timebase.sleep(period - (timebase.now() - t0))
             self.special(protocol.EXIT_MOTOR_MODE)
         finally:
             self.close()

@@ -6,6 +6,7 @@ import numpy as np
 
 import can
 
+from hound_deploy import timebase
 from hound_deploy.interface import JointCommand, RobotInterface, RobotState
 from hound_deploy.child import START_TIMEOUT_S
 from hw.bus import FrameLog, MotorBus, MotorReadings, MotorStartupError
@@ -20,7 +21,7 @@ class CanRobot(RobotInterface):
     def __init__(self, config: HardwareConfig | None = None, buses: dict[str, can.BusABC] | None = None,
                  damping_kd: float = 2.0, can_log: str | None = None, start_timeout: float = START_TIMEOUT_S) -> None:
         """``can_log``: path of a candump-format .log that records every frame sent and received;
-        ``start_timeout`` [s]: the longest ``start`` waits for the drivers' answers and the IMU."""
+        ``start_timeout`` [wall s]: the longest ``start`` waits for the drivers' answers and the IMU."""
         self.start_timeout = start_timeout
         self.config = config or load_config()
         self.transmission = Transmission(self.config.transmission)
@@ -35,9 +36,10 @@ class CanRobot(RobotInterface):
     def start(self) -> None:
         """Motor mode on every driver (``MotorStartupError`` naming the silent ones), then wait for
         the IMU and answer with one damping exchange, so that the first reading is complete."""
-        self._readings = self.bus.start(budget=self.start_timeout)
+        budget = self.start_timeout * timebase.factor()  # wall seconds to the bus's robot time
+        self._readings = self.bus.start(budget=budget)
         self._started = True
-        if not self.bus.wait_imu(min(self.start_timeout, max(0.5, 10 * self.config.imu.stale_after))):
+        if not self.bus.wait_imu(min(budget, max(0.5, 10 * self.config.imu.stale_after))):
             self.stop()
             ids = ", ".join(f"0x{i:03X}" for i in imu_ids(self.config.imu.base_id))
             self.bus.startup["imu"] = False

@@ -31,6 +31,7 @@ def simulated_config(config: HardwareConfig, channel: str = SIM_CHANNEL) -> Hard
 
 class SimBackend(RobotBackend):
     config: HardwareConfig
+    simulated = True
 
     def prepare(self, options: RobotOptions) -> None:
         for at, spec in options.sim_faults:

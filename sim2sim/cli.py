@@ -7,9 +7,9 @@ import math
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 
+from hound_deploy import timebase
 from hound_deploy.errors import HoundError, HoundInputError
 
 
@@ -386,8 +386,10 @@ def sim_robot_parser() -> argparse.ArgumentParser:
     p.add_argument("--fault", action="append", default=[], type=_timed_fault, metavar="SPEC[@T]",
                    help="inject a fault at T seconds (default 0): drop=P, delay=S, corrupt=P, silent=JOINT, "
                         "error=JOINT:CODE, imu-stale, bus-off, tilt=DEG; repeatable")
-    p.add_argument("--realtime-factor", type=float, default=1.0,
-                   help="simulated seconds per wall second (below 1 on slow machines; default %(default)s)")
+    p.add_argument("--realtime-factor", default=None, metavar="F",
+                   help="simulated seconds per wall second, in (0, 1]: below 1 the robot runs in slow motion for a "
+                        "machine too slow for real time; the loop must run at the same factor (default: "
+                        "$HOUND_REALTIME_FACTOR, else 1; README: 'On a slow machine')")
     p.add_argument("--set-zero-dead-time", type=float, default=0.0, metavar="S",
                    help="seconds a driver ignores every frame after answering set-zero (default 0: it answers "
                         "and goes on at once, as the public motor-controller firmware)")
@@ -434,6 +436,8 @@ def sim_robot_main(argv: list[str] | None = None) -> int:
     from sim2sim.bus_robot import SimulatedHound, validate_fault
 
     try:
+        factor = timebase.from_environment() if args.realtime_factor is None else timebase.parse_factor(args.realtime_factor)
+        timebase.set_factor(factor)
         config = load_config(args.config).with_channels(args.can.split(","), args.interface)
         for _, spec in args.fault:
             validate_fault(spec)  # every fault checked before anything starts
@@ -442,7 +446,7 @@ def sim_robot_main(argv: list[str] | None = None) -> int:
         return 2
     try:
         sim = SimulatedHound(config, fixed_base=args.fixed_base, reply_bytes=args.reply_bytes,
-                             realtime_factor=args.realtime_factor, set_zero_dead_time=args.set_zero_dead_time)
+                             set_zero_dead_time=args.set_zero_dead_time)
     except ValueError as e:
         print(f"hound-sim-robot: {e}", file=sys.stderr)
         return 2
@@ -456,17 +460,18 @@ def sim_robot_main(argv: list[str] | None = None) -> int:
     if args.control:
         threading.Thread(target=_control_loop, args=(sim, stop), daemon=True, name="sim-control").start()
     with sim:
-        print(f"hound-sim-robot: serving {len(sim.ids)} motors and the IMU on {args.can} ({args.interface})",
+        slow = f", slow motion at {factor:g}x real time" if factor < 1 else ""
+        print(f"hound-sim-robot: serving {len(sim.ids)} motors and the IMU on {args.can} ({args.interface}){slow}",
               flush=True)
-        t0 = time.monotonic()
+        t0 = timebase.now()  # fault times and the duration are simulated seconds
         while not stop.is_set():
-            elapsed = time.monotonic() - t0
+            elapsed = timebase.now() - t0
             while pending and pending[0][0] <= elapsed:
                 sim.apply_fault(pending.pop(0)[1])
                 print(f"hound-sim-robot: fault on at {elapsed:.2f} s: {sim.faults}", flush=True)
             if args.duration is not None and elapsed >= args.duration:
                 break
             stop.wait(0.01)
-    print(f"hound-sim-robot: stopped after {time.monotonic() - t0:.1f} s, "
+    print(f"hound-sim-robot: stopped after {timebase.now() - t0:.1f} s, "
           f"{sim.commands_received} commands received", flush=True)
     return 0

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hound_deploy import timebase
 from hound_deploy.errors import HoundInitError
 from hound_deploy.child import START_TIMEOUT_S, ChildError, SharedRecord, end_child, start_child
 from hw.config import HardwareConfig, load_config
@@ -109,7 +110,8 @@ class SimProcess:
         truth_fd = TruthBuffer.create()
         child_fds = [s.fileno() for _, s in ends.values()] + [child_control.fileno(), truth_fd]
         cmd = [sys.executable, "-m", "sim2sim.sim_process", "--control-fd", str(child_control.fileno()),
-               "--truth-fd", str(truth_fd), "--seed", str(self.seed), "--reply-bytes", str(self.reply_bytes)]
+               "--truth-fd", str(truth_fd), "--seed", str(self.seed), "--reply-bytes", str(self.reply_bytes),
+               "--realtime-factor", repr(timebase.factor())]  # the parent's time line, slow motion or not
         cmd += [f"--bus={ch}:{s.fileno()}" for ch, (_, s) in ends.items()]
         if self.config_path is not None:
             cmd += ["--config", str(self.config_path)]
@@ -184,6 +186,7 @@ def _child_main(argv: list[str]) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--reply-bytes", type=int, choices=(6, 8), default=8)
     p.add_argument("--fixed-base", action="store_true")
+    p.add_argument("--realtime-factor", type=float, default=1.0)
     args = p.parse_args(argv)
     control = socket.socket(fileno=args.control_fd)
 
@@ -196,6 +199,7 @@ def _child_main(argv: list[str]) -> int:
         links = [b.rpartition(":") for b in args.bus]
         buses = {ch: SocketPairBus(ch, fd=int(fd)) for ch, _, fd in links}
         config: HardwareConfig = load_config(args.config).with_channels(list(buses), "socketpair")
+        timebase.set_factor(args.realtime_factor)
         sim = SimulatedHound(config, buses, fixed_base=args.fixed_base, reply_bytes=args.reply_bytes, seed=args.seed)
         truth = TruthBuffer(args.truth_fd)
         truth.write(sim.truth())

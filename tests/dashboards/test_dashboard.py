@@ -292,7 +292,7 @@ def _one_line_error(r) -> str:
 
 def test_a_cut_log_replays_what_it_holds(tmp_path, deploy_log):
     """A log cut short (a killed run: no footer, a record cut in two) gives back every whole row."""
-    from hound_deploy.runlog import event_type, read_log
+    from hound_deploy.runlog import read_log
 
     full = read_log(deploy_log)["telemetry"]["t"]
     cut = tmp_path / "cut.mcap"
