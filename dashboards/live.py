@@ -37,13 +37,13 @@ from typing import IO, Callable
 import numpy as np
 
 from dashboards.rows import FIELDS_USED, Rows
+from hound_deploy.child import START_TIMEOUT_S
 from hound_deploy.errors import HoundInitError
 from hound_deploy.realtime import normal_priority
 from hound_deploy.supervisor import Mode
 from hound_deploy.telemetry import FIELDS, TelemetryRing
 
 MAX_RATE_HZ = 30.0
-START_TIMEOUT = 30.0  # s for the dashboard process to serve its page
 DEFAULT_COMMAND_LIMITS = ((-2.0, -1.0, -2.0), (2.0, 1.0, 2.0))
 """Slider ranges (v_x, v_y [m/s], ω_z [rad/s]) for a bundle that records no trained command ranges."""
 SLIDER_STEP = 0.05
@@ -300,8 +300,10 @@ def barrier_rows(manifest) -> list[dict] | None:
 
 
 def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.0.1", port: int = 8080,
-                         allow_control: bool = False, rate_hz: float = MAX_RATE_HZ) -> LiveDashboard:
+                         allow_control: bool = False, rate_hz: float = MAX_RATE_HZ,
+                         start_timeout: float = START_TIMEOUT_S) -> LiveDashboard:
     """Start the dashboard process on ``host:port`` and the bridge threads; ``.stop()`` ends all.
+    ``start_timeout`` [s]: how long its process may take to serve its page.
 
     Raises ``DashboardPortError`` (a ``DashboardError``, itself a ``RuntimeError``) naming the
     port when it is taken, ``DashboardError`` when the dashboard process cannot start.
@@ -319,7 +321,7 @@ def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.
            "rate_hz": rate_hz, "avoid_cpus": loop_cpus(),
            "token": secrets.token_urlsafe(16)}  # per run: the page's URL carries it, the websocket needs it
     proc = _spawn([sys.executable, "-m", "dashboards.live_view", json.dumps(cfg)], cfg["avoid_cpus"])
-    first = _first_line(proc)
+    first = _first_line(proc, start_timeout)
     if not first.get("ready"):
         proc.kill()
         proc.wait()
@@ -361,14 +363,17 @@ def _spawn(cmd: list[str], avoid_cpus: list[int]) -> subprocess.Popen:
     return box[0]
 
 
-def _first_line(proc: subprocess.Popen) -> dict:
-    """The dashboard process's first message (ready or error), within START_TIMEOUT."""
+def _first_line(proc: subprocess.Popen, timeout: float) -> dict:
+    """The dashboard process's first message (ready or error), within ``timeout`` [s]."""
     box: list[bytes] = []
     t = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
     t.start()
-    t.join(START_TIMEOUT)
-    if not box or not box[0]:
-        return {"error": "no answer" if not box else f"exited with status {proc.poll()}"}
+    t.join(timeout)
+    if not box:
+        return {"error": f"no answer within {timeout:g} s (a slow or loaded machine: give it longer with "
+                         "--start-timeout S, or run without it: --no-dashboard)"}
+    if not box[0]:
+        return {"error": f"exited with status {proc.poll()}"}
     try:
         return json.loads(box[0])
     except ValueError:

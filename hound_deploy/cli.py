@@ -60,8 +60,9 @@ def deploy_parser() -> argparse.ArgumentParser:
     p.add_argument("--stand-up-time", type=float, default=2.0, help="seconds to interpolate to the default pose")
     p.add_argument("--start-timeout", type=float, default=None, metavar="S",
                    help="the longest wait [wall s] for each part of the start-up: a helper process's ready message "
-                        "(the estimator's, the simulated robot's) and the motors' answers to enter-motor-mode, asked "
-                        f"again with doubling waits (default {START_TIMEOUT_S:g} s / the realtime factor)")
+                        "(the estimator's, the simulated robot's, the dashboard's) and the motors' answers to "
+                        "enter-motor-mode, asked again with doubling waits "
+                        f"(default {START_TIMEOUT_S:g} s / the realtime factor)")
     p.add_argument("--realtime-factor", default=None, metavar="F",
                    help="robot seconds per wall second, in (0, 1]: below 1 the loop runs in slow motion (every "
                         "period, deadline and timeout stretched by 1/F) against a simulated robot run at the same "
@@ -70,7 +71,8 @@ def deploy_parser() -> argparse.ArgumentParser:
     p.add_argument("--rt", action=argparse.BooleanOptionalAction, default=None,
                    help="SCHED_FIFO 80 + mlockall for the loop (and its log and dashboard threads; the simulated "
                         "robot's threads just below it). Default: on where permitted (root or an rtprio limit), "
-                        "else the default scheduler, as the start line and report say; --rt warns when refused")
+                        "else the default scheduler, as the start line and report say; off in slow motion "
+                        "(--realtime-factor below 1); --rt warns when refused")
     p.add_argument("--cpu", default="auto", metavar="N|auto|off",
                    help="a CPU of the loop's own: the loop is pinned to CPU N and the process's other threads "
                         "(log, dashboard bridge, simulated robot) to the rest, as on a control core; "
@@ -255,7 +257,9 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
     # (they hold the GIL the loop needs); the simulated robot's process inherits it too (its threads
     # go just below it) and the dashboard process goes back to normal. The loop's CPU is reserved
     # last, once every thread and the simulated robot run.
-    rt = args.rt is not False
+    # in slow motion the deadlines are 1/F as long and the simulated robot shares the CPUs: a
+    # SCHED_FIFO loop (and its estimator process) would only starve it, so real time is opt-in there
+    rt = args.rt if args.rt is not None else timebase.factor() == 1.0
     rt_warnings = configure(80 if rt else None, rt)
     for w in rt_warnings if args.rt else []:
         print(f"hound-deploy: warning: {w}", file=sys.stderr)
@@ -460,4 +464,5 @@ def _start_dashboard(args, controller, ring, config):
               file=sys.stderr)
         return None
     return start_live_dashboard(controller, ring, host=args.dashboard_host, port=args.dashboard_port,
-                                allow_control=args.allow_control, rate_hz=args.dashboard_rate)
+                                allow_control=args.allow_control, rate_hz=args.dashboard_rate,
+                                start_timeout=args.start_timeout)

@@ -587,7 +587,8 @@ class MotorBus:
         if slowest > 1e3 * self.config.reply_timeout:
             rec["warning"] = (f"the drivers answered enter-motor-mode in up to {slowest:.1f} ms, beyond the "
                               f"config's {1e3 * self.config.reply_timeout:.1f} ms reply deadline: this machine or "
-                              "bus is slower than the config's timing (raise reply_timeout and miss_budget in a "
+                              "bus is slower than the config's timing (against a simulated robot: run both in slow "
+                              "motion, HOUND_REALTIME_FACTOR; on a robot: raise reply_timeout and miss_budget in a "
                               "copy of the config, --config; README: 'On a slow machine')")
         if answered.all():
             self.misses.reset()

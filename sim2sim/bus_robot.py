@@ -13,8 +13,9 @@ public firmware does, each driver
   clamped to its torque range; joint torques are Mᵀ τ_m through the configured transmission;
 - goes limp (kp = kd = t = 0) when no command arrived for ``watchdog`` (25 ms).
 
-Times are simulated time; ``realtime_factor`` (< 1 in slow motion, ``hound_deploy.timebase``)
-stretches physics, the IMU's rate and the replies' delay alike on the wall.
+Times are simulated time but for the IMU's rate and an injected reply delay, which are wall-clock;
+``realtime_factor`` (< 1 in slow motion, ``hound_deploy.timebase``) stretches the physics and with
+it the drivers' watchdog on the wall.
 
 The IMU sends orientation (wxyz), gyro and specific force from the model's IMU site sensors at
 ``imu_rate``. Faults (``SimFaults``) switch at run time: dropped, delayed and corrupted replies,
@@ -120,8 +121,9 @@ class SimulatedHound:
                  imu_rate: float = 500.0, seed: int = 0, realtime_factor: float | None = None,
                  set_zero_dead_time: float = 0.0) -> None:
         """``realtime_factor``: simulated seconds per wall second (default: this process's
-        ``timebase.factor()``); below 1 the robot runs in slow motion (a slow or emulated machine),
-        physics, IMU and reply delays alike, and the drivers' watchdog counts simulated time. ``set_zero_dead_time`` [s of simulated time]:
+        ``timebase.factor()``); below 1 the robot's physics runs in slow motion (a slow or emulated
+        machine) and the drivers' watchdog counts simulated time; the IMU keeps its wall-clock rate
+        (the host takes the newest sample, so a slowed robot's IMU is only ever fresher). ``set_zero_dead_time`` [s of simulated time]:
         how long a driver ignores every frame after answering a set-zero (0: none, as the public
         firmware)."""
         realtime_factor = timebase.factor() if realtime_factor is None else realtime_factor
@@ -138,7 +140,7 @@ class SimulatedHound:
         self.ids = config.motor_ids
         self.index_of_id = {int(i): k for k, i in enumerate(self.ids)}
         self.reply_bytes = reply_bytes
-        self.imu_period = 1.0 / imu_rate  # simulated seconds
+        self.imu_period = 1.0 / imu_rate  # wall seconds
         self.steps_per_wake = max(1, int(round(WAKE_PERIOD_S / self.physics.dt)))
         self.silent_until = np.full(len(self.ids), -np.inf)
         self.commands_received = 0
@@ -185,14 +187,13 @@ class SimulatedHound:
         dt = n * self.physics.dt / self.realtime_factor  # wall time per wake-up
         next_t = time.monotonic()
         next_imu, seq = next_t, 0
-        imu_wall = self.imu_period / self.realtime_factor
         while self._running:
             self.physics.advance(n)
             if self.on_wake is not None:
                 self.on_wake()
             now = time.monotonic()
             if now >= next_imu:
-                next_imu = max(next_imu + imu_wall, now - imu_wall)
+                next_imu = max(next_imu + self.imu_period, now - self.imu_period)
                 with self._imu_lock:  # a fault switched on is in force from its apply_fault on
                     if not self.faults.imu_stale and not self.faults.bus_off:
                         for aid, data in encode_imu(self.imu_sample(seq), self.config.imu.base_id):
@@ -279,7 +280,7 @@ class SimulatedHound:
                     continue
                 if self.faults.delay > 0:
                     counter += 1
-                    heapq.heappush(pending, (now + self.faults.delay / self.realtime_factor, counter, reply))
+                    heapq.heappush(pending, (now + self.faults.delay, counter, reply))
                 else:
                     self._send(bus, reply)
 

@@ -6,11 +6,12 @@ in the background, as ``&`` says), from the repository root. Each report must sh
 duration through DAMPING → STAND_UP → POLICY → DAMPING → DISABLED with no fault but timing faults
 (which a slow machine causes; they are counted and printed).
 
-Run it where the loop can keep its 10 ms deadlines: a Linux machine with the vcan module
-(``sudo modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0; HOUND_VCAN=vcan0
-pytest -m realtime_vcan``) or a KVM guest. The CI's VM emulates its CPUs in software (no KVM on
-its host): there a Python import of the toolkit takes minutes and a tick takes longer than its
-period, so CI leaves this out (``-m "socketcan and not realtime_vcan"``).
+Run it where the loop can keep its 10 ms deadlines: a Linux machine with the vcan module (``sudo
+modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0; HOUND_VCAN=vcan0 pytest -m
+realtime_vcan``), or a slow one with ``HOUND_REALTIME_FACTOR`` set (README: "On a slow machine").
+CI's VM emulates its CPUs in software: at ``HOUND_REALTIME_FACTOR=0.1`` the loop keeps its
+deadlines there, but the simulated drivers' replies to the first exchanges still miss the reply
+window, so CI leaves this out (``-m "socketcan and not realtime_vcan"``) for now.
 """
 
 from __future__ import annotations
@@ -65,8 +66,8 @@ def test_readme_vcan0_sequence_end_to_end(tmp_path):
             duration = float(argv[argv.index("--duration") + 1])
             states = [rep["transitions"][0]["src"]] + [t["dst"] for t in rep["transitions"]]
             kinds = sorted(f.get("kind", "?") for f in rep["faults"])
-            print(f"report: {rep['ticks']} ticks, states {states}, faults {kinds}, overruns {rep['overruns']}, "
-                  f"startup {rep['startup'].get('warning', 'on time')}")
+            print(f"report: {rep['ticks']} ticks at {rep['realtime_factor']:g}x real time, states {states}, "
+                  f"faults {kinds}, overruns {rep['overruns']}, startup {rep['startup'].get('warning', 'on time')}")
             assert rep["stopped_by"] == "duration" and rep["ticks"] >= 0.9 * duration / rep["control_period_s"]
             assert states == PATH, states
             assert set(kinds) <= TIMING_FAULTS, rep["faults"]
