@@ -71,8 +71,7 @@ def deploy_parser() -> argparse.ArgumentParser:
     p.add_argument("--rt", action=argparse.BooleanOptionalAction, default=None,
                    help="SCHED_FIFO 80 + mlockall for the loop (and its log and dashboard threads; the simulated "
                         "robot's threads just below it). Default: on where permitted (root or an rtprio limit), "
-                        "else the default scheduler, as the start line and report say; off in slow motion "
-                        "(--realtime-factor below 1); --rt warns when refused")
+                        "else the default scheduler, as the start line and report say; --rt warns when refused")
     p.add_argument("--cpu", default="auto", metavar="N|auto|off",
                    help="a CPU of the loop's own: the loop is pinned to CPU N and the process's other threads "
                         "(log, dashboard bridge, simulated robot) to the rest, as on a control core; "
@@ -257,9 +256,7 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
     # (they hold the GIL the loop needs); the simulated robot's process inherits it too (its threads
     # go just below it) and the dashboard process goes back to normal. The loop's CPU is reserved
     # last, once every thread and the simulated robot run.
-    # in slow motion the deadlines are 1/F as long and the simulated robot shares the CPUs: a
-    # SCHED_FIFO loop (and its estimator process) would only starve it, so real time is opt-in there
-    rt = args.rt if args.rt is not None else timebase.factor() == 1.0
+    rt = args.rt is not False
     rt_warnings = configure(80 if rt else None, rt)
     for w in rt_warnings if args.rt else []:
         print(f"hound-deploy: warning: {w}", file=sys.stderr)

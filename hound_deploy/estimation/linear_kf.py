@@ -58,6 +58,9 @@ from hound_deploy.estimation.config import EstimatorConfig
 from hound_deploy.estimation.contact import ContactEstimator, leg_trust
 
 DIM_X, DIM_Z, DIM_U = 21, 28, 15
+REACQUIRE_CONTACT = 1.5
+"""Legs in contact (summed contact probabilities) for a filter that lost track to start again
+from the legs' kinematics (``LinearKalmanEstimator._reacquire``)."""
 STATE_LAYOUT = {"position": slice(0, 3), "velocity": slice(3, 6), "feet": slice(6, 18),
                 "accel_bias": slice(18, 21)}
 """Where each quantity sits in the KF state (and in ``Estimate.covariance``)."""
@@ -257,7 +260,40 @@ class LinearKalmanEstimator(Estimator):
         if s > 0.5:  # the ground under the trusted feet
             self._ground = sum(t * z for t, z in zip(ts, kf.x[8:18:3, 0].tolist())) / s - cfg.foot_radius
         self._height_kin = math.nan if m is None else self._kinematic_height(m.foot_rel_world[:, 2].tolist(), ts, s)
+        if m is not None and self.initialised and abs(float(kf.x[2, 0]) - self._ground - self._height_kin) \
+                > k.height_consistency:
+            self._reacquire(m, reasons)
         return self._estimate(stamp, reasons)
+
+    def _reacquire(self, m, reasons: list[str]) -> None:
+        """The filter lost track (its height and the legs' kinematics disagree by more than
+        ``height_consistency``): where the contact estimator has the robot on its feet (its contact
+        probabilities sum to ``REACQUIRE_CONTACT`` legs or more), the vertical position, the feet and
+        the velocity start again from the legs: the base at the contact-weighted kinematic height
+        over the ground, every foot where the kinematics put it, the velocity the contact-weighted
+        legs' velocity; their covariance as at a reset. This tick's estimate is invalid with the
+        reason; a robot off the ground (lifted, falling) is left invalid, not re-anchored."""
+        k, kf = self.config.kalman, self.kf
+        w = self.contact.probability
+        total = float(w.sum())
+        if total < REACQUIRE_CONTACT:
+            return
+        before = float(kf.x[2, 0]) - self._ground
+        height = self.config.foot_radius - float(w @ m.foot_rel_world[:, 2]) / total
+        x = kf.x.copy()
+        x[2, 0] = self._ground + height
+        x[3:6, 0] = w @ m.velocity_world / total
+        x[6:18, 0] = (x[0:3, 0] + m.foot_rel_world).reshape(-1)
+        kf.x = x
+        p = kf.P.copy()
+        p[:18, :] = 0.0
+        p[:, :18] = 0.0
+        p[:18, :18] = np.diag(np.r_[np.full(3, k.initial_position_var), np.full(3, k.initial_velocity_var),
+                                    np.full(12, k.initial_position_var)])
+        kf.P = p
+        self._height_kin = height
+        reasons.append(f"the filter lost track (height {before:.2f} m, the legs' kinematics {height:.2f} m): "
+                       "position, feet and velocity re-acquired from the legs")
 
     def _kinematic_height(self, feet_z: list[float], trust: list[float], total: float) -> float:
         """Base height [m] over the trusted feet (the lowest foot when fewer than half a leg is

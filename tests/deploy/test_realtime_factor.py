@@ -94,6 +94,6 @@ def test_the_simulated_robot_walks_in_slow_motion(tmp_path):
     report = json.loads(rep.read_text())
     assert "slow motion at 0.5x real time" in r.stdout, r.stdout
     assert report["realtime_factor"] == 0.5 and report["stopped_by"] == "duration" and wall >= 8.0
-    assert [t["dst"] for t in report["transitions"]][:3] == ["DAMPING", "STAND_UP", "POLICY"], report["transitions"]
+    assert [t["dst"] for t in report["transitions"]][:3] == ["DAMPING", "STAND_UP", "POLICY"], report["faults"]
     stand_up_s = report["transitions"][2]["t"] - report["transitions"][1]["t"]
     assert stand_up_s == pytest.approx(2.0, abs=0.1)  # the 2 s stand-up in robot time, 4 s on the wall
