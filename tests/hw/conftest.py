@@ -17,11 +17,14 @@ needs_vcan = pytest.mark.skipif(not HAS_VCAN, reason="no SocketCAN interface (se
 # virtual runs share this process's interpreter lock with the simulated drivers' threads: on a
 # slow or loaded host their replies come 5-10 ms late now and then, so the deadline is 12 ms and
 # the period 20 ms (inside the drivers' 25 ms watchdog); the tests count events, not the clock.
+# The SocketCAN runs' simulated robot runs at sim_rt of real time: one 150 ms period is then 15 ms
+# of its time, inside the watchdog too (at 0.2 it was 30 ms: the motors went limp between commands
+# whenever its physics kept up).
 TIMING = {"virtual": {"reply_timeout": 0.012, "period": 0.02, "imu_stale": 0.04, "sim_rt": 1.0, "probe_every": 12},
           "socketcan": {"reply_timeout": float(os.environ.get("HOUND_CAN_TIMEOUT", "0.08")),
                         "period": float(os.environ.get("HOUND_CAN_PERIOD", "0.15")),
                         "imu_stale": float(os.environ.get("HOUND_CAN_IMU_STALE", "0.3")),
-                        "sim_rt": float(os.environ.get("HOUND_SIM_RT", "0.2")), "probe_every": 0}}
+                        "sim_rt": float(os.environ.get("HOUND_SIM_RT", "0.1")), "probe_every": 0}}
 
 
 EMULATED_MISS_SHARE = 0.75

@@ -315,10 +315,12 @@ def test_shutdown_damps_then_exits_motor_mode(can_channel):
 
 
 def test_watchdog_goes_limp_without_commands(rig):
+    """Commanded, the drivers hold torque (their replies say so); > 25 ms (simulated) without a
+    command, limp. (The replies judge the first part: asked afterwards, a status may already come
+    after the watchdog, e.g. in the emulated VM, where one host period is 30 ms of robot time.)"""
     r, sim = rig
-    _run(r, JointCommand(q=robot.NOMINAL_POSE + 0.3, kp=KP, kd=KD), 20)
-    assert np.abs(sim.status()["motor_tau"]).max() > 1.0
-    # > 25 ms (simulated) without a command: limp
+    s = _run(r, JointCommand(q=robot.NOMINAL_POSE + 0.3, kp=KP, kd=KD), 20)
+    assert np.abs(s.tau).max() > 1.0, s.tau
     assert eventually(lambda: np.all(sim.status()["motor_tau"] == 0.0))
 
 
