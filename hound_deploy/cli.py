@@ -145,8 +145,7 @@ def _deploy(argv: list[str] | None) -> int:
 
     # --- validate everything before touching a bus --------------------------------------------
     try:  # the time line first: every clock, timeout and helper process reads it
-        timebase.set_factor(timebase.from_environment() if args.realtime_factor is None
-                            else timebase.parse_factor(args.realtime_factor))
+        timebase.set_factor(timebase.requested(args.realtime_factor))
     except HoundInputError as e:
         return _fail(str(e))
     if args.start_timeout is None:

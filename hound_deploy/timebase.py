@@ -7,7 +7,7 @@ deadline and timeout is counted in robot time, and each wait lasts 1/factor as l
 wall. The physics, the drivers' watchdog, the loop and the policy then see the timing of a
 fast machine. The factor belongs to the process: set once at start-up, before any clock is read
 (``set_factor``, from ``--realtime-factor`` or ``HOUND_REALTIME_FACTOR``); helper processes
-inherit it through the environment. A real adapter is only ever driven at 1 (``hw.bus``).
+inherit it through the environment. A real adapter is only ever driven at 1 (``hw.backend``).
 """
 
 from __future__ import annotations
@@ -44,6 +44,11 @@ def from_environment() -> float:
     """The factor ``HOUND_REALTIME_FACTOR`` asks for (1 when unset)."""
     raw = os.environ.get(ENV_VAR, "").strip()
     return parse_factor(raw, ENV_VAR) if raw else 1.0
+
+
+def requested(value: object | None) -> float:
+    """The factor a command line asks for: ``--realtime-factor``'s ``value``, else the environment's."""
+    return from_environment() if value is None else parse_factor(value)
 
 
 def set_factor(f: float) -> None:

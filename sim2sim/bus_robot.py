@@ -123,9 +123,9 @@ class SimulatedHound:
         """``realtime_factor``: simulated seconds per wall second (default: this process's
         ``timebase.factor()``); below 1 the robot's physics runs in slow motion (a slow or emulated
         machine) and the drivers' watchdog counts simulated time; the IMU keeps its wall-clock rate
-        (the host takes the newest sample, so a slowed robot's IMU is only ever fresher). ``set_zero_dead_time`` [s of simulated time]:
-        how long a driver ignores every frame after answering a set-zero (0: none, as the public
-        firmware)."""
+        (the host takes the newest sample, so a slowed robot's IMU is only ever fresher).
+        ``set_zero_dead_time`` [s of simulated time]: how long a driver ignores every frame after
+        answering a set-zero (0: none, as the public firmware)."""
         realtime_factor = timebase.factor() if realtime_factor is None else realtime_factor
         if not realtime_factor > 0:
             raise HoundInputError(f"realtime_factor must be > 0, got {realtime_factor}")

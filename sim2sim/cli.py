@@ -436,8 +436,7 @@ def sim_robot_main(argv: list[str] | None = None) -> int:
     from sim2sim.bus_robot import SimulatedHound, validate_fault
 
     try:
-        factor = timebase.from_environment() if args.realtime_factor is None else timebase.parse_factor(args.realtime_factor)
-        timebase.set_factor(factor)
+        timebase.set_factor(factor := timebase.requested(args.realtime_factor))
         config = load_config(args.config).with_channels(args.can.split(","), args.interface)
         for _, spec in args.fault:
             validate_fault(spec)  # every fault checked before anything starts

@@ -143,12 +143,17 @@ class LinearKalmanEstimator(Estimator):
         x[2, 0] = self._foot_ground - m.foot_rel_world[:, 2].mean()
         x[6:18, 0] = (x[0:3, 0] + m.foot_rel_world).reshape(-1)
         self.kf.x = x
-        self.kf.P = np.diag(np.r_[np.full(3, k.initial_position_var), np.full(3, k.initial_velocity_var),
-                                  np.full(12, k.initial_position_var), np.full(3, k.initial_accel_bias_var)])
+        self.kf.P = np.diag(self._initial_variances())
         self._rot = m.rot
         self._ground = k.ground_height
         self.contact.reset()
         self.initialised = True
+
+    def _initial_variances(self) -> np.ndarray:
+        """(21,) the state's variances at a reset, STATE_LAYOUT order."""
+        k = self.config.kalman
+        return np.r_[np.full(3, k.initial_position_var), np.full(3, k.initial_velocity_var),
+                     np.full(12, k.initial_position_var), np.full(3, k.initial_accel_bias_var)]
 
     def _set_dt(self, dt: float) -> None:
         """The parts of F, B and Q that depend on dt only (the bias columns of F are set per tick).
@@ -273,7 +278,7 @@ class LinearKalmanEstimator(Estimator):
         over the ground, every foot where the kinematics put it, the velocity the contact-weighted
         legs' velocity; their covariance as at a reset. This tick's estimate is invalid with the
         reason; a robot off the ground (lifted, falling) is left invalid, not re-anchored."""
-        k, kf = self.config.kalman, self.kf
+        kf = self.kf
         w = self.contact.probability
         total = float(w.sum())
         if total < REACQUIRE_CONTACT:
@@ -285,11 +290,10 @@ class LinearKalmanEstimator(Estimator):
         x[3:6, 0] = w @ m.velocity_world / total
         x[6:18, 0] = (x[0:3, 0] + m.foot_rel_world).reshape(-1)
         kf.x = x
-        p = kf.P.copy()
+        p = kf.P.copy()  # the accelerometer bias keeps what it learned
         p[:18, :] = 0.0
         p[:, :18] = 0.0
-        p[:18, :18] = np.diag(np.r_[np.full(3, k.initial_position_var), np.full(3, k.initial_velocity_var),
-                                    np.full(12, k.initial_position_var)])
+        p[:18, :18] = np.diag(self._initial_variances()[:18])
         kf.P = p
         self._height_kin = height
         reasons.append(f"the filter lost track (height {before:.2f} m, the legs' kinematics {height:.2f} m): "
