@@ -13,10 +13,14 @@ import math
 from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
 
+import numpy as np
+
+from hound_deploy import robot
 from hound_deploy.errors import HoundInputError
 from hound_deploy.gait import PRESETS, GaitSpec
 from hound_deploy.interface import CONTROL_PERIOD_S
 from hound_deploy.observation import DEFAULT_TERMS, ObsTerm
+from hound_deploy.supervisor import SupervisorConfig
 
 PI = math.pi
 
@@ -66,12 +70,29 @@ def bind_gait_bounds(table: tuple[BarrierTerm, ...], gait: GaitSpec) -> tuple[Ba
     return tuple(out)
 
 
+def joint_pos_barrier(mode: str, lower: tuple[float, float, float], upper: tuple[float, float, float],
+                      delta: float) -> BarrierTerm:
+    """The ``joint_pos`` row (q - q_nom [rad]) of a mode: Table I's per-kind (roll, hip, knee) bounds,
+    narrowed per joint where they reach past the supervisor's joint-limit approach (the robot file's
+    limits less ``SupervisorConfig.joint_limit_margin``, where a deployed policy is faulted) by less
+    than the relaxation ``delta``, so that what training allows never faults on the robot (the
+    biped's hips, turned 90° toward their upper stop). Per kind where nothing is narrowed."""
+    margin = SupervisorConfig().joint_limit_margin + delta
+    nominal = robot.NOMINAL_POSES[mode]
+    tiled_lo, tiled_hi = np.tile(lower, 4), np.tile(upper, 4)
+    lo = np.maximum(tiled_lo, robot.JOINT_LOWER + margin - nominal)
+    hi = np.minimum(tiled_hi, robot.JOINT_UPPER - margin - nominal)
+    if np.array_equal(lo, tiled_lo) and np.array_equal(hi, tiled_hi):
+        return BarrierTerm("joint_pos", lower, upper, delta)
+    return BarrierTerm("joint_pos", tuple(np.round(lo, 6).tolist()), tuple(np.round(hi, 6).tolist()), delta)
+
+
 def _quadruped_table() -> tuple[BarrierTerm, ...]:
     return (
         BarrierTerm("gait", FROM_GAIT, 2.0, 0.1),
         BarrierTerm("foot_clearance", FROM_GAIT, 1.0, 0.01),
         # joint positions relative to nominal, per leg (roll, hip, knee)
-        BarrierTerm("joint_pos", (-PI / 6, -PI / 4, -2 * PI / 5), (PI / 6, PI / 4, PI / 4), 0.08),
+        joint_pos_barrier("quadruped", (-PI / 6, -PI / 4, -2 * PI / 5), (PI / 6, PI / 4, PI / 4), 0.08),
         BarrierTerm("body_height_front", 0.52, 0.66, 0.04),
         BarrierTerm("body_height_hind", 0.52, 0.66, 0.04),
         BarrierTerm("vel_error_x", -0.4, 0.4, 0.2),
@@ -88,11 +109,12 @@ def _biped_table() -> tuple[BarrierTerm, ...]:
     """Table I's biped column, with one change said here: the paper lists h_F 0.35–0.85 m and
     h_H 1.05–1.55 m, but standing on its hind legs the robot's front roll joints are the high ones
     (1.28 m in the nominal biped stance, the hind ones 0.58 m: ``trainer.env`` at reset), so the
-    rows are taken as swapped in the table."""
+    rows are taken as swapped in the table. Its hips' upper joint_pos bound is the supervisor's
+    (``joint_pos_barrier``): the folded front legs rested at the hips' stop otherwise."""
     return (
         BarrierTerm("gait", FROM_GAIT, 2.0, 0.1),
         BarrierTerm("foot_clearance", FROM_GAIT, 1.0, 0.01),
-        BarrierTerm("joint_pos", (-PI / 7, -2 * PI / 5, -PI / 5), (PI / 7, 2 * PI / 5, PI / 5), 0.08),
+        joint_pos_barrier("biped", (-PI / 7, -2 * PI / 5, -PI / 5), (PI / 7, 2 * PI / 5, PI / 5), 0.08),
         BarrierTerm("body_height_front", 1.05, 1.55, 0.03),
         BarrierTerm("body_height_hind", 0.35, 0.85, 0.03),
         BarrierTerm("vel_error_x", -0.4, 0.4, 0.2),

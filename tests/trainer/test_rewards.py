@@ -113,3 +113,23 @@ def test_a_gait_bound_written_in_the_table_is_refused():
     table = tuple(replace(b, lower=-0.3) if b.name == "gait" else b for b in t.barriers)
     with pytest.raises(TaskConfigError, match="set it on the GaitSpec"):
         replace(t, barriers=table).validate()
+
+
+def test_no_task_trains_a_joint_into_the_supervisors_limit_approach():
+    """Every task's joint_pos bounds (q - q_nom) end, relaxation included, inside the window where the
+    deployed supervisor does not fault (limits less joint_limit_margin): the biped's hips are narrowed."""
+    from hound_deploy import robot
+    from hound_deploy.constraints import element_bounds
+    from hound_deploy.supervisor import SupervisorConfig
+    from trainer.config import TASKS
+
+    margin = SupervisorConfig().joint_limit_margin
+    for name in TASKS:
+        task = get_task(name)
+        row = next(b for b in task.barriers if b.name == "joint_pos")
+        lo, hi = element_bounds(row.lower, row.upper, None, 12)
+        nominal = robot.NOMINAL_POSES[task.mode]
+        assert np.all(nominal + hi + row.delta <= robot.JOINT_UPPER - margin + 1e-6), name
+        assert np.all(nominal + lo - row.delta >= robot.JOINT_LOWER + margin - 1e-6), name
+    biped = next(b for b in BIPED_BARRIERS if b.name == "joint_pos")
+    assert len(biped.upper) == 12 and biped.upper[1] < 0.3  # the hips' upper bound, per joint
