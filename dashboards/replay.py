@@ -134,6 +134,7 @@ class Replay:
         if playing and self.cursor >= self.duration:
             self.cursor = 0.0
         self.playing = playing
+        self._dirty = True  # draw the instant it stopped at: the panels then say the slider's time
         self.play.label = "Pause" if playing else "Play"
         self.play.icon = viser.Icon.PLAYER_PAUSE if playing else viser.Icon.PLAYER_PLAY
 

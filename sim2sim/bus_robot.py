@@ -13,9 +13,10 @@ public firmware does, each driver
   clamped to its torque range; joint torques are Mᵀ τ_m through the configured transmission;
 - goes limp (kp = kd = t = 0) when no command arrived for ``watchdog`` (25 ms).
 
-Times are simulated time but for the IMU's rate and an injected reply delay, which are wall-clock;
-``realtime_factor`` (< 1 in slow motion, ``hound_deploy.timebase``) stretches the physics and with
-it the drivers' watchdog on the wall.
+Every time is simulated time: ``realtime_factor`` (< 1 in slow motion, ``hound_deploy.timebase``)
+stretches on the wall the physics, the drivers' watchdog, the IMU's period and an injected reply
+delay alike, so a slowed robot sends as many frames per simulated second as a real one (on an
+emulated machine the IMU's frames at their wall-clock rate took the CPU the drivers' replies needed).
 
 The IMU sends orientation (wxyz), gyro and specific force from the model's IMU site sensors at
 ``imu_rate``. Faults (``SimFaults``) switch at run time: dropped, delayed and corrupted replies,
@@ -122,8 +123,7 @@ class SimulatedHound:
                  set_zero_dead_time: float = 0.0) -> None:
         """``realtime_factor``: simulated seconds per wall second (default: this process's
         ``timebase.factor()``); below 1 the robot's physics runs in slow motion (a slow or emulated
-        machine) and the drivers' watchdog counts simulated time; the IMU keeps its wall-clock rate
-        (the host takes the newest sample, so a slowed robot's IMU is only ever fresher).
+        machine), and with it the drivers' watchdog, the IMU's rate and injected reply delays.
         ``set_zero_dead_time`` [s of simulated time]: how long a driver ignores every frame after
         answering a set-zero (0: none, as the public firmware)."""
         realtime_factor = timebase.factor() if realtime_factor is None else realtime_factor
@@ -140,7 +140,7 @@ class SimulatedHound:
         self.ids = config.motor_ids
         self.index_of_id = {int(i): k for k, i in enumerate(self.ids)}
         self.reply_bytes = reply_bytes
-        self.imu_period = 1.0 / imu_rate  # wall seconds
+        self.imu_period = 1.0 / (imu_rate * realtime_factor)  # wall seconds
         self.steps_per_wake = max(1, int(round(WAKE_PERIOD_S / self.physics.dt)))
         self.silent_until = np.full(len(self.ids), -np.inf)
         self.commands_received = 0
@@ -280,7 +280,7 @@ class SimulatedHound:
                     continue
                 if self.faults.delay > 0:
                     counter += 1
-                    heapq.heappush(pending, (now + self.faults.delay, counter, reply))
+                    heapq.heappush(pending, (now + self.faults.delay / self.realtime_factor, counter, reply))
                 else:
                     self._send(bus, reply)
 

@@ -66,6 +66,31 @@ def _replay_time(page) -> float:
     return float(m.group(1)) if m else -1.0
 
 
+ROW_GAP_S = 0.25
+"""[s] the widest gap between a run's logged rows we allow (a starved host skips ticks)."""
+
+
+def _shows(t: float, cursor: float) -> bool:
+    """The panels show the instant ``cursor`` [s]: their time ``t`` is the last logged row's at or
+    before it (within ROW_GAP_S)."""
+    return cursor - ROW_GAP_S < t <= cursor + 0.005
+
+
+def _time_box(page):
+    """The time slider's number box, pinned to its element (an index into the page's inputs can
+    point elsewhere once the page re-renders): the visible input showing the replay's time."""
+    t, inputs = _replay_time(page), page.locator("input:visible:not([role=combobox])")
+    for i in range(inputs.count()):
+        try:
+            handle = inputs.nth(i).element_handle(timeout=5_000)
+            value = handle.input_value() if handle else ""
+        except Exception:  # re-rendered under us: look again
+            return None
+        if re.fullmatch(r"[0-9]+(\.[0-9]*)?", value) and _shows(t, float(value)):
+            return handle
+    return None
+
+
 def _plots_drawn(page) -> bool:
     px = colored_pixels(page)
     return len(px) >= 4 and all(n > 50 for n in px[:4])
@@ -161,20 +186,20 @@ def test_live_dashboard_plots_screenshot_and_estop(browser, tmp_path):
         page.get_by_role("button", name="Pause").click()
         _wait(lambda: page.get_by_role("button", name="Play").count() == 1, 60, "the replay to pause", rp, page)
         # a time typed into the slider's box moves the view there, and the slider stays there
-        box = next(b for b in (page.locator("input:visible").nth(i) for i in range(page.locator("input:visible").count()))
-                   if re.fullmatch(r"[0-9.]+", b.input_value() or ""))
         for _ in range(3):  # a page rendering in software on a loaded machine may miss a keystroke: type again
+            box = _wait(lambda: _time_box(page), 30, "the time slider's box", rp, page)
             box.fill("3.5")
             box.press("Enter")
             box.press("Tab")
             try:
-                _wait(lambda: abs(_replay_time(page) - 3.5) < 0.02, 30, "the replay to go to the typed time", rp)
+                _wait(lambda: _shows(_replay_time(page), 3.5), 30, "the replay to go to the typed time", rp)
                 break
             except AssertionError:
                 continue
-        _wait(lambda: abs(_replay_time(page) - 3.5) < 0.02, 30, "the replay to go to the typed time", rp, page)
+        _wait(lambda: _shows(_replay_time(page), 3.5), 30, "the replay to go to the typed time", rp, page)
+        shown = _replay_time(page)
         time.sleep(3.0)
-        assert abs(_replay_time(page) - 3.5) < 0.02 and box.input_value() == "3.5"
+        assert _replay_time(page) == shown and box.input_value() == "3.5"  # and it stays there
     finally:
         rp.send_signal(signal.SIGINT)
         out, err = rp.communicate(timeout=30)
