@@ -57,6 +57,12 @@ def target_limits(config: SupervisorConfig) -> tuple[np.ndarray, np.ndarray]:
     return robot.JOINT_LOWER + config.target_margin, robot.JOINT_UPPER - config.target_margin
 
 
+def near_joint_limit(q: np.ndarray, config: SupervisorConfig) -> np.ndarray:
+    """(…, 12) bool: measured joints ``q`` [rad] within ``joint_limit_margin`` of a limit, the
+    supervisor's joint-limit fault in POLICY (and the trainer's termination: one definition)."""
+    return (q < robot.JOINT_LOWER + config.joint_limit_margin) | (q > robot.JOINT_UPPER - config.joint_limit_margin)
+
+
 def shape_targets(target: np.ndarray, last: np.ndarray | None, lo: np.ndarray, hi: np.ndarray,
                   max_step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The policy's joint targets (n, 12) [rad] as the drivers receive them, the one definition
@@ -107,8 +113,6 @@ class SafetySupervisor:
         self._overruns = 0
         self._estimate_valid_t = 0.0  # s: when the estimate was last valid in POLICY (or POLICY began)
         self.lo, self.hi = target_limits(self.config)
-        self._near_lo = robot.JOINT_LOWER + self.config.joint_limit_margin  # measured joint below: fault
-        self._near_hi = robot.JOINT_UPPER - self.config.joint_limit_margin
         self.clamped_targets = 0
         self.rate_limited = 0
         self._seen: set[str] = set()
@@ -177,7 +181,7 @@ class SafetySupervisor:
                 found.append(Fault("tilt", f"beyond {math.degrees(self.config.max_tilt):.0f} deg: "
                                            f"{math.degrees(tilt):.0f} deg"))
         if self.mode == Mode.POLICY and q_finite:
-            near = (state.q < self._near_lo) | (state.q > self._near_hi)
+            near = near_joint_limit(state.q, self.config)
             if near.any():
                 names = tuple(robot.JOINT_NAMES[i] for i in np.flatnonzero(near))
                 found.append(Fault("joint_limit", ", ".join(names), names))

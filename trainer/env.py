@@ -30,7 +30,7 @@ from hound_deploy.gait import GaitClock
 from hound_deploy.observation import ObservationBuilder, raw_inputs
 from hound_deploy.rotations import nominal_frame, quat_mul, quat_to_rot
 from hound_deploy.stand import DEFAULT_KD, DEFAULT_KP
-from hound_deploy.supervisor import SupervisorConfig, shape_targets, target_limits
+from hound_deploy.supervisor import SupervisorConfig, near_joint_limit, shape_targets, target_limits
 from hound_deploy.training_contract import NOMINAL_ORIENTATION
 from hw.config import load_config
 from hw.protocol import RangeTable
@@ -145,7 +145,7 @@ class HoundEnv:
         self.command = z(3)
         self.actions, self.prev_actions, self.prev2_actions = z(12), z(12), z(12)
         self.target = np.tile(self.nominal, (n, 1))
-        supervisor = SupervisorConfig()
+        self.supervisor = supervisor = SupervisorConfig()
         self.target_lo, self.target_hi = target_limits(supervisor)
         self.max_target_step = supervisor.max_target_rate * cfg.physics_dt * cfg.decimation
         self.prev_target, self.prev2_target = self.target.copy(), self.target.copy()
@@ -461,6 +461,7 @@ class HoundEnv:
 
         gz = g[:, 2]
         terminated = self.bad_contact | (gz > -0.5) | (self.base_pos[:, 2] - self.terrain_height(self.base_pos[:, None, :2])[:, 0] < 0.25)
+        terminated |= near_joint_limit(self.q, self.supervisor).any(axis=1)  # the deployed supervisor's fault
         terminated &= self.episode_step > 1
         r_std = r_std - sc.termination_penalty * terminated
         rewards = {"standard": r_std * self.dt * 100.0}
