@@ -243,10 +243,36 @@ class HoundPhysics:
                 for _ in range(n):
                     self.step()
                 return
-            t = np.cumsum(np.r_[self.sim_time, np.full(n - 1, self.dt)])[:, None]  # as ``step`` adds up its time
+            t_last = self.sim_time
+            for _ in range(n - 1):  # as ``step`` adds up its time
+                t_last += self.dt
+            first = self.enabled & (self.sim_time - self.last_command <= DRIVER_WATCHDOG_S)
+            if self.motor_region is None and self._push_steps == 0 and self.pending_tilt is None and \
+                    np.array_equal(first, self.enabled & (t_last - self.last_command <= DRIVER_WATCHDOG_S)):
+                self._hold(n, first)  # a watchdog expires only once: the same drivers alive throughout
+                return
+            t = np.cumsum(np.r_[self.sim_time, np.full(n - 1, self.dt)])[:, None]
             alive = self.enabled & (t - self.last_command <= DRIVER_WATCHDOG_S)
             self._run_inside(np.broadcast_to(self.setpoint, (n, *self.setpoint.shape)), alive,
                              lambda: [self.step() for _ in range(n)])
+
+    def _hold(self, n: int, alive: np.ndarray) -> None:
+        """n steps on one command per driver in MuJoCo's own loop (``mj_step(m, d, n)``, the same
+        steps as ``_run_inside``'s rollout): a wake-up in which nothing changes, no motor region, push,
+        tilt or watchdog expiry. ``alive`` (12,) bool: the drivers that exert their command."""
+        m, d, sp = self.model, self.data, self.setpoint
+        p, v = sp[:, 0], sp[:, 1]
+        kp, kd, t = sp[:, 2] * alive, sp[:, 3] * alive, sp[:, 4] * alive
+        d.ctrl[self._ia] = kp * (p - self.transmission.offset) + kd * v + t
+        d.ctrl[self._pd[0]], d.ctrl[self._pd[1]] = kp, kd
+        if n > 1:
+            mujoco.mj_step(m, d, n - 1)
+            self._update_motor_state()
+        tau = np.clip(kp * (p - self.motor_pos) + kd * (v - self.motor_vel) + t, self._t_lo, self._t_hi)
+        mujoco.mj_step(m, d)
+        self.sim_time += n * self.dt
+        self._update_motor_state()
+        self.motor_tau = tau
 
     def _run_per_step(self, setpoints: np.ndarray, rerun: bool = False) -> PeriodRecord:
         n = len(setpoints)

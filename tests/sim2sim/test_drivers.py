@@ -111,3 +111,21 @@ def test_a_wake_up_of_the_simulated_robot_follows_the_reference_and_its_watchdog
     np.testing.assert_array_equal(limp["fast"], 0.0)
     np.testing.assert_array_equal(limp["ref"], 0.0)
     np.testing.assert_allclose(fast.motor_pos, ref.motor_pos, atol=1e-2)
+
+
+def test_a_held_wake_up_is_the_rollouts_steps():
+    """A wake-up in which no command, watchdog, push or tilt changes (``HoundPhysics._hold``, MuJoCo's
+    own n-step loop) leaves the robot exactly where the period's rollout does, torques included."""
+    cfg = load_config()
+    held, rolled = HoundPhysics(cfg, drivers="mujoco"), HoundPhysics(cfg, drivers="mujoco")
+    for ph in (held, rolled):
+        ph.enabled[:] = True
+        ph.set_setpoints(slice(None), np.stack([ph.motor_pos + 0.1, np.zeros(12), np.full(12, 150.0),
+                                                np.full(12, 4.0), np.full(12, 0.5)], axis=1))
+    for _ in range(10):
+        held.advance(2)
+        with rolled.lock:  # the same wake-up through the period's rollout
+            rolled._run_inside(np.broadcast_to(rolled.setpoint, (2, 12, 5)), np.ones((2, 12), bool), None)
+    np.testing.assert_allclose(held.data.qpos, rolled.data.qpos, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(held.motor_tau, rolled.motor_tau, rtol=0, atol=1e-9)
+    assert held.sim_time == rolled.sim_time and np.abs(held.motor_tau).max() > 1.0
