@@ -27,6 +27,9 @@ from __future__ import annotations
 
 import heapq
 import math
+import select
+import socket
+import struct
 import threading
 import time
 from dataclasses import dataclass, field
@@ -215,19 +218,27 @@ class SimulatedHound:
 
     def handle_frame(self, msg: can.Message) -> can.Message | None:
         """Driver side of one received frame: update the driver, return its reply (or None)."""
-        f = self.faults
         if msg.is_error_frame or msg.is_extended_id or msg.arbitration_id not in self.index_of_id:
             return None
-        if f.bus_off:
+        if self.faults.bus_off:
             # user space cannot send error frames on SocketCAN; on virtual buses and socket pairs
             # the host sees one
             return can.Message(is_error_frame=True, arbitration_id=0x4, is_extended_id=False) \
                 if isinstance(self._imu_bus, (VirtualBus, SocketPairBus)) else None
-        i = self.index_of_id[msg.arbitration_id]
-        joint = robot.JOINT_NAMES[i]
-        if joint in f.silent or self.physics.sim_time < self.silent_until[i] or len(msg.data) != 8:
+        reply = self.answer(msg.arbitration_id, bytes(msg.data))
+        return None if reply is None else can.Message(arbitration_id=self.config.master_id, data=reply,
+                                                      is_extended_id=False)
+
+    def answer(self, arbitration_id: int, data: bytes) -> bytes | None:
+        """A driver's reply data (6 or 8 bytes) to one standard frame on its id, or None (not a
+        driver's id, a silent or bus-off driver, a frame that is not 8 bytes, a dropped reply)."""
+        f = self.faults
+        i = self.index_of_id.get(arbitration_id)
+        if i is None or f.bus_off:
             return None
-        data = bytes(msg.data)
+        joint = robot.JOINT_NAMES[i]
+        if joint in f.silent or self.physics.sim_time < self.silent_until[i] or len(data) != 8:
+            return None
         ph = self.physics
         with ph.lock:
             reply_state = (ph.motor_pos[i], ph.motor_vel[i], ph.motor_tau[i])  # packed before parsing
@@ -248,41 +259,28 @@ class SimulatedHound:
             return None
         extra = {"temperature": ph.temperature[i], "error": f.error_codes.get(joint, 0)} if self.reply_bytes == 8 else {}
         reply = protocol.encode_reply(int(self.ids[i]), *reply_state, ph.ranges[i], **extra)
-        if self._rng.random() < f.corrupt_rate:
-            reply = reply[:3]
-        return can.Message(arbitration_id=self.config.master_id, data=reply, is_extended_id=False)
+        return reply[:3] if self._rng.random() < f.corrupt_rate else reply
 
     def _driver_loop(self, bus: can.BusABC) -> None:
         below_creator(1)
-        pending: list[tuple[float, int, can.Message]] = []  # delayed replies
+        port = _SocketcanPort(self, bus.socket) if _is_socketcan(bus) else _BusPort(self, bus)
+        pending: list[tuple[float, int, object]] = []  # delayed replies
         counter = 0
         while self._running:
             timeout = 0.01 if not pending else max(0.0, pending[0][0] - time.monotonic())
             try:
-                msg = bus.recv(timeout=timeout)
+                replies = port.serve(timeout)
             except (can.CanError, OSError, ValueError):
                 break
             now = time.monotonic()
             while pending and pending[0][0] <= now:
-                self._send(bus, heapq.heappop(pending)[2])
-            batch = []
-            while msg is not None:  # everything already queued, handled in one wake-up
-                batch.append(msg)
-                if len(batch) >= 64:
-                    break
-                try:
-                    msg = bus.recv(timeout=0.0)
-                except (can.CanError, OSError, ValueError):
-                    msg = None
-            for m in batch:
-                reply = self.handle_frame(m)
-                if reply is None:
-                    continue
+                port.send(heapq.heappop(pending)[2])
+            for reply in replies:
                 if self.faults.delay > 0:
                     counter += 1
                     heapq.heappush(pending, (now + self.faults.delay / self.realtime_factor, counter, reply))
                 else:
-                    self._send(bus, reply)
+                    port.send(reply)
 
     # --- lifecycle -------------------------------------------------------------------------
     def start(self) -> "SimulatedHound":
@@ -320,3 +318,79 @@ class SimulatedHound:
 
     def truth(self) -> dict:
         return self.physics.truth()
+
+
+BATCH_FRAMES = 64
+"""Frames a driver thread answers per wake-up at most (everything already queued, in order)."""
+
+
+class _BusPort:
+    """A driver thread's frames as python-can messages (virtual buses, socket pairs)."""
+
+    def __init__(self, hound: SimulatedHound, bus: can.BusABC) -> None:
+        self.hound, self.bus = hound, bus
+
+    def serve(self, timeout: float) -> list[can.Message]:
+        """Answer what is queued, waiting up to ``timeout`` [s, wall] for the first frame; the replies."""
+        msg, replies = self.bus.recv(timeout=timeout), []
+        for _ in range(BATCH_FRAMES):
+            if msg is None:
+                break
+            reply = self.hound.handle_frame(msg)
+            if reply is not None:
+                replies.append(reply)
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except (can.CanError, OSError, ValueError):
+                msg = None
+        return replies
+
+    def send(self, reply: can.Message) -> None:
+        self.hound._send(self.bus, reply)
+
+
+CAN_FRAME = struct.Struct("=IB3x8s")
+"""Linux's ``struct can_frame`` (linux/can.h): id with flags, length, padding, 8 data bytes."""
+CAN_EFF_FLAG, CAN_RTR_FLAG, CAN_ERR_FLAG = 0x80000000, 0x40000000, 0x20000000
+
+
+def _is_socketcan(bus: can.BusABC) -> bool:
+    sock = getattr(bus, "socket", None)
+    return isinstance(sock, socket.socket) and sock.family == getattr(socket, "AF_CAN", -1)
+
+
+class _SocketcanPort:
+    """A driver thread's frames straight off its SocketCAN socket (``CAN_FRAME``), with no python-can
+    message per frame: on an emulated machine python-can's receive and send per frame took the
+    replies past their deadline. Only classic standard data frames reach the drivers; error frames
+    are the kernel's, never answered (and user space cannot send them: bus-off is silence)."""
+
+    def __init__(self, hound: SimulatedHound, sock: socket.socket) -> None:
+        self.hound, self.sock = hound, sock
+        self.master = hound.config.master_id
+
+    def serve(self, timeout: float) -> list[bytes]:
+        """Answer what is queued, waiting up to ``timeout`` [s, wall] for the first frame; the replies."""
+        if not select.select([self.sock], [], [], timeout)[0]:
+            return []
+        replies = []
+        for _ in range(BATCH_FRAMES):
+            try:
+                raw = self.sock.recv(CAN_FRAME.size, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                break
+            if len(raw) != CAN_FRAME.size:
+                continue
+            can_id, length, data = CAN_FRAME.unpack(raw)
+            if can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG):
+                continue
+            reply = self.hound.answer(can_id, data[:length])
+            if reply is not None:
+                replies.append(CAN_FRAME.pack(self.master, len(reply), reply))
+        return replies
+
+    def send(self, frame: bytes) -> None:
+        try:
+            self.sock.send(frame, socket.MSG_DONTWAIT)
+        except OSError:
+            pass  # a full or closed bus: the host sees a missing frame, as on a real bus
