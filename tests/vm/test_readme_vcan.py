@@ -9,9 +9,10 @@ duration through DAMPING → STAND_UP → POLICY → DAMPING → DISABLED with n
 Run it where the loop can keep its 10 ms deadlines: a Linux machine with the vcan module (``sudo
 modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0; HOUND_VCAN=vcan0 pytest -m
 realtime_vcan``), or a slow one with ``HOUND_REALTIME_FACTOR`` set (README: "On a slow machine").
-CI's VM emulates its CPUs in software: at ``HOUND_REALTIME_FACTOR=0.1`` the loop keeps its
-deadlines there, but the simulated drivers' replies to the first exchanges still miss the reply
-window, so CI leaves this out (``-m "socketcan and not realtime_vcan"``) for now.
+CI's VM emulates its CPUs in software (one MuJoCo step ~2.4 ms, Python ~26× slower): at
+``HOUND_REALTIME_FACTOR=0.1`` the simulated drivers' last reply of an exchange comes ~50 ms (wall)
+after its command against a 20 ms window, and at 0.03 one 10 s run outlasts this test's 600 s,
+so CI leaves this out (``-m "socketcan and not realtime_vcan"``).
 """
 
 from __future__ import annotations
