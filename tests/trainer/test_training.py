@@ -225,3 +225,16 @@ def test_a_curriculum_bundle_records_the_speeds_it_reached(tmp_path):
     r.env.vx_max = 2.75
     m = load(export(r.save(tmp_path / "ck.pt"), tmp_path / "gallop.pt")).manifest
     assert m.training.command_ranges["vx"] == (0.0, 2.75)  # not the task's 5 m/s: deploy clamps to it
+
+
+def test_an_episode_ends_where_the_deployed_supervisor_faults_a_joint_limit_approach():
+    """Training ends an episode on the supervisor's joint-limit approach (``near_joint_limit``), so
+    a policy learns to keep clear of what faults it on the robot (the biped's hips at their stop)."""
+    from hound_deploy import robot
+    from hound_deploy.supervisor import SupervisorConfig
+
+    env = HoundEnv_of("biped")
+    env.episode_step[:] = 5
+    env.q[1, robot.JOINT_NAMES.index("LF_hip")] = robot.JOINT_UPPER[1] - SupervisorConfig().joint_limit_margin / 2
+    _, terminated, _ = env._rewards(env.gait.state(env.command))
+    assert terminated.tolist() == [False, True, False, False]
