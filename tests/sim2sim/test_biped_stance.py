@@ -13,7 +13,7 @@ from hound_deploy.training_contract import NOMINAL_ORIENTATION
 from sim2sim.episode import STAND_UP_S, make_episode
 
 ROOT = Path(__file__).resolve().parents[2]
-CHECKPOINT = ROOT / "policies" / "checkpoints" / "biped_v2_1176.pt"
+CHECKPOINT = ROOT / "policies" / "checkpoints" / "biped_v4_2000.pt"
 
 
 @pytest.fixture(scope="module")
