@@ -10,8 +10,9 @@ Run it where the loop can keep its 10 ms deadlines: a Linux machine with the vca
 modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0; HOUND_VCAN=vcan0 pytest -m
 realtime_vcan``), or a slow one with ``HOUND_REALTIME_FACTOR`` set (README: "On a slow machine").
 CI's VM emulates its CPUs in software (one MuJoCo step ~2.4 ms, Python ~26× slower): at
-``HOUND_REALTIME_FACTOR=0.1`` the simulated drivers' last reply of an exchange comes ~50 ms (wall)
-after its command against a 20 ms window, and at 0.03 one 10 s run outlasts this test's 600 s,
+``HOUND_REALTIME_FACTOR=0.1`` the simulated drivers' last reply of an exchange comes 19 ms (median)
+to 51 ms (wall) after its command against a 20 ms window (``benchmarks/bench_sim_robot_exchange.py``),
+so the stand run misses replies, and at 0.03 one 10 s run outlasts this test's 600 s,
 so CI leaves this out (``-m "socketcan and not realtime_vcan"``).
 """
 
