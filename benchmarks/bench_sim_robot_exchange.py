@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import statistics
 import subprocess
 import sys
@@ -66,8 +65,7 @@ def main() -> int:
         return 2
     cfg = load_config()
     ids, factor = [int(i) for i in cfg.motor_ids], timebase.from_environment()
-    sim_robot = shutil.which("hound-sim-robot") or "hound-sim-robot"
-    sim = subprocess.Popen([sim_robot, "--can", args.channel], stdout=subprocess.PIPE, text=True)
+    sim = subprocess.Popen(["hound-sim-robot", "--can", args.channel], stdout=subprocess.PIPE, text=True)
     try:
         print(sim.stdout.readline().strip(), flush=True)
         with can.Bus(interface="socketcan", channel=args.channel) as bus:

@@ -57,10 +57,17 @@ def target_limits(config: SupervisorConfig) -> tuple[np.ndarray, np.ndarray]:
     return robot.JOINT_LOWER + config.target_margin, robot.JOINT_UPPER - config.target_margin
 
 
+def fault_limits(config: SupervisorConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (12,) [rad]: the joint limits ``joint_limit_margin`` inside, past which a measured
+    joint faults in POLICY (training's joint_pos bounds end inside them too)."""
+    return robot.JOINT_LOWER + config.joint_limit_margin, robot.JOINT_UPPER - config.joint_limit_margin
+
+
 def near_joint_limit(q: np.ndarray, config: SupervisorConfig) -> np.ndarray:
-    """(…, 12) bool: measured joints ``q`` [rad] within ``joint_limit_margin`` of a limit, the
-    supervisor's joint-limit fault in POLICY (and the trainer's termination: one definition)."""
-    return (q < robot.JOINT_LOWER + config.joint_limit_margin) | (q > robot.JOINT_UPPER - config.joint_limit_margin)
+    """(…, 12) bool: measured joints ``q`` [rad] past ``fault_limits``, the supervisor's joint-limit
+    fault in POLICY (and the trainer's termination: one definition)."""
+    lo, hi = fault_limits(config)
+    return (q < lo) | (q > hi)
 
 
 def shape_targets(target: np.ndarray, last: np.ndarray | None, lo: np.ndarray, hi: np.ndarray,

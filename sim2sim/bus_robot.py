@@ -15,8 +15,7 @@ public firmware does, each driver
 
 Every time is simulated time: ``realtime_factor`` (< 1 in slow motion, ``hound_deploy.timebase``)
 stretches on the wall the physics, the drivers' watchdog, the IMU's period and an injected reply
-delay alike, so a slowed robot sends as many frames per simulated second as a real one (on an
-emulated machine the IMU's frames at their wall-clock rate took the CPU the drivers' replies needed).
+delay alike, so a slowed robot sends as many frames per simulated second as a real one.
 
 The IMU sends orientation (wxyz), gyro and specific force from the model's IMU site sensors at
 ``imu_rate``. Faults (``SimFaults``) switch at run time: dropped, delayed and corrupted replies,

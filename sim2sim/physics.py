@@ -263,16 +263,26 @@ class HoundPhysics:
         m, d, sp = self.model, self.data, self.setpoint
         p, v = sp[:, 0], sp[:, 1]
         kp, kd, t = sp[:, 2] * alive, sp[:, 3] * alive, sp[:, 4] * alive
-        d.ctrl[self._ia] = kp * (p - self.transmission.offset) + kd * v + t
-        d.ctrl[self._pd[0]], d.ctrl[self._pd[1]] = kp, kd
+        self._write_controls(d.ctrl, p, v, kp, kd, t)
         if n > 1:
             mujoco.mj_step(m, d, n - 1)
             self._update_motor_state()
-        tau = np.clip(kp * (p - self.motor_pos) + kd * (v - self.motor_vel) + t, self._t_lo, self._t_hi)
+        tau = self._driver_torque(p, v, kp, kd, t, self.motor_pos, self.motor_vel)
         mujoco.mj_step(m, d)
         self.sim_time += n * self.dt
         self._update_motor_state()
         self.motor_tau = tau
+
+    def _write_controls(self, ctrl: np.ndarray, p, v, kp, kd, t) -> None:
+        """The drivers' commands (motor space, (12,) or (n, 12) each) as the actuators' controls in
+        ``ctrl`` (..., nu): the feed-forward kp θ* + kd ω* + t_ff and the gains of −kp θ and −kd ω."""
+        ctrl[..., self._ia] = kp * (p - self.transmission.offset) + kd * v + t
+        ctrl[..., self._pd[0]], ctrl[..., self._pd[1]] = kp, kd
+
+    def _driver_torque(self, p, v, kp, kd, t, pos, vel) -> np.ndarray:
+        """Motor torques [N·m] the drivers exert on commands (p, v, kp, kd, t) at motor state (pos, vel),
+        clamped to their torque range."""
+        return np.clip(kp * (p - pos) + kd * (v - vel) + t, self._t_lo, self._t_hi)
 
     def _run_per_step(self, setpoints: np.ndarray, rerun: bool = False) -> PeriodRecord:
         n = len(setpoints)
@@ -317,8 +327,7 @@ class HoundPhysics:
         control = b["ctrl_xfrc"] if pushing else b["ctrl"]
         ctrl = control[0, :, :m.nu]
         ctrl[:] = d.ctrl
-        ctrl[:, self._ia] = kp * (p - self.transmission.offset) + kd * v + t
-        ctrl[:, self._pd[0]], ctrl[:, self._pd[1]] = kp, kd
+        self._write_controls(ctrl, p, v, kp, kd, t)
         if pushing:  # the steps that still carry the push (as ``step``), then none
             xfrc = control[0, :, m.nu:].reshape(n, m.nbody, 6)
             xfrc[:] = d.xfrc_applied
@@ -333,8 +342,7 @@ class HoundPhysics:
         pos_before, vel_before = b["before"]  # the state each step's torque was computed from
         pos_before[0], vel_before[0] = self.motor_pos, self.motor_vel
         pos_before[1:], vel_before[1:] = pos[:-1], vel[:-1]
-        tau = kp * (p - pos_before) + kd * (v - vel_before) + t
-        np.clip(tau, self._t_lo, self._t_hi, out=tau)
+        tau = self._driver_torque(p, v, kp, kd, t, pos_before, vel_before)
         if region is not None and not region.contains(tau, vel_before):
             mujoco.mj_setState(m, d, start, _INTEGRATION)
             self.sim_time = sim_time

@@ -20,7 +20,7 @@ from hound_deploy.errors import HoundInputError
 from hound_deploy.gait import PRESETS, GaitSpec
 from hound_deploy.interface import CONTROL_PERIOD_S
 from hound_deploy.observation import DEFAULT_TERMS, ObsTerm
-from hound_deploy.supervisor import SupervisorConfig
+from hound_deploy.supervisor import SupervisorConfig, fault_limits
 
 PI = math.pi
 
@@ -77,11 +77,11 @@ def joint_pos_barrier(mode: str, lower: tuple[float, float, float], upper: tuple
     limits less ``SupervisorConfig.joint_limit_margin``, where a deployed policy is faulted) by less
     than the relaxation ``delta``, so that what training allows never faults on the robot (the
     biped's hips, turned 90° toward their upper stop). Per kind where nothing is narrowed."""
-    margin = SupervisorConfig().joint_limit_margin + delta
+    fault_lo, fault_hi = fault_limits(SupervisorConfig())
     nominal = robot.NOMINAL_POSES[mode]
     tiled_lo, tiled_hi = np.tile(lower, 4), np.tile(upper, 4)
-    lo = np.maximum(tiled_lo, robot.JOINT_LOWER + margin - nominal)
-    hi = np.minimum(tiled_hi, robot.JOINT_UPPER - margin - nominal)
+    lo = np.maximum(tiled_lo, fault_lo + delta - nominal)
+    hi = np.minimum(tiled_hi, fault_hi - delta - nominal)
     if np.array_equal(lo, tiled_lo) and np.array_equal(hi, tiled_hi):
         return BarrierTerm("joint_pos", lower, upper, delta)
     return BarrierTerm("joint_pos", tuple(np.round(lo, 6).tolist()), tuple(np.round(hi, 6).tolist()), delta)
