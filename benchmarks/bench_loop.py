@@ -75,7 +75,7 @@ def run(policy: Path, duration: float, naive: bool, estimator: bool, rt: bool = 
             thread_robot = SimulatedHound(cfg).start()
             robot_if, others = CanRobot(cfg), ()
         clock = SleepAfterComputeClock(b.manifest.control_period) if naive else WallClock()
-        est = loop_estimator(estimator_process) if estimator else None
+        est = loop_estimator(estimator_process).ready() if estimator else None
         c = Controller(robot_if, b, clock, estimator=est,
                        idle_lead=None if naive else IDLE_LEAD_S)  # the naive loop sleeps once per tick
         # as hound-deploy: the loop's own CPU, once every thread and process runs

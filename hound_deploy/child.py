@@ -1,7 +1,8 @@
 """Helper processes of the loop (the state estimator's, the simulated robot's): what they share.
 
 - ``start_child``: start ``python -m ...`` with inherited descriptors and wait for its first
-  message on a seqpacket socket (JSON: ``{"ready": true}`` or ``{"error": ...}``);
+  message on a seqpacket socket (JSON: ``{"ready": true}`` or ``{"error": ...}``); or the two
+  halves, ``spawn_child`` then ``await_child``, with other start-up work between them;
 - ``end_child``: a bounded wait for it to end (it ends when its socket closes), then kill;
 - ``SharedRecord``: a fixed-size float64 record in shared memory (a memfd the child inherits),
   one writer, readers that never block it: a sequence counter, odd while a write is in progress
@@ -31,13 +32,23 @@ class ChildError(HoundInitError):
 
 def start_child(cmd: list[str], pass_fds: list[int], sock: socket.socket, what: str,
                 timeout: float = START_TIMEOUT_S, way_out: str = "") -> subprocess.Popen:
-    """Start ``cmd`` with ``pass_fds`` inherited and wait up to ``timeout`` [s] for its first
-    message on ``sock``; raise ``ChildError`` naming ``what`` and the child's reason unless it
-    is ready (a timeout's message ends with ``way_out``: what the user can do)."""
+    """``spawn_child`` then ``await_child``: the child, ready."""
+    return await_child(spawn_child(cmd, pass_fds, what), sock, what, timeout, way_out)
+
+
+def spawn_child(cmd: list[str], pass_fds: list[int], what: str) -> subprocess.Popen:
+    """Start ``cmd`` with ``pass_fds`` inherited; ``ChildError`` naming ``what`` if it cannot start."""
     try:
-        proc = subprocess.Popen(cmd, pass_fds=pass_fds, stdin=subprocess.DEVNULL)
+        return subprocess.Popen(cmd, pass_fds=pass_fds, stdin=subprocess.DEVNULL)
     except OSError as e:
         raise ChildError(f"{what} did not start: {e}") from None
+
+
+def await_child(proc: subprocess.Popen, sock: socket.socket, what: str, timeout: float = START_TIMEOUT_S,
+                way_out: str = "") -> subprocess.Popen:
+    """Wait up to ``timeout`` [s] for the child's first message on ``sock``; unless it is ready,
+    end it and raise ``ChildError`` naming ``what`` and the child's reason (a timeout's message
+    ends with ``way_out``: what the user can do)."""
     sock.settimeout(timeout)
     try:
         raw = sock.recv(65536)

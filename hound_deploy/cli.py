@@ -287,6 +287,10 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
             from hound_deploy.runlog import RunLog
 
             log = RunLog(args.log, ring)
+        try:  # launched first: its imports overlap the rest of the start-up; ready() below
+            estimator = loop_estimator(args.estimator_process, args.start_timeout)
+        except HoundError as e:
+            return startup_failure(e)
         try:
             opened = backend.open(can_log=str(log.can_log_path) if log else None)
         except HoundInitError as e:  # the simulated robot's process did not start
@@ -297,10 +301,6 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
                 log = None
             return _fail(str(e))
         robot_if = opened.robot
-        try:
-            estimator = loop_estimator(args.estimator_process, args.start_timeout)
-        except HoundError as e:
-            return startup_failure(e)
         controller = Controller(robot_if, policy, WallClock(), estimator=estimator,
                                 supervisor_config=SupervisorConfig(stand_up_time=args.stand_up_time),
                                 telemetry=ring, truth=opened.truth)
@@ -328,6 +328,10 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
                 dashboard = _start_dashboard(args, controller, ring, config)
             except HoundError as e:  # the dashboard's errors (its port was checked before anything started)
                 return startup_failure(e)
+        try:
+            estimator.ready()
+        except HoundError as e:
+            return startup_failure(e)
         if log:
             log.follow("transition", controller.supervisor.transitions, lambda x: x.to_dict())
             log.follow("fault", controller.supervisor.faults)

@@ -95,6 +95,11 @@ class Estimator(ABC):
         part of ``dt`` not used, which the caller adds to the next call's. Default: none of it."""
         return dt
 
+    def ready(self) -> "Estimator":
+        """Wait until it can take readings (an estimator process: until its child answered);
+        an in-process estimator is ready at once. Returns itself."""
+        return self
+
     def close(self) -> None:
         """Release what it holds (a process, shared memory); nothing for an in-process estimator."""
 

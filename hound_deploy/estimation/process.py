@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from hound_deploy.errors import HoundInputError
-from hound_deploy.child import START_TIMEOUT_S, ChildError, SharedRecord, end_child, start_child
+from hound_deploy.child import START_TIMEOUT_S, ChildError, SharedRecord, await_child, end_child, spawn_child
 from hound_deploy.estimation.base import N_LEGS, Estimate, Estimator
 from hound_deploy.gait import GaitState
 from hound_deploy.interface import RobotState
@@ -116,16 +116,18 @@ class EstimateBuffer:
 
 
 class ProcessEstimator(Estimator):
-    """The estimator ``name`` (``ESTIMATORS``) with ``config`` (a TOML path or None) in a child
+    """The estimator ``name`` (``ESTIMATOR_CLASSES``) with ``config`` (a TOML path or None) in a child
     process; ``update`` returns the estimate of the previous reading (see the module)."""
+
+    WHAT = "the estimator's process"
 
     def __init__(self, name: str = "linear_kf", config: str | Path | None = None, max_age: float = 0.05,
                  start_timeout: float = START_TIMEOUT_S) -> None:
         """``start_timeout`` [s]: how long ``start`` waits for the child's ready message."""
-        from hound_deploy.estimation import ESTIMATORS
+        from hound_deploy.estimation import ESTIMATOR_CLASSES
 
-        if name not in ESTIMATORS:
-            raise HoundInputError(f"unknown estimator {name!r}; known: {sorted(ESTIMATORS)}")
+        if name not in ESTIMATOR_CLASSES:
+            raise HoundInputError(f"unknown estimator {name!r}; known: {sorted(ESTIMATOR_CLASSES)}")
         self.inner, self.config, self.max_age, self.start_timeout = name, config, max_age, start_timeout
         self.name = f"{name} (own process)"
         self.proc: subprocess.Popen | None = None
@@ -143,7 +145,12 @@ class ProcessEstimator(Estimator):
         return self.proc.pid if self.proc is not None else None
 
     def start(self) -> "ProcessEstimator":
-        """Start the child; raises ``ChildError`` (a RuntimeError) naming the problem if it does not answer."""
+        """``launch`` then ``ready``: the child, answering."""
+        return self.launch().ready()
+
+    def launch(self) -> "ProcessEstimator":
+        """Start the child, not waiting for it (``ready`` does): the caller's other start-up work
+        overlaps the child's imports. ``ChildError`` if it cannot start."""
         mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         out_fd = EstimateBuffer.create()
         cmd = [sys.executable, "-m", "hound_deploy.estimation.process", "--socket-fd", str(theirs.fileno()),
@@ -152,15 +159,27 @@ class ProcessEstimator(Estimator):
             cmd += ["--config", str(self.config)]
         self._sock, self._out = mine, EstimateBuffer(out_fd)
         try:
-            self.proc = start_child(cmd, [theirs.fileno(), out_fd], mine, "the estimator's process",
-                                    timeout=self.start_timeout, way_out=START_WAY_OUT)
+            self.proc = spawn_child(cmd, [theirs.fileno(), out_fd], self.WHAT)
         except ChildError:
             self.close()
             raise
         finally:
             theirs.close()
             os.close(out_fd)
-        mine.setblocking(False)
+        return self
+
+    def ready(self) -> "ProcessEstimator":
+        """Wait up to ``start_timeout`` for the launched child's ready message; ``ChildError``
+        (a RuntimeError) naming the problem if it does not answer (the child is ended)."""
+        if self.proc is None or self._sock is None:
+            raise RuntimeError("ProcessEstimator.ready() before launch()")
+        try:
+            await_child(self.proc, self._sock, self.WHAT, timeout=self.start_timeout, way_out=START_WAY_OUT)
+        except ChildError:
+            self.proc = None  # ended by await_child
+            self.close()
+            raise
+        self._sock.setblocking(False)
         return self
 
     # --- the Estimator interface ---------------------------------------------------------------

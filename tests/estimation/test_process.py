@@ -123,3 +123,19 @@ def test_a_write_that_never_completes_is_not_read(readings):
         assert buf.read("linear_kf") is None
     finally:
         buf.close()
+
+
+def test_the_loop_side_of_a_process_estimator_never_imports_the_filters():
+    """The parent of an estimator process needs no filterpy (it imports scipy.stats: seconds on a
+    slow computer, all of it start-up), and the estimator names match their classes."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from hound_deploy.estimation.process import ProcessEstimator; "
+            "e = ProcessEstimator('linear_kf').start(); e.close(); print(sorted(m for m in sys.modules if m.split('.')[0] in ('filterpy', 'scipy')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
+    from hound_deploy.estimation import ESTIMATORS
+
+    assert {n: c.name for n, c in ESTIMATORS.items()} == {n: n for n in ESTIMATORS}
