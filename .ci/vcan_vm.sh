@@ -201,9 +201,12 @@ log "booting $KERNEL (cpus=$CPUS mem=$MEMORY, no KVM) to run: $*"
 : >"$VMLOG"
 t0=$SECONDS
 # stdin from /dev/null, stdout+stderr into a pipe (see note above); timeout
-# kills the whole process group (vng -> virtme-run -> qemu).
+# kills the whole process group (vng -> virtme-run -> qemu). The host's file
+# system goes in over virtiofs (qemu's virtiofsd; vng falls back to 9p without
+# it): under emulation a process's imports took 2-3x as long over 9p
+# (`import numpy` 49 s cold against 18 s, 2026-12-21).
 timeout -k 15 "$TOTAL_TIMEOUT" \
-    "$VNG" --disable-kvm --force-9p --cpus "$CPUS" --memory "$MEMORY" \
+    "$VNG" --disable-kvm --cpus "$CPUS" --memory "$MEMORY" \
     --run "$KERNEL" --user root --rwdir "$PWD" \
     --exec "bash $GUEST_SH" \
     </dev/null > >(tee -a "$VMLOG") 2>&1 &

@@ -104,22 +104,41 @@ OVERRUN_SHARE_SLOW = 0.05
 """A run with more of its ticks overrunning than this was on a machine too slow for the loop."""
 
 
-def slow_machine_hint(result, period: float, simulated: bool) -> str | None:
-    """What to change when the loop could not keep its deadlines (None when it did): against a
-    simulated robot, the realtime factor at which this run's compute p99 fits; on a robot, that
-    this computer is too slow."""
+def slow_machine_hint(result, period: float, simulated: bool, startup: dict | None = None) -> str | None:
+    """One line, what to change, when the loop could not keep its deadlines (None when it did):
+    its ticks overran, or it faulted on timing (``faults.TIMING_KINDS``) after the drivers had
+    answered enter-motor-mode later than the reply deadline (``startup``: ``MotorBus.startup``,
+    the start-up's round trip). Against a simulated robot it names the realtime factor at which
+    both fit (``timebase.HEADROOM`` of the stretched period and of the reply deadline); on a robot,
+    what is too slow."""
     import numpy as np
 
     from hound_deploy.controller import STAGES
+    from hound_deploy.faults import TIMING_KINDS
 
-    if result.ticks == 0 or result.overruns <= OVERRUN_SHARE_SLOW * result.ticks:
+    if result.ticks == 0:
         return None
-    p99 = float(np.percentile(result.stage_times[:, STAGES.index("compute")], 99))
-    said = (f"{result.overruns} of {result.ticks} ticks overran (compute p99 {1e3 * p99:.1f} ms against a "
-            f"{1e3 * period / timebase.factor():.1f} ms period)")
+    said, fits = [], []
+    if result.overruns > OVERRUN_SHARE_SLOW * result.ticks:
+        p99 = float(np.percentile(result.stage_times[:, STAGES.index("compute")], 99))
+        said.append(f"{result.overruns} of {result.ticks} ticks overran (compute p99 {1e3 * p99:.1f} ms against a "
+                    f"{1e3 * period / timebase.factor():.1f} ms period)")
+        fits.append(timebase.factor_for(p99, period))
+    replies = (startup or {}).get("reply_ms") or {}
+    deadline = (startup or {}).get("reply_deadline_ms", math.inf)
+    slowest = max(replies.values(), default=0.0)
+    timing = sorted({f["kind"] for f in result.faults} & TIMING_KINDS)
+    if timing and slowest > deadline:
+        said.append(f"the run faulted on {', '.join(timing)} after the drivers had answered enter-motor-mode in up "
+                    f"to {slowest:.1f} ms against the config's {deadline:.1f} ms reply deadline")
+        fits.append(timebase.factor_for(slowest / 1e3 / timebase.factor(), deadline / 1e3))
+    if not said:
+        return None
+    said = "; ".join(said)
     if not simulated:
-        return f"{said}: this computer cannot keep the loop's deadlines (README: 'On a slow machine')"
-    f = timebase.factor_for(p99, period)
+        return (f"{said}: this computer or bus cannot keep the loop's deadlines (a late bus: raise reply_timeout "
+                "and miss_budget in a copy of the config, --config; README: 'On a slow machine')")
+    f = min(fits)
     f = f if f < timebase.factor() else max(0.01, math.floor(50 * timebase.factor()) / 100)
     return (f"{said}: this machine is too slow for the simulated robot in real time; run both in slow motion, "
             f"e.g. HOUND_REALTIME_FACTOR={f:g} for hound-sim-robot and hound-deploy (README: 'On a slow machine')")
@@ -246,7 +265,7 @@ def _check_contract(args, policy, schedule, config) -> dict:
 def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
     from hound_deploy.clock import WallClock
     from hound_deploy.controller import Controller, timing_summary
-    from hound_deploy.realtime import CpuLatencyHold, LoopCpu, configure, cpu_model, scheduler_name
+    from hound_deploy.realtime import LOOP_PRIORITY, CpuLatencyHold, LoopCpu, configure, cpu_model, scheduler_name
     from hound_deploy.estimation import loop_estimator
     from hound_deploy.supervisor import SupervisorConfig
     from hound_deploy.telemetry import TelemetryRing
@@ -256,7 +275,7 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
     # go just below it) and the dashboard process goes back to normal. The loop's CPU is reserved
     # last, once every thread and the simulated robot run.
     rt = args.rt is not False
-    rt_warnings = configure(80 if rt else None, rt)
+    rt_warnings = configure(LOOP_PRIORITY if rt else None, rt)
     for w in rt_warnings if args.rt else []:
         print(f"hound-deploy: warning: {w}", file=sys.stderr)
     scheduler = scheduler_name()
@@ -384,16 +403,15 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
         if log:
             log.close(report)
             log = None
-        if (report["startup"] or {}).get("warning"):
-            print(f"hound-deploy: warning: {report['startup']['warning']}", file=sys.stderr)
         tm = report["timing_ms"]
         print(f"hound-deploy: {result.ticks} ticks, {result.overruns} overruns, {result.skipped} skipped, compute p99 "
               f"{tm['compute'].get('p99', float('nan')):.3f} ms, period error p99 "
               f"{tm['period_error'].get('p99', float('nan')):.3f} ms, final {result.final_mode}, "
               f"{len(result.faults)} faults" + "".join(f"\n  fault at tick {f['tick']}: {f['reason']}"
                                                         for f in result.faults), flush=True)
-        if hint := slow_machine_hint(result, policy.manifest.control_period, backend.simulated):
-            print(f"hound-deploy: {hint}", file=sys.stderr)
+        hint = slow_machine_hint(result, policy.manifest.control_period, backend.simulated, report["startup"])
+        if hint or (report["startup"] or {}).get("warning"):  # one line: the hint covers a slow start-up
+            print(f"hound-deploy: {hint or 'warning: ' + report['startup']['warning']}", file=sys.stderr)
         return 3 if result.faults else 0
     finally:
         if log:

@@ -25,6 +25,8 @@ KINDS = {
     "estop": "e-stop",
 }
 """Fault kinds and the words their reasons start with."""
+TIMING_KINDS = frozenset({"missing_replies", "stale_imu", "overrun_streak"})
+"""The kinds a computer too slow for the loop's deadlines causes (a bus or a robot can cause them too)."""
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,8 @@ import threading
 from hound_deploy.errors import HoundInputError
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
+LOOP_PRIORITY = 80
+"""SCHED_FIFO priority of ``hound-deploy``'s loop; its helpers and a simulated robot run below it."""
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 
 

@@ -21,11 +21,14 @@ later exchange's window looking on time, and from timing and counts alone it can
 an on-time reply after lost ones. A **probe** tells them apart: now and then (``probe_every``
 exchanges, per motor in turn) a motor's command goes out twice, so its drivers answer twice. Both
 answers in the same window: the motor is in step. The pair arriving d windows later (d ≤
-``PROBE_HORIZON``), or late between windows: its replies are d exchanges late; they count as out of step (not fresh, so
-the miss budget makes the motor stale, with the reason) and it is probed every ``PROBE_HORIZON`` + 1
-exchanges until a probe's pair comes back in its own window (as is a motor whose probe's pair was
-lost: nothing was learnt). The duplicate is the same command, so the driver's
-setpoint is unchanged; it adds one frame and one reply per probe.
+``PROBE_HORIZON``), or between windows but within one reply window of the next exchange's send
+(nearly a whole exchange late, so jitter lands replies in later windows): its replies are d (at
+least 1) exchanges late; they count as out of step (not fresh, so the miss budget makes the motor
+stale, with the reason) and it is probed every ``PROBE_HORIZON`` + 1 exchanges until a probe's
+pair comes back in its own window (as is a motor whose probe's pair was lost: nothing was
+learnt). A pair merely late (after its window, well before the next send: a slow or loaded host)
+says nothing of the step: its replies miss their windows by their timing alone. The duplicate is
+the same command, so the driver's setpoint is unchanged; it adds one frame and one reply per probe.
 
 The protocol code (``hw.protocol``) never sees a bus; this module never sees joint space.
 """
@@ -261,6 +264,9 @@ class MotorBus:
         self._next_probe = np.arange(len(self.ids)) % max(config.probe_every, 1)  # exchange number
         self._late_in_probe = np.zeros(len(self.ids), dtype=np.int64)  # late replies since the motor's probe
         self._probe_sent = np.zeros(len(self.ids), dtype=np.int64)  # exchange number of the motor's last probe
+        self._probe_sent_at = np.full(len(self.ids), np.nan)  # robot time [s] of the motor's last probe
+        self._last_command_at = math.nan  # robot time [s] of the last command exchange's send
+        self._command_interval = CONTROL_PERIOD_S  # s between the last two command exchanges' sends
         self._rx = _Receiver(self._bus_list, self.channels, frame_log)
         self._pending: _Pending | None = None
         self._last = None
@@ -357,10 +363,16 @@ class MotorBus:
 
     def _after_probe_window(self, p: _Pending, idx: int, stamp: float) -> bool:
         """A late reply of motor idx arrived between its probe's window and the next exchange's
-        send (``p`` the exchange being collected): none but the probe's can be that late and no later."""
+        send (``p`` the exchange being collected; none but the probe's can be that late and no
+        later), within one reply window of that send: nearly a whole exchange late, so that
+        jitter lands the motor's replies in later windows. A reply late by less only misses its
+        window (a slow or loaded host), which its timing says already: no sign of being out of step."""
         if p.probed[idx]:
-            return stamp > p.deadline
-        return self._probe_sent[idx] == self.exchanges - 2 and self._probe_age[idx] >= 0 and stamp < p.sent_at[idx]
+            after, next_send = stamp > p.deadline, self._probe_sent_at[idx] + self._command_interval
+        else:
+            after = self._probe_sent[idx] == self.exchanges - 2 and self._probe_age[idx] >= 0 and stamp < p.sent_at[idx]
+            next_send = p.sent_at[idx]
+        return after and stamp > next_send - self.config.reply_timeout
 
     @property
     def final(self) -> MotorReadings | None:
@@ -395,6 +407,12 @@ class MotorBus:
                 motors, frames = np.concatenate([motors, twice]), np.concatenate([frames, frames[twice]])
         self._send_error = None
         sent_at = self._send(motors, frames)
+        if probe:
+            first = float(np.nanmin(sent_at)) if np.isfinite(sent_at).any() else math.nan
+            if math.isfinite(first - self._last_command_at):
+                self._command_interval = first - self._last_command_at
+            self._last_command_at = first
+            self._probe_sent_at[probed] = sent_at[probed]
         faults = [f"bus {self._send_error}"] if self._send_error else []
         self._pending = _Pending(motors, sent_at, timebase.now() + timeout, faults, bus_error=bool(faults),
                                  probed=probed)

@@ -393,6 +393,11 @@ def sim_robot_parser() -> argparse.ArgumentParser:
     p.add_argument("--set-zero-dead-time", type=float, default=0.0, metavar="S",
                    help="seconds a driver ignores every frame after answering set-zero (default 0: it answers "
                         "and goes on at once, as the public motor-controller firmware)")
+    p.add_argument("--rt", action=argparse.BooleanOptionalAction, default=None,
+                   help="the drivers' and the physics' threads SCHED_FIFO just below a hound-deploy loop (79, 78: "
+                        "where hound-deploy --hw sim puts them), above the loop's estimator process and every "
+                        "normal-priority process, as a robot's drivers are never delayed by the host's work. "
+                        "Default: on where permitted (root or an rtprio limit); --rt warns when refused")
     p.add_argument("--control", action="store_true",
                    help="read commands on stdin, one per line: 'fault SPEC', 'status' (prints one JSON line), "
                         "'reply-bytes 6|8', 'quit'")
@@ -433,6 +438,7 @@ def _control_loop(sim, stop: threading.Event) -> None:
 def sim_robot_main(argv: list[str] | None = None) -> int:
     args = sim_robot_parser().parse_args(argv)
     from hw.config import load_config
+    from hound_deploy.realtime import LOOP_PRIORITY, configure, normal_priority
     from sim2sim.bus_robot import SimulatedHound, validate_fault
 
     try:
@@ -458,9 +464,14 @@ def sim_robot_main(argv: list[str] | None = None) -> int:
     pending = sorted(args.fault)
     if args.control:
         threading.Thread(target=_control_loop, args=(sim, stop), daemon=True, name="sim-control").start()
+    refused = configure(LOOP_PRIORITY if args.rt is not False else None)  # the threads started next go below it
+    for w in refused if args.rt else []:
+        print(f"hound-sim-robot: warning: {w}", file=sys.stderr)
     with sim:
+        normal_priority()  # this thread only waits
         slow = f", slow motion at {factor:g}x real time" if factor < 1 else ""
-        print(f"hound-sim-robot: serving {len(sim.ids)} motors and the IMU on {args.can} ({args.interface}){slow}",
+        rt = ", SCHED_FIFO" if args.rt is not False and not refused else ""
+        print(f"hound-sim-robot: serving {len(sim.ids)} motors and the IMU on {args.can} ({args.interface}){slow}{rt}",
               flush=True)
         t0 = timebase.now()  # fault times and the duration are simulated seconds
         while not stop.is_set():

@@ -71,6 +71,26 @@ def test_the_hint_names_the_factor_that_fits(restore_factor):
     assert "HOUND_REALTIME_FACTOR=0.1 " in slow_machine_hint(_result(overruns=900, compute_s=0.005), 0.01, True)
 
 
+def test_late_drivers_at_start_up_and_a_timing_fault_name_the_factor_their_round_trip_fits(restore_factor):
+    timebase.set_factor(0.05)
+    startup = {"reply_deadline_ms": 2.0, "reply_ms": {"RH_roll": 4.0, "LF_knee": 3.0}}  # 80 ms on the wall
+    late = _result(overruns=0, compute_s=0.001)
+    assert slow_machine_hint(late, 0.01, True, startup) is None  # slow, and yet no fault: nothing to change
+    late.faults = [{"kind": "missing_replies", "reason": "missing motor replies past budget: RH_knee"}]
+    hint = slow_machine_hint(late, 0.01, True, startup)
+    # 80 ms of round trip fits 60 % of a 2 ms deadline stretched to 0.0012 / 0.08: factor 0.01
+    assert "missing_replies" in hint and "4.0 ms against the config's 2.0 ms" in hint and "=0.01 " in hint, hint
+    on_time = startup | {"reply_ms": {"RH_roll": 1.0}}
+    assert slow_machine_hint(late, 0.01, True, on_time) is None  # the replies were on time: not the machine
+    late.faults = [{"kind": "tilt", "reason": "tilt"}]
+    assert slow_machine_hint(late, 0.01, True, startup) is None  # not a timing fault
+    both = _result(overruns=900, compute_s=0.4)  # compute fits 0.01 at most: the slower of the two
+    both.faults = [{"kind": "overrun_streak", "reason": "loop overrun streak"}]
+    assert "=0.01 " in slow_machine_hint(both, 0.01, True, startup)
+    assert "raise reply_timeout" in slow_machine_hint(late.__class__(**{**late.__dict__, "faults": both.faults}),
+                                                      0.01, False, startup)
+
+
 def test_a_real_adapter_is_never_slowed_down():
     env = os.environ | {timebase.ENV_VAR: "0.5"}
     r = subprocess.run([*DEPLOY, "--hw", "can0", "--no-dashboard", "--duration", "1"], capture_output=True,

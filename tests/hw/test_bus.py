@@ -243,6 +243,33 @@ def test_replies_whole_exchanges_late_are_found_out_of_step(probes, rig):
         assert s.motor_fresh.all() and not any("late" in f for f in s.faults), s.faults
 
 
+def test_replies_merely_late_are_late_not_out_of_step(probes, can_channel):
+    """A slow host's replies that miss their window by a little (well before the next exchange's
+    send) are late by their timing; a probe's pair among them says nothing of the step, so no
+    motor is judged out of step (each was, for five exchanges a probe, and went stale) and fresh
+    replies count again as soon as the delay is gone."""
+    import dataclasses
+
+    cfg = dataclasses.replace(_config(can_channel), reply_timeout=0.004)
+    sim = start_sim(cfg)
+    r = CanRobot(cfg)
+    try:
+        r.start()
+        hold = JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD)
+        _run(r, hold, 10)
+        before = r.health()["motors"]
+        sim.apply("delay=0.006")  # past the 4 ms window, 10 ms before the next send (20 ms period)
+        _run(r, hold, 3 * r.config.probe_every)
+        h = r.health()["motors"]
+        late = sum(h[j]["late"] - before[j]["late"] for j in h)
+        out = sum(h[j]["out_of_step"] - before[j]["out_of_step"] for j in h)
+        assert late >= 0.5 * 12 * 3 * r.config.probe_every, h  # (a loaded host misses some more)
+        assert out <= 0.05 * late, h  # (a stall of a whole window on a loaded host may mark one for a moment)
+    finally:
+        r.stop()
+        sim.close()
+
+
 def test_probes_leave_lost_replies_lost(probes, rig):
     """Dropped replies are misses, not a delay: a probe whose pair is incomplete is given up, and
     motors are not judged out of step (a one-behind match after a loss would make every later

@@ -8,12 +8,10 @@ duration through DAMPING → STAND_UP → POLICY → DAMPING → DISABLED with n
 
 Run it where the loop can keep its 10 ms deadlines: a Linux machine with the vcan module (``sudo
 modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0; HOUND_VCAN=vcan0 pytest -m
-realtime_vcan``), or a slow one with ``HOUND_REALTIME_FACTOR`` set (README: "On a slow machine").
-CI's VM emulates its CPUs in software (one MuJoCo step ~2.4 ms, Python ~26× slower): at
-``HOUND_REALTIME_FACTOR=0.1`` the simulated drivers' last reply of an exchange comes 19 ms (median)
-to 51 ms (wall) after its command against a 20 ms window (``benchmarks/bench_sim_robot_exchange.py``),
-so the stand run misses replies, and at 0.03 one 10 s run outlasts this test's 600 s,
-so CI leaves this out (``-m "socketcan and not realtime_vcan"``).
+realtime_vcan``), or a slow one with ``HOUND_REALTIME_FACTOR`` exported for the whole sequence
+(README: "On a slow machine"), as CI does in its VM: it emulates its CPUs in software (one
+MuJoCo step ~2.4 ms, Python ~26× slower), and runs this test on its own, after the rest of the
+SocketCAN suite, at the factor that machine fits (``.ci/run``).
 """
 
 from __future__ import annotations
@@ -28,13 +26,17 @@ from pathlib import Path
 
 import pytest
 
+from hound_deploy import timebase
+from hound_deploy.faults import TIMING_KINDS
+
 IFACE = os.environ.get("HOUND_VCAN", "").strip()
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.socketcan, pytest.mark.realtime_vcan, pytest.mark.skipif(
     not IFACE or not Path("/sys/class/net", IFACE).exists(), reason="needs a real vcan0 (run via .ci/vcan_vm.sh)")]
 
-TIMING_FAULTS = {"overrun_streak", "missing_replies", "stale_imu"}
-"""Fault kinds a machine too slow for the loop's deadlines causes (and nothing else does)."""
+START_ALLOWANCE_S = 900
+"""Wall seconds a deploy run may take beyond its stretched duration (imports and start-up: minutes
+in CI's emulated VM)."""
 PATH = ["DISABLED", "DAMPING", "STAND_UP", "POLICY", "DAMPING", "DISABLED"]
 
 
@@ -60,19 +62,20 @@ def test_readme_vcan0_sequence_end_to_end(tmp_path):
             argv = shlex.split(line)
             report = Path(ROOT, argv[argv.index("--report") + 1])
             report.unlink(missing_ok=True)
-            r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=600)
+            duration = float(argv[argv.index("--duration") + 1])
+            r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True,
+                               timeout=duration / timebase.from_environment() + START_ALLOWANCE_S)
             print(line, "->", r.returncode, "\n", r.stdout, r.stderr)
             assert r.returncode in (0, 3), r.stderr  # 3: ended on a fault (timing only, checked below)
             rep = json.loads(report.read_text())
             report.unlink()
-            duration = float(argv[argv.index("--duration") + 1])
             states = [rep["transitions"][0]["src"]] + [t["dst"] for t in rep["transitions"]]
             kinds = sorted(f.get("kind", "?") for f in rep["faults"])
             print(f"report: {rep['ticks']} ticks at {rep['realtime_factor']:g}x real time, states {states}, "
                   f"faults {kinds}, overruns {rep['overruns']}, startup {rep['startup'].get('warning', 'on time')}")
             assert rep["stopped_by"] == "duration" and rep["ticks"] >= 0.9 * duration / rep["control_period_s"]
             assert states == PATH, states
-            assert set(kinds) <= TIMING_FAULTS, rep["faults"]
+            assert set(kinds) <= TIMING_KINDS, rep["faults"]
     finally:
         sim.send_signal(signal.SIGINT)
         sim.wait(timeout=60)
