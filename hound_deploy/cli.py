@@ -108,9 +108,10 @@ def slow_machine_hint(result, period: float, simulated: bool, startup: dict | No
     """One line, what to change, when the loop could not keep its deadlines (None when it did):
     its ticks overran, or it faulted on timing (``faults.TIMING_KINDS``) after the drivers had
     answered enter-motor-mode later than the reply deadline (``startup``: ``MotorBus.startup``,
-    the start-up's round trip). Against a simulated robot it names the realtime factor at which
-    both fit (``timebase.HEADROOM`` of the stretched period and of the reply deadline); on a robot,
-    what is too slow."""
+    the start-up's round trip), or a simulated robot fell silent as a whole (``_machine_stall``).
+    Against a simulated robot it names the realtime factor at which both fit
+    (``timebase.HEADROOM`` of the stretched period and of the reply deadline; half the present
+    one where no figure says more); on a robot, what is too slow."""
     import numpy as np
 
     from hound_deploy.controller import STAGES
@@ -132,6 +133,9 @@ def slow_machine_hint(result, period: float, simulated: bool, startup: dict | No
         said.append(f"the run faulted on {', '.join(timing)} after the drivers had answered enter-motor-mode in up "
                     f"to {slowest:.1f} ms against the config's {deadline:.1f} ms reply deadline")
         fits.append(timebase.factor_for(slowest / 1e3 / timebase.factor(), deadline / 1e3))
+    elif simulated and not said and (stalled := _machine_stall(result.faults)):
+        said.append(f"the run faulted on {stalled} (the whole simulated robot fell silent: a stall of this machine)")
+        fits.append(timebase.factor())  # no figure to fit: slower than now (below)
     if not said:
         return None
     said = "; ".join(said)
@@ -142,6 +146,20 @@ def slow_machine_hint(result, period: float, simulated: bool, startup: dict | No
     f = f if f < timebase.factor() else max(0.01, math.floor(50 * timebase.factor()) / 100)
     return (f"{said}: this machine is too slow for the simulated robot in real time; run both in slow motion, "
             f"e.g. HOUND_REALTIME_FACTOR={f:g} for hound-sim-robot and hound-deploy (README: 'On a slow machine')")
+
+
+def _machine_stall(faults: list[dict]) -> str | None:
+    """A timing fault that a stall of the machine running a simulated robot causes, not one of its
+    motors or the bus (those name one motor or a few): missing replies of at least half the
+    motors at once, a stale IMU, an overrun streak. The fault's reason, or None."""
+    from hound_deploy.robot import JOINT_NAMES
+
+    for f in faults:
+        kind = f.get("kind")
+        if (kind == "missing_replies" and 2 * len(f.get("motors", ())) >= len(JOINT_NAMES)) \
+                or kind in ("stale_imu", "overrun_streak"):
+            return f.get("reason", kind)
+    return None
 
 
 def _fail(msg: str, code: int = EXIT_INPUT) -> int:

@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from hound_deploy import timebase
+from hound_deploy import robot, timebase
 from hound_deploy.cli import slow_machine_hint
 from hound_deploy.controller import STAGES, RunResult
 from hound_deploy.errors import HoundInputError
@@ -87,6 +87,12 @@ def test_late_drivers_at_start_up_and_a_timing_fault_name_the_factor_their_round
     both = _result(overruns=900, compute_s=0.4)  # compute fits 0.01 at most: the slower of the two
     both.faults = [{"kind": "overrun_streak", "reason": "loop overrun streak"}]
     assert "=0.01 " in slow_machine_hint(both, 0.01, True, startup)
+    stall = _result(overruns=7, compute_s=0.001)  # replies on time at start-up, 1 % overruns: no figure
+    stall.faults = [{"kind": "missing_replies", "motors": list(robot.JOINT_NAMES[3:]), "reason": "missing motor ..."}]
+    assert "fell silent" in slow_machine_hint(stall, 0.01, True, on_time) and "=0.02 " in \
+        slow_machine_hint(stall, 0.01, True, on_time)  # half the present 0.05
+    stall.faults = [{"kind": "missing_replies", "motors": ["RH_hip"], "reason": "missing motor replies: RH_hip"}]
+    assert slow_machine_hint(stall, 0.01, True, on_time) is None  # one motor: that motor, not the machine
     assert "raise reply_timeout" in slow_machine_hint(late.__class__(**{**late.__dict__, "faults": both.faults}),
                                                       0.01, False, startup)
 
