@@ -158,6 +158,26 @@ def below_creator(levels: int) -> None:
         pass
 
 
+def start_in_background(levels: int):
+    """For a helper process that inherited SCHED_FIFO P from the loop that started it: run its
+    start-up (imports, set-up) at normal priority, so that it delays nobody else's start-up (a
+    dashboard, a simulated robot), and return a function that puts it at FIFO P − ``levels`` (at
+    least 1, ``below_creator``'s place) once it is ready. A process that inherited the default
+    scheduler keeps it, and the function does nothing."""
+    inherited = os.sched_getparam(0).sched_priority if _is_fifo() else None
+    if inherited is not None:
+        normal_priority()
+
+    def ready() -> None:
+        if inherited is not None:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, inherited - levels)))
+            except OSError:
+                pass
+
+    return ready
+
+
 def normal_priority() -> None:
     """Put the calling thread back on the default scheduler (threads inherit SCHED_FIFO from the
     thread that started them); silently nothing where that is not possible."""

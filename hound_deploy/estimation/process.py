@@ -268,6 +268,11 @@ def _gait(m: np.ndarray) -> GaitState | None:
 
 
 def _child_main(argv: list[str]) -> int:
+    from hound_deploy.realtime import start_in_background
+
+    # started by a SCHED_FIFO loop: below it and below a simulated robot's threads once ready, and
+    # its imports (seconds) at normal priority, overlapping the loop's other start-up
+    ready = start_in_background(3)
     p = argparse.ArgumentParser(prog="python -m hound_deploy.estimation.process",
                                 description="The estimator of ProcessEstimator (started by it, not by hand).")
     p.add_argument("--socket-fd", type=int, required=True)
@@ -278,14 +283,13 @@ def _child_main(argv: list[str]) -> int:
     sock = socket.socket(fileno=args.socket_fd)
     try:
         from hound_deploy.estimation import default_estimator
-        from hound_deploy.realtime import below_creator
 
         est = default_estimator(args.config, args.name)
         out = EstimateBuffer(args.estimate_fd)
     except Exception as e:  # a bad config: the parent reports it
         sock.send(json.dumps({"error": f"{type(e).__name__}: {e}"}).encode())
         return 2
-    below_creator(3)  # started by a SCHED_FIFO loop: below it and below a simulated robot's threads
+    ready()
     sock.send(b'{"ready": true}')
     done_time: float | None = None  # the parent's time of the last reading run
     while True:
