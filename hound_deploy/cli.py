@@ -324,20 +324,20 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
             from hound_deploy.runlog import RunLog
 
             log = RunLog(args.log, ring)
-        try:  # launched first: its imports overlap the rest of the start-up; ready() below
-            estimator = loop_estimator(args.estimator_process, args.start_timeout)
-        except HoundError as e:
-            return startup_failure(e)
         try:
             opened = backend.open(can_log=str(log.can_log_path) if log else None)
         except HoundInitError as e:  # the simulated robot's process did not start
             return startup_failure(e)
-        except HoundError as e:  # a channel or interface that cannot be opened: nothing was sent
+        except HoundError as e:  # a channel or interface that cannot be opened: nothing was started
             if log is not None:
                 log.discard()
                 log = None
             return _fail(str(e))
         robot_if = opened.robot
+        try:  # launched now, its imports overlapping the loop's set-up and the dashboard's; ready() below
+            estimator = loop_estimator(args.estimator_process, args.start_timeout)
+        except HoundError as e:
+            return startup_failure(e)
         controller = Controller(robot_if, policy, WallClock(), estimator=estimator,
                                 supervisor_config=SupervisorConfig(stand_up_time=args.stand_up_time),
                                 telemetry=ring, truth=opened.truth)

@@ -290,7 +290,10 @@ def _child_main(argv: list[str]) -> int:
         sock.send(json.dumps({"error": f"{type(e).__name__}: {e}"}).encode())
         return 2
     ready()
-    sock.send(b'{"ready": true}')
+    try:
+        sock.send(b'{"ready": true}')
+    except OSError:  # the parent gave up (its start-up failed): nothing to serve
+        return 0
     done_time: float | None = None  # the parent's time of the last reading run
     while True:
         batch = [sock.recv(IN_SIZE * 8)]

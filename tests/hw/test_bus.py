@@ -258,8 +258,11 @@ def test_replies_merely_late_are_late_not_out_of_step(probes, can_channel):
         hold = JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD)
         _run(r, hold, 10)
         before = r.health()["motors"]
-        sim.apply("delay=0.006")  # past the 4 ms window, 10 ms before the next send (20 ms period)
-        _run(r, hold, 3 * r.config.probe_every)
+        sim.apply("delay=0.008")  # past the 4 ms window, 42 ms before the next send (50 ms period:
+        for _ in range(3 * r.config.probe_every):  # a loaded host's jitter stays short of the next window)
+            r.write(hold)
+            time.sleep(0.05)
+        r.read()
         h = r.health()["motors"]
         late = sum(h[j]["late"] - before[j]["late"] for j in h)
         out = sum(h[j]["out_of_step"] - before[j]["out_of_step"] for j in h)
