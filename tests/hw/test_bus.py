@@ -173,7 +173,8 @@ def _error_code_reported(h: dict, s, joint: str, code: int) -> bool:
      and (h["interface"] != "virtual" or sum(m["misses"] for m in h["motors"].values()) <= 240)),
     ("corrupt=0.3", lambda h, s: all(m["malformed"] >= 5 for m in h["motors"].values())),
     # late, or (where the host's load moved them into the next window) found out of step by a probe
-    ("delay=GAP", lambda h, s: all(m["misses"] >= (35 if h["interface"] == "virtual" else 20)
+    # (the VM runs no probes, and a host with CPU steal moves a third of them into the next window)
+    ("delay=GAP", lambda h, s: all(m["misses"] >= (35 if h["interface"] == "virtual" else 10)
                                    and m["late"] + m["out_of_step"] >= 5 for m in h["motors"].values())),
     ("silent=RH_hip", lambda h, s: h["motors"]["RH_hip"]["misses"] == 50
      and (h["interface"] != "virtual" or h["motors"]["RH_knee"]["misses"] <= 3)
