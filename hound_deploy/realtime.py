@@ -152,9 +152,17 @@ def below_creator(levels: int) -> None:
     yet never delays its creator. A thread that inherited the default scheduler keeps it."""
     try:
         if _is_fifo():
-            p = os.sched_getparam(0).sched_priority
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, p - levels)))
+            _fifo_below(os.sched_getparam(0).sched_priority, levels)
     except (OSError, AttributeError):
+        pass
+
+
+def _fifo_below(priority: int, levels: int) -> None:
+    """The calling thread to SCHED_FIFO ``priority`` − ``levels`` (at least 1); silently nothing
+    where that is refused."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, priority - levels)))
+    except OSError:
         pass
 
 
@@ -170,10 +178,7 @@ def start_in_background(levels: int):
 
     def ready() -> None:
         if inherited is not None:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, inherited - levels)))
-            except OSError:
-                pass
+            _fifo_below(inherited, levels)
 
     return ready
 

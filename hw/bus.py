@@ -406,12 +406,13 @@ class MotorBus:
                 twice = np.flatnonzero(probed)
                 motors, frames = np.concatenate([motors, twice]), np.concatenate([frames, frames[twice]])
         self._send_error = None
+        if probe:
+            now = timebase.now()
+            if math.isfinite(self._last_command_at):
+                self._command_interval = now - self._last_command_at
+            self._last_command_at = now
         sent_at = self._send(motors, frames)
         if probe:
-            first = float(np.nanmin(sent_at)) if np.isfinite(sent_at).any() else math.nan
-            if math.isfinite(first - self._last_command_at):
-                self._command_interval = first - self._last_command_at
-            self._last_command_at = first
             self._probe_sent_at[probed] = sent_at[probed]
         faults = [f"bus {self._send_error}"] if self._send_error else []
         self._pending = _Pending(motors, sent_at, timebase.now() + timeout, faults, bus_error=bool(faults),
