@@ -297,10 +297,13 @@ class MotorBus:
         for k, i in enumerate(motors.tolist()):
             msg = can.Message(arbitration_id=self._motor_ids[i], data=data[k * width:(k + 1) * width],
                               is_extended_id=False, is_rx=False, timestamp=time.time(), check=False)
+            # the window opens before the send: a driver that answers at once (a simulated one of higher
+            # priority, preempting this thread inside send) stamps its reply before send returns
+            at = timebase.now()
             try:
                 self._motor_bus[i].send(msg, timeout=0.001)
                 if math.isnan(sent_at[i]):  # not for a probe's second frame: its window opens at the first
-                    sent_at[i] = timebase.now()
+                    sent_at[i] = at
                 if log is not None:
                     log(msg, self._motor_channel[i])
             except (can.CanError, OSError) as e:

@@ -167,15 +167,35 @@ def _error_code_reported(h: dict, s, joint: str, code: int) -> bool:
             and (named or (h["interface"] != "virtual" and not s.motor_fresh[i])))
 
 
+def _delay_detected(h: dict) -> bool:
+    """Replies delayed by GAP of robot time. Virtual: each lands between two reply windows: missed,
+    and late (or, where the host's load moved it into the next window, found out of step by a
+    probe). SocketCAN (CI's VM, slowed robot, no probes): GAP is DELAY_SPAN_VM exchanges of wall
+    time, so the first replies after the fault cannot be in time and each motor misses at least
+    those (the later ones land in some later window, where without probes nothing tells them from
+    fresh ones: late counts there depend on the VM's jitter and are not asserted)."""
+    if h["interface"] == "virtual":
+        return all(m["misses"] >= 35 and m["late"] + m["out_of_step"] >= 5 for m in h["motors"].values())
+    return all(m["misses"] >= DELAY_SPAN_VM - 1 for m in h["motors"].values())  # (one reply already in flight)
+
+
+def _delay_gap(interface: str) -> float:
+    """Robot time [s] that lands a reply between two exchanges' reply windows (robot time runs at
+    sim_rt of wall time: on the slowed robot the same delay spans several exchanges)."""
+    t = TIMING[interface]
+    return (t["reply_timeout"] + t["period"]) / 2
+
+
+DELAY_SPAN_VM = int(_delay_gap("socketcan") / TIMING["socketcan"]["sim_rt"] / TIMING["socketcan"]["period"]) - 1
+"""Whole exchanges the VM's delayed replies surely span (one less for exchanges stretched by its stalls)."""
+
+
 @pytest.mark.parametrize("fault, check", [
     ("drop=0.3", lambda h, s: 120 <= sum(m["misses"] for m in h["motors"].values())
      and all(m["misses"] >= 3 for m in h["motors"].values())
      and (h["interface"] != "virtual" or sum(m["misses"] for m in h["motors"].values()) <= 240)),
     ("corrupt=0.3", lambda h, s: all(m["malformed"] >= 5 for m in h["motors"].values())),
-    # late, or (where the host's load moved them into the next window) found out of step by a probe
-    # (the VM runs no probes, and a host with CPU steal moves a third of them into the next window)
-    ("delay=GAP", lambda h, s: all(m["misses"] >= (35 if h["interface"] == "virtual" else 10)
-                                   and m["late"] + m["out_of_step"] >= 5 for m in h["motors"].values())),
+    ("delay=GAP", lambda h, s: _delay_detected(h)),
     ("silent=RH_hip", lambda h, s: h["motors"]["RH_hip"]["misses"] == 50
      and (h["interface"] != "virtual" or h["motors"]["RH_knee"]["misses"] <= 3)
      and any("RH_hip (id 2): no reply" in f for f in s.faults) and not s.motor_fresh[1]),
@@ -188,9 +208,7 @@ def test_each_fault_is_detected_per_motor(rig, fault, check):
     hold = JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD)
     _run(r, hold, 20)
     r.bus.stats = {k: np.zeros_like(v) for k, v in r.bus.stats.items()}  # count from here
-    # a delay that lands replies between two exchanges' reply windows: late, never mistaken as fresh
-    gap = (r.config.reply_timeout + TIMING[r.config.interface]["period"]) / 2
-    sim.apply(fault.replace("GAP", str(gap)))
+    sim.apply(fault.replace("GAP", str(_delay_gap(r.config.interface))))
     s = _run(r, hold, 50)  # no exception escapes a tick
     h = r.health() | {"interface": r.config.interface}  # the emulated VM adds misses of its own
     assert check(h, s), (h["motors"], s.faults)
@@ -481,3 +499,42 @@ def test_candump_log_marks_the_direction_of_each_frame(tmp_path):
     assert len(sent) >= 12 * 10 and len(received) >= 12 * 5
     assert not any(m.is_rx for m in sent) and all(m.is_rx for m in received)
     assert " T\n" in log.read_text() and " R\n" in log.read_text()
+
+
+class _InstantDrivers(can.BusABC):
+    """Drivers that answer inside ``send``, before it returns (as a simulated robot of higher
+    priority does when it preempts the sender on its CPU): each reply stamped at once, then the
+    sender held up 2 ms."""
+
+    def __init__(self, cfg) -> None:
+        self.cfg, self.queue = cfg, []
+        self.ranges = dict(zip(cfg.motor_ids.tolist(), cfg.ranges))
+        super().__init__(channel="instant")
+
+    def send(self, msg, timeout=None) -> None:
+        data = protocol.encode_reply(msg.arbitration_id, 0.0, 0.0, 0.0, self.ranges[msg.arbitration_id])
+        self.queue.append(can.Message(arbitration_id=self.cfg.master_id, data=data, is_extended_id=False,
+                                      timestamp=time.time()))
+        time.sleep(0.002)
+
+    def _recv_internal(self, timeout):
+        if not self.queue and timeout:
+            time.sleep(min(timeout, 0.001))
+        return (self.queue.pop(0) if self.queue else None), False
+
+
+def test_a_reply_stamped_before_its_send_returned_is_in_time():
+    """The reply window opens before the send: a reply that a driver sent while the command's
+    send had not yet returned is fresh, not late (nor a motor that never answers at start-up)."""
+    from hw.bus import MotorBus
+
+    cfg = make_config("virtual", "instant")
+    drivers = _InstantDrivers(cfg)
+    bus = MotorBus(cfg, buses={"instant": drivers})
+    try:
+        zeros = np.zeros(12)
+        r = bus.exchange(zeros, zeros, zeros, zeros, zeros)
+        assert r.fresh.all() and bus.stats["late"].sum() == 0, bus.stats
+        assert (r.latency >= 0).all()
+    finally:
+        drivers.shutdown()
