@@ -32,13 +32,22 @@ CAN = "can"
 class RobotOptions:
     """What the user asked for: ``channels`` (None: the simulated robot), the python-can
     ``interface``, the hardware config file, faults to inject [(t s, spec)] (simulation only), and
-    ``start_timeout`` [s]: the longest wait for a helper process or for the drivers' first answers."""
+    ``start_timeout`` [s]: the longest wait for a helper process or for the drivers' first answers;
+    for the simulated robot only, ``sim_params`` (an actuator params file it plays) and
+    ``sim_fixed_base`` (its trunk held in the air, as a robot hung up on a stand)."""
 
     channels: tuple[str, ...] | None
     interface: str | None = None
     config_path: str | None = None
     sim_faults: tuple[tuple[float, str], ...] = ()
     start_timeout: float = START_TIMEOUT_S
+    sim_params: str | None = None
+    sim_fixed_base: bool = False
+
+    def simulation_only(self) -> list[str]:
+        """The options given that only a simulated robot takes, as their flags."""
+        return [flag for flag, given in (("--sim-fault", self.sim_faults), ("--sim-params", self.sim_params),
+                                         ("--sim-fixed-base", self.sim_fixed_base)) if given]
 
 
 @dataclass

@@ -39,7 +39,7 @@ def deploy_parser() -> argparse.ArgumentParser:
     p.add_argument("--interface", default=None,
                    help="python-can interface for the channels (default socketcan; 'sim' has its own link)")
     p.add_argument("--config", help="hardware TOML (default: the shipped hw/config/hound.toml)")
-    p.add_argument("--policy", default=str(DEFAULT_POLICY),
+    p.add_argument("--policy", default=None,
                    help="policy bundle: TorchScript .pt or exported .onnx (default: policies/stand.pt)")
     p.add_argument("--policy-runtime", default="auto", choices=("auto", *RUNTIMES),
                    help="how the policy is evaluated: 'auto' (default) measures each runtime that reproduces the "
@@ -57,6 +57,19 @@ def deploy_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim-fault", action="append", default=[], metavar="SPEC@T",
                    help="with --hw sim: inject a fault at T s, e.g. silent=RH_knee@5, drop=0.5@3, error=LF_hip:3@4, "
                         "imu-stale@6, bus-off@2, tilt=70@5 (repeatable)")
+    p.add_argument("--excite", metavar="SPEC",
+                   help="instead of a policy, drive joints through an identification signal around the default "
+                        "pose (the supervisor's limits active), e.g. chirp,joints=knee,amp=0.3,band=0.3-3,duration=20 "
+                        "or multisine,joints=LF_hip+LF_knee,...; with --log, the input of hound-eval sysid "
+                        "(README 'Identify your robot'). Default --duration: stand-up + signal + 1 s")
+    p.add_argument("--hung-up", action="store_true",
+                   help="the robot hangs on a stand, feet off the ground: no height or state-estimate checks "
+                        "(the estimate is still logged); implied by --sim-fixed-base")
+    p.add_argument("--sim-params", metavar="TOML",
+                   help="with --hw sim: actuator figures the simulated robot plays instead of the robot file's "
+                        "(armature, damping, friction, reply latency: README 'Identify your robot')")
+    p.add_argument("--sim-fixed-base", action="store_true",
+                   help="with --hw sim: the trunk held 1 m above the ground, as a robot hung up on a stand")
     p.add_argument("--stand-up-time", type=float, default=2.0, help="seconds to interpolate to the default pose")
     p.add_argument("--start-timeout", type=float, default=None, metavar="S",
                    help="the longest wait [wall s] for each part of the start-up: a helper process's ready message "
@@ -213,7 +226,7 @@ def _deploy(argv: list[str] | None) -> int:
     except CommandError as e:
         return _fail(str(e))
     try:
-        policy = bundle_mod.load(args.policy, runtime=args.policy_runtime)
+        policy = _policy(args)
         _check_outputs(args)
     except HoundError as e:
         return _fail(str(e))
@@ -232,7 +245,8 @@ def _deploy(argv: list[str] | None) -> int:
     try:
         backend = robot_backend(args.hw)
         backend.prepare(RobotOptions(None if args.hw == "sim" else tuple(args.hw.split(",")), args.interface,
-                                     args.config, tuple(sorted(sim_faults)), args.start_timeout))
+                                     args.config, tuple(sorted(sim_faults)), args.start_timeout,
+                                     args.sim_params, args.sim_fixed_base))
         if backend.config.reply_timeout >= policy.manifest.control_period:
             raise HoundInputError(f"the config's reply_timeout {backend.config.reply_timeout:g} s is not shorter than "
                                   f"the policy's {policy.manifest.control_period:g} s control period")
@@ -242,6 +256,24 @@ def _deploy(argv: list[str] | None) -> int:
     except HoundError as e:
         return _fail(str(e))
     return _run(args, policy, schedule, backend, tuple(sorted(sim_faults)), contract)
+
+
+def _policy(args):
+    """The bundle to run: ``--policy``'s, or the ``--excite`` spec's (then the default duration
+    covers the stand-up and the signal)."""
+    from hound_deploy import bundle
+
+    if not args.excite:
+        return bundle.load(args.policy or DEFAULT_POLICY, runtime=args.policy_runtime)
+    from hound_deploy.excitation import ExcitationBundle, ExcitationSpec
+
+    if args.policy:
+        raise HoundInputError("--excite plays its own signal instead of a policy: drop --policy")
+
+    spec = ExcitationSpec.parse(args.excite)
+    if args.duration is None:
+        args.duration = args.stand_up_time + spec.duration + 1.0
+    return ExcitationBundle(spec)
 
 
 def _check_contract(args, policy, schedule, config) -> dict:
@@ -339,7 +371,8 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
         except HoundError as e:
             return startup_failure(e)
         controller = Controller(robot_if, policy, WallClock(), estimator=estimator,
-                                supervisor_config=SupervisorConfig(stand_up_time=args.stand_up_time),
+                                supervisor_config=SupervisorConfig(stand_up_time=args.stand_up_time,
+                                                                   hung_up=args.hung_up or args.sim_fixed_base),
                                 telemetry=ring, truth=opened.truth)
         stop: dict[str, str] = {}
         injected: list[dict] = []
@@ -397,6 +430,7 @@ def _run(args, policy, schedule, backend, sim_faults, contract: dict) -> int:
                 dashboard.stop()
         report = {
             "policy": str(policy.path), "hw": args.hw, "interface": config.interface,
+            "excitation": policy.manifest.provenance.get("excitation"), "hung_up": controller.supervisor.config.hung_up,
             "control_period_s": policy.manifest.control_period, "realtime_factor": timebase.factor(),
             "ticks": result.ticks,
             "overruns": result.overruns, "skipped_ticks": result.skipped, "final_state": result.final_mode,

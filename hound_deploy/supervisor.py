@@ -50,6 +50,7 @@ class SupervisorConfig:
     overrun_streak: int = 5  # consecutive overrun ticks that are a fault
     stale_motors_allowed: int = 0  # motors past their miss budget tolerated at once
     estimate_invalid_s: float = 0.5  # s the state estimate may stay invalid in POLICY (a dead estimator)
+    hung_up: bool = False  # the robot hangs on a stand, feet off the ground: no height or estimate checks
 
 
 def target_limits(config: SupervisorConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -192,7 +193,7 @@ class SafetySupervisor:
             if near.any():
                 names = tuple(robot.JOINT_NAMES[i] for i in np.flatnonzero(near))
                 found.append(Fault("joint_limit", ", ".join(names), names))
-        if estimate is not None and self.mode == Mode.POLICY:
+        if estimate is not None and self.mode == Mode.POLICY and not self.config.hung_up:
             if getattr(estimate, "valid", False):
                 self._estimate_valid_t = t
                 lo, hi = self.height_range

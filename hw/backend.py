@@ -34,8 +34,8 @@ class CanBackend(RobotBackend):
     config: HardwareConfig
 
     def prepare(self, options: RobotOptions) -> None:
-        if options.sim_faults:
-            raise HoundInputError("--sim-fault needs --hw sim")
+        if flags := options.simulation_only():
+            raise HoundInputError(f"{', '.join(flags)} needs --hw sim")
         self.config = load_config(options.config_path).with_channels(list(options.channels),
                                                                      options.interface or DEFAULT_INTERFACE)
         self.start_timeout = options.start_timeout

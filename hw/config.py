@@ -8,7 +8,6 @@ they drive (``hound_deploy.robot.JOINT_NAMES``).
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -16,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from hound_deploy.errors import HoundInputError
+from hound_deploy.userfiles import finite_number, read_toml
 from hound_deploy.robot import JOINT_KINDS, JOINT_NAMES
 from hw.protocol import MotorRange, ProtocolError
 
@@ -45,9 +45,7 @@ def _integer(x: Any, name: str) -> int:
 
 def _real(x: Any, name: str) -> float:
     """A finite number from TOML (not a bool or a string)."""
-    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-        raise ConfigError(f"{name} must be a finite number, got {x!r}")
-    return float(x)
+    return finite_number(x, name, ConfigError)
 
 
 @dataclass(frozen=True)
@@ -167,16 +165,7 @@ class HardwareConfig:
 def load_config(path: str | Path | None = None) -> HardwareConfig:
     """Read a hardware TOML file (default: the shipped HOUND config)."""
     path = Path(path) if path else DEFAULT_CONFIG_PATH
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not a text (UTF-8) TOML file") from None
-    except OSError as e:
-        raise ConfigError(f"{path}: cannot read the config ({e.strerror})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: not valid TOML ({e})") from None
+    raw = read_toml(path, ConfigError, "config file")
     try:
         return _from_dict(raw)
     except ConfigError as e:

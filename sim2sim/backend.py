@@ -9,6 +9,7 @@ from hound_deploy.backends import OpenedRobot, RobotBackend, RobotOptions
 from hound_deploy.errors import HoundInputError
 from hw.can_robot import CanRobot
 from hw.config import HardwareConfig, load_config
+from sim2sim.actuator_params import load_params
 from sim2sim.bus_robot import validate_fault
 from sim2sim.sim_process import SimProcess
 
@@ -39,14 +40,17 @@ class SimBackend(RobotBackend):
                 validate_fault(spec)
             except ValueError as e:
                 raise HoundInputError(f"--sim-fault {spec}@{at:g}: {e}") from None
-        self.config_path = options.config_path
-        self.start_timeout = options.start_timeout
+        if options.sim_params is not None:
+            load_params(options.sim_params)  # checked here: bad input before anything starts
+        self.options = options
         self.config = simulated_config(load_config(options.config_path))
 
     def open(self, can_log: str | None = None) -> OpenedRobot:
-        sim = SimProcess(self.config.channels, self.config_path, start_timeout=self.start_timeout).start()
+        o = self.options
+        sim = SimProcess(self.config.channels, o.config_path, fixed_base=o.sim_fixed_base, params_path=o.sim_params,
+                         start_timeout=o.start_timeout).start()
         try:
-            robot = CanRobot(self.config, buses=sim.buses, can_log=can_log, start_timeout=self.start_timeout)
+            robot = CanRobot(self.config, buses=sim.buses, can_log=can_log, start_timeout=o.start_timeout)
         except BaseException:
             sim.stop()
             raise

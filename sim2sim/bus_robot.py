@@ -46,6 +46,7 @@ from hw import protocol
 from hw.config import HardwareConfig
 from hw.socketpair_bus import SocketPairBus
 from hw.imu_frames import STATUS_VALID, ImuSample, encode_imu
+from sim2sim.actuator_params import ActuatorParams
 from sim2sim.physics import HoundPhysics
 
 WAKE_PERIOD_S = 0.002
@@ -122,12 +123,14 @@ class SimulatedHound:
     def __init__(self, config: HardwareConfig, buses: dict[str, can.BusABC] | None = None, *,
                  interface: str | None = None, fixed_base: bool = False, reply_bytes: int = 8,
                  imu_rate: float = 500.0, seed: int = 0, realtime_factor: float | None = None,
-                 set_zero_dead_time: float = 0.0) -> None:
+                 set_zero_dead_time: float = 0.0, params: ActuatorParams | None = None) -> None:
         """``realtime_factor``: simulated seconds per wall second (default: this process's
         ``timebase.factor()``); below 1 the robot's physics runs in slow motion (a slow or emulated
         machine), and with it the drivers' watchdog, the IMU's rate and injected reply delays.
         ``set_zero_dead_time`` [s of simulated time]: how long a driver ignores every frame after
-        answering a set-zero (0: none, as the public firmware)."""
+        answering a set-zero (0: none, as the public firmware). ``params``: the robot's actuator
+        figures when they are not the robot file's (``sim2sim.actuator_params``: a robot whose
+        figures differ, e.g. for identification), its ``reply_latency`` the drivers' own."""
         realtime_factor = timebase.factor() if realtime_factor is None else realtime_factor
         if not realtime_factor > 0:
             raise HoundInputError(f"realtime_factor must be > 0, got {realtime_factor}")
@@ -136,7 +139,8 @@ class SimulatedHound:
         self.set_zero_dead_time = set_zero_dead_time
         self.realtime_factor = realtime_factor
         self.config = config
-        self.physics = HoundPhysics(config, fixed_base, drivers="mujoco")  # a wake-up: one MuJoCo call
+        self.physics = HoundPhysics(config, fixed_base, drivers="mujoco", params=params)  # a wake-up: one MuJoCo call
+        self.reply_latency = params.reply_latency if params is not None else 0.0  # s of robot time
         self.faults = SimFaults()
         self._imu_lock = threading.Lock()  # an IMU sample goes out whole, before or after a fault switches
         self.ids = config.motor_ids
@@ -274,10 +278,11 @@ class SimulatedHound:
             now = time.monotonic()
             while pending and pending[0][0] <= now:
                 port.send(heapq.heappop(pending)[2])
+            delay = self.reply_latency + self.faults.delay
             for reply in replies:
-                if self.faults.delay > 0:
+                if delay > 0:
                     counter += 1
-                    heapq.heappush(pending, (now + self.faults.delay / self.realtime_factor, counter, reply))
+                    heapq.heappush(pending, (now + delay / self.realtime_factor, counter, reply))
                 else:
                     port.send(reply)
 

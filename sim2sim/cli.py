@@ -33,6 +33,8 @@ def eval_parser() -> argparse.ArgumentParser:
     t.add_argument("--speeds", default="0", metavar="V[,V...]", help="belt speeds [m/s] (default %(default)s)")
     t.add_argument("--segment", type=float, default=10.0, help="seconds per speed (default %(default)s)")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--fidelity", metavar="TOML", help="the faithful robot's actuator figures: a fidelity file "
+                                                      "(hound-eval sysid's fidelity.toml), else the robot file's")
     t.add_argument("--out", default="eval_out", help="output folder (default %(default)s)")
     u = sub.add_parser("push", help="push recovery over impulse × direction × gait phase; survival heatmap",
                        description="Impulses at the trunk (0.08 s) over a grid, ideal and faithful; survival, "
@@ -101,6 +103,15 @@ def eval_parser() -> argparse.ArgumentParser:
     a.add_argument("log", help="MCAP file written by hound-deploy --log")
     a.add_argument("--policy", required=True, help="the bundle that ran (its gait spec defines the schedule)")
     a.add_argument("--out", default="eval_out")
+    y = sub.add_parser("sysid", help="identify the robot's actuators and latency from its hound-deploy logs",
+                       description="From hound-deploy --log runs (MCAP + candump): the command-to-reply latency per "
+                                   "motor, and from a hung-up excitation run (--excite ... --hung-up) each joint's "
+                                   "armature, viscous damping and Coulomb friction (MuJoCo's inverse dynamics, least "
+                                   "squares, 95 % intervals) and the gyro bias; says what the logs cannot tell. "
+                                   "Writes fidelity.toml (hound-sim-robot --params), sysid.json and fit.png.")
+    y.add_argument("log", nargs="+", help="MCAP file(s) written by hound-deploy --log (the .can.log beside each)")
+    y.add_argument("--config", help="hardware TOML the runs used (default: the shipped one): the motors' ids")
+    y.add_argument("--out", default="sysid_out", help="output folder (default %(default)s)")
     return p
 
 
@@ -137,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
             return _treadmill(args)
         if args.scenario == "analyze":
             return _analyze(args)
+        if args.scenario == "sysid":
+            return _sysid(args)
         if args.scenario == "push":
             return _push(args)
         if args.scenario in ("track", "steps", "sweep", "scorecard"):
@@ -161,6 +174,25 @@ def main(argv: list[str] | None = None) -> int:
             print(f"hound-eval: {name}: body velocity RMSE {m['velocity_rmse']:.4f} m/s (x {x:.4f}, y {y:.4f}, "
                   f"z {z:.4f}), height RMSE {m['height_rmse']:.4f} m, contact F1 {m['contact']['f1']:.3f}")
         print(f"hound-eval: wrote {args.report} and {png}")
+    return 0
+
+
+def _sysid(args) -> int:
+    from hw.config import load_config
+    from sim2sim.sysid import identify, write_outputs
+
+    result = identify(args.log, load_config(args.config))
+    paths = write_outputs(result, args.out, [str(p) for p in args.log])
+    if result.latency:
+        print(f"hound-eval: command-to-reply latency {result.latency['median_ms']:.2f} ms "
+              f"(jitter {result.latency['jitter_ms']:.2f} ms)")
+    for joint, figures in result.joints.items():
+        told = ", ".join(f"{f} {x.value:.3g} ± {x.half_width:.2g}" for f, x in figures.items() if x.identified)
+        if told:
+            print(f"hound-eval: {joint}: {told}")
+    for line in result.not_identified:
+        print(f"hound-eval: not identified: {line}")
+    print(f"hound-eval: wrote {paths['fidelity']}, {paths['report']} and {paths['figure']}")
     return 0
 
 
@@ -323,8 +355,12 @@ def _treadmill(args) -> int:
 
     from sim2sim.treadmill import evaluate
 
+    from sim2sim.actuator_params import load_params
+
     out = Path(args.out)
-    report = evaluate(args.policy, _numbers(args.speeds, "speeds"), args.segment, out, seed=args.seed)
+    params = load_params(args.fidelity) if args.fidelity else None
+    report = evaluate(args.policy, _numbers(args.speeds, "speeds"), args.segment, out, seed=args.seed, params=params)
+    report["fidelity_file"] = args.fidelity
     _write(out, "treadmill", report)
     for name, run in report["runs"].items():
         for s in run["speeds"]:
@@ -381,6 +417,10 @@ def sim_robot_parser() -> argparse.ArgumentParser:
     p.add_argument("--interface", default="socketcan", help="python-can interface (default %(default)s)")
     p.add_argument("--config", help="hardware TOML (default: the shipped hw/config/hound.toml)")
     p.add_argument("--fixed-base", action="store_true", help="trunk welded 1 m above the ground (a test stand)")
+    p.add_argument("--params", metavar="TOML",
+                   help="actuator figures the robot plays instead of the robot file's: armature, damping and "
+                        "friction per joint kind or joint, the drivers' reply latency (a robot whose figures "
+                        "differ, for identification: README 'Identify your robot')")
     p.add_argument("--reply-bytes", type=int, choices=(6, 8), default=8,
                    help="reply length: 6 (classic) or 8 (with temperature and error code)")
     p.add_argument("--fault", action="append", default=[], type=_timed_fault, metavar="SPEC[@T]",
@@ -439,11 +479,13 @@ def sim_robot_main(argv: list[str] | None = None) -> int:
     args = sim_robot_parser().parse_args(argv)
     from hw.config import load_config
     from hound_deploy.realtime import LOOP_PRIORITY, configure, normal_priority
+    from sim2sim.actuator_params import load_params
     from sim2sim.bus_robot import SimulatedHound, validate_fault
 
     try:
         timebase.set_factor(factor := timebase.requested(args.realtime_factor))
         config = load_config(args.config).with_channels(args.can.split(","), args.interface)
+        params = load_params(args.params) if args.params else None
         for _, spec in args.fault:
             validate_fault(spec)  # every fault checked before anything starts
     except HoundError as e:
@@ -451,7 +493,7 @@ def sim_robot_main(argv: list[str] | None = None) -> int:
         return 2
     try:
         sim = SimulatedHound(config, fixed_base=args.fixed_base, reply_bytes=args.reply_bytes,
-                             set_zero_dead_time=args.set_zero_dead_time)
+                             set_zero_dead_time=args.set_zero_dead_time, params=params)
     except ValueError as e:
         print(f"hound-sim-robot: {e}", file=sys.stderr)
         return 2

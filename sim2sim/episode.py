@@ -44,8 +44,8 @@ episodes do) and is handed to its policy at once: the PD pose alone does not bal
 
 
 def fidelity_name(f: Fidelity) -> str:
-    """'ideal' or 'faithful' (whatever the seed), else 'custom'."""
-    return next((n for n, g in FIDELITIES.items() if dataclasses.replace(f, seed=g.seed) == g), "custom")
+    """'ideal' or 'faithful' (whatever the seed and actuator figures), else 'custom'."""
+    return next((n for n, g in FIDELITIES.items() if dataclasses.replace(f, seed=g.seed, params=None) == g), "custom")
 
 
 def load_bundle(policy: str | Path) -> Bundle:

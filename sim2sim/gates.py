@@ -8,12 +8,11 @@ which fails) against every gate: ``*_min`` gates pass at or above, ``*_max`` at 
 from __future__ import annotations
 
 import dataclasses
-import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from hound_deploy.errors import HoundInputError
+from hound_deploy.userfiles import finite_number, read_toml
 
 DEFAULTS = Path(__file__).with_name("gates.toml")
 
@@ -48,12 +47,7 @@ class Gates:
 
 
 def _read(path: Path) -> dict[str, float]:
-    try:
-        doc = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError) as e:
-        raise GatesError(f"{path}: cannot read gates file ({e})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise GatesError(f"{path}: not valid TOML ({e})") from None
+    doc = read_toml(path, GatesError, "gates file")
     table = doc.get("gates")
     if not isinstance(table, dict) or set(doc) - {"gates"}:
         raise GatesError(f"{path}: expected one [gates] table")
@@ -61,9 +55,7 @@ def _read(path: Path) -> dict[str, float]:
     for k, v in table.items():
         if k not in known:
             raise GatesError(f"{path}: unknown gate {k!r}; known: {sorted(known)}")
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise GatesError(f"{path}: gate {k!r} must be a finite number, got {v!r}")
-    return {k: float(v) for k, v in table.items()}
+    return {k: finite_number(v, f"{path}: gate {k!r}", GatesError) for k, v in table.items()}
 
 
 def check(gates: Gates, measures: dict[str, float | None]) -> list[dict]:

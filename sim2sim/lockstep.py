@@ -21,6 +21,7 @@ from hound_deploy.clock import SimClock
 from hound_deploy.interface import CONTROL_PERIOD_S, JointCommand, RobotInterface, RobotState
 from hw.config import HardwareConfig, TransmissionConfig, load_config
 from hw.miss_budget import MissBudget
+from sim2sim.actuator_params import ActuatorParams
 from sim2sim.models import Delay, ImuNoise, MotorRegion, Quantiser, ReplyFaultModel, ReplyFaults
 from sim2sim.physics import HoundPhysics
 from sim2sim.terrain import Scene
@@ -43,6 +44,7 @@ class Fidelity:
     seed: int = 0
     drivers: str = "mujoco"  # where the drivers' law runs (``sim2sim.physics.DRIVERS``); "python": the reference
     replies: ReplyFaults | None = None  # motor replies late or missing (held, not fresh, stale by the bus's rule)
+    params: ActuatorParams | None = None  # the robot's actuator figures, if not the robot file's (e.g. identified)
 
 
 IDEAL = Fidelity(transmission=True, action_delay=7)
@@ -76,7 +78,7 @@ class LockstepRobot(RobotInterface):
             config = dataclasses.replace(config, transmission=TransmissionConfig(
                 coupling=((1, 0, 0), (0, 1, 0), (0, 0, 1))))
         self.physics = HoundPhysics(config, fixed_base, motor_region=f.motor_region, belt_length=belt_length,
-                                    scene=scene, drivers=f.drivers, stance=stance)
+                                    scene=scene, drivers=f.drivers, stance=stance, params=f.params)
         self.steps_per_write = max(1, int(round(control_period / self.physics.dt)))
         self.control_period = control_period
         self.imu_stale = False  # fault switch, as on the bus robot

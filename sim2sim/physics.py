@@ -37,6 +37,7 @@ from hound_deploy import robot
 from hw.config import HardwareConfig
 from hw.protocol import RangeTable
 from hw.transmission import Transmission
+from sim2sim.actuator_params import ActuatorParams
 from sim2sim.terrain import Scene, add_to_spec
 
 BELT_HALF_WIDTH = 10.0
@@ -126,12 +127,13 @@ class HoundPhysics:
 
     def __init__(self, config: HardwareConfig, fixed_base: bool = False, motor_region=None,
                  belt_length: float = 0.0, scene: Scene | None = None, drivers: str = "python",
-                 stance: str = "quadruped") -> None:
+                 stance: str = "quadruped", params: ActuatorParams | None = None) -> None:
         """``motor_region``: a ``sim2sim.models.MotorRegion`` limiting τ_m by ω_m (None: only the
         drivers' torque range). ``belt_length`` > 0: a treadmill instead of the floor. ``scene``:
         terrain and payload (``sim2sim.terrain``). ``drivers``: one of ``DRIVERS``. ``stance``: the
         mode whose nominal stance the robot starts in (``robot.nominal_qpos``; the quadruped's is the
-        robot file's ``nominal`` key)."""
+        robot file's ``nominal`` key). ``params``: actuator figures other than the robot file's
+        (``sim2sim.actuator_params``: armature, damping and friction per joint)."""
         if drivers not in DRIVERS:
             raise HoundInputError(f"drivers must be one of {DRIVERS}, got {drivers!r}")
         self.config = config
@@ -142,6 +144,8 @@ class HoundPhysics:
         self._t_lo, self._t_hi = self.ranges.t_min.copy(), self.ranges.t_max.copy()
         inside = (self.transmission.matrix, (self._t_lo, self._t_hi)) if drivers == "mujoco" else None
         self.model = load_sim_model(fixed_base, belt_length=belt_length, scene=scene, drivers=inside)
+        if params is not None:
+            params.apply(self.model)
         # the drivers limit motor torques; a joint's torque is the sum over the motors that move it (Mᵀ τ_m), with
         # no limit of its own: the robot file's actuator ranges are not applied on top (nor in training)
         self.model.actuator_ctrllimited[robot.actuator_indices(self.model)] = 0
@@ -272,6 +276,13 @@ class HoundPhysics:
         self.sim_time += n * self.dt
         self._update_motor_state()
         self.motor_tau = tau
+
+    def driver_controls(self, setpoints: np.ndarray) -> np.ndarray:
+        """The MuJoCo controls (..., nu) that make the drivers inside MuJoCo (``drivers="mujoco"``)
+        exert motor-space commands ``setpoints`` (..., 12, 5): p, v, kp, kd, t per motor."""
+        ctrl = np.zeros((*setpoints.shape[:-2], self.model.nu))
+        self._write_controls(ctrl, *np.moveaxis(setpoints, -1, 0))
+        return ctrl
 
     def _write_controls(self, ctrl: np.ndarray, p, v, kp, kd, t) -> None:
         """The drivers' commands (motor space, (12,) or (n, 12) each) as the actuators' controls in

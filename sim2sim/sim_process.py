@@ -88,12 +88,15 @@ class SimProcess:
 
     def __init__(self, channels: list[str] | tuple[str, ...], config_path: str | Path | None = None, *,
                  seed: int = 0, reply_bytes: int = 8, fixed_base: bool = False,
-                 start_timeout: float = START_TIMEOUT_S) -> None:
-        """``start_timeout`` [s]: how long ``start`` waits for the child's robot to answer."""
+                 params_path: str | Path | None = None, start_timeout: float = START_TIMEOUT_S) -> None:
+        """``params_path``: an actuator params file the robot plays (``sim2sim.actuator_params``;
+        checked by the caller). ``start_timeout`` [s]: how long ``start`` waits for the child's robot
+        to answer."""
         self.channels = list(channels)
         self.start_timeout = start_timeout
         self.config_path = config_path
         self.seed, self.reply_bytes, self.fixed_base = seed, reply_bytes, fixed_base
+        self.params_path = params_path
         self.buses: dict[str, SocketPairBus] = {}
         self.proc: subprocess.Popen | None = None
         self._control: socket.socket | None = None
@@ -117,6 +120,8 @@ class SimProcess:
             cmd += ["--config", str(self.config_path)]
         if self.fixed_base:
             cmd.append("--fixed-base")
+        if self.params_path is not None:
+            cmd += ["--params", str(self.params_path)]
         self._control, self._truth = control, TruthBuffer(truth_fd)
         self.buses = {ch: SocketPairBus(ch, sock=s) for ch, (s, _) in ends.items()}
         try:
@@ -186,6 +191,7 @@ def _child_main(argv: list[str]) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--reply-bytes", type=int, choices=(6, 8), default=8)
     p.add_argument("--fixed-base", action="store_true")
+    p.add_argument("--params")
     p.add_argument("--realtime-factor", type=float, default=1.0)
     args = p.parse_args(argv)
     control = socket.socket(fileno=args.control_fd)
@@ -194,13 +200,16 @@ def _child_main(argv: list[str]) -> int:
         control.send(json.dumps(msg).encode())
 
     try:
+        from sim2sim.actuator_params import load_params
         from sim2sim.bus_robot import SimulatedHound
 
         links = [b.rpartition(":") for b in args.bus]
         buses = {ch: SocketPairBus(ch, fd=int(fd)) for ch, _, fd in links}
         config: HardwareConfig = load_config(args.config).with_channels(list(buses), "socketpair")
         timebase.set_factor(args.realtime_factor)
-        sim = SimulatedHound(config, buses, fixed_base=args.fixed_base, reply_bytes=args.reply_bytes, seed=args.seed)
+        params = load_params(args.params) if args.params else None
+        sim = SimulatedHound(config, buses, fixed_base=args.fixed_base, reply_bytes=args.reply_bytes, seed=args.seed,
+                             params=params)
         truth = TruthBuffer(args.truth_fd)
         truth.write(sim.truth())
         sim.on_wake = lambda: truth.write(sim.truth())

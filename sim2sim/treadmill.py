@@ -9,6 +9,7 @@ paper's contact/pitch figure as PNG.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +18,7 @@ import numpy as np
 from hound_deploy.errors import HoundInputError
 from hound_deploy import bundle as bundle_mod
 from hound_deploy.commands import CommandSchedule
+from sim2sim.actuator_params import ActuatorParams
 from sim2sim.episode import FIDELITIES, fidelity_name, make_episode
 from sim2sim.lockstep import IDEAL, Fidelity
 from sim2sim.metrics import gait_analysis, plot_contacts_and_pitch
@@ -70,12 +72,17 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
     return TreadmillRun(summary, tele)
 
 
-def evaluate(policy: str | Path, speeds: list[float], segment: float, out: Path, seed: int = 0) -> dict:
-    """Ideal and faithful runs, their ratio (faithful / ideal) for the tracking error, JSON + PNGs."""
+def evaluate(policy: str | Path, speeds: list[float], segment: float, out: Path, seed: int = 0,
+             params: ActuatorParams | None = None) -> dict:
+    """Ideal and faithful runs, their ratio (faithful / ideal) for the tracking error, JSON + PNGs.
+    ``params``: the faithful robot's actuator figures (an identified fidelity file), if not the
+    robot file's."""
     out.mkdir(parents=True, exist_ok=True)
     gait = bundle_mod.read_manifest(policy).gait
     report = {"scenario": "treadmill", "runs": {}}
     for name, fid in FIDELITIES.items():
+        if name == "faithful" and params is not None:
+            fid = dataclasses.replace(fid, params=params)
         r = run(policy, speeds, segment, fid, seed)
         report["runs"][name] = r.summary
         plot_contacts_and_pitch(r.telemetry, gait, out / f"treadmill_{name}.png",

@@ -14,13 +14,13 @@ A bad entry raises ``EstimatorConfigError`` naming it.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 from hound_deploy.errors import HoundInputError
 from hound_deploy.robot import FOOT_RADIUS
+from hound_deploy.userfiles import read_toml
 
 
 class EstimatorConfigError(HoundInputError):
@@ -270,13 +270,7 @@ class EstimatorConfig:
     @classmethod
     def from_toml(cls, path: str | Path) -> "EstimatorConfig":
         path = Path(path)
-        try:
-            with open(path, "rb") as f:
-                data = tomllib.load(f)
-        except FileNotFoundError:
-            raise EstimatorConfigError(f"{path}: no such file") from None
-        except tomllib.TOMLDecodeError as e:
-            raise EstimatorConfigError(f"{path}: not valid TOML ({e})") from None
+        data = read_toml(path, EstimatorConfigError, "estimator config")
         data = data.get("estimator", data)  # a [estimator.*] block of a larger file, or the file itself
         try:
             return cls.from_dict(data)

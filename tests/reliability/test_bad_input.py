@@ -29,6 +29,12 @@ BAD_INPUT = [
     (["--hw", "sim", "--sim-fault", "drop=0.1@nan"], "the time after @ must be seconds"),
     (["--hw", "sim", "--sim-fault", "tilt=nan@1"], "a finite angle"),
     (["--hw", "sim", "--start-timeout", "nan"], "--start-timeout"),
+    (["--hw", "sim", "--excite", "chirp,joints=tail"], "'tail' is not a joint"),
+    (["--hw", "sim", "--excite", "chirp,joints=knee,amp=3"], "amp must lie in"),
+    (["--hw", "sim", "--excite", "chirp,joints=knee", "--policy", "policies/stand.pt"], "drop --policy"),
+    (["--hw", "sim", "--sim-params", "missing.toml"], "no such actuator params file"),
+    (["--hw", "sim", "--sim-params", "README.md"], "not valid TOML"),
+    (["--hw", "vcan0", "--sim-fixed-base"], "--sim-fixed-base needs --hw sim"),
 ]
 """(arguments, what the one line must say)."""
 

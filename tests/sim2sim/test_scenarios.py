@@ -112,6 +112,10 @@ def test_analyze_a_run_log(tmp_path):
     (["scorecard", "--policy", "policies/none.pt"], 2),
     (["push", "--workers", "0"], 2),
     (["treadmill", "--out", "README.md"], 2),  # a file, not a folder
+    (["treadmill", "--fidelity", "missing.toml"], 2),
+    (["treadmill", "--fidelity", "README.md"], 2),
+    (["sysid", "README.md"], 2),
+    (["sysid", "missing.mcap"], 2),
 ])
 def test_bad_input(argv, code, capsys):
     try:

@@ -1,0 +1,133 @@
+"""Identification end to end: a simulated robot plays hidden actuator figures, ``hound-deploy
+--excite`` records a hung-up run of it through the real loop and CAN link, ``hound-eval sysid``
+finds the figures back from the logs alone; and each bad input is one line."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hound_deploy import robot
+from sim2sim.actuator_params import ActuatorParams, load_params
+from tests.deploy.test_deploy_cli import deploy
+
+EVAL = [sys.executable, "-c", "import sys; from sim2sim.cli import main; sys.exit(main())"]
+HIDDEN = """
+[kind.roll]
+damping = 0.4
+friction = 0.5
+[kind.hip]
+armature = 0.0837   # 1.5 x the robot file's
+damping = 0.6
+friction = 0.9
+[kind.knee]
+armature = 0.0842
+damping = 0.5
+friction = 0.7
+[joint.LF_knee]     # one motor differs
+friction = 1.2
+[drivers]
+reply_latency = 0.0015
+"""
+EXCITE = "multisine,joints=all,amp=0.25,band=0.3-3,duration=16"
+TOLERANCE = 0.15
+"""The acceptance: each identified figure within 15 % of the hidden one (latency within 1 ms)."""
+
+
+def hound_eval(*args, timeout=300):
+    return subprocess.run([*EVAL, *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def hung_run(tmp_path_factory):
+    """One excitation run of the hidden robot on a stand: (folder, hidden params, report)."""
+    d = tmp_path_factory.mktemp("sysid")
+    (d / "hidden.toml").write_text(HIDDEN)
+    r = deploy("--hw", "sim", "--sim-fixed-base", "--sim-params", str(d / "hidden.toml"), "--excite", EXCITE,
+               "--no-dashboard", "--log", str(d / "run.mcap"), "--report", str(d / "r.json"), timeout=300)
+    rep = json.loads((d / "r.json").read_text())
+    assert rep["hung_up"] and rep["excitation"].startswith("multisine on RH_roll+"), rep
+    assert "POLICY" in [t["dst"] for t in rep["transitions"]], (r.stdout, r.stderr)
+    return d, load_params(d / "hidden.toml"), rep
+
+
+def test_sysid_finds_the_hidden_figures(hung_run):
+    d, hidden, _ = hung_run
+    r = hound_eval("sysid", str(d / "run.mcap"), "--out", str(d / "out"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    found = load_params(d / "out" / "fidelity.toml")
+    report = json.loads((d / "out" / "sysid.json").read_text())
+    assert (d / "out" / "fit.png").stat().st_size > 10_000
+    assert abs(found.reply_latency - hidden.reply_latency) <= 0.001, report["latency"]
+    identified = 0
+    for i, joint in enumerate(robot.JOINT_NAMES):
+        for f in ("armature", "damping", "friction"):
+            fig = report["joints"][joint][f]
+            if fig["identified"]:
+                identified += 1
+                truth = getattr(hidden, f)[i]
+                assert abs(fig["value"] - truth) <= TOLERANCE * truth, (joint, f, fig, truth)
+                assert getattr(found, f)[i] == pytest.approx(fig["value"], rel=1e-5)
+            else:  # said, with the reason, and the robot file's value kept
+                assert any(line.startswith(f"{joint} {f}:") for line in report["not_identified"])
+                assert getattr(found, f)[i] == getattr(ActuatorParams.defaults(), f)[i]
+    assert identified >= 30, report["not_identified"]  # nearly every figure, from one 16 s run
+    assert "not identified" in r.stdout and "latency" in r.stdout
+
+
+def test_a_run_on_the_ground_tells_latency_but_not_the_joints(tmp_path):
+    r = deploy("--hw", "sim", "--duration", "6", "--no-dashboard", "--log", str(tmp_path / "run.mcap"))
+    assert r.returncode in (0, 3), r.stderr
+    e = hound_eval("sysid", str(tmp_path / "run.mcap"), "--out", str(tmp_path / "out"))
+    assert e.returncode == 0, e.stderr
+    report = json.loads((tmp_path / "out" / "sysid.json").read_text())
+    assert report["latency"]["median_ms"] > 0
+    assert any("the trunk moved" in x or "no log with the trunk held still" in x for x in report["not_identified"])
+    assert all(not fig["identified"] for figs in report["joints"].values() for fig in figs.values())
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda d: d / "none.mcap", "no such log"),
+    (lambda d: (d / "x.mcap").write_text("not a log") and d / "x.mcap", "not a hound-deploy MCAP log"),
+])
+def test_bad_logs_are_one_line_and_write_nothing(tmp_path, make, message):
+    path = make(tmp_path)
+    r = hound_eval("sysid", str(path), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out" / "fidelity.toml").exists()
+
+
+def test_a_can_log_of_other_ids_is_refused(hung_run, tmp_path):
+    d, _, _ = hung_run
+    from hw.config import DEFAULT_CONFIG_PATH
+
+    shipped = DEFAULT_CONFIG_PATH.read_text()
+    other = shipped.replace("motor_ids = [1, 2, 3]", "motor_ids = [41, 42, 43]")
+    assert other != shipped
+    (tmp_path / "other.toml").write_text(other)
+    r = hound_eval("sysid", str(d / "run.mcap"), "--config", str(tmp_path / "other.toml"), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "another robot or config" in r.stderr, r.stderr
+    assert not (tmp_path / "o" / "fidelity.toml").exists()
+
+
+def test_too_short_a_run_is_refused(tmp_path):
+    deploy("--hw", "sim", "--duration", "2.5", "--no-dashboard", "--log", str(tmp_path / "run.mcap"))
+    r = hound_eval("sysid", str(tmp_path / "run.mcap"), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "too short a run" in r.stderr, r.stderr
+
+
+def test_excitation_spec_signal_is_bounded_and_faded():
+    from hound_deploy.excitation import ExcitationBundle, ExcitationSpec
+
+    spec = ExcitationSpec.parse("chirp,joints=knee+LF_hip,amp=0.3,band=0.5-4,duration=10")
+    b = ExcitationBundle(spec)
+    obs = np.zeros((1, b.manifest.observation_size))
+    targets = np.array([b.manifest.joint_targets(b.act(obs))[0] for _ in range(1100)]) - b.manifest.default_pose
+    moved = np.abs(targets).max(0) > 0.25
+    assert [j for j, m in zip(robot.JOINT_NAMES, moved) if m] == ["RH_knee", "LH_knee", "RF_knee", "LF_hip", "LF_knee"]
+    assert np.abs(targets).max() <= 0.3 + 1e-6
+    assert np.abs(targets[0]).max() < 0.01 and np.abs(targets[1000:]).max() == 0  # faded in; zero after it
+    assert not b.pure  # a stateful runtime: never warmed
