@@ -108,7 +108,7 @@ def _joints(text: str, spec: str) -> tuple[str, ...]:
         if name == "all":
             out += robot.JOINT_NAMES
         elif name in robot.JOINT_KINDS:
-            out += [j for j in robot.JOINT_NAMES if j.endswith(f"_{name}")]
+            out += [j for j, of_kind in zip(robot.JOINT_NAMES, robot.KIND_MASKS[name]) if of_kind]
         elif name in robot.JOINT_NAMES:
             out.append(name)
         else:

@@ -114,7 +114,7 @@ def params_from_dict(doc: dict, base: ActuatorParams) -> ActuatorParams:
             if name not in names:
                 raise ActuatorParamsError(f"[{table}.{name}]: not a joint {'kind' if table == 'kind' else 'name'}; "
                                           f"use one of {', '.join(names)}")
-            mask = np.array([j.endswith(f"_{name}") if table == "kind" else j == name for j in robot.JOINT_NAMES])
+            mask = robot.KIND_MASKS[name] if table == "kind" else np.array([j == name for j in robot.JOINT_NAMES])
             for f, v in _figures(f"[{table}.{name}]", figures, JOINT_FIELDS).items():
                 values[f][mask] = v
     drivers = _figures("[drivers]", doc.get("drivers", {}), ("reply_latency",))

@@ -103,6 +103,18 @@ def eval_parser() -> argparse.ArgumentParser:
     a.add_argument("log", help="MCAP file written by hound-deploy --log")
     a.add_argument("--policy", required=True, help="the bundle that ran (its gait spec defines the schedule)")
     a.add_argument("--out", default="eval_out")
+    r = sub.add_parser("replay", help="a robot's log against the simulator: the gap per signal, defaults vs identified",
+                       description="The policy that ran, closed-loop in lockstep MuJoCo (faithful robot, the state "
+                                   "estimator in the loop) on the log's own command stream, with the robot file's "
+                                   "actuator figures and with each --fidelity file; per signal (joint tracking and "
+                                   "torque per joint kind, forward speed, pitch, stance time per leg) the gap replay "
+                                   "- log, in one table; replay.json, index.html and the paper's contact/pitch PNGs.")
+    r.add_argument("log", help="MCAP file written by hound-deploy --log")
+    r.add_argument("--policy", required=True, help="the bundle that ran")
+    r.add_argument("--fidelity", action="append", default=[], metavar="TOML",
+                   help="a fidelity file (hound-eval sysid's fidelity.toml) to replay with too; repeatable")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--out", default="replay_out", help="output folder (default %(default)s)")
     y = sub.add_parser("sysid", help="identify the robot's actuators and latency from its hound-deploy logs",
                        description="From hound-deploy --log runs (MCAP + candump): the command-to-reply latency per "
                                    "motor, and from a hung-up excitation run (--excite ... --hung-up) each joint's "
@@ -150,6 +162,8 @@ def main(argv: list[str] | None = None) -> int:
             return _analyze(args)
         if args.scenario == "sysid":
             return _sysid(args)
+        if args.scenario == "replay":
+            return _replay(args)
         if args.scenario == "push":
             return _push(args)
         if args.scenario in ("track", "steps", "sweep", "scorecard"):
@@ -174,6 +188,22 @@ def main(argv: list[str] | None = None) -> int:
             print(f"hound-eval: {name}: body velocity RMSE {m['velocity_rmse']:.4f} m/s (x {x:.4f}, y {y:.4f}, "
                   f"z {z:.4f}), height RMSE {m['height_rmse']:.4f} m, contact F1 {m['contact']['f1']:.3f}")
         print(f"hound-eval: wrote {args.report} and {png}")
+    return 0
+
+
+def _replay(args) -> int:
+    from hound_deploy.bundle import load
+    from sim2sim.actuator_params import load_params
+    from sim2sim.replay import replay, table_rows
+
+    load(args.policy)  # a bad bundle is bad input before anything runs
+    fidelities = {"defaults": None} | {f: load_params(f) for f in args.fidelity}
+    report = replay(args.log, args.policy, fidelities, Path(args.out), seed=args.seed)
+    names = list(report["gaps"])
+    print("hound-eval: gap (replay - log) " + " | ".join(f"{n:>12}" for n in names))
+    for label, row in table_rows(report):
+        print(f"hound-eval: {label:<34}" + " | ".join("           -" if x is None else f"{x:+12.4g}" for x in row))
+    print(f"hound-eval: wrote {Path(args.out) / 'replay.json'} and {Path(args.out) / 'index.html'}")
     return 0
 
 

@@ -117,12 +117,7 @@ class Result:
 def read_run(path: str | Path) -> Run:
     """The samples of one ``hound-deploy --log`` MCAP file (SysidError if it has none to use)."""
     path = Path(path)
-    if not path.is_file():
-        raise SysidError(f"{path}: no such log")
-    try:
-        tele = read_log(path)["telemetry"]
-    except (OSError, ValueError) as e:
-        raise SysidError(f"{path}: not a hound-deploy MCAP log ({e})") from None
+    tele = read_log(path)["telemetry"]  # a LogError names the file and what is wrong with it
     needed = ("t", "state", "q", "dq", "tau", "gyro", "motor_fresh")
     if not len(tele["t"]) or any(np.isnan(tele[k]).all() for k in needed):
         missing = [k for k in needed if not len(tele[k]) or np.isnan(tele[k]).all()]

@@ -33,6 +33,8 @@ SCENE_PATH = Path(__file__).with_name("scene.xml")
 LEG_NAMES: tuple[str, ...] = ("RH", "LH", "RF", "LF")
 JOINT_KINDS: tuple[str, ...] = ("roll", "hip", "knee")
 JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{kind}" for leg in LEG_NAMES for kind in JOINT_KINDS)
+KIND_MASKS: dict[str, np.ndarray] = {k: np.array([j.endswith(f"_{k}") for j in JOINT_NAMES]) for k in JOINT_KINDS}
+"""(12,) bool per joint kind: which of JOINT_NAMES are of that kind."""
 FOOT_SITES: tuple[str, ...] = tuple(f"{leg}_foot" for leg in LEG_NAMES)
 ROLL_BODIES: tuple[str, ...] = tuple(f"{leg}_roll_link" for leg in LEG_NAMES)
 IMU_SITE = "imu"

@@ -116,6 +116,10 @@ def test_analyze_a_run_log(tmp_path):
     (["treadmill", "--fidelity", "README.md"], 2),
     (["sysid", "README.md"], 2),
     (["sysid", "missing.mcap"], 2),
+    (["replay", "README.md", "--policy", "policies/stand.pt"], 2),
+    (["replay", "missing.mcap", "--policy", "policies/stand.pt"], 2),
+    (["replay", "missing.mcap", "--policy", "policies/none.pt"], 2),
+    (["replay", "missing.mcap", "--policy", "policies/stand.pt", "--fidelity", "README.md"], 2),
 ])
 def test_bad_input(argv, code, capsys):
     try:

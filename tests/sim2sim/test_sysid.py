@@ -53,9 +53,16 @@ def hung_run(tmp_path_factory):
     return d, load_params(d / "hidden.toml"), rep
 
 
-def test_sysid_finds_the_hidden_figures(hung_run):
+@pytest.fixture(scope="module")
+def identified(hung_run):
+    """``hound-eval sysid`` on the hung-up run: (its completed process, the output folder)."""
+    d, _, _ = hung_run
+    return hound_eval("sysid", str(d / "run.mcap"), "--out", str(d / "out")), d / "out"
+
+
+def test_sysid_finds_the_hidden_figures(hung_run, identified):
     d, hidden, _ = hung_run
-    r = hound_eval("sysid", str(d / "run.mcap"), "--out", str(d / "out"))
+    r, _ = identified
     assert r.returncode == 0, r.stdout + r.stderr
     found = load_params(d / "out" / "fidelity.toml")
     report = json.loads((d / "out" / "sysid.json").read_text())
@@ -90,7 +97,7 @@ def test_a_run_on_the_ground_tells_latency_but_not_the_joints(tmp_path):
 
 @pytest.mark.parametrize("make, message", [
     (lambda d: d / "none.mcap", "no such log"),
-    (lambda d: (d / "x.mcap").write_text("not a log") and d / "x.mcap", "not a hound-deploy MCAP log"),
+    (lambda d: (d / "x.mcap").write_text("not a log") and d / "x.mcap", "x.mcap: "),
 ])
 def test_bad_logs_are_one_line_and_write_nothing(tmp_path, make, message):
     path = make(tmp_path)
@@ -131,3 +138,25 @@ def test_excitation_spec_signal_is_bounded_and_faded():
     assert np.abs(targets).max() <= 0.3 + 1e-6
     assert np.abs(targets[0]).max() < 0.01 and np.abs(targets[1000:]).max() == 0  # faded in; zero after it
     assert not b.pure  # a stateful runtime: never warmed
+
+
+def test_replay_gaps_shrink_with_the_identified_figures(tmp_path, hung_run, identified):
+    """A walking log of the hidden robot against the simulator: the joint-tracking and velocity
+    gaps with the identified figures are at most half those with the robot file's."""
+    d, _, _ = hung_run
+    _, out = identified
+    walk = tmp_path / "walk.mcap"
+    r = deploy("--hw", "sim", "--sim-params", str(d / "hidden.toml"), "--policy", "policies/trot.pt",
+               "--command", "0.5,0,0", "--duration", "12", "--no-dashboard", "--log", str(walk))
+    assert r.returncode in (0, 3), r.stderr
+    fid = str(out / "fidelity.toml")
+    e = hound_eval("replay", str(walk), "--policy", "policies/trot.pt", "--fidelity", fid, "--out", str(tmp_path / "rp"))
+    assert e.returncode == 0, e.stdout + e.stderr
+    rep = json.loads((tmp_path / "rp" / "replay.json").read_text())
+    default, found = rep["gaps"]["defaults"], rep["gaps"][fid]
+    for kind in ("roll", "hip", "knee"):
+        k = "joint_tracking_rms_rad"
+        assert abs(found[k][kind]) <= 0.5 * abs(default[k][kind]), (kind, default[k], found[k])
+    assert abs(found["forward_speed_rmse"]) <= 0.5 * abs(default["forward_speed_rmse"]), rep["gaps"]
+    assert (tmp_path / "rp" / "index.html").read_text().count("<tr>") >= 10
+    assert "gap (replay - log)" in e.stdout

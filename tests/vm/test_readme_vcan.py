@@ -9,10 +9,10 @@ duration through DAMPING → STAND_UP → POLICY → DAMPING → DISABLED with n
 Run it where the loop can keep its 10 ms deadlines: a Linux machine with the vcan module (``sudo
 modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0; HOUND_VCAN=vcan0 pytest -m
 realtime_vcan``), or a slow one with ``HOUND_REALTIME_FACTOR`` exported for the whole sequence
-(README: "On a slow machine"). CI's VM emulates its CPUs in software (one MuJoCo step ~2.4 ms,
-Python ~26× slower): at ``HOUND_REALTIME_FACTOR=0.05`` its stalls (~0.6 s wall) still fault the
-stand run on missing replies, and 0.02 (~17 min for the two runs) was not yet seen to pass there,
-so ``.ci/vm_suite.sh`` leaves this out for now.
+(README: "On a slow machine"), as CI does in its VM: it emulates its CPUs in software (one
+MuJoCo step ~2.4 ms, Python ~26× slower), and ``.ci/vm_suite.sh`` runs this test on its own, after
+the rest of the SocketCAN suite, at ``HOUND_REALTIME_FACTOR=0.02`` (2026-12-24: both runs 550
+ticks, 0 overruns, 0 faults, start-up on time; 12 min for the two).
 """
 
 from __future__ import annotations
