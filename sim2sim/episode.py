@@ -87,7 +87,7 @@ class Episode:
 
 
 @functools.cache
-def _physics_dt() -> float:
+def physics_dt() -> float:
     """The simulator's physics step [s] (the robot file's ``timestep``)."""
     from hound_deploy import robot
 
@@ -103,7 +103,7 @@ def make_episode(policy: str | Path, duration: float, fidelity: Fidelity = IDEAL
     ``estimator_lag``: the estimator falls behind as its process does on a loaded host."""
     b = load_bundle(policy)
     if fidelity is IDEAL or fidelity is REFERENCE_FIDELITIES["ideal-reference"]:  # the bundle's trained latency
-        fidelity = dataclasses.replace(training_like(b.manifest, _physics_dt()), drivers=fidelity.drivers)
+        fidelity = dataclasses.replace(training_like(b.manifest, physics_dt()), drivers=fidelity.drivers)
     if seed is not None:
         fidelity = dataclasses.replace(fidelity, seed=seed)
     clock = SimClock()

@@ -1,12 +1,13 @@
 """``hound-eval replay``: a robot's run against the simulator, signal by signal.
 
 The policy that ran is run again closed-loop in lockstep MuJoCo (the faithful robot: latency,
-quantisation, IMU noise, the motor region; the deploy loop's state estimator in the loop) on the
-log's own velocity-command stream, once with the robot file's actuator figures and once with each
+quantisation, IMU noise, the motor region; the deploy loop's state estimator in the loop; the
+observation as old as the deploy loop's, ``deploy_like``) on the log's own velocity-command stream, once with the robot file's actuator figures and once with each
 given fidelity file (``hound-eval sysid``'s). The same measures are taken from the log and from
 each replay over POLICY, after ``SETTLE_S``; the gap of a measure is replay − log:
 
-- ``joint_tracking_rms_rad``: RMS of q − q_target per joint kind (how well the drivers follow);
+- ``joint_tracking_rms_rad``: RMS of q − q_target per joint kind and over ``all`` joints (how well
+  the drivers follow);
 - ``torque_rms_nm``: RMS joint torque per joint kind;
 - ``forward_speed_rmse``: the base's forward speed against the command (the log's velocity
   source: the simulator's truth where it has one, else the estimate, the same for the replay);
@@ -29,14 +30,15 @@ from hound_deploy.runlog import read_log
 from hound_deploy.supervisor import Mode
 from hound_deploy.userfiles import write_atomically
 from sim2sim.actuator_params import ActuatorParams
-from sim2sim.episode import make_episode
-from sim2sim.lockstep import FAITHFUL
+from sim2sim.episode import make_episode, physics_dt
+from sim2sim.lockstep import FAITHFUL, Fidelity
 from sim2sim.metrics import gait_analysis, plot_contacts_and_pitch
 
 SETTLE_S = 2.0
 """s of POLICY left out of every measure (the gait's start)."""
 MIN_POLICY_S = 4.0
 """s of POLICY a log needs beyond ``SETTLE_S``."""
+
 
 
 class ReplayError(HoundInputError):
@@ -51,14 +53,22 @@ def measures(tele: dict, gait) -> dict[str, object]:
     mask = policy & (t >= start + SETTLE_S)
     err = tele["q"][mask] - tele["q_target"][mask]
     tau = tele["tau"][mask]
+    masks = robot.KIND_MASKS | {"all": np.ones(len(robot.JOINT_NAMES), bool)}
     out: dict[str, object] = {
-        "joint_tracking_rms_rad": {k: float(np.sqrt(np.nanmean(err[:, m] ** 2))) for k, m in robot.KIND_MASKS.items()},
+        "joint_tracking_rms_rad": {k: float(np.sqrt(np.nanmean(err[:, m] ** 2))) for k, m in masks.items()},
         "torque_rms_nm": {k: float(np.sqrt(np.nanmean(tau[:, m] ** 2))) for k, m in robot.KIND_MASKS.items()}}
     g = gait_analysis(tele, gait, mask)
     out["forward_speed_rmse"] = g["forward_speed"]["rmse"]
     out["pitch_mean_deg"], out["pitch_std_deg"] = g["pitch_deg"]["mean"], g["pitch_deg"]["std"]
     out["stance_time_s"] = {leg: v["stance_time_s"] for leg, v in g["legs"].items()}
     return out
+
+
+def deploy_like(control_period: float, dt: float, params: ActuatorParams | None) -> Fidelity:
+    """``FAITHFUL`` with the observation as old as the deploy loop's: a tick reads the replies to
+    the previous tick's command, which carry the state the drivers had when it arrived, about a
+    control period before (less the tick's compute: one physics step of ``dt`` [s])."""
+    return dataclasses.replace(FAITHFUL, obs_delay=int(round(control_period / dt)) - 1, params=params)
 
 
 def gaps(sim: dict, log: dict) -> dict[str, object]:
@@ -92,13 +102,15 @@ def replay(log: str | Path, policy: str | Path, fidelities: dict[str, ActuatorPa
     span = np.ptp(tele["t"][policy_rows, 0]) if policy_rows.sum() > 1 else 0.0
     if span < SETTLE_S + MIN_POLICY_S:
         raise ReplayError(f"{log}: {span:.1f} s in POLICY, fewer than {SETTLE_S + MIN_POLICY_S:g}: too short a run")
-    gait = read_manifest(policy).gait
+    manifest = read_manifest(policy)
+    gait = manifest.gait
     out.mkdir(parents=True, exist_ok=True)
     schedule, duration = _schedule(tele)
     report = {"log": str(log), "policy": str(policy), "measures": {"log": measures(tele, gait)}, "gaps": {}}
     plot_contacts_and_pitch(tele, gait, out / "log.png", title=f"{log.name} (log)")
     for name, params in fidelities.items():
-        ep = make_episode(policy, duration, dataclasses.replace(FAITHFUL, params=params), seed=seed, estimator=True)
+        fid = deploy_like(manifest.control_period, physics_dt(), params)
+        ep = make_episode(policy, duration, fid, seed=seed, estimator=True)
         ep.controller.run(duration, schedule)
         sim = ep.telemetry()
         report["measures"][name] = measures(sim, gait)
