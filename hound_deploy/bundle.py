@@ -231,6 +231,11 @@ class Bundle:
         self._last = obs
         return self.runtime(obs)
 
+    def reset(self) -> None:
+        """The policy starts over (the loop calls it as POLICY begins): a runtime that keeps state
+        forgets it; nothing for a pure one."""
+        self.runtime.reset()
+
     def warm(self) -> None:
         """Run the policy once more on the last observation, the result thrown away, to bring
         its code and weights back into the CPU's caches shortly before the next tick needs them

@@ -113,6 +113,7 @@ class Controller:
         self.tick_index = 0
         self.prev_action = np.zeros((1, 12))
         self.prev_target = m.default_pose.copy()
+        self._in_policy = False  # the policy was last run in POLICY (it is reset as POLICY begins)
         self.estop_reason: str | None = None
         self.command_override: np.ndarray | None = None
         limits = m.training.command_limits() if m.training is not None else None
@@ -207,6 +208,10 @@ class Controller:
                              dq=state.dq[None], q_target_prev=self.prev_target[None], foot_pos_body=feet[None],
                              prev_action=self.prev_action, command=command[None], cyclic=gait_state.cyclic,
                              stand=gait_state.stand, nominal_pose=self.manifest.default_pose, frame=self.frame)
+            if (sup.mode == Mode.POLICY) != self._in_policy:
+                self._in_policy = not self._in_policy
+                if self._in_policy:
+                    self.bundle.reset()  # a policy that keeps state starts over with POLICY
             action = self.bundle.act(self.obs.build(raw))
             targets = self.manifest.joint_targets(action)[0]
         c3 = pc()
@@ -292,7 +297,8 @@ class Controller:
                 if k and self.idle_lead is not None and deadline - self.clock.now() > self.idle_lead:
                     self.clock.sleep_until(deadline - self.idle_lead)
                     self.robot.idle()
-                    if deadline - self.clock.now() > WARM_MARGIN_S:
+                    # only where the next tick runs the policy: damping never waits for it
+                    if sup.mode in (Mode.STAND_UP, Mode.POLICY) and deadline - self.clock.now() > WARM_MARGIN_S:
                         self.bundle.warm()
                 self.clock.sleep_until(deadline)
                 elapsed = self.clock.now() - t0

@@ -118,14 +118,17 @@ def _joints(text: str, spec: str) -> tuple[str, ...]:
 
 
 class ExcitationRuntime(PolicyRuntime):
-    """The spec's actions (n, 12), one sample per call (a control period each, from the first
-    call: the start of POLICY), then zero: it keeps state, so it is never warmed."""
+    """The spec's actions (n, 12), one sample per call (a control period each, from the last
+    ``reset``: the start of POLICY), then zero: it keeps state, so it is never warmed."""
 
     name = "excitation"
     pure = False
 
     def __init__(self, actions: np.ndarray) -> None:
         self.actions = actions  # (T, 12) per control period
+        self.calls = 0
+
+    def reset(self) -> None:
         self.calls = 0
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:

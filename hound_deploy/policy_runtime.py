@@ -76,6 +76,9 @@ class PolicyRuntime(ABC):
         if self.pure:
             self(obs)
 
+    def reset(self) -> None:
+        """Start over: the loop calls it as POLICY begins (a runtime that keeps state forgets it)."""
+
 
 RUNTIMES: dict[str, type[PolicyRuntime]] = {}
 

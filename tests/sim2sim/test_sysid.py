@@ -84,6 +84,20 @@ def test_sysid_finds_the_hidden_figures(hung_run, identified):
     assert "not identified" in r.stdout and "latency" in r.stdout
 
 
+def test_the_excitation_starts_with_policy_faded_in(hung_run):
+    """The signal plays from the start of POLICY (the stand-up's policy calls do not use it up):
+    targets at the default pose as POLICY begins, the full amplitude later."""
+    from hound_deploy.runlog import read_log
+    from hound_deploy.supervisor import Mode
+
+    d, _, _ = hung_run
+    tele = read_log(d / "run.mcap")["telemetry"]
+    policy = tele["state"][:, 0] == Mode.POLICY
+    away = np.abs(tele["q_target"][policy] - robot.NOMINAL_POSE).max(1)
+    # (the first POLICY row holds the stand-up's last target: the transition is logged with it)
+    assert away[1:6].max() < 0.01 and away.max() > 0.2, (away[:6], away.max())
+
+
 def test_a_run_on_the_ground_tells_latency_but_not_the_joints(tmp_path):
     r = deploy("--hw", "sim", "--duration", "6", "--no-dashboard", "--log", str(tmp_path / "run.mcap"))
     assert r.returncode in (0, 3), r.stderr
