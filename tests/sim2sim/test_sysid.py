@@ -174,3 +174,21 @@ def test_replay_gaps_shrink_with_the_identified_figures(tmp_path, hung_run, iden
     assert abs(found["forward_speed_rmse"]) <= 0.5 * abs(default["forward_speed_rmse"]), rep["gaps"]
     assert (tmp_path / "rp" / "index.html").read_text().count("<tr>") >= 10
     assert "gap (replay - log)" in e.stdout
+
+
+def test_the_identified_file_gives_the_hidden_robots_transfer_ratio(tmp_path, hung_run, identified):
+    """``hound-eval treadmill --fidelity``: trot.pt's transfer ratio (faithful / ideal speed error)
+    with the identified figures is nearer the hidden robot's than with the robot file's."""
+    d, _, _ = hung_run
+    _, out = identified
+
+    def ratio(*extra):
+        o = tmp_path / f"tm{len(list(tmp_path.iterdir()))}"
+        r = hound_eval("treadmill", "--policy", "policies/trot.pt", "--speeds", "1.0", "--segment", "6",
+                       *extra, "--out", str(o))
+        assert r.returncode == 0, r.stderr
+        return json.loads((o / "treadmill.json").read_text())["transfer"][0]["speed_rmse_ratio"]
+
+    hidden, default = ratio("--fidelity", str(d / "hidden.toml")), ratio()
+    found = ratio("--fidelity", str(out / "fidelity.toml"))
+    assert abs(found - hidden) <= 0.5 * abs(default - hidden), (default, found, hidden)
