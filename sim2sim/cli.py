@@ -123,6 +123,9 @@ def eval_parser() -> argparse.ArgumentParser:
                                    "Writes fidelity.toml (hound-sim-robot --params), sysid.json and fit.png.")
     y.add_argument("log", nargs="+", help="MCAP file(s) written by hound-deploy --log (the .can.log beside each)")
     y.add_argument("--config", help="hardware TOML the runs used (default: the shipped one): the motors' ids")
+    y.add_argument("--max-evaluations", type=int, default=None, metavar="N",
+                   help="evaluations of the replay the fit may take before it counts as not converging "
+                        "(default: sim2sim.sysid.MAX_EVALUATIONS)")
     y.add_argument("--out", default="sysid_out", help="output folder (default %(default)s)")
     return p
 
@@ -211,7 +214,12 @@ def _sysid(args) -> int:
     from hw.config import load_config
     from sim2sim.sysid import identify, write_outputs
 
-    result = identify(args.log, load_config(args.config))
+    from sim2sim.sysid import MAX_EVALUATIONS
+
+    budget = MAX_EVALUATIONS if args.max_evaluations is None else args.max_evaluations
+    if budget < 1:
+        raise HoundInputError(f"--max-evaluations must be at least 1, got {budget}")
+    result = identify(args.log, load_config(args.config), max_evaluations=budget)
     paths = write_outputs(result, args.out, [str(p) for p in args.log])
     if result.latency:
         print(f"hound-eval: command-to-reply latency {result.latency['median_ms']:.2f} ms "

@@ -58,6 +58,8 @@ DELAY_SEARCH_NFEV = 8
 """Function evaluations of the short fit that ranks each command delay."""
 DELAY_SEARCH_EVERY = 4
 """The short fits that rank the delays replay every this many-th exchange."""
+MAX_EVALUATIONS = 200
+"""Evaluations of the replay the fit may take (it converged in 9 on the 16 s excitation of the tests)."""
 FIGURE_EXCHANGES = 400
 """Exchanges the fit figure shows per joint (4 s at 100 Hz)."""
 IDENTIFIED_SPREAD = 0.3
@@ -285,9 +287,11 @@ def _vector_to_params(x: np.ndarray, base: ActuatorParams) -> ActuatorParams:
     return base.replace(armature=a, damping=b, friction=c)
 
 
-def fit_replay(replay: Replay, base: ActuatorParams) -> tuple[ActuatorParams, int, np.ndarray, float]:
+def fit_replay(replay: Replay, base: ActuatorParams, max_evaluations: int = MAX_EVALUATIONS,
+               ) -> tuple[ActuatorParams, int, np.ndarray, float]:
     """Least squares over each joint's (A, b, c) and the command delay [physics steps]: the
-    figures, the delay, their 95 % half-widths (12, 3) and the fit's RMS residual."""
+    figures, the delay, their 95 % half-widths (12, 3) and the fit's RMS residual. SysidError
+    when the fit has not converged within ``max_evaluations`` evaluations of the replay."""
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
 
@@ -309,9 +313,10 @@ def fit_replay(replay: Replay, base: ActuatorParams) -> tuple[ActuatorParams, in
     search = replay.subset(DELAY_SEARCH_EVERY)
     tried = {d: solve(search, d, DELAY_SEARCH_NFEV) for d in range(MAX_DELAY_STEPS + 1)}
     delay = min(tried, key=lambda d: tried[d].cost)
-    best = solve(replay, delay, None)
+    best = solve(replay, delay, max_evaluations)
     if not best.success:
-        raise SysidError(f"the replay fit did not converge ({best.message})")
+        raise SysidError(f"the replay fit did not converge within {max_evaluations} evaluations ({best.message}); "
+                         "nothing written (--max-evaluations N allows more)")
     jac = best.jac.toarray() if hasattr(best.jac, "toarray") else best.jac
     dof = max(1, len(best.fun) - len(best.x))
     sigma2 = float(2 * best.cost / dof)
@@ -324,8 +329,9 @@ def fit_replay(replay: Replay, base: ActuatorParams) -> tuple[ActuatorParams, in
 
 
 def identify(paths: list[str | Path], config: HardwareConfig, period: float = 0.01,
-             base: ActuatorParams | None = None) -> Result:
-    """Every figure the logs at ``paths`` tell, over ``base`` (default: the robot file's)."""
+             base: ActuatorParams | None = None, max_evaluations: int = MAX_EVALUATIONS) -> Result:
+    """Every figure the logs at ``paths`` tell, over ``base`` (default: the robot file's);
+    ``max_evaluations``: the replay fit's budget (``fit_replay``)."""
     base = base or ActuatorParams.defaults()
     runs = [read_run(p) for p in paths]
     result = Result(base)
@@ -346,7 +352,7 @@ def identify(paths: list[str | Path], config: HardwareConfig, period: float = 0.
         result.gyro_bias = np.concatenate([r.gyro for r in still]).mean(0).tolist()
         replayable = [logs[r.path] for r in still if r.path in logs]
         if replayable:
-            _fit_joints(replayable, config, period, result, base)
+            _fit_joints(replayable, config, period, result, base, max_evaluations)
         else:
             result.not_identified.append("armature, damping, friction: the hung-up runs have no candump log")
     else:
@@ -366,7 +372,7 @@ def identify(paths: list[str | Path], config: HardwareConfig, period: float = 0.
 
 
 def _fit_joints(logs: list[Exchanges], config: HardwareConfig, period: float, result: Result,
-                base: ActuatorParams) -> None:
+                base: ActuatorParams, max_evaluations: int) -> None:
     ex = logs[0] if len(logs) == 1 else _concatenate(logs)
     replay = Replay(ex, config, period)
     moving = np.abs(replay.target[..., 1]) >= MOVING_RAD_S  # (n, 12)
@@ -374,7 +380,7 @@ def _fit_joints(logs: list[Exchanges], config: HardwareConfig, period: float, re
         result.not_identified.append(f"armature, damping, friction: {replay.n} whole exchanges to replay, fewer than "
                                      f"{MIN_SAMPLES}: too short a run")
         return
-    found, delay, half, rms = fit_replay(replay, base)
+    found, delay, half, rms = fit_replay(replay, base, max_evaluations)
     result.command_delay_ms = 1e3 * delay * replay.model.opt.timestep
     result.fit_rms = rms
     before = replay.residual(base, delay)

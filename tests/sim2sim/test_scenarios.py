@@ -116,6 +116,7 @@ def test_analyze_a_run_log(tmp_path):
     (["treadmill", "--fidelity", "README.md"], 2),
     (["sysid", "README.md"], 2),
     (["sysid", "missing.mcap"], 2),
+    (["sysid", "missing.mcap", "--max-evaluations", "0"], 2),
     (["replay", "README.md", "--policy", "policies/stand.pt"], 2),
     (["replay", "missing.mcap", "--policy", "policies/stand.pt"], 2),
     (["replay", "missing.mcap", "--policy", "policies/none.pt"], 2),

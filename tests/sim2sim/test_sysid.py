@@ -192,3 +192,11 @@ def test_the_identified_file_gives_the_hidden_robots_transfer_ratio(tmp_path, hu
     hidden, default = ratio("--fidelity", str(d / "hidden.toml")), ratio()
     found = ratio("--fidelity", str(out / "fidelity.toml"))
     assert abs(found - hidden) <= 0.5 * abs(default - hidden), (default, found, hidden)
+
+
+def test_a_fit_that_does_not_converge_is_one_line_and_writes_nothing(hung_run, tmp_path):
+    d, _, _ = hung_run
+    r = hound_eval("sysid", str(d / "run.mcap"), "--max-evaluations", "1", "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "did not converge within 1 evaluations" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert not (tmp_path / "o" / "fidelity.toml").exists()
