@@ -208,10 +208,10 @@ class Controller:
                              dq=state.dq[None], q_target_prev=self.prev_target[None], foot_pos_body=feet[None],
                              prev_action=self.prev_action, command=command[None], cyclic=gait_state.cyclic,
                              stand=gait_state.stand, nominal_pose=self.manifest.default_pose, frame=self.frame)
-            if (sup.mode == Mode.POLICY) != self._in_policy:
-                self._in_policy = not self._in_policy
-                if self._in_policy:
-                    self.bundle.reset()  # a policy that keeps state starts over with POLICY
+            in_policy = sup.mode == Mode.POLICY
+            if in_policy and not self._in_policy:
+                self.bundle.reset()  # a policy that keeps state starts over with POLICY
+            self._in_policy = in_policy
             action = self.bundle.act(self.obs.build(raw))
             targets = self.manifest.joint_targets(action)[0]
         c3 = pc()

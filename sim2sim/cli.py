@@ -104,8 +104,9 @@ def eval_parser() -> argparse.ArgumentParser:
     a.add_argument("--policy", required=True, help="the bundle that ran (its gait spec defines the schedule)")
     a.add_argument("--out", default="eval_out")
     r = sub.add_parser("replay", help="a robot's log against the simulator: the gap per signal, defaults vs identified",
-                       description="The policy that ran, closed-loop in lockstep MuJoCo (faithful robot, the state "
-                                   "estimator in the loop) on the log's own command stream, with the robot file's "
+                       description="The policy that ran, closed-loop in lockstep MuJoCo (faithful robot, its "
+                                   "observation as old as the deploy loop's, the state estimator in the loop) on the "
+                                   "log's own command stream, with the robot file's "
                                    "actuator figures and with each --fidelity file; per signal (joint tracking and "
                                    "torque per joint kind, forward speed, pitch, stance time per leg) the gap replay "
                                    "- log, in one table; replay.json, index.html and the paper's contact/pitch PNGs.")
@@ -118,8 +119,8 @@ def eval_parser() -> argparse.ArgumentParser:
     y = sub.add_parser("sysid", help="identify the robot's actuators and latency from its hound-deploy logs",
                        description="From hound-deploy --log runs (MCAP + candump): the command-to-reply latency per "
                                    "motor, and from a hung-up excitation run (--excite ... --hung-up) each joint's "
-                                   "armature, viscous damping and Coulomb friction (MuJoCo's inverse dynamics, least "
-                                   "squares, 95 % intervals) and the gyro bias; says what the logs cannot tell. "
+                                   "armature, viscous damping and Coulomb friction (the logged commands replayed in "
+                                   "MuJoCo, least squares, 95 % intervals) and the gyro bias; says what the logs cannot tell. "
                                    "Writes fidelity.toml (hound-sim-robot --params), sysid.json and fit.png.")
     y.add_argument("log", nargs="+", help="MCAP file(s) written by hound-deploy --log (the .can.log beside each)")
     y.add_argument("--config", help="hardware TOML the runs used (default: the shipped one): the motors' ids")
@@ -212,9 +213,7 @@ def _replay(args) -> int:
 
 def _sysid(args) -> int:
     from hw.config import load_config
-    from sim2sim.sysid import identify, write_outputs
-
-    from sim2sim.sysid import MAX_EVALUATIONS
+    from sim2sim.sysid import MAX_EVALUATIONS, identify, write_outputs
 
     budget = MAX_EVALUATIONS if args.max_evaluations is None else args.max_evaluations
     if budget < 1:
@@ -391,9 +390,8 @@ def _scorecard(args) -> int:
 
 def _treadmill(args) -> int:
 
-    from sim2sim.treadmill import evaluate
-
     from sim2sim.actuator_params import load_params
+    from sim2sim.treadmill import evaluate
 
     out = Path(args.out)
     params = load_params(args.fidelity) if args.fidelity else None

@@ -40,7 +40,6 @@ MIN_POLICY_S = 4.0
 """s of POLICY a log needs beyond ``SETTLE_S``."""
 
 
-
 class ReplayError(HoundInputError):
     """A log that cannot be replayed (the message says why)."""
 

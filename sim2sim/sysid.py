@@ -79,13 +79,10 @@ class SysidError(HoundInputError):
 
 @dataclass
 class Run:
-    """One log's samples in POLICY with every motor's reply fresh (n samples)."""
+    """One log's telemetry in POLICY with every motor's reply fresh (n samples): what tells
+    whether the trunk was held, and the gyro's bias (the joints' figures come from its candump log)."""
 
     path: Path
-    t: np.ndarray  # (n,) s, robot time of the tick
-    q: np.ndarray  # (n, 12) rad
-    dq: np.ndarray  # (n, 12) rad/s
-    tau: np.ndarray  # (n, 12) N·m, joint space, from the replies
     gyro: np.ndarray  # (n, 3) rad/s, body frame
     still: bool  # the trunk was held still (a hung-up run)
     can_log: Path | None
@@ -133,8 +130,7 @@ def read_run(path: str | Path) -> Run:
     t = tele["t"][keep, 0]
     still = bool(np.nanpercentile(np.linalg.norm(gyro, axis=1), 99) < STILL_GYRO_RAD_S and t[-1] - t[0] >= MIN_STILL_S)
     can = can_log_path(path)
-    return Run(path, t, tele["q"][keep], tele["dq"][keep], tele["tau"][keep], gyro, still,
-               can if can.is_file() else None)
+    return Run(path, gyro, still, can if can.is_file() else None)
 
 
 @dataclass
@@ -232,7 +228,7 @@ class Replay:
     def __init__(self, ex: Exchanges, config: HardwareConfig, period: float) -> None:
         from sim2sim.physics import HoundPhysics
 
-        self.physics = ph = HoundPhysics(config, fixed_base=True, drivers="mujoco")
+        ph = HoundPhysics(config, fixed_base=True, drivers="mujoco")
         self.model = ph.model
         self.steps = int(round(period / self.model.opt.timestep))
         dt = np.diff(ex.t)
@@ -250,14 +246,13 @@ class Replay:
         spec = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
         template = np.empty(mujoco.mj_stateSize(m, spec))
         mujoco.mj_getState(m, d, template, spec)
-        self._spec, self._data = spec, d
+        self._data = d
         nt = mujoco.mj_stateSize(m, int(mujoco.mjtState.mjSTATE_TIME))
         self._qpos_at, self._qvel_at = nt + robot.qpos_indices(m), nt + m.nq + robot.dof_indices(m)
         self.state0 = np.tile(template, (self.n, 1))
         self.state0[:, self._qpos_at], self.state0[:, self._qvel_at] = q[k], dq[k]
         self._held, self._new = ph.driver_controls(ex.command[k - 1]), ph.driver_controls(ex.command[k])
         self._rollout = mujoco.rollout.Rollout(nthread=0)
-        self._dof = robot.dof_indices(m)
 
     def subset(self, every: int) -> "Replay":
         """Every ``every``-th exchange only (the same model)."""
@@ -383,8 +378,7 @@ def _fit_joints(logs: list[Exchanges], config: HardwareConfig, period: float, re
     found, delay, half, rms = fit_replay(replay, base, max_evaluations)
     result.command_delay_ms = 1e3 * delay * replay.model.opt.timestep
     result.fit_rms = rms
-    before = replay.residual(base, delay)
-    after = replay.residual(found, delay)
+    with_defaults, with_found = replay.predict(base, delay), replay.predict(found, delay)
     for i, joint in enumerate(robot.JOINT_NAMES):
         figures = {}
         for n, f in enumerate(JOINT_FIELDS):
@@ -401,20 +395,17 @@ def _fit_joints(logs: list[Exchanges], config: HardwareConfig, period: float, re
             if not ok:
                 result.not_identified.append(f"{joint} {f}: {why} (kept {float(getattr(base, f)[i]):.3g} {UNITS[f]})")
         result.joints[joint] = figures
-        result.fits[joint] = (replay.target[:, i, 1], replay.target[:, i, 1] + STATE_SCALE[1] * after[:, i, 1],
-                              replay.target[:, i, 1] + STATE_SCALE[1] * before[:, i, 1])
+        result.fits[joint] = (replay.target[:, i, 1], with_found[:, i, 1], with_defaults[:, i, 1])
 
 
 def _concatenate(logs: list[Exchanges]) -> Exchanges:
     """Several logs' exchanges as one, a gap between them (never replayed across)."""
-    t, parts = [], []
-    offset = 0.0
+    t, offset = [], 0.0
     for ex in logs:
         t.append(ex.t - ex.t[0] + offset)
         offset = t[-1][-1] + 1e3  # far: the exchanges around the seam are irregular
-        parts.append(ex)
-    return Exchanges(np.concatenate(t), *(np.concatenate([getattr(x, f) for x in parts]) for f in ("command", "reply", "latency")),
-                     set().union(*(x.foreign for x in parts)))
+    return Exchanges(np.concatenate(t), *(np.concatenate([getattr(x, f) for x in logs]) for f in ("command", "reply", "latency")),
+                     set().union(*(x.foreign for x in logs)))
 
 
 def write_outputs(result: Result, out: str | Path, sources: list[str]) -> dict[str, Path]:
