@@ -46,7 +46,7 @@ from hound_deploy import robot
 from hound_deploy.gait import GaitSpec
 from hound_deploy.interface import DRIVER_WATCHDOG_S, MIN_CONTROL_PERIOD_S
 from hound_deploy.observation import ObsTerm
-from hound_deploy.training_contract import ContractError, TrainingContract
+from hound_deploy.training_contract import NOMINAL_ORIENTATION, ContractError, TrainingContract
 from hound_deploy.policy_runtime import (TOLERANCE, PolicyRuntime, PolicySource, RuntimeUnavailable, Selection, battery,
                                          open_onnx, quiet_jit, select, to_onnx)
 
@@ -92,6 +92,12 @@ class Manifest:
     @property
     def observation_size(self) -> int:
         return sum(t.width for t in self.observation_terms)
+
+    @property
+    def nominal_orientation(self) -> tuple[float, float, float, float]:
+        """The trunk orientation (wxyz, body → world) the policy stands in: its mode's, from the
+        training contract; level where the manifest records none (schema 1)."""
+        return self.training.nominal_orientation if self.training is not None else NOMINAL_ORIENTATION["quadruped"]
 
     def joint_targets(self, action: np.ndarray) -> np.ndarray:
         """Joint targets [rad] (n, 12) from actions (n, 12), per the manifest's action semantics."""

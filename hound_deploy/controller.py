@@ -107,8 +107,9 @@ class Controller:
                                            locomotion=m.training.mode if m.training is not None else "quadruped")
         self.obs = ObservationBuilder(m.observation_terms, num_envs=1)
         self.gait = GaitClock(m.gait, num_envs=1)
-        self.frame = nominal_frame(m.training.nominal_orientation) if m.training is not None else None
-        """The frame the policy observes in (its mode's, ``rotations.nominal_frame``): as in training."""
+        self.frame = nominal_frame(m.nominal_orientation)
+        """The frame the policy observes in (its mode's, ``rotations.nominal_frame``): as in training.
+        Telemetry's velocities are in it too, the frame of the command."""
         self.kin = Kinematics()
         self.tick_index = 0
         self.prev_action = np.zeros((1, 12))
@@ -240,6 +241,10 @@ class Controller:
         self.tick_index += 1
         return state
 
+    def _in_frame(self, v_body: np.ndarray) -> np.ndarray:
+        """A body-frame vector (3,) in the policy's frame (the command's: +x forward in every mode)."""
+        return v_body if self.frame is None else self.frame @ v_body
+
     def _record(self, k, t, state, est, gait_state, command, q_target, times, period_error, overrun) -> None:
         row = {"t": t, "tick": k, "state": int(self.supervisor.mode), "period_error": period_error,
                "overrun": float(overrun), "t_read": times[0], "t_estimate": times[1], "t_policy": times[2],
@@ -248,11 +253,11 @@ class Controller:
                "gyro": state.gyro, "command": command, "phase": gait_state.phase[0], "gait_g": gait_state.g[0],
                "stand": float(gait_state.stand[0]), "motor_fresh": state.motor_fresh}
         if est is not None:
-            row.update(vel_est=est.velocity_body, height_est=est.height, est_valid=float(est.valid),
+            row.update(vel_est=self._in_frame(est.velocity_body), height_est=est.height, est_valid=float(est.valid),
                        contact_prob=est.contact_probability, contact_est=est.contact)
         if self.truth is not None:
             tr = self.truth()
-            row.update(vel_true=tr["velocity_body"], height_true=tr["height"], contact_true=tr["contact"])
+            row.update(vel_true=self._in_frame(tr["velocity_body"]), height_true=tr["height"], contact_true=tr["contact"])
             if self.supervisor.mode == Mode.POLICY and "roll_heights" in tr:
                 h = tr["roll_heights"]
                 st = self.truth_stats

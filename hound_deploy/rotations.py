@@ -61,6 +61,13 @@ def yaw(quat_wxyz: np.ndarray) -> np.ndarray:
     return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+def in_nominal_frame(quat_wxyz: np.ndarray, orientation_wxyz) -> np.ndarray:
+    """Orientations (..., 4) wxyz in a mode's frame (``nominal_frame``): q ⊗ q_n⁻¹, level when the
+    trunk is in the mode's nominal orientation q_n (an upright biped reads pitch 0)."""
+    qn = np.asarray(orientation_wxyz, dtype=float)
+    return quat_mul(quat_wxyz, qn * np.array([1.0, -1.0, -1.0, -1.0]) / (qn @ qn))
+
+
 def nominal_frame(orientation_wxyz) -> np.ndarray | None:
     """R (3, 3) that takes body-frame vectors into a mode's frame, or None for the level trunk.
 

@@ -21,7 +21,9 @@ FIELDS: dict[str, int] = {
     "phase": 1, "gait_g": 4, "stand": 1, "vel_true": 3, "height_true": 1, "contact_true": 4,
     "motor_fresh": 12,
 }
-"""Per-tick record layout: times in s, joints in JOINT_NAMES order, velocities body frame."""
+"""Per-tick record layout: times in s, joints in JOINT_NAMES order; ``gyro`` in the body frame,
+``vel_est``/``vel_true`` in the policy's frame (the command's: the body frame for a quadruped, the
+biped's turned frame, ``rotations.nominal_frame``); ``quat`` the IMU's body → world."""
 
 
 CONTACT_SOURCES = {"estimate": "contact_est", "truth": "contact_true"}

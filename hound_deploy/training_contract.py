@@ -9,6 +9,8 @@ trained ranges, and sim2sim's training-like fidelity takes its latency from here
     transmission          {"coupling": 3x3 per leg [roll, hip, knee], "sign": (12,)}: joint → motor
     actuation             "motor_pd": the drivers' PD in motor space through the transmission
     action_latency_s      [lo, hi]: the command-to-servo latency range training randomised
+    joint_reading_age_s   [lo, hi]: how old the joint readings the policy observed were (the deploy
+                          loop's are about one control period old); absent: fresh (bundles before it)
     contact               {"definition": "cfrc_ext", "force_n": 1.0}: ``robot.in_contact``
     mode                  "quadruped" | "biped"
     nominal_orientation   (4,) wxyz: the trunk orientation the policy stands in
@@ -79,6 +81,7 @@ class TrainingContract:
     mode: str = "quadruped"
     nominal_orientation: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     barriers: tuple[ConstraintBounds, ...] | None = None
+    joint_reading_age_s: tuple[float, float] = (0.0, 0.0)
 
     def command_limits(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
         """(low (3,), high (3,)) of (vx, vy, wz), or None when no range was recorded."""
@@ -91,6 +94,7 @@ class TrainingContract:
             "command_ranges": None if self.command_ranges is None else {k: list(v) for k, v in self.command_ranges.items()},
             "transmission": {"coupling": [list(r) for r in self.coupling], "sign": list(self.sign)},
             "actuation": self.actuation, "action_latency_s": list(self.action_latency_s),
+            "joint_reading_age_s": list(self.joint_reading_age_s),
             "contact": {"definition": CONTACT_DEFINITION, "force_n": self.contact_force_n},
             "mode": self.mode, "nominal_orientation": list(self.nominal_orientation),
             "target_shaping": {"max_target_rate": self.max_target_rate, "target_margin": self.target_margin},
@@ -126,14 +130,16 @@ class TrainingContract:
                     actuation=d["actuation"], contact_force_n=_numbers([contact["force_n"]], 1, "contact.force_n")[0],
                     mode=d["mode"],
                     nominal_orientation=_numbers(d["nominal_orientation"], 4, "nominal_orientation"),
-                    barriers=_barriers(d.get("barriers")))
+                    barriers=_barriers(d.get("barriers")),
+                    joint_reading_age_s=_pair(d.get("joint_reading_age_s", [0.0, 0.0]), "joint_reading_age_s"))
         except KeyError as e:
             raise ContractError(f"training lacks field {e.args[0]!r}") from None
         if c.actuation not in ACTUATIONS:
             raise ContractError(f"training.actuation {c.actuation!r} is not one of {list(ACTUATIONS)}")
         if c.mode not in MODES:
             raise ContractError(f"training.mode {c.mode!r} is not one of {list(MODES)}")
-        if c.max_target_rate <= 0 or c.target_margin < 0 or c.contact_force_n <= 0 or c.action_latency_s[0] < 0:
-            raise ContractError("training: max_target_rate and contact.force_n must be positive, target_margin and "
-                                "action_latency_s non-negative")
+        if c.max_target_rate <= 0 or c.target_margin < 0 or c.contact_force_n <= 0 or c.action_latency_s[0] < 0 \
+                or c.joint_reading_age_s[0] < 0:
+            raise ContractError("training: max_target_rate and contact.force_n must be positive, target_margin, "
+                                "action_latency_s and joint_reading_age_s non-negative")
         return c

@@ -416,7 +416,8 @@ def _analyze(args) -> int:
     from hound_deploy.runlog import LogError, read_log
     from sim2sim.metrics import gait_analysis, plot_contacts_and_pitch
 
-    gait = read_manifest(args.policy).gait
+    manifest = read_manifest(args.policy)
+    gait, nominal = manifest.gait, manifest.nominal_orientation
     try:
         log = read_log(args.log)
     except LogError as e:
@@ -427,10 +428,10 @@ def _analyze(args) -> int:
         raise HoundInputError(f"{args.log}: fewer than 10 ticks with the policy in control")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    result = {"log": args.log, "policy": args.policy, **gait_analysis(tele, gait, mask)}
+    result = {"log": args.log, "policy": args.policy, **gait_analysis(tele, gait, mask, nominal)}
     (out / "analysis.json").write_text(json.dumps(result, indent=2))
     plot_contacts_and_pitch({k: v[mask] for k, v in tele.items()}, gait, out / "analysis.png",
-                            title=f"{Path(args.log).name}: contacts and pitch")
+                            title=f"{Path(args.log).name}: contacts and pitch", nominal_orientation=nominal)
     print(f"hound-eval: {mask.sum()} policy ticks; wrote {out / 'analysis.json'} and analysis.png")
     return 0
 

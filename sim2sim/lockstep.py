@@ -60,9 +60,12 @@ def training_like(manifest, physics_dt: float) -> Fidelity:
         return IDEAL
     lo, hi = manifest.training.action_latency_s
     return dataclasses.replace(IDEAL, action_delay=int(0.5 * (lo + hi) / physics_dt + 1e-9))
-FAITHFUL = Fidelity(transmission=True, motor_region=MotorRegion(), quantise=True, obs_delay=2, obs_jitter=1, action_delay=3,
+FAITHFUL = Fidelity(transmission=True, motor_region=MotorRegion(), quantise=True, obs_delay=9, obs_jitter=1, action_delay=3,
                     action_jitter=1, drop=0.01, imu_noise=ImuNoise(), encoder_noise=0.001)
-"""Every model on: ~2 ms sensing + ~3 ms actuation latency, as measured on a 1 Mbit/s bus."""
+"""Every model on. Readings ~9 ms old, as the deploy loop's: a tick reads the drivers' replies to
+the previous tick's command, which carry the state they had a control period before less the
+tick's ~1 ms of compute (the IMU's rates are the last period's mean); ~3 ms actuation latency, as
+measured on a 1 Mbit/s bus."""
 
 
 class LockstepRobot(RobotInterface):

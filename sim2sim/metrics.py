@@ -14,8 +14,11 @@ import numpy as np
 from hound_deploy.gait import (GaitClock, GaitSpec, debounce_contact, desirable_stance_range, effective_cycle,
                                enforced_phases, percent_of_range, stance_durations)
 from hound_deploy.robot import LEG_NAMES
-from hound_deploy.rotations import pitch
+from hound_deploy.rotations import in_nominal_frame, pitch
+from hound_deploy.training_contract import NOMINAL_ORIENTATION
 from hound_deploy.telemetry import foot_contacts
+
+LEVEL = NOMINAL_ORIENTATION["quadruped"]
 
 
 def contacts(tele: dict) -> np.ndarray:
@@ -61,9 +64,11 @@ def schedule_agreement(contact: np.ndarray, g: np.ndarray, bound: float) -> floa
     return float(ok[judged].mean())
 
 
-def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None) -> dict:
+def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None,
+                  nominal_orientation=LEVEL) -> dict:
     """Stance time per leg and where it falls in the desirable range, contact-schedule agreement,
-    pitch and forward-speed tracking over the ticks in ``mask``."""
+    pitch (in the mode's frame: ``nominal_orientation`` wxyz, the manifest's, reads 0) and
+    forward-speed tracking over the ticks in ``mask``."""
     n = len(tele["t"])
     mask = np.ones(n, bool) if mask is None else mask
     t = tele["t"][mask, 0]
@@ -78,7 +83,7 @@ def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None) ->
     g = effective_g(tele)[mask]
     vel = tele["vel_true"][mask] if not np.all(np.isnan(tele["vel_true"])) else tele["vel_est"][mask]
     err = vel[:, 0] - cmd[:, 0]
-    p = pitch(tele["quat"][mask])
+    p = pitch(in_nominal_frame(tele["quat"][mask], nominal_orientation))
     _, offsets, _ = GaitClock(gait).timing((np.median(cmd, axis=0) if len(cmd) else np.zeros(3)).reshape(1, 3))
     order = clock_footfall_order(offsets[0])
     return {
@@ -91,8 +96,9 @@ def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None) ->
     }
 
 
-def plot_contacts_and_pitch(tele: dict, gait: GaitSpec, path, title: str = "") -> None:
-    """The paper's gait figure: per-leg contact bars over the gait schedule, pitch below."""
+def plot_contacts_and_pitch(tele: dict, gait: GaitSpec, path, title: str = "", nominal_orientation=LEVEL) -> None:
+    """The paper's gait figure: per-leg contact bars over the gait schedule, pitch (the mode's
+    frame, as ``gait_analysis``) below."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -109,7 +115,7 @@ def plot_contacts_and_pitch(tele: dict, gait: GaitSpec, path, title: str = "") -
         ax.fill_between(t, y - 0.25, y + 0.25, where=c[:, i], color="tab:blue", step="post", lw=0)
     ax.set_yticks(range(4), LEG_NAMES[::-1])
     ax.set_title(title or "contacts (blue) over the enforced stance window (grey)")
-    axp.plot(t, np.degrees(pitch(tele["quat"])), color="tab:red", lw=1)
+    axp.plot(t, np.degrees(pitch(in_nominal_frame(tele["quat"], nominal_orientation))), color="tab:red", lw=1)
     axp.set_ylabel("pitch [deg]")
     axp.set_xlabel("time [s]")
     fig.tight_layout()

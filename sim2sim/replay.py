@@ -44,8 +44,9 @@ class ReplayError(HoundInputError):
     """A log that cannot be replayed (the message says why)."""
 
 
-def measures(tele: dict, gait) -> dict[str, object]:
-    """The replay's measures over the POLICY rows of ``tele`` after ``SETTLE_S``."""
+def measures(tele: dict, manifest) -> dict[str, object]:
+    """The replay's measures over the POLICY rows of ``tele`` after ``SETTLE_S`` (``manifest``: the
+    policy's, for its gait and mode)."""
     policy = tele["state"][:, 0] == Mode.POLICY
     t = tele["t"][:, 0]
     start = t[policy][0] if policy.any() else np.inf
@@ -56,7 +57,7 @@ def measures(tele: dict, gait) -> dict[str, object]:
     out: dict[str, object] = {
         "joint_tracking_rms_rad": {k: float(np.sqrt(np.nanmean(err[:, m] ** 2))) for k, m in masks.items()},
         "torque_rms_nm": {k: float(np.sqrt(np.nanmean(tau[:, m] ** 2))) for k, m in robot.KIND_MASKS.items()}}
-    g = gait_analysis(tele, gait, mask)
+    g = gait_analysis(tele, manifest.gait, mask, manifest.nominal_orientation)
     out["forward_speed_rmse"] = g["forward_speed"]["rmse"]
     out["pitch_mean_deg"], out["pitch_std_deg"] = g["pitch_deg"]["mean"], g["pitch_deg"]["std"]
     out["stance_time_s"] = {leg: v["stance_time_s"] for leg, v in g["legs"].items()}
@@ -64,7 +65,7 @@ def measures(tele: dict, gait) -> dict[str, object]:
 
 
 def deploy_like(control_period: float, dt: float, params: ActuatorParams | None) -> Fidelity:
-    """``FAITHFUL`` with the observation as old as the deploy loop's: a tick reads the replies to
+    """``FAITHFUL`` with the readings as old as the deploy loop's at ``control_period``: a tick reads the replies to
     the previous tick's command, which carry the state the drivers had when it arrived, about a
     control period before (less the tick's compute: one physics step of ``dt`` [s])."""
     return dataclasses.replace(FAITHFUL, obs_delay=int(round(control_period / dt)) - 1, params=params)
@@ -102,19 +103,20 @@ def replay(log: str | Path, policy: str | Path, fidelities: dict[str, ActuatorPa
     if span < SETTLE_S + MIN_POLICY_S:
         raise ReplayError(f"{log}: {span:.1f} s in POLICY, fewer than {SETTLE_S + MIN_POLICY_S:g}: too short a run")
     manifest = read_manifest(policy)
-    gait = manifest.gait
+    gait, nominal = manifest.gait, manifest.nominal_orientation
     out.mkdir(parents=True, exist_ok=True)
     schedule, duration = _schedule(tele)
-    report = {"log": str(log), "policy": str(policy), "measures": {"log": measures(tele, gait)}, "gaps": {}}
-    plot_contacts_and_pitch(tele, gait, out / "log.png", title=f"{log.name} (log)")
+    report = {"log": str(log), "policy": str(policy), "measures": {"log": measures(tele, manifest)}, "gaps": {}}
+    plot_contacts_and_pitch(tele, gait, out / "log.png", title=f"{log.name} (log)", nominal_orientation=nominal)
     for name, params in fidelities.items():
         fid = deploy_like(manifest.control_period, physics_dt(), params)
         ep = make_episode(policy, duration, fid, seed=seed, estimator=True)
         ep.controller.run(duration, schedule)
         sim = ep.telemetry()
-        report["measures"][name] = measures(sim, gait)
+        report["measures"][name] = measures(sim, manifest)
         report["gaps"][name] = gaps(report["measures"][name], report["measures"]["log"])
-        plot_contacts_and_pitch(sim, gait, out / _figure_name(name), title=f"{Path(policy).name} replayed ({name})")
+        plot_contacts_and_pitch(sim, gait, out / _figure_name(name), title=f"{Path(policy).name} replayed ({name})",
+                                nominal_orientation=nominal)
     write_atomically(out / "replay.json", json.dumps(report, indent=2))
     write_atomically(out / "index.html", _html(report, list(fidelities)))
     return report

@@ -65,7 +65,7 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
         survived = fell_at is None or fell_at >= start + segment
         entry = {"speed": v, "survived": bool(survived)}
         if mask.sum() > 10:
-            entry.update(gait_analysis(tele, b.manifest.gait, mask))
+            entry.update(gait_analysis(tele, b.manifest.gait, mask, b.manifest.nominal_orientation))
         per_speed.append(entry)
     summary = {"policy": str(policy), "fidelity": fidelity_name(fidelity), "segment_s": segment, "seed": seed,
                "survived": fell_at is None, "faults": res.faults, "speeds": per_speed}
@@ -78,15 +78,16 @@ def evaluate(policy: str | Path, speeds: list[float], segment: float, out: Path,
     ``params``: the faithful robot's actuator figures (an identified fidelity file), if not the
     robot file's."""
     out.mkdir(parents=True, exist_ok=True)
-    gait = bundle_mod.read_manifest(policy).gait
+    manifest = bundle_mod.read_manifest(policy)
     report = {"scenario": "treadmill", "runs": {}}
     for name, fid in FIDELITIES.items():
         if name == "faithful" and params is not None:
             fid = dataclasses.replace(fid, params=params)
         r = run(policy, speeds, segment, fid, seed)
         report["runs"][name] = r.summary
-        plot_contacts_and_pitch(r.telemetry, gait, out / f"treadmill_{name}.png",
-                                title=f"{Path(policy).name} on the treadmill ({name}): {speeds} m/s")
+        plot_contacts_and_pitch(r.telemetry, manifest.gait, out / f"treadmill_{name}.png",
+                                title=f"{Path(policy).name} on the treadmill ({name}): {speeds} m/s",
+                                nominal_orientation=manifest.nominal_orientation)
     report["transfer"] = []
     for a, b in zip(report["runs"]["ideal"]["speeds"], report["runs"]["faithful"]["speeds"]):
         ea, eb = a.get("forward_speed", {}).get("rmse"), b.get("forward_speed", {}).get("rmse")

@@ -199,6 +199,10 @@ class EnvConfig:
     gain_scale: tuple[float, float] = (0.9, 1.1)
     latency_substeps: tuple[int, int] = (1, 2)
     """Action delay in physics steps (inclusive range); decimation = one full control tick."""
+    reading_age_ticks: tuple[int, int] = (0, 1)
+    """Age of the joint readings (q, dq and the feet from them) the policy observes, in control
+    periods (inclusive range, drawn per episode): the deploy loop reads the drivers' replies to
+    the previous tick's command, about one period old; the IMU's are fresh."""
     push_interval_s: float = 4.0
     push_velocity: float = 0.5
     obs_noise: float = 1.0
@@ -300,6 +304,9 @@ def validate(task: TaskConfig) -> None:
     _check(e.friction[0] > 0 and e.gain_scale[0] > 0, "env.friction and env.gain_scale must be positive")
     _check(0 <= e.latency_substeps[0] and e.latency_substeps[1] <= 2 * e.decimation,
            f"env.latency_substeps must lie in [0, 2*decimation], got {e.latency_substeps!r}")
+    _check(isinstance(e.reading_age_ticks[0], int) and isinstance(e.reading_age_ticks[1], int)
+           and 0 <= e.reading_age_ticks[0] <= e.reading_age_ticks[1] <= 1,
+           f"env.reading_age_ticks must be a range of whole periods within [0, 1], got {e.reading_age_ticks!r}")
     _check(e.terrain in ("flat", "steps"), f"env.terrain must be 'flat' or 'steps', got {e.terrain!r}")
     c = e.commands
     for nm in ("vx", "vy", "wz"):

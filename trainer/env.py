@@ -150,6 +150,8 @@ class HoundEnv:
         self.max_target_step = supervisor.max_target_rate * cfg.physics_dt * cfg.decimation
         self.prev_target, self.prev2_target = self.target.copy(), self.target.copy()
         self.latency = np.zeros(n, dtype=int)
+        self.reading_age = np.zeros(n, dtype=int)  # control periods (cfg.reading_age_ticks)
+        self._last_reading: tuple[np.ndarray, ...] | None = None  # (q, dq, feet_body) of the tick before
         self.episode_step = np.zeros(n, dtype=int)
         self.cmd_timer = np.zeros(n, dtype=int)
         curriculum = cfg.commands.curriculum
@@ -261,6 +263,7 @@ class HoundEnv:
     # --- reset ----------------------------------------------------------------------------------
     def reset_all(self) -> np.ndarray:
         self._reset(np.arange(self.num_envs))
+        self._last_reading = None
         self.episode_step[:] = self.rng.integers(0, self.max_steps, self.num_envs)  # spread timeouts
         self._update_state()
         return self._observe(self.gait.state(self.command))
@@ -296,6 +299,7 @@ class HoundEnv:
         self.actions[ids] = self.prev_actions[ids] = self.prev2_actions[ids] = 0.0
         self.target[ids] = self.prev_target[ids] = self.prev2_target[ids] = qpos[:, 7:]
         self.latency[ids] = rng.integers(cfg.latency_substeps[0], cfg.latency_substeps[1] + 1, k)
+        self.reading_age[ids] = rng.integers(cfg.reading_age_ticks[0], cfg.reading_age_ticks[1] + 1, k)
         self.episode_step[ids] = 0
         self.push_timer[ids] = rng.integers(1, max(2, int(cfg.push_interval_s / self.dt)), k)
         self.air_time[ids] = 0.0
@@ -338,14 +342,15 @@ class HoundEnv:
 
     def _observe(self, gstate) -> np.ndarray:
         n, rng, s = self.num_envs, self.rng, self.cfg.obs_noise
+        q, dq, feet = self._joint_readings()
         quat = self.quat
         if s:
             quat = quat + rng.normal(0, 0.01 * s, quat.shape)
             quat /= np.linalg.norm(quat, axis=1, keepdims=True)
         kw = dict(
             quat_wxyz=quat, gyro=self.gyro + rng.normal(0, 0.1 * s, (n, 3)),
-            q=self.q + rng.normal(0, 0.005 * s, (n, 12)), dq=self.dq + rng.normal(0, 0.3 * s, (n, 12)),
-            q_target_prev=self.target, foot_pos_body=self.feet_body + rng.normal(0, 0.003 * s, (n, 4, 3)),
+            q=q + rng.normal(0, 0.005 * s, (n, 12)), dq=dq + rng.normal(0, 0.3 * s, (n, 12)),
+            q_target_prev=self.target, foot_pos_body=feet + rng.normal(0, 0.003 * s, (n, 4, 3)),
             prev_action=self.actions, command=self.command, cyclic=gstate.cyclic, stand=gstate.stand,
             nominal_pose=self.nominal)
         fresh0 = bool(self.obs_builder._fresh[0])
@@ -355,6 +360,15 @@ class HoundEnv:
                                            else np.array(v) for k, v in kw.items()},
                                 "reset": fresh0, "obs": obs[0:1].copy()})
         return obs
+
+    def _joint_readings(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q (n, 12), dq (n, 12), feet (n, 4, 3) as each env's policy reads them: this tick's, or the
+        tick before's where its reading age is one period (a fresh episode has none older)."""
+        now = (self.q, self.dq, self.feet_body)
+        if self._last_reading is None:
+            return now
+        old = (self.reading_age > 0) & (self.episode_step > 0)
+        return tuple(np.where(old.reshape(-1, *[1] * (x.ndim - 1)), prev, x) for prev, x in zip(self._last_reading, now))
 
     # --- step -----------------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, StepInfo]:
@@ -384,6 +398,7 @@ class HoundEnv:
             self.batch.step(nstep=1, stage=_STAGE_VEL if s == dec - 1 else 0)
         self.episode_step += 1
         gstate = self.gait.step(self.dt, self.command)
+        self._last_reading = (self.q, self.dq, self.feet_body)  # _update_state makes new arrays
         self._update_state()
         rewards, terminated, log = self._rewards(gstate)
         timeout = self.episode_step >= self.max_steps

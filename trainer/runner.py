@@ -267,7 +267,8 @@ def training_contract(trained: dict, curriculum: dict | None = None):
         action_latency_s=(substeps[0] * env["physics_dt"], substeps[1] * env["physics_dt"]),
         max_target_rate=sup.max_target_rate, target_margin=sup.target_margin, contact_force_n=robot.CONTACT_FORCE_N,
         mode=trained["mode"], nominal_orientation=NOMINAL_ORIENTATION[trained["mode"]],
-        barriers=trained_bounds(trained))
+        barriers=trained_bounds(trained),
+        joint_reading_age_s=tuple(a * env["physics_dt"] * env["decimation"] for a in env.get("reading_age_ticks", (0, 0))))
 
 
 def trained_bounds(trained: dict):

@@ -39,3 +39,20 @@ def test_a_biped_episode_starts_upright_in_its_posture(biped_bundle):
 def test_a_quadruped_episode_still_starts_from_the_robot_files_key():
     ep = make_episode(ROOT / "policies" / "trot.pt", 1.0)
     np.testing.assert_allclose(ep.robot.physics.data.qpos[:19], robot.NOMINAL_QPOS, atol=1e-12)
+
+
+def test_a_biped_walking_on_the_belt_reads_forward_speed_and_upright_pitch(biped_bundle):
+    """Telemetry's velocities are in the policy's frame and the treadmill's pitch in the mode's:
+    the shipped biped checkpoint walking 0.5 m/s on the belt reads v_x near +0.5 m/s (in the plain
+    body frame forward is v_z, and it read ~0) and a pitch near 0° (the body frame's is ~−90°)."""
+    from sim2sim import treadmill
+
+    r = treadmill.run(biped_bundle, [0.5], segment=6.0, seed=1)
+    (seg,) = r.summary["speeds"]
+    assert seg["survived"]
+    assert seg["forward_speed"]["mean"] > 0.25
+    assert seg["forward_speed"]["rmse"] < 0.3
+    assert abs(seg["pitch_deg"]["mean"]) < 15.0
+    policy = r.telemetry["state"][:, 0] == 3
+    body_vz = r.telemetry["vel_true"][policy, 2]
+    assert abs(np.mean(body_vz)) < 0.2  # in the mode's frame the vertical speed is the small one

@@ -39,6 +39,9 @@ def test_manifest_fields(trained):
     assert t.command_ranges == {"vx": reached, "vy": env.commands.vy, "wz": env.commands.wz}
     lo, hi = env.latency_substeps
     assert t.action_latency_s == pytest.approx((lo * env.physics_dt, hi * env.physics_dt))
+    age = env.reading_age_ticks  # the deploy loop's readings are one period old: training covers it
+    assert t.joint_reading_age_s == pytest.approx((age[0] * m.control_period, age[1] * m.control_period))
+    assert t.joint_reading_age_s[1] == pytest.approx(m.control_period)
     from hound_deploy.training_contract import NOMINAL_ORIENTATION
 
     mode = runner.task.mode
@@ -112,3 +115,25 @@ def test_deploy_side_terms_equal_the_trainers_for_the_same_states(trained):
             raw = env.nominal + env.cfg.action_scale * np.clip(act[i], -env.cfg.action_clip, env.cfg.action_clip)
             shaped = shape_targets(raw[None], last[i][None], lo, hi, SupervisorConfig().max_target_rate * env.dt)[0][0]
             np.testing.assert_allclose(env.target[i], shaped, atol=1e-12)
+
+
+@pytest.mark.parametrize("age", [0, 1])
+def test_the_policy_reads_joints_as_old_as_its_reading_age(age):
+    """``env.reading_age_ticks``: an env whose readings are one period old observes the previous
+    tick's q and dq (the deploy loop reads the replies to the previous command), the IMU's now."""
+    import dataclasses
+
+    from trainer.env import HoundEnv
+
+    task = get_task("trot", num_envs=3)
+    task = dataclasses.replace(task, env=dataclasses.replace(task.env, reading_age_ticks=(age, age), obs_noise=0.0))
+    env = HoundEnv(task, seed=1)
+    env.record = []
+    q0, dq0, quat0 = env.q[0].copy(), env.dq[0].copy(), env.quat[0].copy()
+    env.step(np.random.default_rng(0).normal(0, 1, (3, 12)))
+    seen = env.record[-1]["inputs"]
+    assert not np.allclose(env.q[0], q0)  # the joints moved in the tick
+    np.testing.assert_allclose(seen["q"][0], q0 if age else env.q[0], atol=1e-12)
+    np.testing.assert_allclose(seen["dq"][0], dq0 if age else env.dq[0], atol=1e-12)
+    np.testing.assert_allclose(seen["quat_wxyz"][0], env.quat[0], atol=1e-12)  # the IMU's reading is fresh
+    assert not np.allclose(env.quat[0], quat0)

@@ -88,6 +88,7 @@ def test_unknown_task(capsys):
 @pytest.mark.parametrize("overrides, match", [
     ({"num_envs": 0}, "num_envs"), ({"physics_dt": 0.003, "decimation": 2}, "control period"),
     ({"friction": (1.0, 0.5)}, "friction"), ({"terrain": "lava"}, "terrain"),
+    ({"reading_age_ticks": (0, 2)}, "reading_age_ticks"), ({"reading_age_ticks": (0.5, 1)}, "reading_age_ticks"),
 ])
 def test_bad_config_values(overrides, match):
     with pytest.raises(TaskConfigError, match=match):
