@@ -8,6 +8,11 @@ Per joint (``JOINT_NAMES``), in joint space as MuJoCo applies them:
 - ``damping`` [N·m·s/rad]: viscous friction (``dof_damping``);
 - ``friction`` [N·m]: Coulomb friction (``dof_frictionloss``);
 
+per motor (named by its joint, motor space as the drivers act):
+
+- ``kp_scale``, ``kd_scale``: the drivers' effective PD against the commanded gains (1: as sent);
+- ``torque_limit`` [N·m]: the most torque the motor gives, below the CAN range (absent: the range);
+
 and for the drivers, ``reply_latency`` [s]: from a command's arrival to the driver's reply leaving.
 
 The TOML file sets any of them per joint kind, then per joint, over the robot file's values::
@@ -23,13 +28,14 @@ The TOML file sets any of them per joint kind, then per joint, over the robot fi
     reply_latency = 0.0015
 
 A value the file does not set is the robot file's (its ``<default>`` joint damping and friction,
-each joint's armature; no reply latency).
+each joint's armature; no reply latency) or the drivers' as commanded (scales 1, no torque limit
+below the CAN range).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
@@ -43,7 +49,14 @@ JOINT_FIELDS = ("armature", "damping", "friction")
 """Per-joint figures, each a (12,) array in JOINT_NAMES order."""
 MODEL_FIELDS = {"armature": "dof_armature", "damping": "dof_damping", "friction": "dof_frictionloss"}
 """The MuJoCo model array each per-joint figure is."""
-UNITS = {"armature": "kg·m²", "damping": "N·m·s/rad", "friction": "N·m", "reply_latency": "s"}
+DRIVER_FIELDS = ("kp_scale", "kd_scale", "torque_limit")
+"""Per-motor figures of the drivers, each a (12,) array in JOINT_NAMES order (motor space)."""
+DRIVER_DEFAULTS = {"kp_scale": 1.0, "kd_scale": 1.0, "torque_limit": np.inf}
+"""The drivers as commanded: what a file that does not set them means."""
+GAIN_SCALE_MAX = 10.0
+"""The largest effective-gain scale a file may give (beyond it the drivers are not the config's)."""
+UNITS = {"armature": "kg·m²", "damping": "N·m·s/rad", "friction": "N·m", "kp_scale": "", "kd_scale": "",
+         "torque_limit": "N·m", "reply_latency": "s"}
 LATENCY_MAX_S = 0.1
 """The longest reply latency a file may give (a driver slower than this is not a driver)."""
 
@@ -54,12 +67,16 @@ class ActuatorParamsError(HoundInputError):
 
 @dataclass(frozen=True, eq=False)
 class ActuatorParams:
-    """The figures per joint (12,) and the drivers' reply latency [s] (compared by identity)."""
+    """The figures per joint and per motor (12,) and the drivers' reply latency [s] (compared by
+    identity)."""
 
     armature: np.ndarray
     damping: np.ndarray
     friction: np.ndarray
     reply_latency: float = 0.0
+    kp_scale: np.ndarray = field(default_factory=lambda: np.full(12, DRIVER_DEFAULTS["kp_scale"]))
+    kd_scale: np.ndarray = field(default_factory=lambda: np.full(12, DRIVER_DEFAULTS["kd_scale"]))
+    torque_limit: np.ndarray = field(default_factory=lambda: np.full(12, DRIVER_DEFAULTS["torque_limit"]))
 
     @classmethod
     def of_model(cls, model: mujoco.MjModel) -> "ActuatorParams":
@@ -73,7 +90,8 @@ class ActuatorParams:
         return cls.of_model(robot.load_mujoco())
 
     def apply(self, model: mujoco.MjModel) -> None:
-        """Write the per-joint figures into ``model`` (in place; the reply latency is the drivers')."""
+        """Write the per-joint figures into ``model`` (in place; the drivers' figures and reply latency
+        are ``HoundPhysics``' and the simulated drivers')."""
         dof = robot.dof_indices(model)
         for f in JOINT_FIELDS:
             getattr(model, MODEL_FIELDS[f])[dof] = getattr(self, f)
@@ -82,12 +100,17 @@ class ActuatorParams:
         return dataclasses.replace(self, **changes)
 
     def to_toml(self, header: str = "") -> str:
-        """The figures per joint (every joint written: a file that says all it assumed)."""
+        """The figures per joint (every joint written: a file that says all it assumed; a motor
+        without a torque limit below the CAN range says so in a comment)."""
         lines = [f"# {line}" if line else "#" for line in header.splitlines()]
         lines += ["[drivers]", f"reply_latency = {self.reply_latency:.6g}  # {UNITS['reply_latency']}", ""]
         for i, joint in enumerate(robot.JOINT_NAMES):
             lines.append(f"[joint.{joint}]")
             lines += [f"{f} = {float(getattr(self, f)[i]):.6g}  # {UNITS[f]}" for f in JOINT_FIELDS]
+            lines += [f"{f} = {float(getattr(self, f)[i]):.6g}" for f in ("kp_scale", "kd_scale")]
+            limit = float(self.torque_limit[i])
+            lines.append(f"torque_limit = {limit:.6g}  # {UNITS['torque_limit']}" if np.isfinite(limit)
+                         else "# torque_limit: the drivers' CAN range")
             lines.append("")
         return "\n".join(lines)
 
@@ -105,7 +128,7 @@ def params_from_dict(doc: dict, base: ActuatorParams) -> ActuatorParams:
     """``base`` with the ``[kind.*]``, ``[joint.*]`` and ``[drivers]`` tables of ``doc`` applied."""
     if unknown := set(doc) - {"kind", "joint", "drivers"}:
         raise ActuatorParamsError(f"unknown tables {sorted(unknown)}; use [kind.KIND], [joint.JOINT], [drivers]")
-    values = {f: getattr(base, f).astype(float).copy() for f in JOINT_FIELDS}
+    values = {f: getattr(base, f).astype(float).copy() for f in JOINT_FIELDS + DRIVER_FIELDS}
     for table, names in (("kind", robot.JOINT_KINDS), ("joint", robot.JOINT_NAMES)):
         entries = doc.get(table, {})
         if not isinstance(entries, dict):
@@ -115,7 +138,7 @@ def params_from_dict(doc: dict, base: ActuatorParams) -> ActuatorParams:
                 raise ActuatorParamsError(f"[{table}.{name}]: not a joint {'kind' if table == 'kind' else 'name'}; "
                                           f"use one of {', '.join(names)}")
             mask = robot.KIND_MASKS[name] if table == "kind" else np.array([j == name for j in robot.JOINT_NAMES])
-            for f, v in _figures(f"[{table}.{name}]", figures, JOINT_FIELDS).items():
+            for f, v in _figures(f"[{table}.{name}]", figures, JOINT_FIELDS + DRIVER_FIELDS).items():
                 values[f][mask] = v
     drivers = _figures("[drivers]", doc.get("drivers", {}), ("reply_latency",))
     latency = drivers.get("reply_latency", base.reply_latency)
@@ -134,4 +157,8 @@ def _figures(where: str, figures, allowed: tuple[str, ...]) -> dict[str, float]:
         out[f] = finite_number(v, f"{where} {f}", ActuatorParamsError)
         if out[f] < 0:
             raise ActuatorParamsError(f"{where} {f} must be >= 0 {UNITS[f]}, got {v!r}")
+        if f in DRIVER_FIELDS and out[f] == 0:
+            raise ActuatorParamsError(f"{where} {f} must be > 0, got {v!r}")
+        if f in ("kp_scale", "kd_scale") and out[f] > GAIN_SCALE_MAX:
+            raise ActuatorParamsError(f"{where} {f} {v!r} is over {GAIN_SCALE_MAX:g}: not this config's drivers")
     return out

@@ -244,7 +244,7 @@ class SimulatedHound:
             return None
         ph = self.physics
         with ph.lock:
-            reply_state = (ph.motor_pos[i], ph.motor_vel[i], ph.motor_tau[i])  # packed before parsing
+            reply_state = (ph.motor_pos[i], ph.motor_vel[i], ph.sampled_torque(i))  # packed before parsing
             if data == protocol.ENTER_MOTOR_MODE:
                 ph.enabled[i] = True
                 ph.setpoint[i] = 0.0

@@ -133,7 +133,8 @@ class HoundPhysics:
         terrain and payload (``sim2sim.terrain``). ``drivers``: one of ``DRIVERS``. ``stance``: the
         mode whose nominal stance the robot starts in (``robot.nominal_qpos``; the quadruped's is the
         robot file's ``nominal`` key). ``params``: actuator figures other than the robot file's
-        (``sim2sim.actuator_params``: armature, damping and friction per joint)."""
+        (``sim2sim.actuator_params``: armature, damping and friction per joint; the drivers' effective
+        gains and torque limit per motor)."""
         if drivers not in DRIVERS:
             raise HoundInputError(f"drivers must be one of {DRIVERS}, got {drivers!r}")
         self.config = config
@@ -141,7 +142,10 @@ class HoundPhysics:
         self.drivers = drivers
         self.transmission = Transmission(config.transmission)
         self.ranges = RangeTable(config.ranges)
-        self._t_lo, self._t_hi = self.ranges.t_min.copy(), self.ranges.t_max.copy()
+        limit = params.torque_limit if params is not None else np.inf
+        self._t_lo, self._t_hi = np.maximum(self.ranges.t_min, -limit), np.minimum(self.ranges.t_max, limit)
+        self._gain_scale = (params.kp_scale, params.kd_scale) if params is not None else (1.0, 1.0)
+        """The drivers' effective kp and kd against the commanded ones (``ActuatorParams``)."""
         inside = (self.transmission.matrix, (self._t_lo, self._t_hi)) if drivers == "mujoco" else None
         self.model = load_sim_model(fixed_base, belt_length=belt_length, scene=scene, drivers=inside)
         if params is not None:
@@ -204,8 +208,7 @@ class HoundPhysics:
                 self.pending_tilt = None
             sp = self.setpoint
             alive = self.enabled & (self.sim_time - self.last_command <= DRIVER_WATCHDOG_S)
-            tau_m = sp[:, 2] * (sp[:, 0] - self.motor_pos) + sp[:, 3] * (sp[:, 1] - self.motor_vel) + sp[:, 4]
-            tau_m = np.clip(np.where(alive, tau_m, 0.0), self._t_lo, self._t_hi)
+            tau_m = self._driver_torque(*(sp.T * alive), self.motor_pos, self.motor_vel)
             if self.motor_region is not None:
                 tau_m = self.motor_region.limit(tau_m, self.motor_vel)
             self.motor_tau = tau_m
@@ -287,12 +290,23 @@ class HoundPhysics:
     def _write_controls(self, ctrl: np.ndarray, p, v, kp, kd, t) -> None:
         """The drivers' commands (motor space, (12,) or (n, 12) each) as the actuators' controls in
         ``ctrl`` (..., nu): the feed-forward kp θ* + kd ω* + t_ff and the gains of −kp θ and −kd ω."""
+        kp, kd = kp * self._gain_scale[0], kd * self._gain_scale[1]
         ctrl[..., self._ia] = kp * (p - self.transmission.offset) + kd * v + t
         ctrl[..., self._pd[0]], ctrl[..., self._pd[1]] = kp, kd
 
+    def sampled_torque(self, i: int) -> float:
+        """Motor ``i``'s torque [N·m] by its driver's law at its present state, under the command it
+        holds (0 once disabled or cut by the watchdog): what a reply packed now carries, one sample
+        with the reply's position and speed (``motor_tau`` is the torque of the last physics step,
+        from the state at its start)."""
+        if not self.enabled[i] or self.sim_time - self.last_command[i] > DRIVER_WATCHDOG_S:
+            return 0.0
+        return float(self._driver_torque(*self.setpoint.T, self.motor_pos, self.motor_vel)[i])
+
     def _driver_torque(self, p, v, kp, kd, t, pos, vel) -> np.ndarray:
         """Motor torques [N·m] the drivers exert on commands (p, v, kp, kd, t) at motor state (pos, vel),
-        clamped to their torque range."""
+        with their effective gains, clamped to their torque range."""
+        kp, kd = kp * self._gain_scale[0], kd * self._gain_scale[1]
         return np.clip(kp * (p - pos) + kd * (v - vel) + t, self._t_lo, self._t_hi)
 
     def _run_per_step(self, setpoints: np.ndarray, rerun: bool = False) -> PeriodRecord:

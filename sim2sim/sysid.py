@@ -14,6 +14,10 @@ From the candump log beside each MCAP log (``hound-deploy --log``):
   95 % intervals from the fit's Jacobian; a figure whose interval is wider than
   ``IDENTIFIED_SPREAD`` of its value (or of ``ABSOLUTE_FLOOR``) is reported as not identified.
 
+From every candump log (hung-up, standing or walking: the drivers' law holds whatever the feet
+do), per motor, the **drivers' effective PD** (gain scales), **torque limit** and **torque–speed
+bound** from the replies' torque (``sim2sim.driver_fit``); the replay fit then runs with them.
+
 From the telemetry of a hung-up run, the **gyro bias** [rad/s]: its mean reading.
 
 A log whose trunk moved (standing, walking) holds the ground's forces on the feet, which no
@@ -38,7 +42,9 @@ from hound_deploy.runlog import can_log_path, read_log
 from hound_deploy.supervisor import Mode
 from hound_deploy.userfiles import write_atomically
 from hw.config import HardwareConfig
-from sim2sim.actuator_params import JOINT_FIELDS, UNITS, ActuatorParams
+from sim2sim import driver_fit
+from sim2sim.actuator_params import DRIVER_FIELDS, JOINT_FIELDS, UNITS, ActuatorParams
+from sim2sim.driver_fit import Figure
 
 MOVING_RAD_S = 0.1
 """rad/s: a joint counts as moving in an exchange from this speed (its friction acts then)."""
@@ -89,14 +95,6 @@ class Run:
 
 
 @dataclass
-class Figure:
-    value: float
-    half_width: float  # 95 % interval half-width, same unit
-    identified: bool
-    why: str = ""
-
-
-@dataclass
 class Result:
     params: ActuatorParams
     joints: dict[str, dict[str, Figure]] = field(default_factory=dict)
@@ -106,9 +104,11 @@ class Result:
     command_delay_ms: float | None = None
     fit_rms: float | None = None  # the replay's RMS prediction error, in STATE_SCALE units
     fits: dict[str, tuple[np.ndarray, ...]] = field(default_factory=dict)  # joint -> q̇ (log, fitted, defaults)
+    torque_speed: dict[str, dict] = field(default_factory=dict)  # motor -> driver_fit.MotorFit.torque_speed
 
     def to_dict(self) -> dict:
-        return {"joints": {j: {f: vars(x) for f, x in figs.items()} for j, figs in self.joints.items()},
+        return {"joints": {j: {f: x.to_dict() for f, x in figs.items()} for j, figs in self.joints.items()},
+                "torque_speed": self.torque_speed,
                 "latency": self.latency, "command_delay_ms": self.command_delay_ms, "fit_rms": self.fit_rms,
                 "gyro_bias_rad_s": self.gyro_bias, "not_identified": self.not_identified, "units": UNITS}
 
@@ -225,10 +225,12 @@ class Replay:
     k+1, whose replies' state the prediction is compared with (one ``mujoco.rollout`` call for
     every exchange)."""
 
-    def __init__(self, ex: Exchanges, config: HardwareConfig, period: float) -> None:
+    def __init__(self, ex: Exchanges, config: HardwareConfig, period: float, drivers: ActuatorParams | None = None
+                 ) -> None:
+        """``drivers``: the drivers' figures (gain scales, torque limits) the replay's drivers run."""
         from sim2sim.physics import HoundPhysics
 
-        ph = HoundPhysics(config, fixed_base=True, drivers="mujoco")
+        ph = HoundPhysics(config, fixed_base=True, drivers="mujoco", params=drivers)
         self.model = ph.model
         self.steps = int(round(period / self.model.opt.timestep))
         dt = np.diff(ex.t)
@@ -336,8 +338,10 @@ def identify(paths: list[str | Path], config: HardwareConfig, period: float = 0.
         result.latency = summaries[0] if len(summaries) == 1 else {
             "median_ms": float(np.median([x["median_ms"] for x in summaries])),
             "jitter_ms": float(np.median([x["jitter_ms"] for x in summaries])), "per_log": summaries}
+        base = _fit_drivers(list(logs.values()), config, result, base)
     else:
-        result.not_identified.append("latency: no candump log beside the MCAP logs (hound-deploy --log writes it)")
+        result.not_identified.append("latency and the drivers' figures: no candump log beside the MCAP logs "
+                                     "(hound-deploy --log writes it)")
     still = [r for r in runs if r.still]
     if moved := [str(r.path) for r in runs if not r.still]:
         result.not_identified.append(
@@ -353,10 +357,8 @@ def identify(paths: list[str | Path], config: HardwareConfig, period: float = 0.
     else:
         result.not_identified.append("gyro bias: no log with the trunk held still")
     result.not_identified += [
-        "drivers' effective PD, torque saturation and the torque-speed bound: not fitted yet (this version fits "
-        "latency, armature, damping, friction and the gyro bias)",
         "encoder offsets and the gyro's lag: not fitted yet"]
-    values = {f: getattr(base, f).copy() for f in JOINT_FIELDS}
+    values = {f: getattr(base, f).copy() for f in JOINT_FIELDS + DRIVER_FIELDS}
     for i, joint in enumerate(robot.JOINT_NAMES):
         for f, fig in result.joints.get(joint, {}).items():
             if fig.identified:
@@ -366,10 +368,29 @@ def identify(paths: list[str | Path], config: HardwareConfig, period: float = 0.
     return result
 
 
+def _fit_drivers(logs: list[Exchanges], config: HardwareConfig, result: Result, base: ActuatorParams) -> ActuatorParams:
+    """The drivers' figures per motor into ``result``; ``base`` with the identified ones."""
+    from hw.protocol import BITS, RangeTable
+
+    ranges = RangeTable(config.ranges)
+    step = (ranges.t_max - ranges.t_min) / (2 ** BITS["t"] - 1)
+    fits = driver_fit.fit_drivers(logs, ranges.t_min, ranges.t_max, step)
+    values = {f: getattr(base, f).copy() for f in DRIVER_FIELDS}
+    for i, (joint, fit) in enumerate(fits.items()):
+        result.joints.setdefault(joint, {}).update(fit.figures)
+        for f, fig in fit.figures.items():
+            if fig.identified:
+                values[f][i] = fig.value
+        if fit.torque_speed is not None:
+            result.torque_speed[joint] = fit.torque_speed
+    result.not_identified += driver_fit.not_identified(fits)
+    return base.replace(**values)
+
+
 def _fit_joints(logs: list[Exchanges], config: HardwareConfig, period: float, result: Result,
                 base: ActuatorParams, max_evaluations: int) -> None:
     ex = logs[0] if len(logs) == 1 else _concatenate(logs)
-    replay = Replay(ex, config, period)
+    replay = Replay(ex, config, period, drivers=base)
     moving = np.abs(replay.target[..., 1]) >= MOVING_RAD_S  # (n, 12)
     if replay.n < MIN_SAMPLES:
         result.not_identified.append(f"armature, damping, friction: {replay.n} whole exchanges to replay, fewer than "
@@ -394,7 +415,7 @@ def _fit_joints(logs: list[Exchanges], config: HardwareConfig, period: float, re
             figures[f] = Figure(value, h, bool(ok), why)
             if not ok:
                 result.not_identified.append(f"{joint} {f}: {why} (kept {float(getattr(base, f)[i]):.3g} {UNITS[f]})")
-        result.joints[joint] = figures
+        result.joints.setdefault(joint, {}).update(figures)
         result.fits[joint] = (replay.target[:, i, 1], with_found[:, i, 1], with_defaults[:, i, 1])
 
 

@@ -27,9 +27,13 @@ def test_kinds_then_joints_over_the_robot_file(tmp_path):
 
 
 def test_the_written_file_reads_back_the_same(tmp_path):
-    p = ActuatorParams.defaults().replace(damping=np.linspace(0.1, 1.2, 12), reply_latency=0.002)
+    limit = np.full(12, np.inf)
+    limit[4] = 55.0  # one motor limited below the CAN range, the others not
+    p = ActuatorParams.defaults().replace(damping=np.linspace(0.1, 1.2, 12), reply_latency=0.002,
+                                          kp_scale=np.linspace(0.8, 1.1, 12), kd_scale=np.full(12, 1.3), torque_limit=limit)
     back = load_params(_write(tmp_path, p.to_toml("a header\nof two lines")))
-    assert all(np.allclose(getattr(back, f), getattr(p, f)) for f in ("armature", "damping", "friction"))
+    assert all(np.allclose(getattr(back, f), getattr(p, f))
+               for f in ("armature", "damping", "friction", "kp_scale", "kd_scale", "torque_limit"))
     assert back.reply_latency == p.reply_latency
 
 
@@ -41,6 +45,30 @@ def test_the_simulated_robot_plays_them():
     assert np.allclose(ph.model.dof_armature[dof], ActuatorParams.defaults().armature)
 
 
+@pytest.mark.parametrize("drivers", ["mujoco", "python"])
+def test_the_drivers_run_their_effective_gains_and_torque_limit(drivers):
+    """Both driver implementations exert s_kp·kp (p* − θ) + s_kd·kd (v* − ω) + t_ff, clamped to the
+    motor's torque limit; a reply carries that law at the reply's own state."""
+    limit = np.full(12, np.inf)
+    limit[2] = 5.0
+    p = ActuatorParams.defaults().replace(kp_scale=np.full(12, 0.5), kd_scale=np.full(12, 2.0), torque_limit=limit)
+    ph = HoundPhysics(load_config(), fixed_base=True, drivers=drivers, params=p)
+    ph.enabled[:] = True
+    sp = np.zeros((12, 5))
+    sp[:, 0], sp[:, 2], sp[:, 3] = ph.motor_pos + 0.05, 100.0, 2.0  # 0.05 rad off: kp term 0.5·100·0.05 = 2.5
+    ph.setpoint[:] = sp
+    ph.last_command[:] = ph.sim_time
+    expected = np.clip(0.5 * 100.0 * 0.05 + 2.0 * 2.0 * (0.0 - ph.motor_vel), -limit, limit)
+    assert ph.sampled_torque(0) == pytest.approx(expected[0], abs=1e-9)
+    assert ph.sampled_torque(2) == pytest.approx(min(expected[2], 5.0), abs=1e-9)
+    ph.step() if drivers == "python" else ph.run(sp[None])
+    assert ph.motor_tau[0] == pytest.approx(2.5, abs=1e-6) and ph.motor_tau[2] == pytest.approx(2.5, abs=1e-6)
+    sp[:, 0] = ph.motor_pos + 1.0  # 50 N·m asked: motor 2 gives its 5
+    ph.setpoint[:] = sp
+    ph.step() if drivers == "python" else ph.run(sp[None])
+    assert ph.motor_tau[2] == pytest.approx(5.0, abs=1e-9) and ph.motor_tau[0] > 40.0
+
+
 @pytest.mark.parametrize("text, message", [
     ("[kind.tail]\narmature = 1\n", "not a joint kind"),
     ("[joint.LF_toe]\narmature = 1\n", "not a joint name"),
@@ -49,6 +77,9 @@ def test_the_simulated_robot_plays_them():
     ("[kind.knee]\nfriction = nan\n", "must be a finite number"),
     ("[kind.knee]\nfriction = true\n", "must be a finite number"),
     ("[drivers]\nreply_latency = 5\n", "is over"),
+    ("[kind.knee]\nkp_scale = 0\n", "must be > 0"),
+    ("[kind.knee]\nkd_scale = 40\n", "not this config's drivers"),
+    ("[joint.LF_knee]\ntorque_limit = 0\n", "must be > 0"),
     ("[motor]\nx = 1\n", "unknown tables"),
     ("kind = 3\n", "must hold tables"),
     ("[kind\n", "not valid TOML"),

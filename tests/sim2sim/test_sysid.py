@@ -22,12 +22,16 @@ friction = 2.0
 armature = 0.112   # 2 x the robot file's
 damping = 2.0
 friction = 3.0
+kp_scale = 0.8     # the drivers' effective PD: softer than commanded
 [kind.knee]
 armature = 0.112
 damping = 2.0
 friction = 3.0
+kd_scale = 1.3
 [joint.LF_knee]    # one motor differs
 friction = 4.0
+[joint.LH_knee]    # a weaker motor: walking asks it for more
+torque_limit = 90.0
 [drivers]
 reply_latency = 0.0015
 """
@@ -54,10 +58,20 @@ def hung_run(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def identified(hung_run):
-    """``hound-eval sysid`` on the hung-up run: (its completed process, the output folder)."""
+def walked(hung_run):
+    """A walking run of the same hidden robot (trot.pt at 0.5 m/s): its MCAP log."""
     d, _, _ = hung_run
-    return hound_eval("sysid", str(d / "run.mcap"), "--out", str(d / "out")), d / "out"
+    r = deploy("--hw", "sim", "--sim-params", str(d / "hidden.toml"), "--policy", "policies/trot.pt",
+               "--command", "0.5,0,0", "--duration", "12", "--no-dashboard", "--log", str(d / "walk.mcap"))
+    assert r.returncode in (0, 3), r.stderr
+    return d / "walk.mcap"
+
+
+@pytest.fixture(scope="module")
+def identified(hung_run, walked):
+    """``hound-eval sysid`` on the hung-up run and the walk: (its completed process, the output folder)."""
+    d, _, _ = hung_run
+    return hound_eval("sysid", str(d / "run.mcap"), str(walked), "--out", str(d / "out")), d / "out"
 
 
 def test_sysid_finds_the_hidden_figures(hung_run, identified):
@@ -68,6 +82,7 @@ def test_sysid_finds_the_hidden_figures(hung_run, identified):
     report = json.loads((d / "out" / "sysid.json").read_text())
     assert (d / "out" / "fit.png").stat().st_size > 10_000
     assert abs(found.reply_latency - hidden.reply_latency) <= 0.001, report["latency"]
+    assert any("the trunk moved" in x for x in report["not_identified"])  # the walk told the drivers only
     identified = 0
     for i, joint in enumerate(robot.JOINT_NAMES):
         for f in ("armature", "damping", "friction"):
@@ -81,6 +96,20 @@ def test_sysid_finds_the_hidden_figures(hung_run, identified):
                 assert any(line.startswith(f"{joint} {f}:") for line in report["not_identified"])
                 assert getattr(found, f)[i] == getattr(ActuatorParams.defaults(), f)[i]
     assert identified >= 30, report["not_identified"]  # nearly every figure, from one 16 s run
+    for i, joint in enumerate(robot.JOINT_NAMES):  # the drivers' own figures, from the replies' torque
+        for f in ("kp_scale", "kd_scale"):
+            fig = report["joints"][joint][f]
+            assert fig["identified"] and abs(fig["value"] - getattr(hidden, f)[i]) <= TOLERANCE * getattr(hidden, f)[i]
+            assert getattr(found, f)[i] == pytest.approx(fig["value"], rel=1e-5)
+        limit = report["joints"][joint]["torque_limit"]
+        if joint == "LH_knee":  # the one the walk saturated
+            assert limit["identified"] and abs(limit["value"] - 90.0) <= TOLERANCE * 90.0, limit
+            assert found.torque_limit[i] == pytest.approx(limit["value"], rel=1e-5)
+            ts = report["torque_speed"].get(joint)  # told where its clamped replies spanned the speeds
+            assert ts is None or abs(ts["slope_nm_per_rad_s"]) <= max(ts["half_width"], 0.1), ts  # the sim has none
+        else:  # never clamped: said, and the CAN range kept
+            assert not limit["identified"] and limit["value"] is None and found.torque_limit[i] == np.inf
+    assert any(x.startswith("torque_limit kept at the CAN range for 11 motors") for x in report["not_identified"])
     assert "not identified" in r.stdout and "latency" in r.stdout
 
 
@@ -98,7 +127,7 @@ def test_the_excitation_starts_with_policy_faded_in(hung_run):
     assert away[1:6].max() < 0.01 and away.max() > 0.2, (away[:6], away.max())
 
 
-def test_a_run_on_the_ground_tells_latency_but_not_the_joints(tmp_path):
+def test_a_run_on_the_ground_tells_latency_and_the_drivers_but_not_the_joints(tmp_path):
     r = deploy("--hw", "sim", "--duration", "6", "--no-dashboard", "--log", str(tmp_path / "run.mcap"))
     assert r.returncode in (0, 3), r.stderr
     e = hound_eval("sysid", str(tmp_path / "run.mcap"), "--out", str(tmp_path / "out"))
@@ -106,7 +135,11 @@ def test_a_run_on_the_ground_tells_latency_but_not_the_joints(tmp_path):
     report = json.loads((tmp_path / "out" / "sysid.json").read_text())
     assert report["latency"]["median_ms"] > 0
     assert any("the trunk moved" in x or "no log with the trunk held still" in x for x in report["not_identified"])
-    assert all(not fig["identified"] for figs in report["joints"].values() for fig in figs.values())
+    joints = report["joints"].values()
+    assert not any(f in figs for figs in joints for f in ("armature", "damping", "friction"))  # not fitted
+    # the drivers' law holds whatever the feet do: a standing run tells their gains (as commanded here)
+    assert all(figs[f]["identified"] and abs(figs[f]["value"] - 1.0) < 0.05 for figs in joints
+               for f in ("kp_scale", "kd_scale"))
 
 
 @pytest.mark.parametrize("make, message", [
