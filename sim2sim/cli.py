@@ -33,8 +33,7 @@ def eval_parser() -> argparse.ArgumentParser:
     t.add_argument("--speeds", default="0", metavar="V[,V...]", help="belt speeds [m/s] (default %(default)s)")
     t.add_argument("--segment", type=float, default=10.0, help="seconds per speed (default %(default)s)")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--fidelity", metavar="TOML", help="the faithful robot's actuator figures: a fidelity file "
-                                                      "(hound-eval sysid's fidelity.toml), else the robot file's")
+    _fidelity_file_arg(t)
     t.add_argument("--out", default="eval_out", help="output folder (default %(default)s)")
     u = sub.add_parser("push", help="push recovery over impulse × direction × gait phase; survival heatmap",
                        description="Impulses at the trunk (0.08 s) over a grid, ideal and faithful; survival, "
@@ -44,6 +43,7 @@ def eval_parser() -> argparse.ArgumentParser:
     u.add_argument("--directions", default="0,90,180,270", metavar="DEG[,...]", help="(default %(default)s)")
     u.add_argument("--phases", default="0,0.5", metavar="P[,...]", help="gait phase 0..1 (default %(default)s)")
     u.add_argument("--out", default="eval_out")
+    _fidelity_file_arg(u)
     _runner_args(u)
     k = sub.add_parser("track", help="velocity tracking over randomised commands: error norms, survival, CoT, limits",
                        description="Many episodes, each one command (vx, vy, wz) drawn uniformly from the ranges, "
@@ -57,6 +57,7 @@ def eval_parser() -> argparse.ArgumentParser:
     k.add_argument("--payload", type=float, default=0.0, help="kg fixed on the trunk (default %(default)s)")
     k.add_argument("--seed", type=int, default=0, help="battery seed: commands and noise (default %(default)s)")
     k.add_argument("--out", default="eval_out")
+    _fidelity_file_arg(k)
     _runner_args(k)
     s = sub.add_parser("steps", help="three consecutive steps per height and speed: Max-Height",
                        description="Trials of climbing three consecutive steps of one height at a forward command, "
@@ -74,6 +75,7 @@ def eval_parser() -> argparse.ArgumentParser:
     s.add_argument("--payload", type=float, default=0.0, help="kg fixed on the trunk (default %(default)s)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", default="eval_out")
+    _fidelity_file_arg(s)
     _runner_args(s)
     w = sub.add_parser("sweep", help="the tracking battery over policies x seeds x fidelities x terrains x payloads",
                        description="Every combination of the given policies, seeds, fidelities, terrains and payloads "
@@ -82,7 +84,8 @@ def eval_parser() -> argparse.ArgumentParser:
     w.add_argument("--policy", action="append", required=True, help="policy bundle; repeatable")
     w.add_argument("--seeds", default="0", metavar="S[,S...]", help="battery seeds (default %(default)s)")
     w.add_argument("--fidelity", default="ideal,faithful", help="ideal and/or faithful (default %(default)s); "
-                   "ideal-reference, faithful-reference: the same with the drivers' law stepped in Python (slower)")
+                   "ideal-reference, faithful-reference: the same with the drivers' law stepped in Python (slower); "
+                   "a fidelity file (FILE.toml: hound-eval sysid's): the faithful robot with its figures")
     w.add_argument("--terrain", default="flat", metavar="T[,T...]", help="terrains as for track (default %(default)s)")
     w.add_argument("--payload", default="0", metavar="KG[,KG...]", help="trunk payloads (default %(default)s)")
     _track_args(w)
@@ -96,6 +99,7 @@ def eval_parser() -> argparse.ArgumentParser:
     c.add_argument("--gates", default=None, help="TOML [gates] table overriding the shipped sim2sim/gates.toml")
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--out", default="scorecard")
+    _fidelity_file_arg(c)
     _runner_args(c)
     a = sub.add_parser("analyze", help="the treadmill measures from a hound-deploy --log MCAP file",
                        description="Stance times vs the desirable range, contact-schedule agreement, pitch and "
@@ -135,6 +139,18 @@ def _runner_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=2, help="local processes (default %(default)s; 1: in this process)")
     p.add_argument("--ray", default=None, metavar="ADDRESS",
                    help="run the episodes on Ray instead: 'local', 'auto' or HOST:PORT (needs the [ray] extra)")
+
+
+def _fidelity_file_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fidelity", metavar="TOML", help="the faithful robot's actuator figures: a fidelity file "
+                                                      "(hound-eval sysid's fidelity.toml), else the robot file's")
+
+
+def _fidelity_file(args):
+    """The ``--fidelity`` file's figures (``ActuatorParams``), or None."""
+    from sim2sim.actuator_params import load_params
+
+    return load_params(args.fidelity) if args.fidelity else None
 
 
 def _track_args(p: argparse.ArgumentParser) -> None:
@@ -283,9 +299,10 @@ def _push(args) -> int:
                           _numbers(args.phases, "phases"))
     if any(i < 0 for i in imps) or any(not 0 <= p < 1 for p in phases):
         raise HoundInputError("impulses must be >= 0 N·s and phases in [0, 1)")
-    report = evaluate(policy, imps, dirs, phases, Path(args.out), _runner(args))
+    report = evaluate(policy, imps, dirs, phases, Path(args.out), _runner(args), _fidelity_file(args))
     for name, run in report["runs"].items():
         print(f"hound-eval: push {name}: survival {run['survival']:.0%} over {len(run['cells'])} cells")
+    report["fidelity_file"] = args.fidelity
     print(f"hound-eval: wrote {_write(args.out, 'push', report)} and heatmaps")
     return 0
 
@@ -312,7 +329,7 @@ def _track(args) -> int:
     config = _track_config(args)
     scene = Scene(parse_terrain(args.terrain), payload=args.payload)
     (policy,) = _policies([args.policy])
-    report = evaluate(policy, config, Path(args.out), scene, args.seed, _runner(args))
+    report = evaluate(policy, config, Path(args.out), scene, args.seed, _runner(args), _fidelity_file(args))
     for name, run in report["runs"].items():
         err = ", ".join(f"{k} {run['error'][k]['mean']:.3f}" if run["error"][k] else f"{k} -" for k in AXES)
         print(f"hound-eval: track {name}: survival {run['survival']:.0%} of {run['episodes']}, "
@@ -320,6 +337,7 @@ def _track(args) -> int:
     ratio = report["transfer"]["error"]
     print("hound-eval: transfer (faithful / ideal |error|): "
           + ", ".join(f"{k} {ratio[k]:.2f}" if ratio[k] is not None else f"{k} -" for k in AXES))
+    report["fidelity_file"] = args.fidelity
     print(f"hound-eval: wrote {_write(args.out, 'track', report)} and track.png")
     return 0
 
@@ -333,10 +351,11 @@ def _steps(args) -> int:
                          trials=args.trials, time_factor=args.time_factor)
     Scene(payload=args.payload)  # validates the payload
     (policy,) = _policies([args.policy])
-    report = evaluate(policy, config, Path(args.out), args.seed, args.payload, _runner(args))
+    report = evaluate(policy, config, Path(args.out), args.seed, args.payload, _runner(args), _fidelity_file(args))
     for name, run in report["runs"].items():
         mh = {v: r["max_height"] for v, r in run["per_speed"].items()}
         print(f"hound-eval: steps {name}: Max-Height [m] per speed [m/s] {mh}")
+    report["fidelity_file"] = args.fidelity
     print(f"hound-eval: wrote {_write(args.out, 'steps', report)} and steps.png")
     return 0
 
@@ -351,19 +370,23 @@ def _sweep(args) -> int:
 
     config = _track_config(args)
     seeds = [int(x) for x in _numbers(args.seeds, "seeds")]
+    from sim2sim.actuator_params import load_params
+
     fids = [f.strip() for f in args.fidelity.split(",")]
-    unknown = [f for f in fids if f not in NAMED_FIDELITIES]
+    unknown = [f for f in fids if f not in NAMED_FIDELITIES and not f.endswith(".toml")]
     if unknown:
-        raise HoundInputError(f"unknown --fidelity {unknown}; known: {sorted(NAMED_FIDELITIES)}")
+        raise HoundInputError(f"unknown --fidelity {unknown}; known: {sorted(NAMED_FIDELITIES)} or a FILE.toml")
+    files = {f: load_params(f) for f in fids if f.endswith(".toml")}  # the faithful robot with each file's figures
     scenes = [Scene(parse_terrain(t), payload=m) for t in args.terrain.split(",")
               for m in _numbers(args.payload, "payload")]
     policies = _policies(args.policy)
-    conditions = [Condition(p, f, sc, sd) for p, sd, f, sc in itertools.product(policies, seeds, fids, scenes)]
+    conditions = [Condition(p, "faithful", sc, sd, files[f], f) if f in files else Condition(p, f, sc, sd)
+                  for p, sd, f, sc in itertools.product(policies, seeds, fids, scenes)]
     rows = battery(conditions, config, _runner(args))
     out = Path(args.out)
     path = _write(out, "sweep", {"scenario": "sweep", "episodes": config.episodes, "duration_s": config.duration,
                                  "conditions": rows})
-    keys = ["policy", "fidelity", "terrain", "payload_kg", "seed", "survival"]
+    keys = ["policy", "fidelity", "fidelity_file", "terrain", "payload_kg", "seed", "survival"]
     with open(out / "sweep.csv", "w", newline="") as f:
         wr = csv.writer(f)
         wr.writerow(keys + [f"error_{k}" for k in AXES] + ["cost_of_transport"])
@@ -381,7 +404,7 @@ def _scorecard(args) -> int:
 
     gates = Gates.load(args.gates)
     (policy,) = _policies([args.policy])
-    card = run(policy, Path(args.out), gates, runner=_runner(args), seed=args.seed)
+    card = run(policy, Path(args.out), gates, runner=_runner(args), seed=args.seed, fidelity_file=args.fidelity)
     for g in card["gates"]:
         print(f"hound-eval: gate {g['gate']}: {g['value']} vs {g['threshold']}: {'pass' if g['passed'] else 'FAIL'}")
     print(f"hound-eval: scorecard {'PASS' if card['passed'] else 'FAIL'}; wrote {Path(args.out) / 'index.html'}")
@@ -390,12 +413,11 @@ def _scorecard(args) -> int:
 
 def _treadmill(args) -> int:
 
-    from sim2sim.actuator_params import load_params
     from sim2sim.treadmill import evaluate
 
     out = Path(args.out)
-    params = load_params(args.fidelity) if args.fidelity else None
-    report = evaluate(args.policy, _numbers(args.speeds, "speeds"), args.segment, out, seed=args.seed, params=params)
+    report = evaluate(args.policy, _numbers(args.speeds, "speeds"), args.segment, out, seed=args.seed,
+                      params=_fidelity_file(args))
     report["fidelity_file"] = args.fidelity
     _write(out, "treadmill", report)
     for name, run in report["runs"].items():

@@ -26,6 +26,7 @@ from hound_deploy.robot import LEG_NAMES
 from hound_deploy.supervisor import SupervisorConfig
 from hound_deploy.telemetry import TelemetryRing
 from hw.config import HardwareConfig
+from sim2sim.actuator_params import ActuatorParams
 from sim2sim.lockstep import FAITHFUL, IDEAL, Fidelity, LockstepRobot, training_like
 from sim2sim.models import EstimatorLag, LaggingEstimator
 from sim2sim.terrain import Scene
@@ -41,6 +42,14 @@ NAMED_FIDELITIES: dict[str, Fidelity] = FIDELITIES | REFERENCE_FIDELITIES
 STAND_UP_S = {"quadruped": 1.0, "biped": 0.05}
 """[s] the lockstep runs' stand-up per mode: a biped starts upright in its posture (as training's
 episodes do) and is handed to its policy at once: the PD pose alone does not balance it."""
+
+
+def named_fidelity(name: str, params: ActuatorParams | None = None) -> Fidelity:
+    """The fidelity ``name`` (``NAMED_FIDELITIES``); ``params`` (a fidelity file's figures, e.g.
+    identified by ``hound-eval sysid``) replace the robot file's in the faithful ones, the ``--fidelity
+    FILE`` of every evaluation: the ideal robot stays training-like."""
+    f = NAMED_FIDELITIES[name]
+    return dataclasses.replace(f, params=params) if params is not None and name.startswith("faithful") else f
 
 
 def fidelity_name(f: Fidelity) -> str:

@@ -18,7 +18,8 @@ import numpy as np
 
 from hound_deploy import bundle as bundle_mod
 from hound_deploy.commands import CommandSchedule
-from sim2sim.episode import NAMED_FIDELITIES, make_episode
+from sim2sim.actuator_params import ActuatorParams
+from sim2sim.episode import make_episode, named_fidelity
 from sim2sim.sweep import Runner, run_all
 
 PUSH_AT = 2.0  # s after start (stand-up 1 s + settling)
@@ -26,12 +27,12 @@ DURATION = 0.08  # s
 
 
 def run_cell(policy: str, impulse: float, direction_deg: float, phase: float, fidelity: str = "ideal",
-             after: float = 3.0, command=(0.0, 0.0, 0.0)) -> dict:
+             after: float = 3.0, command=(0.0, 0.0, 0.0), params: ActuatorParams | None = None) -> dict:
     """One push; impulse [N·s], direction in the horizontal plane [deg, 0 = +x], gait phase [0, 1);
-    ``fidelity`` a ``NAMED_FIDELITIES`` name."""
+    ``fidelity`` a ``NAMED_FIDELITIES`` name (``params``: a fidelity file's figures, ``named_fidelity``)."""
     period = bundle_mod.read_manifest(policy).gait.period
     at = PUSH_AT + phase * period
-    ep = make_episode(policy, at + after, NAMED_FIDELITIES[fidelity])
+    ep = make_episode(policy, at + after, named_fidelity(fidelity, params))
     clock, r, c = ep.clock, ep.robot, ep.controller
     a = math.radians(direction_deg)
     force = impulse / DURATION * np.array([math.cos(a), math.sin(a), 0.0])
@@ -59,9 +60,10 @@ def run_cell(policy: str, impulse: float, direction_deg: float, phase: float, fi
             "faults": [f["reason"] for f in res.faults]}
 
 
-def grid(policy: str, impulses, directions, phases, fidelity: str = "ideal", runner: Runner = Runner()) -> list[dict]:
+def grid(policy: str, impulses, directions, phases, fidelity: str = "ideal", runner: Runner = Runner(),
+         params: ActuatorParams | None = None) -> list[dict]:
     """Every cell of impulse × direction × phase on ``runner``, in that order."""
-    tasks = [{"policy": policy, "impulse": i, "direction_deg": d, "phase": p, "fidelity": fidelity}
+    tasks = [{"policy": policy, "impulse": i, "direction_deg": d, "phase": p, "fidelity": fidelity, "params": params}
              for i, d, p in itertools.product(impulses, directions, phases)]
     return run_all(run_cell, tasks, runner, desc="push")
 
@@ -92,13 +94,14 @@ def heatmap(cells: list[dict], path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def evaluate(policy: str, impulses, directions, phases, out: Path, runner: Runner = Runner()) -> dict:
-    """The grid ideal and faithful, survival and its transfer ratio (faithful / ideal); JSON-ready,
-    and a heatmap PNG per fidelity."""
+def evaluate(policy: str, impulses, directions, phases, out: Path, runner: Runner = Runner(),
+             params: ActuatorParams | None = None) -> dict:
+    """The grid ideal and faithful (``params``: the faithful robot's figures, if not the robot
+    file's), survival and its transfer ratio (faithful / ideal); JSON-ready, and a heatmap PNG per fidelity."""
     out.mkdir(parents=True, exist_ok=True)
     report = {"scenario": "push", "policy": policy, "duration_s": DURATION, "runs": {}}
     for name in ("ideal", "faithful"):
-        cells = grid(policy, impulses, directions, phases, fidelity=name, runner=runner)
+        cells = grid(policy, impulses, directions, phases, fidelity=name, runner=runner, params=params)
         report["runs"][name] = {"survival": float(np.mean([c["survived"] for c in cells])), "cells": cells}
         heatmap(cells, out / f"push_{name}.png", f"{Path(policy).name}: push survival ({name})")
     ideal, faithful = report["runs"]["ideal"]["survival"], report["runs"]["faithful"]["survival"]

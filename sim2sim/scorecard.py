@@ -37,17 +37,21 @@ class ScorecardConfig:
 
 
 def run(policy: str, out: Path, gates: Gates, config: ScorecardConfig = ScorecardConfig(),
-        runner: Runner = Runner(), seed: int = 0) -> dict:
-    """Every scenario, the gates, JSON + PNGs + ``index.html`` under ``out``."""
+        runner: Runner = Runner(), seed: int = 0, fidelity_file: str | Path | None = None) -> dict:
+    """Every scenario, the gates, JSON + PNGs + ``index.html`` under ``out``; ``fidelity_file``:
+    the faithful robot's actuator figures (``hound-eval sysid``'s), if not the robot file's."""
+    from sim2sim.actuator_params import load_params
+
+    params = load_params(fidelity_file) if fidelity_file else None
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     scenarios = {
         "treadmill": lambda: treadmill.evaluate(policy, list(config.treadmill_speeds), config.treadmill_segment, out,
-                                                seed=seed),
+                                                seed=seed, params=params),
         "push": lambda: push.evaluate(policy, config.push_impulses, config.push_directions, config.push_phases, out,
-                                      runner),
-        "track": lambda: track.evaluate(policy, config.track, out, Scene(), seed, runner),
-        "steps": lambda: steps.evaluate(policy, config.steps, out, seed, runner=runner),
+                                      runner, params),
+        "track": lambda: track.evaluate(policy, config.track, out, Scene(), seed, runner, params),
+        "steps": lambda: steps.evaluate(policy, config.steps, out, seed, runner=runner, params=params),
     }
     reports = {}
     for name in (bar := tqdm(scenarios, desc="scorecard", unit="scenario", disable=None)):
@@ -56,7 +60,7 @@ def run(policy: str, out: Path, gates: Gates, config: ScorecardConfig = Scorecar
     for name, rep in reports.items():
         (out / f"{name}.json").write_text(json.dumps(rep, indent=2))
     verdicts = check(gates, measures(reports))
-    card = {"policy": policy, "provenance": read_manifest(policy).provenance, "git_commit": _git_commit(),
+    card = {"policy": policy, "fidelity_file": None if fidelity_file is None else str(fidelity_file), "provenance": read_manifest(policy).provenance, "git_commit": _git_commit(),
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "wall_s": time.perf_counter() - started,
             "passed": all(v["passed"] for v in verdicts), "gates": verdicts, "reports": reports}
     (out / "scorecard.json").write_text(json.dumps(card, indent=2))

@@ -19,7 +19,8 @@ import numpy as np
 from hound_deploy.errors import HoundInputError
 from hound_deploy.commands import CommandSchedule
 from hound_deploy.robot import ROLL_BODIES
-from sim2sim.episode import FIDELITIES, fall_reason, make_episode
+from sim2sim.actuator_params import ActuatorParams
+from sim2sim.episode import FIDELITIES, fall_reason, make_episode, named_fidelity
 from sim2sim.lockstep import Fidelity
 from sim2sim.sweep import Runner, run_all
 from sim2sim.terrain import Scene, steps
@@ -95,11 +96,12 @@ def max_height(trials: list[dict]) -> dict:
 
 
 def evaluate(policy: str, config: StepsConfig, out: Path, seed: int = 0, payload: float = 0.0,
-             runner: Runner = Runner()) -> dict:
-    """Ideal and faithful trials, Max-Height per speed for each and their ratio; JSON-ready, and a PNG."""
+             runner: Runner = Runner(), params: ActuatorParams | None = None) -> dict:
+    """Ideal and faithful trials (``params``: the faithful robot's figures, if not the robot file's),
+    Max-Height per speed for each and their ratio; JSON-ready, and a PNG."""
     out.mkdir(parents=True, exist_ok=True)
     grid = list(itertools.product(FIDELITIES, config.speeds, config.heights, range(config.trials)))
-    tasks = [{"policy": policy, "rise": h, "speed": v, "fidelity": FIDELITIES[name],
+    tasks = [{"policy": policy, "rise": h, "speed": v, "fidelity": named_fidelity(name, params),
               "seed": 4 * (seed * 100_000 + i), "time_limit": config.time_limit(v), "payload": payload,
               "estimator": config.estimator} for name, v, h, i in grid]
     results = run_all(run_trial, tasks, runner, desc="steps")

@@ -24,7 +24,8 @@ from hound_deploy.errors import HoundInputError
 from hound_deploy.commands import CommandSchedule
 from hound_deploy.robot import TRUNK_BODY
 from hound_deploy.supervisor import Mode
-from sim2sim.episode import FIDELITIES, NAMED_FIDELITIES, fall_reason, make_episode
+from sim2sim.actuator_params import ActuatorParams
+from sim2sim.episode import FIDELITIES, NAMED_FIDELITIES, fall_reason, make_episode, named_fidelity
 from sim2sim.lockstep import Fidelity
 from sim2sim.models import MotorRegion
 from sim2sim.sweep import Runner, run_all
@@ -145,10 +146,12 @@ class Condition:
     fidelity: str = "ideal"  # a NAMED_FIDELITIES name
     scene: Scene = field(default_factory=Scene)
     seed: int = 0
+    params: ActuatorParams | None = None  # a fidelity file's figures for the faithful robot (``named_fidelity``)
+    params_file: str | None = None  # where they came from (the row's label)
 
     def label(self) -> dict:
-        return {"policy": self.policy, "fidelity": self.fidelity, "terrain": self.scene.terrain_label,
-                "payload_kg": self.scene.payload, "seed": self.seed}
+        return {"policy": self.policy, "fidelity": self.fidelity, "fidelity_file": self.params_file,
+                "terrain": self.scene.terrain_label, "payload_kg": self.scene.payload, "seed": self.seed}
 
 
 def battery(conditions: list[Condition], config: TrackConfig, runner: Runner = Runner()) -> list[dict]:
@@ -162,7 +165,7 @@ def battery(conditions: list[Condition], config: TrackConfig, runner: Runner = R
     for cond, i in itertools.product(conditions, range(config.episodes)):
         seed = episode_seed(cond.seed, i)
         tasks.append({"policy": cond.policy, "command": config.ranges.sample(np.random.default_rng(seed)),
-                      "fidelity": NAMED_FIDELITIES[cond.fidelity], "seed": seed, "duration": config.duration,
+                      "fidelity": named_fidelity(cond.fidelity, cond.params), "seed": seed, "duration": config.duration,
                       "scene": cond.scene, "estimator": config.estimator})
     results = run_all(run_episode, tasks, runner, desc="track")
     n = config.episodes
@@ -182,10 +185,11 @@ def transfer(ideal: dict, faithful: dict) -> dict:
 
 
 def evaluate(policy: str, config: TrackConfig, out: Path, scene: Scene = Scene(), seed: int = 0,
-             runner: Runner = Runner()) -> dict:
-    """Ideal and faithful batteries on the same commands, their transfer ratio; JSON-ready, and a PNG."""
+             runner: Runner = Runner(), params: ActuatorParams | None = None) -> dict:
+    """Ideal and faithful batteries on the same commands (``params``: the faithful robot's figures,
+    if not the robot file's), their transfer ratio; JSON-ready, and a PNG."""
     out.mkdir(parents=True, exist_ok=True)
-    rows = battery([Condition(policy, name, scene, seed) for name in FIDELITIES], config, runner)
+    rows = battery([Condition(policy, name, scene, seed, params) for name in FIDELITIES], config, runner)
     runs = {r["fidelity"]: r for r in rows}
     report = {"scenario": "track", "policy": policy, "duration_s": config.duration, "episodes": config.episodes,
               "ranges": {k: list(getattr(config.ranges, k)) for k in AXES}, "scene": rows[0]["terrain"],

@@ -9,7 +9,6 @@ paper's contact/pitch figure as PNG.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,7 +18,7 @@ from hound_deploy.errors import HoundInputError
 from hound_deploy import bundle as bundle_mod
 from hound_deploy.commands import CommandSchedule
 from sim2sim.actuator_params import ActuatorParams
-from sim2sim.episode import FIDELITIES, fidelity_name, make_episode
+from sim2sim.episode import FIDELITIES, fidelity_name, make_episode, named_fidelity
 from sim2sim.lockstep import IDEAL, Fidelity
 from sim2sim.metrics import gait_analysis, plot_contacts_and_pitch
 
@@ -80,10 +79,8 @@ def evaluate(policy: str | Path, speeds: list[float], segment: float, out: Path,
     out.mkdir(parents=True, exist_ok=True)
     manifest = bundle_mod.read_manifest(policy)
     report = {"scenario": "treadmill", "runs": {}}
-    for name, fid in FIDELITIES.items():
-        if name == "faithful" and params is not None:
-            fid = dataclasses.replace(fid, params=params)
-        r = run(policy, speeds, segment, fid, seed)
+    for name in FIDELITIES:
+        r = run(policy, speeds, segment, named_fidelity(name, params), seed)
         report["runs"][name] = r.summary
         plot_contacts_and_pitch(r.telemetry, manifest.gait, out / f"treadmill_{name}.png",
                                 title=f"{Path(policy).name} on the treadmill ({name}): {speeds} m/s",

@@ -31,6 +31,9 @@ def _train_parser() -> argparse.ArgumentParser:
     start.add_argument("--init-from", default=None, metavar="CKPT|BUNDLE",
                        help="warm start from a checkpoint of any task or a policy bundle (e.g. policies/trot.pt) "
                             "of the same observation/action contract: its policy weights, a fresh run otherwise")
+    p.add_argument("--fidelity", default=None, metavar="TOML",
+                   help="train on a fidelity file's actuator figures (hound-eval sysid's fidelity.toml: armature, "
+                        "damping, friction, the drivers' gain scales and torque limits), else the robot file's")
     p.add_argument("--baseline", action="store_true", help="paper's baseline: no barrier reward, air-time reward")
     p.add_argument("--lifted-leg", choices=("RH", "LH", "RF", "LF"), default=None,
                    help="tripod: the leg held up (default LF, as in the paper's experiment)")
@@ -92,6 +95,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.iterations < 1:
             raise HoundInputError(f"--iterations must be >= 1, got {args.iterations}")
         overrides = {} if args.num_envs is None else {"num_envs": args.num_envs}
+        if args.fidelity:
+            from sim2sim.actuator_params import ActuatorParamsError, load_params
+            from hound_deploy.userfiles import read_toml
+
+            load_params(args.fidelity)  # a bad file is one line before anything is built
+            overrides["actuator_figures"] = read_toml(args.fidelity, ActuatorParamsError, "actuator params file")
         task = get_task(args.task, baseline=args.baseline, lifted_leg=args.lifted_leg, **overrides)
         runner = Runner(task, seed=args.seed, out=args.out or f"runs/{task.name}{'_baseline' if task.baseline else ''}")
         if args.resume:

@@ -212,6 +212,10 @@ class EnvConfig:
     """'flat' or 'steps' (random box steps in front of the robot, height curriculum)."""
     step_height: tuple[float, float] = (0.05, 0.3)
     commands: CommandConfig = field(default_factory=CommandConfig)
+    actuator_figures: dict | None = None
+    """A fidelity file's tables (``sim2sim.actuator_params``: ``hound-train --fidelity FILE``, e.g.
+    what ``hound-eval sysid`` identified) over the robot file's: the joints' armature, damping and
+    friction, the drivers' gain scales (the gain randomisation is around them) and torque limits."""
 
 
 @dataclass(frozen=True)
@@ -307,6 +311,13 @@ def validate(task: TaskConfig) -> None:
     _check(isinstance(e.reading_age_ticks[0], int) and isinstance(e.reading_age_ticks[1], int)
            and 0 <= e.reading_age_ticks[0] <= e.reading_age_ticks[1] <= 1,
            f"env.reading_age_ticks must be a range of whole periods within [0, 1], got {e.reading_age_ticks!r}")
+    if e.actuator_figures is not None:
+        from sim2sim.actuator_params import ActuatorParams, ActuatorParamsError, params_from_dict
+
+        try:
+            params_from_dict(e.actuator_figures, ActuatorParams.defaults())
+        except ActuatorParamsError as err:
+            raise TaskConfigError(f"env.actuator_figures: {err}") from None
     _check(e.terrain in ("flat", "steps"), f"env.terrain must be 'flat' or 'steps', got {e.terrain!r}")
     c = e.commands
     for nm in ("vx", "vy", "wz"):

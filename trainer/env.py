@@ -35,6 +35,7 @@ from hound_deploy.training_contract import NOMINAL_ORIENTATION
 from hw.config import load_config
 from hw.protocol import RangeTable
 from hw.transmission import Transmission
+from sim2sim.actuator_params import ActuatorParams, params_from_dict
 from trainer.rewards import barrier_reward, standard_reward
 
 PRIVILEGED = (("base_lin_vel", 3), ("foot_contact", 4), ("foot_clearance", 4))
@@ -51,9 +52,11 @@ def motor_coupling() -> np.ndarray:
     return Transmission(load_config().transmission).coupling
 
 
-def build_model(terrain: str = "flat", physics_dt: float = 0.005, kp=DEFAULT_KP, kd=DEFAULT_KD) -> mujoco.MjModel:
+def build_model(terrain: str = "flat", physics_dt: float = 0.005, kp=DEFAULT_KP, kd=DEFAULT_KD,
+                params: ActuatorParams | None = None) -> mujoco.MjModel:
     """The robot scene with one motor-space position servo per motor (joint gains kp, kd [N·m/rad,
-    N·m·s/rad] mapped to motor gains) and, for 'steps', one box step per env."""
+    N·m·s/rad] mapped to motor gains) and, for 'steps', one box step per env; ``params``: actuator
+    figures other than the robot file's (the joints' and the drivers' effective gains and torque limits)."""
     spec = mujoco.MjSpec.from_file(str(robot.SCENE_PATH))
     if terrain == "steps":
         spec.worldbody.add_geom(name="step_box", type=mujoco.mjtGeom.mjGEOM_BOX, size=[1.5, 2.0, 0.1],
@@ -67,6 +70,10 @@ def build_model(terrain: str = "flat", physics_dt: float = 0.005, kp=DEFAULT_KP,
     act = robot.actuator_indices(model)
     kp_m, kd_m = transmission.gains_to_motor(kp), transmission.gains_to_motor(kd)
     effort = RangeTable(hw.ranges).t_max
+    if params is not None:
+        params.apply(model)
+        kp_m, kd_m = kp_m * params.kp_scale, kd_m * params.kd_scale
+        effort = np.minimum(effort, params.torque_limit)
     model.actuator_gaintype[act] = mujoco.mjtGain.mjGAIN_FIXED
     model.actuator_biastype[act] = mujoco.mjtBias.mjBIAS_AFFINE
     model.actuator_gainprm[act, :] = 0.0
@@ -105,7 +112,10 @@ class HoundEnv:
         self.rng = np.random.default_rng(seed)
         self.dt = cfg.physics_dt * cfg.decimation
         self.max_steps = int(round(cfg.episode_s / self.dt))
-        self.model = build_model(cfg.terrain, cfg.physics_dt)
+        self.actuators = None if cfg.actuator_figures is None else params_from_dict(cfg.actuator_figures,
+                                                                                     ActuatorParams.defaults())
+        """The fidelity file's figures training runs with (None: the robot file's)."""
+        self.model = build_model(cfg.terrain, cfg.physics_dt, params=self.actuators)
         m = self.model
         self.batch = mujoco.batch.Batch(m, n, nthread=cfg.nthread, persistent=True)
         b = self.batch

@@ -326,6 +326,7 @@ def export(checkpoint: str | Path, output: str | Path) -> Path:
         provenance={"tool": "hound-train", "task": task.name, "baseline": task.baseline,
                     "git_commit": ck.get("git_commit"), "config_hash": ck["config_hash"], "seed": ck["seed"],
                     "iteration": ck["iteration"], "env_steps": ck["total_steps"],
+                    "actuator_figures": trained["env"].get("actuator_figures"),
                     "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")},
     )
     if manifest.observation_size != obs_size:

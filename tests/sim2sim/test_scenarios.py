@@ -164,8 +164,28 @@ def test_sweep_cli_one_row_per_condition(tmp_path):
                        "--payload", "0,5", "--episodes", "1", "--duration", "1.5", "--workers", "1",
                        "--out", str(tmp_path)]) == 0
     rows = (tmp_path / "sweep.csv").read_text().splitlines()
-    assert rows[0].startswith("policy,fidelity,terrain,payload_kg,seed,survival")
-    assert [r.split(",")[2:4] for r in rows[1:]] == [["flat", "0.0"], ["flat", "5.0"], ["slope:5", "0.0"],
+    assert rows[0].startswith("policy,fidelity,fidelity_file,terrain,payload_kg,seed,survival")
+    assert [r.split(",")[3:5] for r in rows[1:]] == [["flat", "0.0"], ["flat", "5.0"], ["slope:5", "0.0"],
                                                       ["slope:5", "5.0"]]
     rep = json.loads((tmp_path / "sweep.json").read_text())
     assert all(c["survival"] == 1.0 and len(c["runs"]) == 1 for c in rep["conditions"])
+
+
+WEAK = "[kind.roll]\ntorque_limit = 4\n[kind.hip]\ntorque_limit = 4\n[kind.knee]\ntorque_limit = 4\n"
+"""A fidelity file whose motors cannot hold the robot up (4 N·m each)."""
+
+
+def test_a_fidelity_file_reaches_the_faithful_robot_of_every_battery(tmp_path):
+    """``--fidelity FILE`` (track, and a sweep's FILE.toml entry): the faithful robot, in the
+    battery's worker processes, has the file's figures; the ideal one stays training-like."""
+    (tmp_path / "weak.toml").write_text(WEAK)
+    common = ["--policy", "policies/stand.pt", "--episodes", "1", "--duration", "2", "--workers", "1"]
+    assert hound_eval(["track", *common, "--fidelity", str(tmp_path / "weak.toml"), "--out", str(tmp_path / "t")]) == 0
+    report = json.loads((tmp_path / "t" / "track.json").read_text())
+    assert report["runs"]["ideal"]["survival"] == 1.0 and report["runs"]["faithful"]["survival"] == 0.0
+    assert report["fidelity_file"] == str(tmp_path / "weak.toml")
+    assert hound_eval(["sweep", *common, "--fidelity", f"faithful,{tmp_path / 'weak.toml'}",
+                       "--out", str(tmp_path / "s")]) == 0
+    rows = json.loads((tmp_path / "s" / "sweep.json").read_text())["conditions"]
+    assert [(r["fidelity"], r["fidelity_file"], r["survival"]) for r in rows] == [
+        ("faithful", None, 1.0), ("faithful", str(tmp_path / "weak.toml"), 0.0)]

@@ -239,3 +239,36 @@ def test_an_episode_ends_where_the_deployed_supervisor_faults_a_joint_limit_appr
     env.q[1, robot.JOINT_NAMES.index("LF_hip")] = robot.JOINT_UPPER[1] - SupervisorConfig().joint_limit_margin / 2
     _, terminated, _ = env._rewards(env.gait.state(env.command))
     assert terminated.tolist() == [False, True, False, False]
+
+
+def test_training_runs_on_a_fidelity_files_figures(tmp_path, capsys):
+    """``hound-train --fidelity FILE``: the env's model has the file's joint figures, the drivers'
+    effective gains (randomised around them) and torque limits; the bundle says what it trained on."""
+    from trainer.env import HoundEnv
+    from trainer.runner import Runner, export
+    from hound_deploy import bundle as bundle_mod
+    from hound_deploy import robot
+
+    (tmp_path / "f.toml").write_text("[kind.knee]\narmature = 0.2\nkp_scale = 0.5\n[joint.LF_hip]\ntorque_limit = 40\n")
+    plain = HoundEnv(get_task("trot", num_envs=2), seed=0)
+    from hound_deploy.userfiles import read_toml
+
+    task = get_task("trot", num_envs=2, actuator_figures=read_toml(tmp_path / "f.toml"))
+    env = HoundEnv(task, seed=0)
+    dof, act, knee = robot.dof_indices(env.model), robot.actuator_indices(env.model), robot.KIND_MASKS["knee"]
+    np.testing.assert_allclose(env.model.dof_armature[dof][knee], 0.2)
+    np.testing.assert_allclose(env.model.dof_armature[dof][~knee], plain.model.dof_armature[dof][~knee])
+    np.testing.assert_allclose(env.kp0[knee], 0.5 * plain.kp0[knee])
+    np.testing.assert_allclose(env.kp0[~knee], plain.kp0[~knee])
+    lf_hip = robot.JOINT_NAMES.index("LF_hip")
+    assert env.model.actuator_forcerange[act[lf_hip], 1] == 40.0
+    assert env.model.actuator_forcerange[act[0], 1] == plain.model.actuator_forcerange[act[0], 1]
+    r = Runner(task, seed=0, out=tmp_path / "run", log=False)
+    r.train(1, progress=False)
+    m = bundle_mod.load(export(r.save(tmp_path / "ck.pt"), tmp_path / "p.pt")).manifest
+    assert m.provenance["actuator_figures"] == {"kind": {"knee": {"armature": 0.2, "kp_scale": 0.5}},
+                                                "joint": {"LF_hip": {"torque_limit": 40}}}
+    (tmp_path / "bad.toml").write_text("[kind.knee]\nkp_scale = -1\n")
+    assert main(["--task", "trot", "--fidelity", str(tmp_path / "bad.toml"), "--iterations", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.toml" in err[0] and "kp_scale" in err[0]
