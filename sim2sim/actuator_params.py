@@ -13,7 +13,8 @@ per motor (named by its joint, motor space as the drivers act):
 - ``kp_scale``, ``kd_scale``: the drivers' effective PD against the commanded gains (1: as sent);
 - ``torque_limit`` [N·m]: the most torque the motor gives, below the CAN range (absent: the range);
 
-and for the drivers, ``reply_latency`` [s]: from a command's arrival to the driver's reply leaving.
+for the drivers, ``reply_latency`` [s]: from a command's arrival to the driver's reply leaving;
+and for the IMU, ``gyro_lag`` [s]: its gyro's output filter (first order, ``models.GyroLag``).
 
 The TOML file sets any of them per joint kind, then per joint, over the robot file's values::
 
@@ -26,6 +27,9 @@ The TOML file sets any of them per joint kind, then per joint, over the robot fi
 
     [drivers]
     reply_latency = 0.0015
+
+    [imu]
+    gyro_lag = 0.004
 
 A value the file does not set is the robot file's (its ``<default>`` joint damping and friction,
 each joint's armature; no reply latency) or the drivers' as commanded (scales 1, no torque limit
@@ -56,7 +60,7 @@ DRIVER_DEFAULTS = {"kp_scale": 1.0, "kd_scale": 1.0, "torque_limit": np.inf}
 GAIN_SCALE_MAX = 10.0
 """The largest effective-gain scale a file may give (beyond it the drivers are not the config's)."""
 UNITS = {"armature": "kg·m²", "damping": "N·m·s/rad", "friction": "N·m", "kp_scale": "", "kd_scale": "",
-         "torque_limit": "N·m", "reply_latency": "s"}
+         "torque_limit": "N·m", "reply_latency": "s", "gyro_lag": "s"}
 LATENCY_MAX_S = 0.1
 """The longest reply latency a file may give (a driver slower than this is not a driver)."""
 
@@ -74,6 +78,7 @@ class ActuatorParams:
     damping: np.ndarray
     friction: np.ndarray
     reply_latency: float = 0.0
+    gyro_lag: float = 0.0
     kp_scale: np.ndarray = field(default_factory=lambda: np.full(12, DRIVER_DEFAULTS["kp_scale"]))
     kd_scale: np.ndarray = field(default_factory=lambda: np.full(12, DRIVER_DEFAULTS["kd_scale"]))
     torque_limit: np.ndarray = field(default_factory=lambda: np.full(12, DRIVER_DEFAULTS["torque_limit"]))
@@ -103,7 +108,8 @@ class ActuatorParams:
         """The figures per joint (every joint written: a file that says all it assumed; a motor
         without a torque limit below the CAN range says so in a comment)."""
         lines = [f"# {line}" if line else "#" for line in header.splitlines()]
-        lines += ["[drivers]", f"reply_latency = {self.reply_latency:.6g}  # {UNITS['reply_latency']}", ""]
+        lines += ["[drivers]", f"reply_latency = {self.reply_latency:.6g}  # {UNITS['reply_latency']}", "",
+                  "[imu]", f"gyro_lag = {self.gyro_lag:.6g}  # {UNITS['gyro_lag']}", ""]
         for i, joint in enumerate(robot.JOINT_NAMES):
             lines.append(f"[joint.{joint}]")
             lines += [f"{f} = {float(getattr(self, f)[i]):.6g}  # {UNITS[f]}" for f in JOINT_FIELDS]
@@ -126,8 +132,8 @@ def load_params(path: str | Path, base: ActuatorParams | None = None) -> Actuato
 
 def params_from_dict(doc: dict, base: ActuatorParams) -> ActuatorParams:
     """``base`` with the ``[kind.*]``, ``[joint.*]`` and ``[drivers]`` tables of ``doc`` applied."""
-    if unknown := set(doc) - {"kind", "joint", "drivers"}:
-        raise ActuatorParamsError(f"unknown tables {sorted(unknown)}; use [kind.KIND], [joint.JOINT], [drivers]")
+    if unknown := set(doc) - {"kind", "joint", "drivers", "imu"}:
+        raise ActuatorParamsError(f"unknown tables {sorted(unknown)}; use [kind.KIND], [joint.JOINT], [drivers], [imu]")
     values = {f: getattr(base, f).astype(float).copy() for f in JOINT_FIELDS + DRIVER_FIELDS}
     for table, names in (("kind", robot.JOINT_KINDS), ("joint", robot.JOINT_NAMES)):
         entries = doc.get(table, {})
@@ -144,7 +150,10 @@ def params_from_dict(doc: dict, base: ActuatorParams) -> ActuatorParams:
     latency = drivers.get("reply_latency", base.reply_latency)
     if latency > LATENCY_MAX_S:
         raise ActuatorParamsError(f"[drivers] reply_latency {latency:g} s is over {LATENCY_MAX_S:g} s")
-    return ActuatorParams(**values, reply_latency=latency)
+    lag = _figures("[imu]", doc.get("imu", {}), ("gyro_lag",)).get("gyro_lag", base.gyro_lag)
+    if lag > LATENCY_MAX_S:
+        raise ActuatorParamsError(f"[imu] gyro_lag {lag:g} s is over {LATENCY_MAX_S:g} s")
+    return ActuatorParams(**values, reply_latency=latency, gyro_lag=lag)
 
 
 def _figures(where: str, figures, allowed: tuple[str, ...]) -> dict[str, float]:

@@ -47,6 +47,7 @@ from hw.config import HardwareConfig
 from hw.socketpair_bus import SocketPairBus
 from hw.imu_frames import STATUS_VALID, ImuSample, encode_imu
 from sim2sim.actuator_params import ActuatorParams
+from sim2sim.models import GyroLag
 from sim2sim.physics import HoundPhysics
 
 WAKE_PERIOD_S = 0.002
@@ -141,6 +142,8 @@ class SimulatedHound:
         self.config = config
         self.physics = HoundPhysics(config, fixed_base, drivers="mujoco", params=params)  # a wake-up: one MuJoCo call
         self.reply_latency = params.reply_latency if params is not None else 0.0  # s of robot time
+        self._gyro_lag = GyroLag(params.gyro_lag if params is not None else 0.0)
+        self._last_imu_time: float | None = None
         self.faults = SimFaults()
         self._imu_lock = threading.Lock()  # an IMU sample goes out whole, before or after a fault switches
         self.ids = config.motor_ids
@@ -180,6 +183,10 @@ class SimulatedHound:
 
     def imu_sample(self, seq: int) -> ImuSample:
         quat, gyro, accel = self.physics.imu()
+        now = self.physics.sim_time
+        if self._gyro_lag.tau > 0 and self._last_imu_time is not None:  # the gyro's output filter
+            gyro = self._gyro_lag(gyro[None], max(now - self._last_imu_time, 0.0))[0]
+        self._last_imu_time = now
         return ImuSample(quat_wxyz=quat, gyro=gyro, accel=accel, seq=seq % 256, status=STATUS_VALID)
 
     def _physics_loop(self) -> None:

@@ -243,6 +243,8 @@ def _sysid(args) -> int:
         told = ", ".join(f"{f} {x.value:.3g} ± {x.half_width:.2g}" for f, x in figures.items() if x.identified)
         if told:
             print(f"hound-eval: {joint}: {told}")
+    if result.gyro_lag is not None:
+        print(f"hound-eval: gyro lag {1e3 * result.gyro_lag.value:.2f} ± {1e3 * result.gyro_lag.half_width:.2f} ms")
     for line in result.not_identified:
         print(f"hound-eval: not identified: {line}")
     print(f"hound-eval: wrote {paths['fidelity']}, {paths['report']} and {paths['figure']}")

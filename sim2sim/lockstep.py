@@ -22,7 +22,7 @@ from hound_deploy.interface import CONTROL_PERIOD_S, JointCommand, RobotInterfac
 from hw.config import HardwareConfig, TransmissionConfig, load_config
 from hw.miss_budget import MissBudget
 from sim2sim.actuator_params import ActuatorParams
-from sim2sim.models import Delay, ImuNoise, MotorRegion, Quantiser, ReplyFaultModel, ReplyFaults
+from sim2sim.models import Delay, GyroLag, ImuNoise, MotorRegion, Quantiser, ReplyFaultModel, ReplyFaults
 from sim2sim.physics import HoundPhysics
 from sim2sim.terrain import Scene
 
@@ -95,6 +95,7 @@ class LockstepRobot(RobotInterface):
         self._imu_mean: tuple[np.ndarray, np.ndarray] | None = None
         self._writes = 0
         self._quantiser = Quantiser(self.physics.ranges)
+        self._gyro_lag = GyroLag(f.params.gyro_lag if f.params is not None else 0.0)
         self._replies = None if f.replies is None else ReplyFaultModel(
             f.replies, MissBudget(len(self.physics.enabled), config.miss_budget, config.miss_window, config.miss_share), control_period,
             seed=f.seed + 4)
@@ -146,6 +147,7 @@ class LockstepRobot(RobotInterface):
             self._act.push(self._writes)
             version[k] = self._act.get()
         rec = ph.run(held[version % len(held)])
+        rec.gyro = self._gyro_lag(rec.gyro, ph.dt)  # the IMU's gyro filter, at the physics rate
         for k in range(n):
             self._obs.push((rec.motor_pos[k], rec.motor_vel[k], rec.motor_tau[k], rec.quat[k], rec.gyro[k],
                             rec.accel[k]))

@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -26,6 +27,33 @@ from hound_deploy.gait import GaitState
 from hound_deploy.interface import RobotState
 from hw import protocol
 from hw.miss_budget import MissBudget
+
+
+class GyroLag:
+    """The IMU's gyro output filter: first order, time constant ``tau`` [s] (for motions slower
+    than 1/(2π·tau) a lag of ``tau``); stateful, sample by sample at any rate, exact for a reading
+    that changes linearly between samples (so its lag is ``tau`` whatever the rate)."""
+
+    def __init__(self, tau: float) -> None:
+        self.tau = tau
+        self._y: np.ndarray | None = None
+        self._x: np.ndarray | None = None
+
+    def __call__(self, x: np.ndarray, dt: float) -> np.ndarray:
+        """The filter's outputs (n, 3) for gyro readings ``x`` (n, 3) spaced ``dt`` [s] apart."""
+        if self.tau <= 0:
+            return x
+        a = math.exp(-dt / self.tau)
+        c = self.tau / dt * (1.0 - a) if dt > 0 else 1.0
+        b_now, b_before = 1.0 - c, c - a  # ẏ = (x − y)/τ over a ramp from the previous reading
+        y = np.empty_like(x)
+        prev_y, prev_x = (x[0], x[0]) if self._y is None else (self._y, self._x)
+        for k in range(len(x)):
+            prev_y = a * prev_y + b_now * x[k] + b_before * prev_x
+            prev_x = x[k]
+            y[k] = prev_y
+        self._y, self._x = prev_y.copy(), prev_x.copy()
+        return y
 
 
 @dataclass(frozen=True)

@@ -38,6 +38,7 @@ import numpy as np
 
 from hound_deploy import robot
 from hound_deploy.errors import HoundInputError
+from hound_deploy.rotations import quat_mul
 from hound_deploy.runlog import can_log_path, read_log
 from hound_deploy.supervisor import Mode
 from hound_deploy.userfiles import write_atomically
@@ -76,6 +77,12 @@ ABSOLUTE_FLOOR = {"armature": 0.005, "damping": 0.05, "friction": 0.05}
 STILL_GYRO_RAD_S = 0.05
 """rad/s: the trunk counts as held still when every gyro reading stays under this (p99)."""
 MIN_STILL_S = 5.0
+GYRO_LAG_MIN_RATE = 0.1
+"""rad/s RMS of body rate a log needs for the gyro's lag."""
+GYRO_LAG_MAX_S, GYRO_LAG_STEP_S = 0.03, 0.0005
+"""The lags tried [s]."""
+GYRO_LAG_SPREAD_S = 0.002
+"""The gyro's lag is identified when its 95 % half-width is at most this [s]."""
 """s of still trunk in POLICY a log needs for the joint figures and the gyro bias."""
 
 
@@ -89,6 +96,8 @@ class Run:
     whether the trunk was held, and the gyro's bias (the joints' figures come from its candump log)."""
 
     path: Path
+    t: np.ndarray  # (n,) s
+    quat: np.ndarray  # (n, 4) wxyz, the IMU's orientation
     gyro: np.ndarray  # (n, 3) rad/s, body frame
     still: bool  # the trunk was held still (a hung-up run)
     can_log: Path | None
@@ -105,12 +114,14 @@ class Result:
     fit_rms: float | None = None  # the replay's RMS prediction error, in STATE_SCALE units
     fits: dict[str, tuple[np.ndarray, ...]] = field(default_factory=dict)  # joint -> q̇ (log, fitted, defaults)
     torque_speed: dict[str, dict] = field(default_factory=dict)  # motor -> driver_fit.MotorFit.torque_speed
+    gyro_lag: Figure | None = None  # s
 
     def to_dict(self) -> dict:
         return {"joints": {j: {f: x.to_dict() for f, x in figs.items()} for j, figs in self.joints.items()},
                 "torque_speed": self.torque_speed,
                 "latency": self.latency, "command_delay_ms": self.command_delay_ms, "fit_rms": self.fit_rms,
-                "gyro_bias_rad_s": self.gyro_bias, "not_identified": self.not_identified, "units": UNITS}
+                "gyro_bias_rad_s": self.gyro_bias,
+                "gyro_lag_s": None if self.gyro_lag is None else self.gyro_lag.to_dict(), "not_identified": self.not_identified, "units": UNITS}
 
 
 def read_run(path: str | Path) -> Run:
@@ -130,7 +141,7 @@ def read_run(path: str | Path) -> Run:
     t = tele["t"][keep, 0]
     still = bool(np.nanpercentile(np.linalg.norm(gyro, axis=1), 99) < STILL_GYRO_RAD_S and t[-1] - t[0] >= MIN_STILL_S)
     can = can_log_path(path)
-    return Run(path, gyro, still, can if can.is_file() else None)
+    return Run(path, t, tele["quat"][keep], gyro, still, can if can.is_file() else None)
 
 
 @dataclass
@@ -356,16 +367,65 @@ def identify(paths: list[str | Path], config: HardwareConfig, period: float = 0.
             result.not_identified.append("armature, damping, friction: the hung-up runs have no candump log")
     else:
         result.not_identified.append("gyro bias: no log with the trunk held still")
-    result.not_identified += [
-        "encoder offsets and the gyro's lag: not fitted yet"]
+    moving = [r for r in runs if not r.still]
+    lag = gyro_lag(moving) if moving else None
+    if lag is not None and lag.identified:
+        result.gyro_lag = lag
+    else:
+        result.not_identified.append("gyro lag: " + (lag.why if lag is not None else "no log in which the trunk "
+                                                     "turned (a standing or walking run tells it)"))
+    result.not_identified.append(
+        "encoder offsets: the drivers run their PD on their own encoders, so an offset moves the commands and the "
+        "replies alike; only gravity's pull on a hung-up leg and the feet's kinematics on the ground see it, "
+        "weaker than friction there: it needs a calibration pose (each joint at a known angle) against set-zero")
     values = {f: getattr(base, f).copy() for f in JOINT_FIELDS + DRIVER_FIELDS}
     for i, joint in enumerate(robot.JOINT_NAMES):
         for f, fig in result.joints.get(joint, {}).items():
             if fig.identified:
                 values[f][i] = fig.value
     latency_s = result.latency["median_ms"] / 1e3 if result.latency else base.reply_latency
-    result.params = ActuatorParams(**values, reply_latency=latency_s)
+    lag_s = result.gyro_lag.value if result.gyro_lag is not None else base.gyro_lag
+    result.params = ActuatorParams(**values, reply_latency=latency_s, gyro_lag=lag_s)
     return result
+
+
+def gyro_lag(runs: list[Run]) -> Figure:
+    """The gyro's lag [s] behind the IMU's orientation: the body rates from the logged quaternions
+    (ω = 2 vec(q_k⁻¹ ⊗ q_k+1) / Δt, at the midpoints, linearly interpolated) shifted by each lag of a
+    grid, the lag that meets the logged gyro best (a parabola through the best three), with its
+    95 % interval from the residual's curvature. Identified when the trunk turned enough."""
+    t_all, w_all, g_all = [], [], []
+    for r in runs:
+        dt = np.diff(r.t)
+        dq = quat_mul(r.quat[:-1] * np.array([1.0, -1.0, -1.0, -1.0]), r.quat[1:])
+        rate = 2.0 * dq[:, 1:] * np.sign(dq[:, :1]) / dt[:, None]
+        t_all.append((r.t[:-1] + r.t[1:]) / 2)
+        w_all.append(rate)
+        g_all.append((r.t, r.gyro))
+    turned = float(np.sqrt(np.mean(np.concatenate(w_all) ** 2)))
+    if turned < GYRO_LAG_MIN_RATE:
+        return Figure(0.0, float("inf"), False, f"the trunk turned at {turned:.2g} rad/s RMS, under "
+                                                f"{GYRO_LAG_MIN_RATE:g} (a walking run tells it)")
+    lags = np.arange(0.0, GYRO_LAG_MAX_S + 1e-12, GYRO_LAG_STEP_S)
+
+    def residuals(lag: float) -> np.ndarray:
+        out = []
+        for tm, w, (t, g) in zip(t_all, w_all, g_all):
+            inside = (t - lag >= tm[0]) & (t - lag <= tm[-1])
+            pred = np.stack([np.interp(t[inside] - lag, tm, w[:, a]) for a in range(3)], axis=1)
+            out.append((g[inside] - g[inside].mean(0)) - (pred - pred.mean(0)))  # a bias is not a lag
+        return np.concatenate(out).ravel()
+
+    cost = np.array([np.mean(residuals(x) ** 2) for x in lags])
+    k = int(np.clip(np.argmin(cost), 1, len(lags) - 2))
+    c0, c1, c2 = cost[k - 1:k + 2]
+    curvature = (c0 - 2 * c1 + c2) / GYRO_LAG_STEP_S ** 2
+    best = lags[k] + (0.5 * GYRO_LAG_STEP_S * (c0 - c2) / (c0 - 2 * c1 + c2) if curvature > 0 else 0.0)
+    n = len(residuals(best))
+    half = float(1.96 * np.sqrt(2 * c1 / (n * curvature))) if curvature > 0 else float("inf")
+    if not half <= GYRO_LAG_SPREAD_S:
+        return Figure(float(best), half, False, f"its 95 % interval ±{1e3 * half:.2g} ms is wide")
+    return Figure(float(max(best, 0.0)), half, True)
 
 
 def _fit_drivers(logs: list[Exchanges], config: HardwareConfig, result: Result, base: ActuatorParams) -> ActuatorParams:
@@ -462,7 +522,8 @@ def _figure(result: Result, path: Path) -> None:
             ax.plot(fitted, lw=0.6, color="tab:blue", label="replay, identified")
         else:
             ax.text(0.5, 0.5, "not replayed", ha="center", va="center", transform=ax.transAxes)
-    axes[0, 0].legend(fontsize=7)
+    if result.fits:
+        axes[0, 0].legend(fontsize=7)
     fig.supxlabel("exchange")
     fig.supylabel("joint velocity [rad/s]")
     fig.tight_layout()

@@ -110,3 +110,20 @@ def test_motor_region_tells_current_from_voltage_saturation():
     assert voltage.all() and not current.any()
     current, voltage = m.saturation(0.5 * hi, fast)
     assert not current.any() and not voltage.any()
+
+
+def test_the_gyro_lag_is_its_time_constant_at_any_sample_rate():
+    """``GyroLag``: a 1.5 Hz rotation comes out ``tau`` late at the lockstep's 1 kHz and the
+    simulated IMU's 500 Hz alike (exact for readings that ramp between samples)."""
+    from sim2sim.models import GyroLag
+
+    for dt in (0.001, 0.002):
+        t = np.arange(0.0, 4.0, dt)
+        x = np.sin(2 * np.pi * 1.5 * t)[:, None] * np.ones(3)
+        half = len(t) // 2
+        lag = GyroLag(0.004)  # in two calls: the state carries over
+        y = np.concatenate([lag(x[:half], dt), lag(x[half:], dt)])
+        shifts = np.arange(0.0, 0.008, 0.0001)
+        err = [np.mean((y[half:, 0] - np.sin(2 * np.pi * 1.5 * (t[half:] - s))) ** 2) for s in shifts]
+        assert shifts[int(np.argmin(err))] == pytest.approx(0.004, abs=2e-4)
+    assert GyroLag(0.0)(x, 0.001) is x  # none: the readings as they are

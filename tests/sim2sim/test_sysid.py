@@ -34,6 +34,8 @@ friction = 4.0
 torque_limit = 90.0
 [drivers]
 reply_latency = 0.0015
+[imu]
+gyro_lag = 0.004
 """
 EXCITE = "multisine,joints=all,amp=0.25,band=0.3-3,duration=16"
 TOLERANCE = 0.15
@@ -83,6 +85,8 @@ def test_sysid_finds_the_hidden_figures(hung_run, identified):
     assert (d / "out" / "fit.png").stat().st_size > 10_000
     assert abs(found.reply_latency - hidden.reply_latency) <= 0.001, report["latency"]
     assert any("the trunk moved" in x for x in report["not_identified"])  # the walk told the drivers only
+    assert report["gyro_lag_s"]["identified"] and abs(found.gyro_lag - hidden.gyro_lag) <= 0.001, report["gyro_lag_s"]
+    assert any(x.startswith("encoder offsets: ") for x in report["not_identified"])  # said, with the reason
     identified = 0
     for i, joint in enumerate(robot.JOINT_NAMES):
         for f in ("armature", "damping", "friction"):
