@@ -33,8 +33,9 @@ class RobotOptions:
     """What the user asked for: ``channels`` (None: the simulated robot), the python-can
     ``interface``, the hardware config file, faults to inject [(t s, spec)] (simulation only), and
     ``start_timeout`` [s]: the longest wait for a helper process or for the drivers' first answers;
-    for the simulated robot only, ``sim_params`` (an actuator params file it plays) and
-    ``sim_fixed_base`` (its trunk held in the air, as a robot hung up on a stand)."""
+    for the simulated robot only, ``sim_params`` (an actuator params file it plays),
+    ``sim_fixed_base`` (its trunk held in the air, as a robot hung up on a stand) and
+    ``sim_stance`` (the mode whose nominal stance it starts in: the policy's, a biped upright)."""
 
     channels: tuple[str, ...] | None
     interface: str | None = None
@@ -43,6 +44,7 @@ class RobotOptions:
     start_timeout: float = START_TIMEOUT_S
     sim_params: str | None = None
     sim_fixed_base: bool = False
+    sim_stance: str = "quadruped"
 
     def simulation_only(self) -> list[str]:
         """The options given that only a simulated robot takes, as their flags."""

@@ -20,6 +20,7 @@ from hound_deploy import timebase
 from hound_deploy.child import START_TIMEOUT_S
 from hound_deploy.errors import HoundError, HoundInitError, HoundInputError
 from hound_deploy.policy_runtime import RUNTIMES
+from hound_deploy.supervisor import STAND_UP_S
 
 DEFAULT_POLICY = Path(__file__).resolve().parents[1] / "policies" / "stand.pt"
 
@@ -70,7 +71,10 @@ def deploy_parser() -> argparse.ArgumentParser:
                         "(armature, damping, friction, reply latency: README 'Identify your robot')")
     p.add_argument("--sim-fixed-base", action="store_true",
                    help="with --hw sim: the trunk held 1 m above the ground, as a robot hung up on a stand")
-    p.add_argument("--stand-up-time", type=float, default=2.0, help="seconds to interpolate to the default pose")
+    p.add_argument("--stand-up-time", type=float, default=None,
+                   help="seconds to interpolate to the default pose (default: the policy's mode's, "
+                        + ", ".join(f"{m} {t:g} s" for m, t in STAND_UP_S.items())
+                        + ": a biped policy starts upright in its posture)")
     p.add_argument("--start-timeout", type=float, default=None, metavar="S",
                    help="the longest wait [wall s] for each part of the start-up: a helper process's ready message "
                         "(the estimator's, the simulated robot's, the dashboard's) and the motors' answers to "
@@ -202,7 +206,7 @@ def _deploy(argv: list[str] | None) -> int:
         args.start_timeout = START_TIMEOUT_S / timebase.factor()
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         return _fail(f"--duration must be a positive number of seconds, got {args.duration}")
-    if not (math.isfinite(args.stand_up_time) and args.stand_up_time > 0):
+    if args.stand_up_time is not None and not (math.isfinite(args.stand_up_time) and args.stand_up_time > 0):
         return _fail(f"--stand-up-time must be a positive number of seconds, got {args.stand_up_time}")
     if not (math.isfinite(args.start_timeout) and args.start_timeout > 0):
         return _fail(f"--start-timeout must be a positive number of seconds, got {args.start_timeout}")
@@ -230,6 +234,9 @@ def _deploy(argv: list[str] | None) -> int:
         _check_outputs(args)
     except HoundError as e:
         return _fail(str(e))
+    mode = policy.manifest.training.mode if policy.manifest.training is not None else "quadruped"
+    if args.stand_up_time is None:
+        args.stand_up_time = STAND_UP_S[mode]
     from hound_deploy.backends import RobotOptions, robot_backend
 
     sim_faults = []
@@ -246,7 +253,7 @@ def _deploy(argv: list[str] | None) -> int:
         backend = robot_backend(args.hw)
         backend.prepare(RobotOptions(None if args.hw == "sim" else tuple(args.hw.split(",")), args.interface,
                                      args.config, tuple(sorted(sim_faults)), args.start_timeout,
-                                     args.sim_params, args.sim_fixed_base))
+                                     args.sim_params, args.sim_fixed_base, mode))
         if backend.config.reply_timeout >= policy.manifest.control_period:
             raise HoundInputError(f"the config's reply_timeout {backend.config.reply_timeout:g} s is not shorter than "
                                   f"the policy's {policy.manifest.control_period:g} s control period")
@@ -272,7 +279,7 @@ def _policy(args):
 
     spec = ExcitationSpec.parse(args.excite)
     if args.duration is None:
-        args.duration = args.stand_up_time + spec.duration + 1.0
+        args.duration = (args.stand_up_time or STAND_UP_S["quadruped"]) + spec.duration + 1.0
     return ExcitationBundle(spec)
 
 

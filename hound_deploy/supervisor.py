@@ -34,6 +34,12 @@ class Mode(enum.IntEnum):
     POLICY = 3
 
 
+STAND_UP_S: dict[str, float] = {"quadruped": 2.0, "biped": 0.05}
+"""[s] the stand-up per mode (``hound-deploy`` unless ``--stand-up-time``): a biped starts upright
+in its posture (held there on the robot; the simulated robot starts so) and is handed to its
+policy at once, since the PD pose alone does not balance it."""
+
+
 @dataclass(frozen=True)
 class SupervisorConfig:
     """Limits and budgets; angles in rad, times in s, heights in m."""

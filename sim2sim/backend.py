@@ -48,7 +48,7 @@ class SimBackend(RobotBackend):
     def open(self, can_log: str | None = None) -> OpenedRobot:
         o = self.options
         sim = SimProcess(self.config.channels, o.config_path, fixed_base=o.sim_fixed_base, params_path=o.sim_params,
-                         start_timeout=o.start_timeout).start()
+                         stance=o.sim_stance, start_timeout=o.start_timeout).start()
         try:
             robot = CanRobot(self.config, buses=sim.buses, can_log=can_log, start_timeout=o.start_timeout)
         except BaseException:

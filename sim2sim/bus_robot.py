@@ -124,14 +124,16 @@ class SimulatedHound:
     def __init__(self, config: HardwareConfig, buses: dict[str, can.BusABC] | None = None, *,
                  interface: str | None = None, fixed_base: bool = False, reply_bytes: int = 8,
                  imu_rate: float = 500.0, seed: int = 0, realtime_factor: float | None = None,
-                 set_zero_dead_time: float = 0.0, params: ActuatorParams | None = None) -> None:
+                 set_zero_dead_time: float = 0.0, params: ActuatorParams | None = None,
+                 stance: str = "quadruped") -> None:
         """``realtime_factor``: simulated seconds per wall second (default: this process's
         ``timebase.factor()``); below 1 the robot's physics runs in slow motion (a slow or emulated
         machine), and with it the drivers' watchdog, the IMU's rate and injected reply delays.
         ``set_zero_dead_time`` [s of simulated time]: how long a driver ignores every frame after
         answering a set-zero (0: none, as the public firmware). ``params``: the robot's actuator
         figures when they are not the robot file's (``sim2sim.actuator_params``: a robot whose
-        figures differ, e.g. for identification), its ``reply_latency`` the drivers' own."""
+        figures differ, e.g. for identification), its ``reply_latency`` the drivers' own. ``stance``:
+        the mode whose nominal stance it starts in (``HoundPhysics``: a biped upright on its hind legs)."""
         realtime_factor = timebase.factor() if realtime_factor is None else realtime_factor
         if not realtime_factor > 0:
             raise HoundInputError(f"realtime_factor must be > 0, got {realtime_factor}")
@@ -140,7 +142,8 @@ class SimulatedHound:
         self.set_zero_dead_time = set_zero_dead_time
         self.realtime_factor = realtime_factor
         self.config = config
-        self.physics = HoundPhysics(config, fixed_base, drivers="mujoco", params=params)  # a wake-up: one MuJoCo call
+        self.physics = HoundPhysics(config, fixed_base, drivers="mujoco", params=params,  # a wake-up: one MuJoCo call
+                                    stance=stance)
         self.reply_latency = params.reply_latency if params is not None else 0.0  # s of robot time
         self._gyro_lag = GyroLag(params.gyro_lag if params is not None else 0.0)
         self._last_imu_time: float | None = None

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from hound_deploy import timebase
 from hound_deploy.errors import HoundError, HoundInputError
+from hound_deploy.training_contract import MODES
 
 
 def eval_parser() -> argparse.ArgumentParser:
@@ -479,9 +480,13 @@ def sim_robot_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="hardware TOML (default: the shipped hw/config/hound.toml)")
     p.add_argument("--fixed-base", action="store_true", help="trunk welded 1 m above the ground (a test stand)")
     p.add_argument("--params", metavar="TOML",
-                   help="actuator figures the robot plays instead of the robot file's: armature, damping and "
-                        "friction per joint kind or joint, the drivers' reply latency (a robot whose figures "
-                        "differ, for identification: README 'Identify your robot')")
+                   help="actuator figures the robot plays instead of the robot file's (a fidelity file: armature, "
+                        "damping and friction per joint kind or joint, the drivers' gains, torque limits and reply "
+                        "latency, the gyro's lag; a robot whose figures differ, for identification: README "
+                        "'Identify your robot')")
+    p.add_argument("--stance", choices=MODES, default="quadruped",
+                   help="the mode whose nominal stance the robot starts in: biped upright on its hind legs, for a "
+                        "biped policy (default %(default)s)")
     p.add_argument("--reply-bytes", type=int, choices=(6, 8), default=8,
                    help="reply length: 6 (classic) or 8 (with temperature and error code)")
     p.add_argument("--fault", action="append", default=[], type=_timed_fault, metavar="SPEC[@T]",
@@ -554,7 +559,7 @@ def sim_robot_main(argv: list[str] | None = None) -> int:
         return 2
     try:
         sim = SimulatedHound(config, fixed_base=args.fixed_base, reply_bytes=args.reply_bytes,
-                             set_zero_dead_time=args.set_zero_dead_time, params=params)
+                             set_zero_dead_time=args.set_zero_dead_time, params=params, stance=args.stance)
     except ValueError as e:
         print(f"hound-sim-robot: {e}", file=sys.stderr)
         return 2

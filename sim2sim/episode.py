@@ -23,7 +23,7 @@ from hound_deploy.policy_runtime import RuntimeUnavailable
 from hound_deploy.clock import SimClock
 from hound_deploy.controller import Controller
 from hound_deploy.robot import LEG_NAMES
-from hound_deploy.supervisor import SupervisorConfig
+from hound_deploy.supervisor import STAND_UP_S as SUPERVISOR_STAND_UP_S, SupervisorConfig
 from hound_deploy.telemetry import TelemetryRing
 from hw.config import HardwareConfig
 from sim2sim.actuator_params import ActuatorParams
@@ -39,7 +39,7 @@ REFERENCE_FIDELITIES: dict[str, Fidelity] = {f"{n}-reference": dataclasses.repla
 the drivers inside MuJoCo are tested against; slower)."""
 NAMED_FIDELITIES: dict[str, Fidelity] = FIDELITIES | REFERENCE_FIDELITIES
 """Every fidelity a battery accepts by name."""
-STAND_UP_S = {"quadruped": 1.0, "biped": 0.05}
+STAND_UP_S = SUPERVISOR_STAND_UP_S | {"quadruped": 1.0}
 """[s] the lockstep runs' stand-up per mode: a biped starts upright in its posture (as training's
 episodes do) and is handed to its policy at once: the PD pose alone does not balance it."""
 

@@ -88,15 +88,17 @@ class SimProcess:
 
     def __init__(self, channels: list[str] | tuple[str, ...], config_path: str | Path | None = None, *,
                  seed: int = 0, reply_bytes: int = 8, fixed_base: bool = False,
-                 params_path: str | Path | None = None, start_timeout: float = START_TIMEOUT_S) -> None:
+                 params_path: str | Path | None = None, stance: str = "quadruped",
+                 start_timeout: float = START_TIMEOUT_S) -> None:
         """``params_path``: an actuator params file the robot plays (``sim2sim.actuator_params``;
-        checked by the caller). ``start_timeout`` [s]: how long ``start`` waits for the child's robot
+        checked by the caller). ``stance``: the mode whose nominal stance the robot starts in. ``start_timeout`` [s]: how long ``start`` waits for the child's robot
         to answer."""
         self.channels = list(channels)
         self.start_timeout = start_timeout
         self.config_path = config_path
         self.seed, self.reply_bytes, self.fixed_base = seed, reply_bytes, fixed_base
         self.params_path = params_path
+        self.stance = stance
         self.buses: dict[str, SocketPairBus] = {}
         self.proc: subprocess.Popen | None = None
         self._control: socket.socket | None = None
@@ -122,6 +124,7 @@ class SimProcess:
             cmd.append("--fixed-base")
         if self.params_path is not None:
             cmd += ["--params", str(self.params_path)]
+        cmd += ["--stance", self.stance]
         self._control, self._truth = control, TruthBuffer(truth_fd)
         self.buses = {ch: SocketPairBus(ch, sock=s) for ch, (s, _) in ends.items()}
         try:
@@ -192,6 +195,7 @@ def _child_main(argv: list[str]) -> int:
     p.add_argument("--reply-bytes", type=int, choices=(6, 8), default=8)
     p.add_argument("--fixed-base", action="store_true")
     p.add_argument("--params")
+    p.add_argument("--stance", default="quadruped")
     p.add_argument("--realtime-factor", type=float, default=1.0)
     args = p.parse_args(argv)
     control = socket.socket(fileno=args.control_fd)
@@ -209,7 +213,7 @@ def _child_main(argv: list[str]) -> int:
         timebase.set_factor(args.realtime_factor)
         params = load_params(args.params) if args.params else None
         sim = SimulatedHound(config, buses, fixed_base=args.fixed_base, reply_bytes=args.reply_bytes, seed=args.seed,
-                             params=params)
+                             params=params, stance=args.stance)
         truth = TruthBuffer(args.truth_fd)
         truth.write(sim.truth())
         sim.on_wake = lambda: truth.write(sim.truth())
