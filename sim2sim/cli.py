@@ -97,7 +97,8 @@ def eval_parser() -> argparse.ArgumentParser:
                                    "two cores), ideal and faithful; JSON, PNGs and an index.html report with the "
                                    "gates. Exit status 1 when a gate fails.")
     c.add_argument("--policy", default="policies/stand.pt")
-    c.add_argument("--gates", default=None, help="TOML [gates] table overriding the shipped sim2sim/gates.toml")
+    c.add_argument("--gates", default=None, help="TOML [gates] table overriding the shipped sim2sim/gates.toml "
+                   "(its [gates], and for a shipped policy its [policy.NAME]: treadmill speeds and gates)")
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--out", default="scorecard")
     _fidelity_file_arg(c)
@@ -402,12 +403,18 @@ def _sweep(args) -> int:
 
 def _scorecard(args) -> int:
 
-    from sim2sim.gates import Gates
-    from sim2sim.scorecard import run
+    import dataclasses
 
-    gates = Gates.load(args.gates)
+    from sim2sim.gates import Gates, policy_settings
+    from sim2sim.scorecard import ScorecardConfig, run
+
     (policy,) = _policies([args.policy])
-    card = run(policy, Path(args.out), gates, runner=_runner(args), seed=args.seed, fidelity_file=args.fidelity)
+    gates = Gates.load(args.gates, policy=policy)
+    settings = policy_settings(policy)  # a shipped policy's own treadmill speeds
+    config = dataclasses.replace(ScorecardConfig(), **{k: tuple(v) if isinstance(v, list) else float(v)
+                                                        for k, v in settings.items()})
+    card = run(policy, Path(args.out), gates, config, runner=_runner(args), seed=args.seed,
+               fidelity_file=args.fidelity)
     for g in card["gates"]:
         print(f"hound-eval: gate {g['gate']}: {g['value']} vs {g['threshold']}: {'pass' if g['passed'] else 'FAIL'}")
     print(f"hound-eval: scorecard {'PASS' if card['passed'] else 'FAIL'}; wrote {Path(args.out) / 'index.html'}")

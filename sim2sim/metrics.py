@@ -14,7 +14,7 @@ import numpy as np
 from hound_deploy.gait import (GaitClock, GaitSpec, debounce_contact, desirable_stance_range, effective_cycle,
                                enforced_phases, percent_of_range, stance_durations)
 from hound_deploy.robot import LEG_NAMES
-from hound_deploy.rotations import in_nominal_frame, pitch
+from hound_deploy.rotations import in_nominal_frame, pitch, quat_to_rot
 from hound_deploy.training_contract import NOMINAL_ORIENTATION
 from hound_deploy.telemetry import foot_contacts
 
@@ -66,9 +66,9 @@ def schedule_agreement(contact: np.ndarray, g: np.ndarray, bound: float) -> floa
 
 def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None,
                   nominal_orientation=LEVEL) -> dict:
-    """Stance time per leg and where it falls in the desirable range, contact-schedule agreement,
-    pitch (in the mode's frame: ``nominal_orientation`` wxyz, the manifest's, reads 0) and
-    forward-speed tracking over the ticks in ``mask``."""
+    """Stance time per leg, where it falls in the desirable range and the share of ticks in contact,
+    contact-schedule agreement, pitch and the largest tilt (in the mode's frame: ``nominal_orientation``
+    wxyz, the manifest's, reads 0) and forward-speed tracking over the ticks in ``mask``."""
     n = len(tele["t"])
     mask = np.ones(n, bool) if mask is None else mask
     t = tele["t"][mask, 0]
@@ -76,14 +76,17 @@ def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None,
     cmd = tele["command"][mask]
     lo, hi = desirable_stance_range(gait, np.median(cmd, axis=0) if len(cmd) else np.zeros(3))
     legs = {}
-    for leg, d in zip(LEG_NAMES, stance_durations(c, t)):
+    for i, (leg, d) in enumerate(zip(LEG_NAMES, stance_durations(c, t))):
         mean = float(d.mean()) if len(d) else None
         legs[leg] = {"stances": int(len(d)), "stance_time_s": mean,
-                     "percent_of_range": float(percent_of_range(mean, (lo, hi))) if mean is not None else None}
+                     "percent_of_range": float(percent_of_range(mean, (lo, hi))) if mean is not None else None,
+                     "contact_share": float(c[:, i].mean()) if len(c) else None}
     g = effective_g(tele)[mask]
     vel = tele["vel_true"][mask] if not np.all(np.isnan(tele["vel_true"])) else tele["vel_est"][mask]
     err = vel[:, 0] - cmd[:, 0]
-    p = pitch(in_nominal_frame(tele["quat"][mask], nominal_orientation))
+    q_mode = in_nominal_frame(tele["quat"][mask], nominal_orientation)
+    p = pitch(q_mode)
+    tilt = np.degrees(np.arccos(np.clip(quat_to_rot(q_mode)[..., 2, 2], -1.0, 1.0)))  # the mode's up from world up
     _, offsets, _ = GaitClock(gait).timing((np.median(cmd, axis=0) if len(cmd) else np.zeros(3)).reshape(1, 3))
     order = clock_footfall_order(offsets[0])
     return {
@@ -91,6 +94,7 @@ def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None,
         "footfall": {"clock_order": list(order), "agreement": footfall_agreement(c, t, order)},
         "schedule_agreement": schedule_agreement(c, g, gait.gait_bound) if np.isfinite(g).all() else None,
         "pitch_deg": {"mean": float(np.degrees(p.mean())), "std": float(np.degrees(p.std()))},
+        "tilt_deg": {"max": float(tilt.max()) if len(tilt) else None},
         "forward_speed": {"command_mean": float(cmd[:, 0].mean()), "mean": float(np.nanmean(vel[:, 0])),
                           "rmse": float(np.sqrt(np.nanmean(err ** 2)))},
     }

@@ -72,6 +72,10 @@ def measures(reports: dict) -> dict[str, float | None]:
     """The gated measures (faithful runs) from the scenario reports, keyed by gate name."""
     tm = reports["treadmill"]["runs"]["faithful"]["speeds"]
     rmse = [s.get("forward_speed", {}).get("rmse") for s in tm]
+    mean_error = [abs(s["forward_speed"]["mean"] - s["speed"]) if "forward_speed" in s else None for s in tm]
+    tilt = [s.get("tilt_deg", {}).get("max") for s in tm]
+    lifted = reports["treadmill"].get("lifted_leg")
+    down = [s["legs"][lifted]["contact_share"] if lifted and "legs" in s else None for s in tm]
     tr = reports["track"]["runs"]["faithful"]
     err = {k: (tr["error"][k] or {}).get("mean") for k in track.AXES}
     heights = [v["max_height"] or 0.0 for v in reports["steps"]["runs"]["faithful"]["per_speed"].values()]
@@ -84,7 +88,14 @@ def measures(reports: dict) -> dict[str, float | None]:
         "track_transfer_ratio_max": reports["track"]["transfer"]["error"]["vx"],
         "torque_limit_time_max": (tr["torque_limit_time"] or {}).get("mean"),
         "steps_max_height_min": max(heights) if heights else None,
+        "treadmill_mean_speed_error_max": _worst(mean_error), "treadmill_tilt_max_deg": _worst(tilt),
+        "lifted_leg_contact_max": _worst(down),
     }
+
+
+def _worst(values: list) -> float | None:
+    """The largest of per-speed values, None when any speed did not measure it (a fall)."""
+    return max(values) if values and None not in values else None
 
 
 def _git_commit() -> str | None:

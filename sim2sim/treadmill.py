@@ -78,7 +78,7 @@ def evaluate(policy: str | Path, speeds: list[float], segment: float, out: Path,
     robot file's."""
     out.mkdir(parents=True, exist_ok=True)
     manifest = bundle_mod.read_manifest(policy)
-    report = {"scenario": "treadmill", "runs": {}}
+    report = {"scenario": "treadmill", "runs": {}, "lifted_leg": manifest.gait.lifted_leg}
     for name in FIDELITIES:
         r = run(policy, speeds, segment, named_fidelity(name, params), seed)
         report["runs"][name] = r.summary

@@ -6,7 +6,7 @@ import tomllib
 
 import pytest
 
-from sim2sim.gates import DEFAULTS, Gates, GatesError, check
+from sim2sim.gates import DEFAULTS, Gates, GatesError, check, policy_settings
 from sim2sim.scorecard import ScorecardConfig, run
 from sim2sim.steps import StepsConfig
 from sim2sim.sweep import Runner
@@ -15,7 +15,7 @@ from sim2sim.track import TrackConfig
 
 def test_defaults_are_the_shipped_file_and_a_user_file_overrides_them(tmp_path):
     shipped = tomllib.loads(DEFAULTS.read_text())["gates"]
-    assert dataclasses.asdict(Gates.load()) == shipped
+    assert {k: v for k, v in dataclasses.asdict(Gates.load()).items() if v is not None} == shipped
     user = tmp_path / "gates.toml"
     user.write_text("[gates]\npush_survival_min = 0.9\n")
     g = Gates.load(user)
@@ -55,3 +55,24 @@ def test_scorecard_writes_the_report(tmp_path):
         assert f"src='{png}'" in page and (tmp_path / png).stat().st_size > 5_000
     saved = json.loads((tmp_path / "scorecard.json").read_text())
     assert saved["gates"] == card["gates"] and set(saved["reports"]) == {"treadmill", "push", "track", "steps"}
+
+
+def test_a_shipped_policy_has_its_own_speeds_and_gates(tmp_path):
+    """``[policy.NAME]`` of the shipped file (by bundle file name): the tripod's acceptance as gates
+    over the defaults, its treadmill speeds; a gate no table sets is not checked; a user's file
+    still has the last word."""
+    g = Gates.load(policy="policies/tripod.pt")
+    assert g.lifted_leg_contact_max == 0.02 and g.treadmill_speed_rmse_max == 0.15
+    assert g.push_survival_min == Gates.load().push_survival_min and g.treadmill_tilt_max_deg is None
+    assert policy_settings("some/where/tripod.pt") == {"treadmill_speeds": [0.3, 0.5], "treadmill_segment": 20.0}
+    assert policy_settings("policies/mine.pt") == {} and Gates.load(policy="mine.pt") == Gates.load()
+    assert Gates.load(policy="biped.pt").treadmill_tilt_max_deg == 20.0
+    assert Gates.load(policy="gallop.pt").treadmill_mean_speed_error_max == 0.3
+    rows = {r["gate"]: r for r in check(g, {"lifted_leg_contact_max": 0.05})}
+    assert not rows["lifted_leg_contact_max"]["passed"] and "treadmill_tilt_max_deg" not in rows
+    user = tmp_path / "gates.toml"
+    user.write_text("[gates]\nlifted_leg_contact_max = 0.1\n")
+    assert Gates.load(user, policy="tripod.pt").lifted_leg_contact_max == 0.1
+    user.write_text("[gates]\npush_survival_min = 0.9\n[policy.tripod.gates]\npush_survival_min = 1\n")
+    with pytest.raises(GatesError, match="expected one"):
+        Gates.load(user)
