@@ -121,6 +121,9 @@ class SafetySupervisor:
         self.transitions: list[Transition] = []
         self.faults: list[dict] = []
         self.latched = False
+        self.put_down = False
+        """Damped on request (a stop or the operator's): the robot is being put down, so its tilt is no
+        fault (a biped damped falls over) until it stands up again."""
         self._stand_from: np.ndarray | None = None
         self._stand_t0 = 0.0
         self._last_target: np.ndarray | None = None
@@ -157,10 +160,13 @@ class SafetySupervisor:
         self._stand_from = np.asarray(q_now, float).copy()
         self._stand_t0 = t
         self._go(Mode.STAND_UP, tick, t, "stand up to the default pose")
+        self.put_down = False
         return True
 
     def damp(self, tick: int, t: float, reason: str) -> None:
+        """DAMPING on request: the robot is put down (``put_down``)."""
         self._go(Mode.DAMPING, tick, t, reason)
+        self.put_down = True
 
     def disable(self, tick: int, t: float, reason: str) -> None:
         self._go(Mode.DISABLED, tick, t, reason)
@@ -191,7 +197,7 @@ class SafetySupervisor:
         else:
             g = gravity_in_body(state.quat_wxyz[None])[0]  # against where gravity points when nominal
             tilt = math.acos(min(1.0, max(-1.0, float(g @ self._gravity_nominal))))
-            if tilt > self.config.max_tilt:
+            if tilt > self.config.max_tilt and not self.put_down:
                 found.append(Fault("tilt", f"beyond {math.degrees(self.config.max_tilt):.0f} deg: "
                                            f"{math.degrees(tilt):.0f} deg"))
         if self.mode == Mode.POLICY and q_finite:

@@ -133,7 +133,9 @@ class SimulatedHound:
         answering a set-zero (0: none, as the public firmware). ``params``: the robot's actuator
         figures when they are not the robot file's (``sim2sim.actuator_params``: a robot whose
         figures differ, e.g. for identification), its ``reply_latency`` the drivers' own. ``stance``:
-        the mode whose nominal stance it starts in (``HoundPhysics``: a biped upright on its hind legs)."""
+        the mode whose nominal stance it starts in (``HoundPhysics``: a biped upright on its hind legs),
+        held there (``held``) until every driver holds a position (kp > 0), as a person or a hoist holds
+        a robot that cannot stand limp."""
         realtime_factor = timebase.factor() if realtime_factor is None else realtime_factor
         if not realtime_factor > 0:
             raise HoundInputError(f"realtime_factor must be > 0, got {realtime_factor}")
@@ -147,6 +149,9 @@ class SimulatedHound:
         self.reply_latency = params.reply_latency if params is not None else 0.0  # s of robot time
         self._gyro_lag = GyroLag(params.gyro_lag if params is not None else 0.0)
         self._last_imu_time: float | None = None
+        self.held = stance != "quadruped"
+        """The trunk held still in its stance (time runs, nothing moves) until every driver holds a
+        position: a biped cannot stand on limp or damped motors."""
         self.faults = SimFaults()
         self._imu_lock = threading.Lock()  # an IMU sample goes out whole, before or after a fault switches
         self.ids = config.motor_ids
@@ -204,7 +209,13 @@ class SimulatedHound:
         next_t = time.monotonic()
         next_imu, seq = next_t, 0
         while self._running:
-            self.physics.advance(n)
+            ph = self.physics
+            if self.held and ph.enabled.all() and (ph.setpoint[:, 2] > 0).all():
+                self.held = False
+            if self.held:
+                ph.hold_still(n)
+            else:
+                ph.advance(n)
             if self.on_wake is not None:
                 self.on_wake()
             now = time.monotonic()

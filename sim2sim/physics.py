@@ -242,6 +242,11 @@ class HoundPhysics:
             self.last_command[:] = self.sim_time - self.dt  # each step's command was parsed before it
             return rec
 
+    def hold_still(self, n: int) -> None:
+        """n steps of time with the robot held where it is (nothing moves, the watchdogs run)."""
+        with self.lock:
+            self.sim_time += n * self.dt
+
     def advance(self, n: int) -> None:
         """n steps on the commands the drivers last parsed (``set_setpoints``), each driver's
         watchdog judged at every step, as n calls of ``step``: the simulated robot's wake-up."""

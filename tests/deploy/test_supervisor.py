@@ -143,3 +143,22 @@ def test_tilt_and_height_are_judged_from_the_policys_mode():
     assert quad.mode == Mode.DAMPING and [f["kind"] for f in quad.faults] == ["tilt", "height"]
     with pytest.raises(ValueError, match="unknown locomotion mode"):
         SafetySupervisor(DEFAULT_KP, DEFAULT_KD, robot.NOMINAL_POSE.copy(), locomotion="hexapod")
+
+
+def test_a_robot_put_down_on_request_may_tilt_and_one_standing_may_not():
+    """A stop's or the operator's damping puts the robot down (a biped damped falls over): its tilt
+    is then no fault; from the next stand-up on it is again, and a fault's damping still checks it."""
+    from hound_deploy.training_contract import NOMINAL_ORIENTATION
+
+    fallen = _state(quat_wxyz=np.array([math.cos(0.7), math.sin(0.7), 0, 0]))  # 80° of roll
+    sup = SafetySupervisor(DEFAULT_KP, DEFAULT_KD, robot.BIPED_POSE.copy(), SupervisorConfig(stand_up_time=0.05),
+                           locomotion="biped")
+    sup.enable(0, 0.0)
+    sup.stand_up(1, 0.0, robot.BIPED_POSE)
+    sup.check(2, 0.01, _state(quat_wxyz=np.array(NOMINAL_ORIENTATION["biped"])), overrun=False)
+    sup.damp(3, 0.02, "stop: duration")
+    sup.check(4, 0.03, fallen, overrun=False)
+    assert not sup.faults and sup.mode == Mode.DAMPING
+    sup.stand_up(5, 0.04, robot.BIPED_POSE)  # standing again: a tilt is a fault
+    sup.check(6, 0.05, fallen, overrun=False)
+    assert [f["kind"] for f in sup.faults] == ["tilt"] and sup.latched

@@ -13,14 +13,12 @@ from hound_deploy.training_contract import NOMINAL_ORIENTATION
 from sim2sim.episode import STAND_UP_S, make_episode
 
 ROOT = Path(__file__).resolve().parents[2]
-CHECKPOINT = ROOT / "policies" / "checkpoints" / "biped_v4_2000.pt"
 
 
 @pytest.fixture(scope="module")
-def biped_bundle(tmp_path_factory) -> Path:
-    from trainer.runner import export
-
-    return export(CHECKPOINT, tmp_path_factory.mktemp("biped") / "biped.pt")
+def biped_bundle() -> Path:
+    """The shipped biped (``policies/README.md``)."""
+    return ROOT / "policies" / "biped.pt"
 
 
 def test_a_biped_episode_starts_upright_in_its_posture(biped_bundle):
@@ -43,7 +41,7 @@ def test_a_quadruped_episode_still_starts_from_the_robot_files_key():
 
 def test_a_biped_walking_on_the_belt_reads_forward_speed_and_upright_pitch(biped_bundle):
     """Telemetry's velocities are in the policy's frame and the treadmill's pitch in the mode's:
-    the shipped biped checkpoint walking 0.5 m/s on the belt reads v_x near +0.5 m/s (in the plain
+    the shipped biped walking 0.5 m/s on the belt reads v_x near +0.5 m/s (in the plain
     body frame forward is v_z, and it read ~0) and a pitch near 0° (the body frame's is ~−90°)."""
     from sim2sim import treadmill
 
@@ -56,3 +54,21 @@ def test_a_biped_walking_on_the_belt_reads_forward_speed_and_upright_pitch(biped
     policy = r.telemetry["state"][:, 0] == 3
     body_vz = r.telemetry["vel_true"][policy, 2]
     assert abs(np.mean(body_vz)) < 0.2  # in the mode's frame the vertical speed is the small one
+
+
+def test_a_biped_deploys_over_can_to_the_simulated_robot(tmp_path):
+    """``hound-deploy --hw sim --policy biped.pt``: the simulated robot starts upright in the biped's
+    stance, held until its drivers hold a position; the 0.05 s stand-up hands it to the policy, which
+    walks with the estimator in the loop; the stop puts it down without a fault (a biped damped falls)."""
+    import json
+
+    from tests.deploy.test_deploy_cli import deploy
+
+    r = deploy("--hw", "sim", "--policy", str(ROOT / "policies" / "biped.pt"), "--command", "0.4,0,0", "--duration", "5",
+               "--no-dashboard", "--report", str(tmp_path / "r.json"), timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert [t["dst"] for t in rep["transitions"]] == ["DAMPING", "STAND_UP", "POLICY", "DAMPING", "DISABLED"]
+    assert not rep["faults"]
+    stand_up = rep["transitions"][2]["t"] - rep["transitions"][1]["t"]
+    assert stand_up < 0.2  # the mode's stand-up (supervisor.STAND_UP_S), not the quadruped's 2 s
