@@ -41,6 +41,24 @@ class Staircase:
         """x [m] of the leading edge of step k (0-based)."""
         return self.start + k * self.tread
 
+    def blocks(self, start=None, rise=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The course's blocks, one per step, each from its leading edge to the course's end: x from
+        (..., count), x to (...,), top (..., count) [m]; ``start``/``rise`` (...,) for many courses of
+        this shape (default this one's)."""
+        start = np.asarray(self.start if start is None else start, float)
+        rise = np.asarray(self.rise if rise is None else rise, float)
+        k = np.arange(self.count)
+        x_from = start[..., None] + k * self.tread
+        x_to = start + self.count * self.tread + self.landing
+        return x_from, x_to, (k + 1) * rise[..., None]
+
+    def height(self, x: np.ndarray, start=None, rise=None) -> np.ndarray:
+        """The course's height [m] at x (..., m) (``start``/``rise`` (...,) as ``blocks``)."""
+        x_from, x_to, _ = self.blocks(start, rise)
+        rise = np.asarray(self.rise if rise is None else rise, float)
+        passed = (x[..., None] >= x_from[..., None, :]).sum(-1)  # edges behind x
+        return np.where(x <= x_to[..., None], passed, 0) * rise[..., None]
+
     def __post_init__(self) -> None:
         if not (self.rise >= 0 and self.count >= 1 and self.tread > 0 and self.start > 0 and self.landing >= 0):
             raise HoundInputError(f"bad staircase {self}: rise >= 0, count >= 1, tread > 0, start > 0 needed")
@@ -147,10 +165,10 @@ def add_to_spec(spec: mujoco.MjSpec, scene: Scene) -> None:
                        rgba=[0.55, 0.5, 0.45, 1], **FLOOR_CONTACT)
 
     if isinstance(t, Staircase):
-        end = t.edge(t.count - 1) + t.tread + t.landing
+        x_from, x_to, tops = t.blocks()
         for k in range(t.count):
             if t.rise > 0:
-                block(f"terrain_step{k}", t.edge(k), end, (k + 1) * t.rise)
+                block(f"terrain_step{k}", float(x_from[k]), float(x_to), float(tops[k]))
     elif isinstance(t, Slope):
         a = math.radians(t.angle_deg)
         thick = 0.1

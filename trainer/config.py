@@ -171,6 +171,23 @@ class SpeedCurriculum:
 
 
 @dataclass(frozen=True)
+class StepCurriculum:
+    """The step course's rise (``sim2sim.terrain.steps``: three consecutive steps, the paper's) is
+    drawn per episode from [0, ``level``], flat with probability ``flat``; the level starts at
+    ``start`` [m] and rises by ``step`` (up to ``top``) whenever ``success`` of the last ``pool``
+    episodes with a rise in the top ``band`` [m] crossed the course: the trunk over its last tread
+    without a fall (the paper: up to 69 cm over 7,600 iterations)."""
+
+    start: float = 0.05
+    step: float = 0.02
+    top: float = 0.69
+    band: float = 0.1
+    success: float = 0.6
+    pool: int = 128
+    flat: float = 0.1
+
+
+@dataclass(frozen=True)
 class CommandConfig:
     vx: tuple[float, float] = (-0.6, 1.2)
     vy: tuple[float, float] = (-0.4, 0.4)
@@ -209,8 +226,8 @@ class EnvConfig:
     """Scale of observation noise (0 disables)."""
     init_noise: float = 0.1
     terrain: str = "flat"
-    """'flat' or 'steps' (random box steps in front of the robot, height curriculum)."""
-    step_height: tuple[float, float] = (0.05, 0.3)
+    """'flat' or 'steps' (each env its own consecutive-step course ahead, ``step_curriculum``)."""
+    step_curriculum: StepCurriculum = field(default_factory=StepCurriculum)
     commands: CommandConfig = field(default_factory=CommandConfig)
     actuator_figures: dict | None = None
     """A fidelity file's tables (``sim2sim.actuator_params``: ``hound-train --fidelity FILE``, e.g.
@@ -302,7 +319,7 @@ def validate(task: TaskConfig) -> None:
     _check(_finite(e.episode_s) and e.episode_s > 0, f"episode_s must be positive, got {e.episode_s!r}")
     _check(_finite(e.action_scale) and e.action_scale > 0, f"action_scale must be positive, got {e.action_scale!r}")
     _check(_finite(e.action_clip) and e.action_clip > 0, f"action_clip must be positive, got {e.action_clip!r}")
-    for nm in ("friction", "added_mass", "gain_scale", "latency_substeps", "step_height"):
+    for nm in ("friction", "added_mass", "gain_scale", "latency_substeps"):
         lo, hi = getattr(e, nm)
         _check(_finite(lo, hi) and lo <= hi, f"env.{nm} must be a (low, high) range with low <= high, got {(lo, hi)!r}")
     _check(e.friction[0] > 0 and e.gain_scale[0] > 0, "env.friction and env.gain_scale must be positive")
@@ -319,6 +336,10 @@ def validate(task: TaskConfig) -> None:
         except ActuatorParamsError as err:
             raise TaskConfigError(f"env.actuator_figures: {err}") from None
     _check(e.terrain in ("flat", "steps"), f"env.terrain must be 'flat' or 'steps', got {e.terrain!r}")
+    k = e.step_curriculum
+    _check(_finite(k.start, k.step, k.top, k.band) and 0 <= k.start <= k.top and k.step > 0 and k.band >= 0
+           and 0 < k.success <= 1 and k.pool >= 1 and 0 <= k.flat < 1,
+           f"env.step_curriculum must rise from start to top by step > 0, success in (0, 1], got {k!r}")
     c = e.commands
     for nm in ("vx", "vy", "wz"):
         lo, hi = getattr(c, nm)

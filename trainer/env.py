@@ -36,6 +36,7 @@ from hw.config import load_config
 from hw.protocol import RangeTable
 from hw.transmission import Transmission
 from sim2sim.actuator_params import ActuatorParams, params_from_dict
+from sim2sim.terrain import FLOOR_CONTACT, WIDTH, steps
 from trainer.rewards import barrier_reward, standard_reward
 
 PRIVILEGED = (("base_lin_vel", 3), ("foot_contact", 4), ("foot_clearance", 4))
@@ -45,6 +46,13 @@ TERRAIN_SAMPLE_RADIUS = 0.05
 RESET_CLEARANCE = 0.004
 """[m] the lowest foot above the ground at an episode's start (it drops onto its feet)."""
 _STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
+STEP_COURSE = steps(0.0)
+"""The shape of the 'steps' terrain's course (the evaluation's: three consecutive steps); each env
+draws its rise and start."""
+STEP_START_X = (0.8, 2.0)
+"""[m] where an env's first step edge lies ahead of the robot (world x)."""
+STEP_MIN_THICKNESS = 0.01
+"""[m] a block's height when its course is flat (sunk below the floor)."""
 
 
 def motor_coupling() -> np.ndarray:
@@ -55,12 +63,14 @@ def motor_coupling() -> np.ndarray:
 def build_model(terrain: str = "flat", physics_dt: float = 0.005, kp=DEFAULT_KP, kd=DEFAULT_KD,
                 params: ActuatorParams | None = None) -> mujoco.MjModel:
     """The robot scene with one motor-space position servo per motor (joint gains kp, kd [N·m/rad,
-    N·m·s/rad] mapped to motor gains) and, for 'steps', one box step per env; ``params``: actuator
+    N·m·s/rad] mapped to motor gains) and, for 'steps', the blocks of a consecutive-step course
+    (``STEP_COURSE``, each env's own rise and start: ``HoundEnv._reset``); ``params``: actuator
     figures other than the robot file's (the joints' and the drivers' effective gains and torque limits)."""
     spec = mujoco.MjSpec.from_file(str(robot.SCENE_PATH))
     if terrain == "steps":
-        spec.worldbody.add_geom(name="step_box", type=mujoco.mjtGeom.mjGEOM_BOX, size=[1.5, 2.0, 0.1],
-                                pos=[3.0, 0.0, -0.2], contype=1, conaffinity=2, friction=[0.9, 0.02, 0.01])
+        for k in range(STEP_COURSE.count):
+            spec.worldbody.add_geom(name=f"step_box_{k}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[1.0, WIDTH / 2, 0.01],
+                                    pos=[0.0, 0.0, -1.0], friction=list(spec.geom("floor").friction), **FLOOR_CONTACT)
     hw = load_config()
     transmission = Transmission(hw.transmission)
     robot.add_motor_tendons(spec, transmission.coupling)
@@ -138,9 +148,13 @@ class HoundEnv:
         self.kd0 = -m.actuator_biasprm[self.iact, 2].copy()
         self.coupling_t = motor_coupling().T  # joint targets (n, 12) @ Cᵀ = motor targets
         self._setup_randomisation()
-        self.steps_box = m.geom("step_box").id if cfg.terrain == "steps" else None
-        self.step_height = np.zeros(n)
-        self.step_x0 = np.full(n, 1e9)
+        self.step_boxes = (np.array([m.geom(f"step_box_{k}").id for k in range(STEP_COURSE.count)])
+                           if cfg.terrain == "steps" else None)
+        self.step_rise = np.zeros(n)  # [m] each env's course (STEP_COURSE's shape)
+        self.step_x0 = np.full(n, 1e9)  # [m] world x of its first edge
+        self.step_level = cfg.step_curriculum.start
+        """[m] the rise's current upper bound (the step curriculum's level)."""
+        self._step_results: list[np.ndarray] = []
 
         self.frame = nominal_frame(NOMINAL_ORIENTATION[task.mode])
         """The mode's frame (``rotations.nominal_frame``): the biped's turned 90° nose up, None for
@@ -249,19 +263,38 @@ class HoundEnv:
                 self.vx_max = min(self.vx_max + k.step, self.cfg.commands.vx[1])
             self._segment_results.clear()
 
+    def _judge_steps(self, ids: np.ndarray, failed: np.ndarray) -> None:
+        """The step curriculum: episodes ending for ``ids`` (``failed``: by a fall) whose rise was in
+        the top band are judged (crossed: the trunk over the last tread); a full pool that crossed
+        raises ``step_level``."""
+        k = self.cfg.step_curriculum
+        if self.step_boxes is None or self.step_level >= k.top:
+            return
+        judged = (self.step_rise[ids] > 0) & (self.step_rise[ids] >= self.step_level - k.band)
+        if not judged.any():
+            return
+        last = self.step_x0[ids] + (STEP_COURSE.count - 1) * STEP_COURSE.tread
+        self._step_results.append((~failed & (self.base_pos[ids, 0] >= last))[judged])
+        results = np.concatenate(self._step_results)
+        if len(results) >= k.pool:
+            if results.mean() >= k.success:
+                self.step_level = min(self.step_level + k.step, k.top)
+            self._step_results.clear()
+
     def curriculum_state(self) -> dict:
-        """What a resumed run needs of the curriculum (``load_curriculum_state``)."""
-        return {"vx_max": float(self.vx_max)}
+        """What a resumed run needs of the curricula (``load_curriculum_state``)."""
+        return {"vx_max": float(self.vx_max), "step_level": float(self.step_level)}
 
     def load_curriculum_state(self, state: dict) -> None:
         self.vx_max = float(state["vx_max"])
+        self.step_level = float(state.get("step_level", self.step_level))
 
     def terrain_height(self, xy: np.ndarray) -> np.ndarray:
-        """Terrain height [m] under world points xy (n, k, 2): flat 0, or each env's box step."""
-        if self.steps_box is None:
+        """Terrain height [m] under world points xy (n, k, 2): flat 0, or each env's step course."""
+        if self.step_boxes is None:
             return np.zeros(xy.shape[:-1])
-        on = (xy[..., 0] >= self.step_x0[:, None]) & (xy[..., 0] <= self.step_x0[:, None] + 3.0) & (np.abs(xy[..., 1]) <= 2.0)
-        return np.where(on, self.step_height[:, None], 0.0)
+        h = STEP_COURSE.height(xy[..., 0], self.step_x0, self.step_rise)
+        return np.where(np.abs(xy[..., 1]) <= WIDTH / 2, h, 0.0)
 
     def _terrain_max_around(self, feet_xy: np.ndarray) -> np.ndarray:
         r = TERRAIN_SAMPLE_RADIUS
@@ -284,15 +317,19 @@ class HoundEnv:
         k, rng, cfg = len(ids), self.rng, self.cfg
         self._randomise(ids)
         self.batch.set_const(ids)
-        if self.steps_box is not None:
-            h = rng.uniform(*cfg.step_height, k) * (rng.uniform(size=k) < 0.8)
-            self.step_height[ids] = h
-            self.step_x0[ids] = rng.uniform(0.8, 2.0, k)
+        if self.step_boxes is not None:
+            sc = cfg.step_curriculum
+            self.step_rise[ids] = rng.uniform(0.0, self.step_level, k) * (rng.uniform(size=k) >= sc.flat)
+            self.step_x0[ids] = rng.uniform(*STEP_START_X, k)
+            x_from, x_to, top = STEP_COURSE.blocks(self.step_x0[ids], self.step_rise[ids])  # (k, count)
+            half_z = np.maximum(top, STEP_MIN_THICKNESS) / 2  # from the floor up to its top (a flat course: sunk)
             gpos, gsize = self.batch.expand("geom_pos"), self.batch.expand("geom_size")
-            gpos[ids, self.steps_box] = np.stack([self.step_x0[ids] + 1.5, np.zeros(k), h - 0.1], axis=-1)
-            gsize[ids, self.steps_box] = np.stack([np.full(k, 1.5), np.full(k, 2.0), np.full(k, 0.1)], axis=-1)
+            gpos[np.ix_(ids, self.step_boxes)] = np.stack(
+                [(x_from + x_to[:, None]) / 2, np.zeros_like(top), np.where(top > 0, half_z, -half_z)], axis=-1)
+            gsize[np.ix_(ids, self.step_boxes)] = np.stack(
+                [(x_to[:, None] - x_from) / 2, np.full_like(top, WIDTH / 2), half_z], axis=-1)
         qpos = np.tile(self._reset_qpos, (k, 1))  # the mode's nominal stance, turned to a random heading
-        yaw = rng.uniform(-np.pi, np.pi, k) if self.steps_box is None else rng.uniform(-0.3, 0.3, k)
+        yaw = rng.uniform(-np.pi, np.pi, k) if self.step_boxes is None else rng.uniform(-0.3, 0.3, k)
         heading = np.stack([np.cos(yaw / 2), np.zeros(k), np.zeros(k), np.sin(yaw / 2)], axis=-1)
         qpos[:, 3:7] = quat_mul(heading, np.broadcast_to(self.nominal_quat, (k, 4)))
         qpos[:, 7:] += rng.uniform(-1, 1, (k, 12)) * cfg.init_noise
@@ -422,6 +459,8 @@ class HoundEnv:
         self._segment_error += np.abs(self.command[:, 0] - self.lin_vel[:, 0])
         self._segment_steps += 1
         log["curriculum/vx_max"] = self.vx_max
+        if self.step_boxes is not None:
+            log["curriculum/step_level"] = self.step_level
         # command resampling
         self.cmd_timer -= 1
         resample = np.flatnonzero((self.cmd_timer <= 0) & ~done)
@@ -431,6 +470,7 @@ class HoundEnv:
         ids = np.flatnonzero(done)
         if len(ids):
             self._judge_segments(ids, terminated[ids])
+            self._judge_steps(ids, terminated[ids])
             self._reset(ids)
             self._update_state()
             gstate = self.gait.state(self.command)

@@ -272,3 +272,33 @@ def test_training_runs_on_a_fidelity_files_figures(tmp_path, capsys):
     assert main(["--task", "trot", "--fidelity", str(tmp_path / "bad.toml"), "--iterations", "1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bad.toml" in err[0] and "kp_scale" in err[0]
+
+
+def test_the_steps_task_climbs_the_evaluations_course_with_a_height_curriculum():
+    """'steps' terrain: each env its own three consecutive steps (``sim2sim.terrain.steps``, the
+    Max-Height course), the rise drawn up to the curriculum's level; the terrain height the
+    rewards see is the course's; a pool of crossings raises the level, which a resume restores."""
+    from trainer.env import STEP_COURSE, HoundEnv
+
+    env = HoundEnv(get_task("steps", num_envs=8), seed=0)
+    k = env.cfg.step_curriculum
+    assert env.step_level == k.start and (env.step_rise <= k.start).all() and (env.step_rise > 0).any()
+    i = int(np.argmax(env.step_rise))
+    x0, rise = env.step_x0[i], env.step_rise[i]
+    # the blocks in env i's model: tops at 1, 2, 3 rises, leading edges a tread apart
+    gpos, gsize = env.batch.expand("geom_pos")[i, env.step_boxes], env.batch.expand("geom_size")[i, env.step_boxes]
+    np.testing.assert_allclose(gpos[:, 2] + gsize[:, 2], rise * np.arange(1, 4), atol=1e-9)
+    np.testing.assert_allclose(gpos[:, 0] - gsize[:, 0], x0 + STEP_COURSE.tread * np.arange(3), atol=1e-9)
+    xs = np.array([[x0 - 0.1, x0 + 0.1, x0 + STEP_COURSE.tread + 0.1, x0 + 2 * STEP_COURSE.tread + 0.1]])
+    h = env.terrain_height(np.stack([np.repeat(xs, 8, 0), np.zeros((8, 4))], -1))[i]
+    np.testing.assert_allclose(h, rise * np.array([0, 1, 2, 3]), atol=1e-12)
+    # crossings in the top band raise the level
+    ids = np.arange(8)
+    env.step_rise[:] = env.step_level
+    env.base_pos[:, 0] = env.step_x0 + 2 * STEP_COURSE.tread + 0.2
+    for _ in range(k.pool // 8):
+        env._judge_steps(ids, np.zeros(8, bool))
+    assert env.step_level == pytest.approx(k.start + k.step)
+    again = HoundEnv(get_task("steps", num_envs=2), seed=1)
+    again.load_curriculum_state(env.curriculum_state())
+    assert again.step_level == env.step_level
