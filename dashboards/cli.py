@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     bound, source = gait_bound_of(log, args.gait_bound)
     if args.export_png:
         from dashboards.figures import FigureRun, paper_figure
-        from dashboards.replay import logged_gait
+        from dashboards.replay import logged_gait, logged_orientation
         from hound_deploy.runlog import event_type
 
         t_range = None
@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
             t_range = (a, b)
         runs = [FigureRun(log_rows(lg), gait_bound_of(lg, args.gait_bound)[0], logged_gait(lg)[0],
                           tuple(e["tick"] for e in lg.get("events") or [] if event_type(e) == "fault"),
-                          Path(path).name if len(logs) > 1 else "")
+                          Path(path).name if len(logs) > 1 else "", logged_orientation(lg))
                 for lg, path in zip(logs, [args.log, *args.compare])]
         out = paper_figure(runs, args.export_png, layout=args.layout, t_range=t_range)
         print(f"hound-dashboard: wrote {out} ({len(runs)} log{'s' if len(runs) > 1 else ''}, {args.layout} layout, "

@@ -20,18 +20,20 @@ from dashboards.panels import LEG_COLORS, Rows, contacts, lift_off_windows, stan
 from dashboards.rows import FIGURE_LAYOUTS
 from hound_deploy.gait import GaitSpec
 from hound_deploy.robot import LEG_NAMES
-from hound_deploy.rotations import pitch
+from hound_deploy.rotations import in_nominal_frame, pitch
+from dashboards.panels import LEVEL
 
 @dataclass
 class FigureRun:
     """One log's column: its rows, the gait bound d and gait of its policy, the ticks of its
-    faults and a title."""
+    faults, a title and its policy's mode's orientation (pitch drawn in its frame)."""
 
     rows: Rows
     gait_bound: float
     gait: GaitSpec | None = None
     fault_ticks: tuple[int, ...] = ()
     title: str = ""
+    nominal_orientation: tuple[float, ...] = LEVEL
 
 
 def intervals(t: np.ndarray, on: np.ndarray) -> list[tuple[float, float]]:
@@ -71,7 +73,7 @@ def _column(ax, axb, run: FigureRun, layout: str, t_range) -> None:
     ax.set_yticks(range(len(LEG_NAMES)), LEG_NAMES[::-1])
     ax.set_ylim(-0.6, len(LEG_NAMES) - 0.4)
     if layout == "pitch":
-        axb.plot(t, np.degrees(pitch(rows["quat"][keep])), color="k", lw=1.0)
+        axb.plot(t, np.degrees(pitch(in_nominal_frame(rows["quat"][keep], run.nominal_orientation))), color="k", lw=1.0)
         axb.set_ylabel("pitch [deg]")
     else:
         for key, style, label in (("command", dict(color="k", lw=1.4), "command"),

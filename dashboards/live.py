@@ -318,6 +318,7 @@ def start_live_dashboard(controller, ring: TelemetryRing, *, host: str = "127.0.
            "height_range": list(controller.supervisor.height_range),
            "barriers": barrier_rows(controller.manifest), "default_pose": controller.manifest.default_pose.tolist(),
            "command_limits": command_limits(controller.manifest),
+           "nominal_orientation": list(controller.manifest.nominal_orientation),
            "rate_hz": rate_hz, "avoid_cpus": loop_cpus(),
            "token": secrets.token_urlsafe(16)}  # per run: the page's URL carries it, the websocket needs it
     proc = _spawn([sys.executable, "-m", "dashboards.live_view", json.dumps(cfg)], cfg["avoid_cpus"])

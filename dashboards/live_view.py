@@ -22,7 +22,7 @@ import viser
 from dashboards.live import (DEFAULT_COMMAND_LIMITS, MAX_RATE_HZ, SLIDER_STEP, DashboardPortError, check_port,
                              leave_the_loop_alone, mode_name, read_frame)
 from dashboards.origin import guard_origins
-from dashboards.panels import Panels
+from dashboards.panels import LEVEL, Panels
 from dashboards.margins import MarginsModel, margins_html
 from dashboards.panels import PITCH_RANGE_DEG
 from dashboards.rows import FIELDS_USED, MAX_WINDOW_S, WINDOW_S, Rows, fault_lines, stance_line, window
@@ -76,7 +76,8 @@ class View:
     @classmethod
     def create(cls, server: viser.ViserServer, gait_bound: float, *, velocity: tuple[str, ...],
                gait: GaitSpec | None = None, height_range: tuple[float, float] = SupervisorConfig().height_range,
-               estop: Callable[[], None] | None = None, margins: MarginsModel | None = None) -> "View":
+               estop: Callable[[], None] | None = None, margins: MarginsModel | None = None,
+               nominal_orientation=LEVEL) -> "View":
         """``estop``: an E-STOP button in the telemetry panel too (it stays visible with the
         main panel collapsed), and the space key, both calling it; ``margins``: the policy's
         trained constraint bounds, drawn as live margins (none: the panel says so)."""
@@ -89,7 +90,8 @@ class View:
                                                     hint="damp every joint now (latched until Stand); key: space"))
                 estops[0].on_click(lambda _: estop())
             margins_html_handle = server.gui.add_html(margins_html([]) if margins is None else "")
-            panels = Panels.create(server.gui, gait_bound, velocity=velocity, gait=gait, height_range=height_range)
+            panels = Panels.create(server.gui, gait_bound, velocity=velocity, gait=gait, height_range=height_range,
+                                   nominal_orientation=nominal_orientation)
             window_input = cls._add_view_controls(server.gui, panels)
         panel.dock_right()
         panel.set_width(560)
@@ -147,14 +149,15 @@ class LiveView:
                  allow_control: bool, act: Callable[[dict], None], plot_every: int = 3,
                  command_limits: tuple[tuple[float, ...], tuple[float, ...]] = DEFAULT_COMMAND_LIMITS,
                  gait: GaitSpec = PRESETS["trot"], height_range: tuple[float, float] = SupervisorConfig().height_range,
-                 margins: MarginsModel | None = None) -> None:
+                 margins: MarginsModel | None = None, nominal_orientation=LEVEL) -> None:
         """``gait``: the policy's (its manifest's), for the stance line's desirable range;
-        ``height_range``: the supervisor's [m]; ``margins``: the live barrier margins."""
+        ``height_range``: the supervisor's [m]; ``margins``: the live barrier margins;
+        ``nominal_orientation``: the policy's mode's (pitch and heading drawn in its frame)."""
         self.server = server
         self.gait = gait
         self._act = act
         self.view = View.create(server, gait_bound, velocity=velocity, gait=gait, height_range=height_range,
-                                estop=self._estop, margins=margins)
+                                estop=self._estop, margins=margins, nominal_orientation=nominal_orientation)
         self.plot_every = max(1, plot_every)
         self.capacity = int(MAX_WINDOW_S / period) + 2
         self.rows: Rows = {k: np.empty((0, FIELDS[k])) for k in FIELDS_USED}
@@ -226,12 +229,13 @@ class LiveView:
         c["follow"].on_click(lambda _: act({"do": "command", "value": None}))
 
 
-def margins_model(barriers: list | None, gait: GaitSpec, default_pose) -> MarginsModel | None:
+def margins_model(barriers: list | None, gait: GaitSpec, default_pose, nominal_orientation=LEVEL) -> MarginsModel | None:
     """The live margins for a policy's recorded bounds (``TrainingContract.barriers`` rows as
     dicts), or None where the bundle records none."""
     if not barriers or default_pose is None:
         return None
-    return MarginsModel(tuple(ConstraintBounds.from_dict(b) for b in barriers), gait, np.asarray(default_pose, float))
+    return MarginsModel(tuple(ConstraintBounds.from_dict(b) for b in barriers), gait, np.asarray(default_pose, float),
+                        nominal_orientation)
 
 
 def _child_main(argv: list[str]) -> int:
@@ -261,7 +265,9 @@ def _child_main(argv: list[str]) -> int:
     live = LiveView(server, gait_bound=cfg["gait_bound"], velocity=tuple(cfg["velocity"]), period=cfg["period"],
                     allow_control=cfg["allow_control"], act=send, command_limits=cfg["command_limits"],
                     gait=GaitSpec.from_dict(cfg["gait"]), height_range=tuple(cfg["height_range"]),
-                    margins=margins_model(cfg.get("barriers"), GaitSpec.from_dict(cfg["gait"]), cfg.get("default_pose")))
+                    margins=margins_model(cfg.get("barriers"), GaitSpec.from_dict(cfg["gait"]), cfg.get("default_pose"),
+                                          tuple(cfg.get("nominal_orientation", LEVEL))),
+                    nominal_orientation=tuple(cfg.get("nominal_orientation", LEVEL)))
     send({"ready": True, "port": server.get_port()})
     fresh = threading.Event()
     done = threading.Event()

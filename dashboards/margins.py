@@ -22,6 +22,7 @@ import numpy as np
 from hound_deploy import robot
 from hound_deploy.constraints import ConstraintBounds, element_bounds
 from hound_deploy.gait import GaitClock, GaitSpec, GaitState
+from hound_deploy.rotations import nominal_frame
 
 ELEMENT_NAMES = {4: robot.LEG_NAMES, 12: robot.JOINT_NAMES}
 """What a vector constraint's elements are called (per leg, per joint)."""
@@ -51,8 +52,11 @@ class Margin:
 class MarginsModel:
     """Constraint values from telemetry rows for one policy (its gait, default pose, bounds)."""
 
-    def __init__(self, bounds: tuple[ConstraintBounds, ...], gait: GaitSpec, default_pose: np.ndarray) -> None:
+    def __init__(self, bounds: tuple[ConstraintBounds, ...], gait: GaitSpec, default_pose: np.ndarray,
+                 nominal_orientation=(1.0, 0.0, 0.0, 0.0)) -> None:
+        """``nominal_orientation``: the policy's mode's (wxyz): the rates are judged in its frame, as trained."""
         self.bounds, self.default_pose = bounds, np.asarray(default_pose, float)
+        self.frame = nominal_frame(nominal_orientation)
         self.clock = GaitClock(gait)
         self.model = m = robot.load_mujoco(scene=False)
         self.data = mujoco.MjData(m)
@@ -76,7 +80,9 @@ class MarginsModel:
                           np.array([np.nan_to_num(row["stand"][0], nan=1.0) > 0.5]), np.ones(1), np.zeros((1, 4)),
                           np.full(1, 0.5))
         f, clearance = self.clock.constraints(state, np.nan_to_num(contact)[None] > 0.5, foot_height[None])
-        cmd, vel, gyro = row["command"], row["vel_est"], row["gyro"]
+        cmd, vel, gyro = row["command"], row["vel_est"], row["gyro"]  # telemetry's velocity: the policy's frame
+        if self.frame is not None:
+            gyro = self.frame @ gyro
         return {"gait": f[0], "foot_clearance": clearance[0], "joint_pos": q - self.default_pose,
                 "body_height_front": roll_z[2:4].mean(keepdims=True), "body_height_hind": roll_z[0:2].mean(keepdims=True),
                 "vel_error_x": cmd[0:1] - vel[0:1], "vel_error_y": cmd[1:2] - vel[1:2],

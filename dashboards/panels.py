@@ -36,7 +36,10 @@ from hound_deploy.gait import (BOUNCE_S, GaitSpec, debounce_contact, desirable_s
 from hound_deploy.robot import JOINT_NAMES, LEG_NAMES
 from hound_deploy.supervisor import SupervisorConfig
 from hound_deploy.telemetry import foot_contacts
-from hound_deploy.rotations import pitch, yaw
+from hound_deploy.rotations import in_nominal_frame, pitch, yaw
+from hound_deploy.training_contract import NOMINAL_ORIENTATION
+
+LEVEL = NOMINAL_ORIENTATION["quadruped"]
 
 LANE = 0.8
 """Height of a leg's contact band inside its unit lane."""
@@ -112,22 +115,25 @@ def marks(rows: Rows, fault_ticks=()) -> tuple[np.ndarray, np.ndarray]:
 
 def panel_data(rows: Rows, gait_bound: float, t0: float, *,
                velocity: tuple[str, ...] = VELOCITY_SOURCES, gait: GaitSpec | None = None, leg: str = LEG_NAMES[0],
-               height_range: tuple[float, float] = SupervisorConfig().height_range, fault_ticks=()) -> PanelData:
+               height_range: tuple[float, float] = SupervisorConfig().height_range, fault_ticks=(),
+               nominal_orientation=LEVEL) -> PanelData:
     """The data tuples of the panels for these rows; x is time since ``t0`` [s].
     ``velocity``: the velocity fields drawn per axis (command, estimate, truth); ``gait``: the
     policy's (lift-off windows; none without it); ``leg``: the joints panel's; ``height_range``:
-    the supervisor's [m]; ``fault_ticks``: the ticks of the faults so far."""
+    the supervisor's [m]; ``fault_ticks``: the ticks of the faults so far; ``nominal_orientation``:
+    the policy's mode's (wxyz), in whose frame pitch and heading are drawn (an upright biped: 0°)."""
     x = rows["t"][:, 0] - t0
     n = len(x)
     lanes = LANE_BASE + LANE * contacts(rows)
     sched = LANE_BASE + LANE * stance_window(rows, gait_bound)
     lift = lift_off_windows(rows, gait) if gait is not None else np.full((n, 4), np.nan)
     contact = (x, *np.stack([sched, lanes, lift], axis=2).reshape(n, 12).T)  # per leg: schedule, contact, lift-off
-    phase = (x, rows["phase"][:, 0], np.degrees(pitch(rows["quat"])))
+    q_mode = in_nominal_frame(rows["quat"], nominal_orientation)
+    phase = (x, rows["phase"][:, 0], np.degrees(pitch(q_mode)))
     vel = np.stack([rows[k] for k in velocity], axis=1).transpose(2, 1, 0).reshape(-1, n)  # per axis, source
     lo, hi = height_range
     height = (x, rows["height_est"][:, 0], rows["height_true"][:, 0], np.full(n, lo), np.full(n, hi),
-              np.degrees(yaw(rows["quat"])))
+              np.degrees(yaw(q_mode)))
     j = slice(3 * LEG_NAMES.index(leg), 3 * LEG_NAMES.index(leg) + 3)
     joints = (x, *rows["q"][:, j].T, *rows["q_target"][:, j].T, *rows["tau"][:, j].T)
     timing = (x, 1e3 * rows["t_compute"][:, 0], 1e3 * rows["t_tick"][:, 0], 1e3 * np.abs(rows["period_error"][:, 0]),
@@ -216,13 +222,14 @@ class Panels:
     velocity: tuple[str, ...]
     gait: GaitSpec | None = None
     height_range: tuple[float, float] = SupervisorConfig().height_range
+    nominal_orientation: tuple[float, ...] = LEVEL
     leg: str = LEG_NAMES[0]
     last: PanelData | None = None
 
     @classmethod
     def create(cls, gui: viser.GuiApi, gait_bound: float, *, velocity: tuple[str, ...] = VELOCITY_SOURCES,
                gait: GaitSpec | None = None, height_range: tuple[float, float] = SupervisorConfig().height_range,
-               height: int = 135) -> "Panels":
+               height: int = 135, nominal_orientation=LEVEL) -> "Panels":
         series = _series(velocity, LEG_NAMES[0])
         opts = _options(PITCH_RANGE_DEG)
         for o in opts.values():
@@ -234,7 +241,7 @@ class Panels:
             empty = (np.array([0.0, 1.0]), *(np.array([0.0, np.nan]) for _ in s[1:]))
             handles[name] = gui.add_uplot(empty, s, title=TITLES[name], height=height, cursor=up.Cursor(show=False),
                                           **opts[name])
-        return cls(handles, gait_bound, tuple(velocity), gait, tuple(height_range))
+        return cls(handles, gait_bound, tuple(velocity), gait, tuple(height_range), tuple(nominal_orientation))
 
     def set_leg(self, leg: str) -> None:
         """Show ``leg``'s joints in the joints panel."""
@@ -247,7 +254,8 @@ class Panels:
 
     def compute(self, rows: Rows, t0: float, fault_ticks=()) -> PanelData:
         return panel_data(rows, self.gait_bound, t0, velocity=self.velocity, gait=self.gait, leg=self.leg,
-                          height_range=self.height_range, fault_ticks=fault_ticks)
+                          height_range=self.height_range, fault_ticks=fault_ticks,
+                          nominal_orientation=self.nominal_orientation)
 
     def push(self, data: PanelData) -> None:
         """Assign every panel's data (call inside ``server.atomic()``)."""

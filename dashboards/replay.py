@@ -20,7 +20,7 @@ import viser
 from hound_deploy.errors import HoundInputError
 from dashboards.live import MAX_RATE_HZ, barrier_rows, mode_name
 from dashboards.live_view import View, margins_model
-from dashboards.panels import VELOCITY_SOURCES
+from dashboards.panels import LEVEL, VELOCITY_SOURCES
 from hound_deploy.runlog import event_type
 from dashboards.rows import FIELDS_USED, WINDOW_S, Rows, fault_lines, stance_line, window
 from hound_deploy.gait import PRESETS, GaitSpec
@@ -70,6 +70,12 @@ def logged_height_range(log: dict) -> tuple[float, float]:
     return cfg.biped_height_range if mode == "biped" else cfg.height_range
 
 
+def logged_orientation(log: dict) -> tuple[float, ...]:
+    """The logged policy's mode's nominal orientation (wxyz; level when unknown)."""
+    m = _logged_manifest(log)
+    return LEVEL if m is None else m.nominal_orientation
+
+
 def gait_bound_of(log: dict, override: float | None = None) -> tuple[float, str]:
     """The gait bound d for the stance window, and where it came from: the override, the
     manifest of the policy named in the log's summary, else the GaitSpec default."""
@@ -102,7 +108,9 @@ class Replay:
         m = _logged_manifest(log)
         self.view = View.create(server, gait_bound, velocity=velocity or ("command",), gait=self.gait,
                                 height_range=logged_height_range(log),
-                                margins=None if m is None else margins_model(barrier_rows(m), self.gait, m.default_pose))
+                                margins=None if m is None else margins_model(barrier_rows(m), self.gait, m.default_pose,
+                                                                             m.nominal_orientation),
+                                nominal_orientation=logged_orientation(log))
         self.view.window_input.value = window_s
         gui = server.gui
         with gui.add_folder("Replay", order=1):

@@ -32,7 +32,8 @@ class FakeController:
 
     def __init__(self, truth: bool = True) -> None:
         self.period = 0.01
-        self.manifest = SimpleNamespace(gait=TROT, training=None, default_pose=NOMINAL_POSE)  # no trained ranges or bounds
+        self.manifest = SimpleNamespace(gait=TROT, training=None, default_pose=NOMINAL_POSE,
+                                        nominal_orientation=(1.0, 0.0, 0.0, 0.0))  # no trained ranges or bounds
         self.truth = (lambda: {}) if truth else None
         self.supervisor = SimpleNamespace(transitions=[], faults=[], height_range=(0.25, 0.85))
         self.calls: list[tuple] = []
@@ -655,3 +656,23 @@ def test_live_and_replay_show_the_margins_or_say_the_bundle_has_none(server, dep
     r = Replay(open_server("127.0.0.1", 0, "r"), read_log(deploy_log), -0.6)  # the stand bundle: no bounds
     r.show_at(r.duration)
     assert "records no trained constraint bounds" in r.view.margins_view.content
+
+
+def test_the_panels_draw_pitch_and_heading_in_the_policys_mode():
+    """An upright biped (its manifest's nominal orientation) reads pitch 0 in the phase panel, and
+    its heading the way it faces; a quadruped's rows the same as before."""
+    from dashboards.panels import panel_data
+    from hound_deploy.rotations import quat_mul
+    from hound_deploy.telemetry import FIELDS
+    from hound_deploy.training_contract import NOMINAL_ORIENTATION
+
+    n = 5
+    rows = {k: np.zeros((n, w)) for k, w in FIELDS.items()}
+    rows["t"][:, 0] = np.arange(n) * 0.01
+    turned = np.array([np.cos(0.25), 0.0, 0.0, np.sin(0.25)])  # 0.5 rad of heading
+    rows["quat"][:] = quat_mul(turned, np.array(NOMINAL_ORIENTATION["biped"]))
+    biped = panel_data(rows, 0.3, 0.0, nominal_orientation=NOMINAL_ORIENTATION["biped"])
+    np.testing.assert_allclose(biped["phase"][2], 0.0, atol=1e-9)  # upright: level in its frame
+    np.testing.assert_allclose(biped["height"][5], np.degrees(0.5), atol=1e-9)
+    level = panel_data(rows, 0.3, 0.0)
+    np.testing.assert_allclose(level["phase"][2], -90.0, atol=1e-6)  # the body frame's pitch, nose up
