@@ -34,6 +34,8 @@ def eval_parser() -> argparse.ArgumentParser:
     t.add_argument("--speeds", default="0", metavar="V[,V...]", help="belt speeds [m/s] (default %(default)s)")
     t.add_argument("--segment", type=float, default=10.0, help="seconds per speed (default %(default)s)")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--estimator", action="store_true",
+                   help="the deploy loop's state estimator in the loop; the figures' contacts are its own")
     _fidelity_file_arg(t)
     t.add_argument("--out", default="eval_out", help="output folder (default %(default)s)")
     u = sub.add_parser("push", help="push recovery over impulse × direction × gait phase; survival heatmap",
@@ -427,7 +429,7 @@ def _treadmill(args) -> int:
 
     out = Path(args.out)
     report = evaluate(args.policy, _numbers(args.speeds, "speeds"), args.segment, out, seed=args.seed,
-                      params=_fidelity_file(args))
+                      params=_fidelity_file(args), estimator=args.estimator)
     report["fidelity_file"] = args.fidelity
     _write(out, "treadmill", report)
     for name, run in report["runs"].items():

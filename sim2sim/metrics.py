@@ -100,16 +100,18 @@ def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None,
     }
 
 
-def plot_contacts_and_pitch(tele: dict, gait: GaitSpec, path, title: str = "", nominal_orientation=LEVEL) -> None:
+def plot_contacts_and_pitch(tele: dict, gait: GaitSpec, path, title: str = "", nominal_orientation=LEVEL,
+                            contact_source: str = "truth") -> None:
     """The paper's gait figure: per-leg contact bars over the gait schedule, pitch (the mode's
-    frame, as ``gait_analysis``) below."""
+    frame, as ``gait_analysis``) below; ``contact_source``: 'truth' (the simulator's) or
+    'estimate' (the robot's estimator's, as the paper's figures show, where logged)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     t = tele["t"][:, 0] - tele["t"][0, 0]
-    c = contacts(tele)
+    c = foot_contacts(tele, prefer=contact_source)
     g = effective_g(tele)
     fig, (ax, axp) = plt.subplots(2, 1, figsize=(9, 4.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
     for i, leg in enumerate(LEG_NAMES):

@@ -24,6 +24,7 @@ from sim2sim.metrics import gait_analysis, plot_contacts_and_pitch
 
 WARMUP = 2.0  # s: stand-up (1 s) and settling before the first speed
 SETTLE = 2.0  # s skipped at the start of each speed
+WINDOW_S = 2.0  # s of each speed in its own figure (the paper's treadmill figures)
 BELT_ACCEL = 1.0  # m/s²: the belt ramps between speeds, as treadmills do
 
 
@@ -34,13 +35,15 @@ class TreadmillRun:
 
 
 def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity: Fidelity = IDEAL,
-        seed: int = 0) -> TreadmillRun:
+        seed: int = 0, estimator: bool = False) -> TreadmillRun:
+    """``estimator``: the deploy loop's state estimator in the loop (its contacts logged)."""
     if not speeds or any(not np.isfinite(v) or v < 0 or v > 6 for v in speeds):
         raise HoundInputError(f"speeds must be 0..6 m/s, got {speeds}")
     if not segment > SETTLE:
         raise HoundInputError(f"segment must be longer than {SETTLE} s")
     duration = WARMUP + len(speeds) * segment
-    ep = make_episode(policy, duration, fidelity, seed=seed, belt_length=2 * sum(speeds) * segment + 10.0)
+    ep = make_episode(policy, duration, fidelity, seed=seed, belt_length=2 * sum(speeds) * segment + 10.0,
+                      estimator=estimator)
     b, clock, robot_if, c = ep.bundle, ep.clock, ep.robot, ep.controller
     times = np.concatenate([[0.0], WARMUP + segment * np.arange(len(speeds))])
     schedule = CommandSchedule(times, np.array([[0.0, 0.0, 0.0]] + [[v, 0.0, 0.0] for v in speeds]))
@@ -72,19 +75,31 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
 
 
 def evaluate(policy: str | Path, speeds: list[float], segment: float, out: Path, seed: int = 0,
-             params: ActuatorParams | None = None) -> dict:
-    """Ideal and faithful runs, their ratio (faithful / ideal) for the tracking error, JSON + PNGs.
+             params: ActuatorParams | None = None, estimator: bool = False) -> dict:
+    """Ideal and faithful runs, their ratio (faithful / ideal) for the tracking error, JSON + PNGs:
+    the whole run and, per speed, a ``WINDOW_S`` window after its settling, as the paper's treadmill
+    figures (contacts from the estimator with ``estimator``, else the simulator's).
     ``params``: the faithful robot's actuator figures (an identified fidelity file), if not the
     robot file's."""
     out.mkdir(parents=True, exist_ok=True)
     manifest = bundle_mod.read_manifest(policy)
     report = {"scenario": "treadmill", "runs": {}, "lifted_leg": manifest.gait.lifted_leg}
     for name in FIDELITIES:
-        r = run(policy, speeds, segment, named_fidelity(name, params), seed)
+        r = run(policy, speeds, segment, named_fidelity(name, params), seed, estimator)
         report["runs"][name] = r.summary
+        source = "estimate" if estimator else "truth"
         plot_contacts_and_pitch(r.telemetry, manifest.gait, out / f"treadmill_{name}.png",
                                 title=f"{Path(policy).name} on the treadmill ({name}): {speeds} m/s",
-                                nominal_orientation=manifest.nominal_orientation)
+                                nominal_orientation=manifest.nominal_orientation, contact_source=source)
+        t = r.telemetry["t"][:, 0] - r.telemetry["t"][0, 0]
+        for i, v in enumerate(speeds):
+            start = WARMUP + i * segment + SETTLE
+            window = (t >= start) & (t < min(start + WINDOW_S, WARMUP + (i + 1) * segment))
+            if window.sum() > 10 and r.summary["speeds"][i]["survived"]:
+                plot_contacts_and_pitch({k: x[window] for k, x in r.telemetry.items()}, manifest.gait,
+                                        out / f"treadmill_{name}_{v:g}.png",
+                                        title=f"{Path(policy).name}, {v:g} m/s ({name}; contacts: {source})",
+                                        nominal_orientation=manifest.nominal_orientation, contact_source=source)
     report["transfer"] = []
     for a, b in zip(report["runs"]["ideal"]["speeds"], report["runs"]["faithful"]["speeds"]):
         ea, eb = a.get("forward_speed", {}).get("rmse"), b.get("forward_speed", {}).get("rmse")

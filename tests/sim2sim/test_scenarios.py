@@ -30,6 +30,20 @@ def test_treadmill_cli_writes_json_and_pngs(tmp_path):
     assert (round(lo, 2), round(hi, 2)) == (0.21, 0.51)  # trot, f >= -0.6, from stance_time_range
 
 
+def test_treadmill_with_the_estimator_draws_each_speed_as_the_paper_does(tmp_path):
+    """``--estimator``: the deploy loop's estimator in the loop, its contacts in the figures; per
+    speed a 2 s window of its own (the paper's treadmill figures)."""
+    assert hound_eval(["treadmill", "--policy", "policies/trot.pt", "--speeds", "0.5", "--segment", "4.5",
+                       "--estimator", "--out", str(tmp_path)]) == 0
+    for name in ("ideal", "faithful"):
+        assert (tmp_path / f"treadmill_{name}_0.5.png").stat().st_size > 10_000
+    from sim2sim import treadmill
+
+    r = treadmill.run("policies/trot.pt", [0.5], segment=4.5, estimator=True)
+    policy = r.telemetry["state"][:, 0] == 3
+    assert np.isfinite(r.telemetry["contact_est"][policy]).all()  # logged: the figures draw these
+
+
 def test_belt_carries_a_standing_robot():
     """The belt is real: a robot that does not walk is carried backwards, at rest on the belt."""
     clock = SimClock()
