@@ -26,6 +26,7 @@ import numpy as np
 from hound_deploy import robot
 from hound_deploy.commands import CommandSchedule
 from hound_deploy.errors import HoundInputError
+from hound_deploy.rotations import in_nominal_frame, pitch
 from hound_deploy.runlog import read_log
 from hound_deploy.supervisor import Mode
 from hound_deploy.userfiles import write_atomically
@@ -108,18 +109,57 @@ def replay(log: str | Path, policy: str | Path, fidelities: dict[str, ActuatorPa
     schedule, duration = _schedule(tele)
     report = {"log": str(log), "policy": str(policy), "measures": {"log": measures(tele, manifest)}, "gaps": {}}
     plot_contacts_and_pitch(tele, gait, out / "log.png", title=f"{log.name} (log)", nominal_orientation=nominal)
+    replays = {}
     for name, params in fidelities.items():
         fid = deploy_like(manifest.control_period, physics_dt(), params)
         ep = make_episode(policy, duration, fid, seed=seed, estimator=True)
         ep.controller.run(duration, schedule)
-        sim = ep.telemetry()
+        sim = replays[name] = ep.telemetry()
         report["measures"][name] = measures(sim, manifest)
         report["gaps"][name] = gaps(report["measures"][name], report["measures"]["log"])
         plot_contacts_and_pitch(sim, gait, out / _figure_name(name), title=f"{Path(policy).name} replayed ({name})",
                                 nominal_orientation=nominal)
+    _overlay(tele, replays, nominal, out / OVERLAY_PNG, f"{log.name} against its replays")
     write_atomically(out / "replay.json", json.dumps(report, indent=2))
     write_atomically(out / "index.html", _html(report, list(fidelities)))
     return report
+
+
+OVERLAY_PNG = "overlay.png"
+OVERLAY_JOINT = "LF_knee"  # the joint whose angle the overlay draws (the knees' tracking moves most with the figures)
+
+
+def _overlay(log: dict, replays: dict[str, dict], nominal, path: Path, title: str) -> None:
+    """The log and every replay on one time axis (from the start of POLICY): forward speed,
+    pitch (the mode's frame) and one knee's angle, robot against simulator."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    j = robot.JOINT_NAMES.index(OVERLAY_JOINT)
+    fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
+    for (name, tele), style in zip({"log": log, **replays}.items(),
+                                   [dict(color="k", lw=1.2)] + [dict(lw=0.9, alpha=0.8)] * len(replays)):
+        policy = tele["state"][:, 0] == Mode.POLICY
+        if not policy.any():
+            continue
+        t = tele["t"][policy, 0] - tele["t"][policy, 0][0]
+        vel = tele["vel_true"] if np.isfinite(tele["vel_true"][policy]).any() else tele["vel_est"]
+        axes[0].plot(t, vel[policy, 0], label=name, **style)
+        axes[1].plot(t, np.degrees(pitch(in_nominal_frame(tele["quat"][policy], nominal))), **style)
+        axes[2].plot(t, tele["q"][policy, j], **style)
+    axes[0].set_ylabel("forward speed [m/s]")
+    axes[1].set_ylabel("pitch [deg]")
+    axes[2].set_ylabel(f"{OVERLAY_JOINT} [rad]")
+    axes[2].set_xlabel("time in POLICY [s]")
+    axes[0].legend(fontsize=7)
+    axes[0].set_title(title)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    tmp.replace(path)
 
 
 def _figure_name(name: str) -> str:
@@ -147,7 +187,7 @@ def _html(report: dict, names: list[str]) -> str:
     body = "".join(f"<tr><td>{label}</td>{''.join(f'<td>{cell(x)}</td>' for x in row)}</tr>"
                    for label, row in table_rows(report))
     images = "".join(f'<figure><img src="{p}" width="600"><figcaption>{p}</figcaption></figure>'
-                     for p in ["log.png", *(_figure_name(n) for n in names)])
+                     for p in [OVERLAY_PNG, "log.png", *(_figure_name(n) for n in names)])
     return (f"<!doctype html><meta charset='utf-8'><title>replay of {report['log']}</title>"
             f"<h1>{report['log']} against the simulator</h1><p>policy {report['policy']}; gap = replay − log</p>"
             f"<table border=1 cellpadding=4><tr><th>signal</th>{head}</tr>{body}</table>{images}")

@@ -210,6 +210,7 @@ def test_replay_gaps_shrink_with_the_identified_figures(tmp_path, hung_run, iden
         assert abs(found[k][kind]) <= 0.5 * abs(default[k][kind]), (kind, default[k], found[k])
     assert abs(found["forward_speed_rmse"]) <= 0.5 * abs(default["forward_speed_rmse"]), rep["gaps"]
     assert (tmp_path / "rp" / "index.html").read_text().count("<tr>") >= 10
+    assert (tmp_path / "rp" / "overlay.png").stat().st_size > 10_000  # robot and simulator on one time axis
     assert "gap (replay - log)" in e.stdout
 
 
