@@ -97,6 +97,7 @@ def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None,
         "tilt_deg": {"max": float(tilt.max()) if len(tilt) else None},
         "forward_speed": {"command_mean": float(cmd[:, 0].mean()), "mean": float(np.nanmean(vel[:, 0])),
                           "rmse": float(np.sqrt(np.nanmean(err ** 2)))},
+        "yaw_rate_command_abs_mean": float(np.abs(cmd[:, 2]).mean()) if len(cmd) else None,
     }
 
 

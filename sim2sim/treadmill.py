@@ -1,7 +1,9 @@
 """Treadmill evaluation: the deploy controller in lockstep on a moving belt, speed by speed.
 
 Each speed runs for ``segment`` seconds after a 2 s stand-up; the belt ramps (1 m/s²) to the
-commanded forward speed, so a tracking robot stays in place. Per speed: survival, forward-speed tracking
+commanded forward speed, so a tracking robot stays in place. An operator keeps the robot along the
+belt, as on a real treadmill: the yaw-rate command is ``HEADING_GAIN`` times the heading error
+(the mode's frame), within the policy's trained range (``steer=False``: the schedule alone). Per speed: survival, forward-speed tracking
 relative to the belt, stance time per leg and where it falls in the gait constraint's desirable
 range (``hound_deploy.gait.stance_time_range``), contact-schedule agreement and pitch; the
 paper's contact/pitch figure as PNG.
@@ -17,6 +19,7 @@ import numpy as np
 from hound_deploy.errors import HoundInputError
 from hound_deploy import bundle as bundle_mod
 from hound_deploy.commands import CommandSchedule
+from hound_deploy.rotations import in_nominal_frame, yaw
 from sim2sim.actuator_params import ActuatorParams
 from sim2sim.episode import FIDELITIES, fidelity_name, make_episode, named_fidelity
 from sim2sim.lockstep import IDEAL, Fidelity
@@ -25,6 +28,7 @@ from sim2sim.metrics import gait_analysis, plot_contacts_and_pitch
 WARMUP = 2.0  # s: stand-up (1 s) and settling before the first speed
 SETTLE = 2.0  # s skipped at the start of each speed
 WINDOW_S = 2.0  # s of each speed in its own figure (the paper's treadmill figures)
+HEADING_GAIN = 1.0  # rad/s of yaw-rate command per rad of heading away from the belt's direction
 BELT_ACCEL = 1.0  # m/s²: the belt ramps between speeds, as treadmills do
 
 
@@ -35,8 +39,9 @@ class TreadmillRun:
 
 
 def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity: Fidelity = IDEAL,
-        seed: int = 0, estimator: bool = False) -> TreadmillRun:
-    """``estimator``: the deploy loop's state estimator in the loop (its contacts logged)."""
+        seed: int = 0, estimator: bool = False, steer: bool = True) -> TreadmillRun:
+    """``estimator``: the deploy loop's state estimator in the loop (its contacts logged);
+    ``steer``: the operator's heading hold (module docstring)."""
     if not speeds or any(not np.isfinite(v) or v < 0 or v > 6 for v in speeds):
         raise HoundInputError(f"speeds must be 0..6 m/s, got {speeds}")
     if not segment > SETTLE:
@@ -50,11 +55,16 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
 
     belt_speed = [0.0]
 
+    nominal = b.manifest.nominal_orientation
+
     def belt_follows_command() -> None:
-        target = float(schedule.at(clock.now() - c.t0)[0])
+        command = schedule.at(clock.now() - c.t0)
         step = BELT_ACCEL * b.manifest.control_period
-        belt_speed[0] += float(np.clip(target - belt_speed[0], -step, step))
+        belt_speed[0] += float(np.clip(float(command[0]) - belt_speed[0], -step, step))
         robot_if.physics.set_belt_speed(belt_speed[0])
+        if steer:  # the operator: back along the belt (the controller clamps it to the trained range)
+            heading = float(yaw(in_nominal_frame(robot_if.physics.data.qpos[3:7], nominal)))
+            c.set_command(np.array([command[0], command[1], -HEADING_GAIN * heading]))
 
     res = c.run(duration, schedule, should_stop=lambda: belt_follows_command())
     tele = ep.telemetry()
@@ -70,6 +80,7 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
             entry.update(gait_analysis(tele, b.manifest.gait, mask, b.manifest.nominal_orientation))
         per_speed.append(entry)
     summary = {"policy": str(policy), "fidelity": fidelity_name(fidelity), "segment_s": segment, "seed": seed,
+               "steered": steer,
                "survived": fell_at is None, "faults": res.faults, "speeds": per_speed}
     return TreadmillRun(summary, tele)
 

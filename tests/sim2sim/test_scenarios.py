@@ -203,3 +203,20 @@ def test_a_fidelity_file_reaches_the_faithful_robot_of_every_battery(tmp_path):
     rows = json.loads((tmp_path / "s" / "sweep.json").read_text())["conditions"]
     assert [(r["fidelity"], r["fidelity_file"], r["survival"]) for r in rows] == [
         ("faithful", None, 1.0), ("faithful", str(tmp_path / "weak.toml"), 0.0)]
+
+
+def test_the_treadmill_operator_keeps_the_robot_along_the_belt():
+    """The treadmill's heading hold: each tick's yaw-rate command is −HEADING_GAIN × the heading the
+    robot had a tick before (the operator acts on what was seen), within the trained range; without
+    it the command is the schedule's alone."""
+    from hound_deploy.rotations import yaw
+    from sim2sim import treadmill
+
+    r = treadmill.run("policies/trot.pt", [1.0], segment=4.0)
+    tele = r.telemetry
+    policy = np.flatnonzero(tele["state"][:, 0] == 3)
+    wz, heading = tele["command"][policy[1:], 2], yaw(tele["quat"][policy[:-1]])
+    assert np.abs(heading).max() > 1e-3  # it did turn a little
+    np.testing.assert_allclose(wz, -treadmill.HEADING_GAIN * heading, atol=0.02)
+    plain = treadmill.run("policies/trot.pt", [1.0], segment=4.0, steer=False)
+    assert np.all(plain.telemetry["command"][:, 2] == 0) and not plain.summary["steered"]
