@@ -47,7 +47,7 @@ from hound_deploy.gait import GaitSpec
 from hound_deploy.interface import DRIVER_WATCHDOG_S, MIN_CONTROL_PERIOD_S
 from hound_deploy.observation import ObsTerm
 from hound_deploy.training_contract import NOMINAL_ORIENTATION, ContractError, TrainingContract
-from hound_deploy.policy_runtime import (TOLERANCE, PolicyRuntime, PolicySource, RuntimeUnavailable, Selection, battery,
+from hound_deploy.policy_runtime import (TOLERANCE, action_difference, PolicyRuntime, PolicySource, RuntimeUnavailable, Selection, battery,
                                          open_onnx, quiet_jit, select, to_onnx)
 
 SCHEMA = "hound-policy-bundle"
@@ -303,7 +303,7 @@ def save_onnx(bundle: Bundle, path: str | Path) -> Path:
     def check(tmp: Path) -> None:
         exported = load(tmp, runtime="onnx")
         obs = battery(bundle.manifest.observation_size)
-        diff = float(np.max(np.abs(exported.act(obs) - bundle.act(obs))))
+        diff = action_difference(exported.act(obs), bundle.act(obs))
         if not diff <= TOLERANCE:
             raise BundleError(f"{path}: the ONNX export differs from the bundle by {diff:.3g} > {TOLERANCE:g}")
 

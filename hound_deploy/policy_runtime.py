@@ -29,7 +29,15 @@ import numpy as np
 from hound_deploy.errors import HoundInitError, HoundInputError
 
 TOLERANCE = 1e-5
-"""Largest |action − reference action| a runtime may show on the battery to be used."""
+"""Largest ``action_difference`` from the reference a runtime may show on the battery to be used."""
+
+
+def action_difference(actions: np.ndarray, reference: np.ndarray) -> float:
+    """max |a − a_ref| / (1 + |a_ref|) over the elements: absolute for small actions, relative for
+    large ones (float32 engines differ by a few units in the last place of each output; a clipped
+    action of 4 has ulps 8× those of one below 0.5)."""
+    ref = np.asarray(reference, float)
+    return float(np.max(np.abs(np.asarray(actions, float) - ref) / (1.0 + np.abs(ref))))
 BATTERY_SIZE = 256
 """Observations in the equality battery (a fixed seed; standard normal, scaled by BATTERY_SCALE)."""
 BATTERY_SCALE = 3.0
@@ -335,7 +343,7 @@ class NumpyRuntime(PolicyRuntime):
 @dataclass
 class Selection:
     """The runtime in use and what ``select`` found for each (``candidates[name]``: ``reason`` when
-    unavailable or refused; ``max_abs_diff`` and ``p50_us``/``p99_us`` of one-observation calls)."""
+    unavailable or refused; ``max_diff`` (``action_difference``) and ``p50_us``/``p99_us`` of one-observation calls)."""
 
     runtime: PolicyRuntime
     requested: str
@@ -395,7 +403,7 @@ def select(source: PolicySource, name: str = "torchscript", timing_calls: int = 
     if name != "auto" and name not in built:
         raise RuntimeUnavailable(f"policy runtime {name}: {candidates[name]['reason']}")
     reference = built[reference_name]
-    candidates[reference_name] = {"max_abs_diff": 0.0}
+    candidates[reference_name] = {"max_diff": 0.0}
     others = [n for n in built if n != reference_name]
     if not reference.pure:  # a stateful module: only itself reproduces its outputs over time
         for n in others:
@@ -407,8 +415,8 @@ def select(source: PolicySource, name: str = "torchscript", timing_calls: int = 
     obs = battery(source.observation_size)
     ref = reference(obs) if others else None
     for n in others:
-        diff = float(np.max(np.abs(built[n](obs) - ref)))
-        candidates[n] = {"max_abs_diff": diff}
+        diff = action_difference(built[n](obs), ref)
+        candidates[n] = {"max_diff": diff}
         if not diff <= TOLERANCE:
             del built[n]
             candidates[n]["reason"] = f"differs from {reference_name} by {diff:.3g} > {TOLERANCE:g}"

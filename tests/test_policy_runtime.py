@@ -31,9 +31,9 @@ def test_each_runtime_equals_torchscript(path, runtime):
     b = bundle.load(path, runtime=runtime)
     assert b.selection.name == runtime and b.runtime.pure
     obs = _observations(ref.manifest.observation_size)
-    np.testing.assert_allclose(b.act(obs), ref.act(obs), rtol=0, atol=TOLERANCE)
+    np.testing.assert_allclose(b.act(obs), ref.act(obs), rtol=TOLERANCE, atol=TOLERANCE)
     one = b.act(obs[:1])  # one observation, as the loop calls it (pre-bound buffers of another shape)
-    np.testing.assert_allclose(one, ref.act(obs[:1]), rtol=0, atol=TOLERANCE)
+    np.testing.assert_allclose(one, ref.act(obs[:1]), rtol=TOLERANCE, atol=TOLERANCE)
 
 
 def test_auto_takes_the_fastest_matching_runtime():
@@ -42,7 +42,7 @@ def test_auto_takes_the_fastest_matching_runtime():
     timed = {n: c["p50_us"] for n, c in cands.items() if "p50_us" in c}
     assert set(timed) == set(RUNTIMES)  # all three reproduce the trainer's MLP
     assert b.selection.name == min(timed, key=timed.get)
-    assert all(c["max_abs_diff"] <= TOLERANCE for c in cands.values())
+    assert all(c["max_diff"] <= TOLERANCE for c in cands.values())
     assert b.selection.to_dict()["requested"] == "auto" and "auto" in b.selection.describe()
 
 
@@ -104,7 +104,7 @@ def test_onnx_round_trip_keeps_manifest_and_outputs(path, tmp_path):
         assert b.module is None and b.selection.name == "onnx"
         assert b.manifest.to_dict() == ref.manifest.to_dict()
         obs = _observations(ref.manifest.observation_size, seed=11)
-        np.testing.assert_allclose(b.act(obs), ref.act(obs), rtol=0, atol=TOLERANCE)
+        np.testing.assert_allclose(b.act(obs), ref.act(obs), rtol=TOLERANCE, atol=TOLERANCE)
     with pytest.raises(BundleError, match="runs on the onnx runtime"):
         bundle.load(out, runtime="numpy")
     again = bundle.save_onnx(bundle.load(out, runtime="onnx"), tmp_path / "again.onnx")  # ONNX -> ONNX
