@@ -488,7 +488,7 @@ def sim_robot_parser() -> argparse.ArgumentParser:
     p.add_argument("--interface", default="socketcan", help="python-can interface (default %(default)s)")
     p.add_argument("--config", help="hardware TOML (default: the shipped hw/config/hound.toml)")
     p.add_argument("--fixed-base", action="store_true", help="trunk welded 1 m above the ground (a test stand)")
-    p.add_argument("--params", metavar="TOML",
+    p.add_argument("--params", "--fidelity", dest="params", metavar="TOML",
                    help="actuator figures the robot plays instead of the robot file's (a fidelity file: armature, "
                         "damping and friction per joint kind or joint, the drivers' gains, torque limits and reply "
                         "latency, the gyro's lag; a robot whose figures differ, for identification: README "

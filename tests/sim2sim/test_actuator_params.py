@@ -110,3 +110,14 @@ def test_a_lockstep_fidelity_carries_them():
     r = LockstepRobot(SimClock(), fidelity=fid)
     assert np.allclose(r.physics.model.dof_frictionloss[robot.dof_indices(r.physics.model)], 0.9)
     assert fidelity_name(fid) == "faithful"
+
+
+def test_the_simulated_robot_takes_a_fidelity_file_by_either_name(tmp_path, capsys):
+    """``hound-sim-robot --params FILE`` or ``--fidelity FILE`` (the name the evaluations use): a
+    bad file is one line and exit 2 before any bus is opened."""
+    from sim2sim.cli import sim_robot_main
+
+    for flag in ("--params", "--fidelity"):
+        assert sim_robot_main(["--can", "vcan9", "--interface", "virtual", flag, str(tmp_path / "none.toml")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "no such actuator params file" in err[0]
