@@ -144,7 +144,7 @@ class HoundPhysics:
         self.ranges = RangeTable(config.ranges)
         limit = params.torque_limit if params is not None else np.inf
         self._t_lo, self._t_hi = np.maximum(self.ranges.t_min, -limit), np.minimum(self.ranges.t_max, limit)
-        self._gain_scale = (params.kp_scale, params.kd_scale) if params is not None else (1.0, 1.0)
+        self._gain_scale = (params.kp_scale, params.kd_scale) if params is not None else (np.ones(12), np.ones(12))
         """The drivers' effective kp and kd against the commanded ones (``ActuatorParams``)."""
         inside = (self.transmission.matrix, (self._t_lo, self._t_hi)) if drivers == "mujoco" else None
         self.model = load_sim_model(fixed_base, belt_length=belt_length, scene=scene, drivers=inside)
@@ -306,7 +306,9 @@ class HoundPhysics:
         from the state at its start)."""
         if not self.enabled[i] or self.sim_time - self.last_command[i] > DRIVER_WATCHDOG_S:
             return 0.0
-        return float(self._driver_torque(*self.setpoint.T, self.motor_pos, self.motor_vel)[i])
+        p, v, kp, kd, t = self.setpoint[i].tolist()  # one motor in plain floats: a driver thread's reply, under the lock
+        tau = kp * self._gain_scale[0][i] * (p - self.motor_pos[i]) + kd * self._gain_scale[1][i] * (v - self.motor_vel[i]) + t
+        return min(max(float(tau), float(self._t_lo[i])), float(self._t_hi[i]))
 
     def _driver_torque(self, p, v, kp, kd, t, pos, vel) -> np.ndarray:
         """Motor torques [N·m] the drivers exert on commands (p, v, kp, kd, t) at motor state (pos, vel),
