@@ -23,10 +23,11 @@ exchanges, per motor in turn) a motor's command goes out twice, so its drivers a
 answers in the same window: the motor is in step. The pair arriving d windows later (d ≤
 ``PROBE_HORIZON``), or between windows but within one reply window of the next exchange's send
 (nearly a whole exchange late, so jitter lands replies in later windows): its replies are d (at
-least 1) exchanges late; they count as out of step (not fresh, so the miss budget makes the motor
-stale, with the reason) and it is probed every ``PROBE_HORIZON`` + 1 exchanges until a probe's
-pair comes back in its own window (as is a motor whose probe's pair was lost: nothing was
-learnt). A pair merely late (after its window, well before the next send: a slow or loaded host)
+least 1) exchanges late; once a second probe, sent with the next exchange, finds the same (one pair
+held up by a stall of the host's reply path says nothing yet), they count as out of step (not
+fresh, so the miss budget makes the motor stale, with the reason) and it is probed every
+``PROBE_HORIZON`` + 1 exchanges until a probe's pair comes back in its own window (as is a motor
+whose probe's pair was lost: nothing was learnt). A pair merely late (after its window, well before the next send: a slow or loaded host)
 says nothing of the step: its replies miss their windows by their timing alone. The duplicate is
 the same command, so the driver's setpoint is unchanged; it adds one frame and one reply per probe.
 
@@ -265,6 +266,7 @@ class MotorBus:
         self._late_in_probe = np.zeros(len(self.ids), dtype=np.int64)  # late replies since the motor's probe
         self._probe_sent = np.zeros(len(self.ids), dtype=np.int64)  # exchange number of the motor's last probe
         self._probe_sent_at = np.full(len(self.ids), np.nan)  # robot time [s] of the motor's last probe
+        self._suspect = np.zeros(len(self.ids), dtype=bool)  # one probe found it late: the next one confirms
         self._last_command_at = math.nan  # robot time [s] of the last command exchange's send
         self._command_interval = CONTROL_PERIOD_S  # s between the last two command exchanges' sends
         self._rx = _Receiver(self._bus_list, self.channels, frame_log)
@@ -472,16 +474,24 @@ class MotorBus:
         waiting = age >= 0
         age[waiting] += 1
         pair = waiting & (p.counts >= 2)  # a probe's pair in a later window: that many exchanges late
-        delay[pair] = age[pair]
         in_step = p.probed & (p.counts >= 2)
-        delay[in_step] = 0
         age[p.probed & ~in_step] = 0
         waiting = (age >= 0) & ~pair
         came_late = waiting & (self._late_in_probe >= 2)  # the pair arrived between windows
-        delay[came_late] = np.maximum(age[came_late], 1)
         given_up = waiting & ~came_late & (age > PROBE_HORIZON)  # its pair lost, or later than the horizon
-        done = pair | came_late | given_up
+        found = pair | came_late
+        # one late pair may be a stall of the host's reply path: a motor is out of step once a second
+        # probe in a row (sent with the next exchange) finds it late too, or while it already is
+        confirmed = found & (self._suspect | (delay > 0))
+        delay[confirmed & pair] = age[confirmed & pair]
+        delay[confirmed & came_late] = np.maximum(age[confirmed & came_late], 1)
+        delay[in_step] = 0
+        first = found & ~confirmed
+        self._suspect[in_step | given_up | confirmed] = False
+        self._suspect[first] = True
+        done = found | given_up
         age[done] = -1
+        self._next_probe[first] = self.exchanges  # the next command exchange probes it again
         # out of step, or nothing learnt (the pair lost): probe again once none of its replies can be in flight
         again = (done & (delay > 0)) | given_up
         self._next_probe[again] = self._probe_sent[again] + PROBE_HORIZON + 1

@@ -228,7 +228,7 @@ def test_damping_frames_never_wait_for_a_slow_policy(tmp_path):
     # its calls hold the loop so long that a fault damps the robot: a timing fault, or a joint-limit
     # approach of a stand-up that its slow ticks made jumpy (which comes first varies)
     assert r.returncode == 3 and rep["faults"], r.stderr
-    damped_at = next(t["t"] for t in rep["transitions"] if t["dst"] == "DAMPING" and t["tick"] > 1)
+    damped_at = rep["faults"][0]["t"]  # damped from the first fault on (it may come before the stand-up)
     frames = [m for m in can.LogReader(str(log.with_suffix(".can.log")))
               if m.arbitration_id == 1 and not m.is_rx]
     t0 = time.time() - time.monotonic()  # the log's wall-clock stamps against the report's monotonic times

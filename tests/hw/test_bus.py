@@ -245,8 +245,9 @@ def test_replies_whole_exchanges_late_are_found_out_of_step(probes, rig):
     s = _run(r, hold, 60)
     after = r.health()["motors"]
     fresh = {j: after[j]["replies"] - before[j]["replies"] for j in after}
-    # before its first probe (every 12 exchanges) and the pair's 2 exchanges, a motor cannot know
-    assert max(fresh.values()) <= r.config.probe_every + 4, fresh
+    # before its first probe (every 12 exchanges), the pair's 2 exchanges and a second probe's pair
+    # that confirms them (sent with the next exchange), a motor cannot know
+    assert max(fresh.values()) <= r.config.probe_every + 2 * (2 + 1) + 1, fresh
     assert s.motor_stale.all() and not s.motor_fresh.any()
     virtual = r.config.interface == "virtual"
     if virtual:  # (the emulated VM's own stalls move replies out of every window at times)
@@ -305,6 +306,76 @@ def test_probes_leave_lost_replies_lost(probes, rig):
     # matched one behind after each loss, nearly every later reply would be out of step; a probe
     # whose two replies both came late (a loaded host, the emulated VM) may mark a motor for a moment
     assert sum(m["out_of_step"] for m in h.values()) <= 0.05 * sum(m["replies"] for m in h.values()), h
+
+
+class _HeldDrivers(can.BusABC):
+    """Drivers that answer every frame at once, but those ``held(n, motor_id)`` picks in command
+    exchange n (``exchange``, set by the caller): those replies go out as the motor's next frame
+    comes, stamped half a reply window before it (between two windows, nearly a whole exchange
+    late, where the exchanges are more than a reply window apart). ``frames`` is (exchange, motor
+    id) of every frame received."""
+
+    ANSWER_S = 1e-4  # a driver's answer time (a stamp at the send itself may round below the window's opening)
+
+    def __init__(self, cfg, held) -> None:
+        self.cfg, self.held, self.exchange = cfg, held, -1
+        self.ranges = dict(zip(cfg.motor_ids.tolist(), cfg.ranges))
+        self.ready, self.kept, self.frames = [], [], []
+        super().__init__(channel="held")
+
+    def _reply(self, motor_id: int, stamp: float) -> can.Message:
+        data = protocol.encode_reply(motor_id, 0.0, 0.0, 0.0, self.ranges[motor_id])
+        return can.Message(arbitration_id=self.cfg.master_id, data=data, is_extended_id=False, timestamp=stamp)
+
+    def send(self, msg, timeout=None) -> None:
+        now, motor = time.time(), msg.arbitration_id
+        late = [k for k in self.kept if k[1] == motor and k[0] < self.exchange]  # held in an earlier exchange
+        self.ready += [self._reply(motor, now - self.cfg.reply_timeout / 2) for _ in late]
+        self.kept = [k for k in self.kept if k not in late]
+        self.frames.append((self.exchange, motor))
+        if self.held(self.exchange, motor):
+            self.kept.append((self.exchange, motor))
+        else:
+            self.ready.append(self._reply(motor, now + self.ANSWER_S))
+
+    def _recv_internal(self, timeout):
+        if not self.ready and timeout:
+            time.sleep(min(timeout, 0.001))
+        return (self.ready.pop(0) if self.ready else None), False
+
+
+@pytest.mark.parametrize("persistent", [False, True])
+def test_one_late_probe_is_confirmed_before_a_motor_is_out_of_step(persistent):
+    """A probe's pair arriving between windows, just before the next send, is what a motor nearly
+    an exchange late looks like, and what one stall of a loaded host's reply path looks like too.
+    The bus probes that motor again with the next exchange: back in its own window, the motor is in
+    step (no reply of it ever counted out of step); late again, it is out of step by one exchange."""
+    import dataclasses
+
+    from hw.bus import MotorBus
+
+    cfg = dataclasses.replace(make_config("virtual", "held"), reply_timeout=0.004)
+    i = 5  # its first probe goes with exchange 5 (motors are probed in turn)
+    motor = int(cfg.motor_ids[i])
+    drivers = _HeldDrivers(cfg, lambda n, m: m == motor and (n >= i if persistent else n == i))
+    bus = MotorBus(cfg, buses={"held": drivers})
+    try:
+        zeros = np.zeros(12)
+        for n in range(i + 4):
+            drivers.exchange = n
+            r = bus.exchange(zeros, zeros, zeros, zeros, zeros)
+            time.sleep(2 * cfg.reply_timeout)  # the loop's period: a held reply lands between the windows
+        twice = [n for n in range(i + 4) if drivers.frames.count((n, motor)) == 2]
+        assert twice[:2] == [i, i + 2], twice  # the first probe, and the one that confirms or clears it
+        if persistent:
+            assert bus.reply_delay[i] == 1 and r.stale[i], bus.reply_delay
+            assert any("replies 1 exchange late" in f for f in r.faults), r.faults
+        else:
+            assert bus.reply_delay[i] == 0 and bus.stats["out_of_step"].sum() == 0, bus.stats
+            assert r.fresh.all(), r.fresh
+        assert (np.delete(bus.reply_delay, i) == 0).all()
+    finally:
+        drivers.shutdown()
 
 
 def test_bus_off_error_frames_on_virtual(can_channel):
