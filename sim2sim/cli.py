@@ -448,6 +448,7 @@ def _analyze(args) -> int:
 
     from hound_deploy.bundle import read_manifest
     from hound_deploy.runlog import LogError, read_log
+    from hound_deploy.supervisor import Mode
     from sim2sim.metrics import gait_analysis, plot_contacts_and_pitch
 
     manifest = read_manifest(args.policy)
@@ -457,7 +458,7 @@ def _analyze(args) -> int:
     except LogError as e:
         raise HoundInputError(str(e)) from None
     tele = log["telemetry"]
-    mask = tele["state"][:, 0] == 3  # POLICY ticks
+    mask = tele["state"][:, 0] == Mode.POLICY
     if mask.sum() < 10:
         raise HoundInputError(f"{args.log}: fewer than 10 ticks with the policy in control")
     out = Path(args.out)

@@ -28,6 +28,7 @@ from sim2sim.actuator_params import ActuatorParams
 from sim2sim.episode import FIDELITIES, NAMED_FIDELITIES, fall_reason, make_episode, named_fidelity
 from sim2sim.lockstep import Fidelity
 from sim2sim.models import MotorRegion
+from sim2sim.saturation import at_limits
 from sim2sim.sweep import Runner, run_all
 from sim2sim.terrain import Scene
 
@@ -97,8 +98,7 @@ def run_episode(policy: str, command: tuple[float, float, float], fidelity: Fide
         if ep.elapsed() >= WARMUP + SETTLE and c.supervisor.mode == Mode.POLICY:
             v = ph.truth()["velocity_body"]
             tau, omega = ph.motor_tau, ph.motor_vel
-            current, voltage = region.saturation(tau, omega)
-            current |= (tau >= t_hi - 1e-6) | (tau <= t_lo + 1e-6)
+            current, voltage = at_limits(tau, omega, region, (t_lo, t_hi))
             rows.append((v[0], v[1], ph.data.qvel[5], math.hypot(*ph.data.qvel[0:2]), float(np.abs(tau * omega).sum()),
                          current.any(), voltage.any()))
         return None

@@ -5,8 +5,9 @@ commanded forward speed, so a tracking robot stays in place. An operator keeps t
 belt, as on a real treadmill: the yaw-rate command is ``HEADING_GAIN`` times the heading error
 (the mode's frame), within the policy's trained range (``steer=False``: the schedule alone). Per speed: survival, forward-speed tracking
 relative to the belt, stance time per leg and where it falls in the gait constraint's desirable
-range (``hound_deploy.gait.stance_time_range``), contact-schedule agreement and pitch; the
-paper's contact/pitch figure as PNG.
+range (``hound_deploy.gait.stance_time_range``), contact-schedule agreement and pitch, and the
+motors' use of their operating region (``sim2sim.saturation``: how near a faster command is to
+their torque–speed edge); the paper's contact/pitch figure and the motors' torque–speed figure as PNG.
 """
 
 from __future__ import annotations
@@ -20,10 +21,13 @@ from hound_deploy.errors import HoundInputError
 from hound_deploy import bundle as bundle_mod
 from hound_deploy.commands import CommandSchedule
 from hound_deploy.rotations import in_nominal_frame, yaw
+from hound_deploy.supervisor import Mode
 from sim2sim.actuator_params import ActuatorParams
 from sim2sim.episode import FIDELITIES, fidelity_name, make_episode, named_fidelity
 from sim2sim.lockstep import IDEAL, Fidelity
 from sim2sim.metrics import gait_analysis, plot_contacts_and_pitch
+from sim2sim.models import MotorRegion
+from sim2sim.saturation import plot_saturation, saturation_figures
 
 WARMUP = 2.0  # s: stand-up (1 s) and settling before the first speed
 SETTLE = 2.0  # s skipped at the start of each speed
@@ -36,6 +40,7 @@ BELT_ACCEL = 1.0  # m/s²: the belt ramps between speeds, as treadmills do
 class TreadmillRun:
     summary: dict
     telemetry: dict
+    motors: dict  # per tick in POLICY: "t" (n,) [s from the run's start], "tau" and "omega" (n, 12) motor space
 
 
 def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity: Fidelity = IDEAL,
@@ -54,6 +59,8 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
     schedule = CommandSchedule(times, np.array([[0.0, 0.0, 0.0]] + [[v, 0.0, 0.0] for v in speeds]))
 
     belt_speed = [0.0]
+    ph = robot_if.physics
+    samples: list[tuple[float, np.ndarray, np.ndarray]] = []  # the motors' torque and speed per POLICY tick
 
     nominal = b.manifest.nominal_orientation
 
@@ -61,28 +68,41 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
         command = schedule.at(clock.now() - c.t0)
         step = BELT_ACCEL * b.manifest.control_period
         belt_speed[0] += float(np.clip(float(command[0]) - belt_speed[0], -step, step))
-        robot_if.physics.set_belt_speed(belt_speed[0])
+        ph.set_belt_speed(belt_speed[0])
+        if c.supervisor.mode == Mode.POLICY:
+            samples.append((clock.now() - c.t0, ph.motor_tau.copy(), ph.motor_vel.copy()))
         if steer:  # the operator: back along the belt (the controller clamps it to the trained range)
-            heading = float(yaw(in_nominal_frame(robot_if.physics.data.qpos[3:7], nominal)))
+            heading = float(yaw(in_nominal_frame(ph.data.qpos[3:7], nominal)))
             c.set_command(np.array([command[0], command[1], -HEADING_GAIN * heading]))
 
     res = c.run(duration, schedule, should_stop=lambda: belt_follows_command())
     tele = ep.telemetry()
     t = tele["t"][:, 0] - c.t0
     fell_at = next((f["t"] - c.t0 for f in res.faults), None)
+    motors = {"t": np.array([x[0] for x in samples]), "tau": np.array([x[1] for x in samples]).reshape(-1, 12),
+              "omega": np.array([x[2] for x in samples]).reshape(-1, 12)}
+    region, t_range = fidelity.motor_region or MotorRegion(), (ph.ranges.t_min, ph.ranges.t_max)
     per_speed = []
     for i, v in enumerate(speeds):
         start = WARMUP + i * segment
-        mask = (t >= start + SETTLE) & (t < start + segment) & (tele["state"][:, 0] == 3)
+        mask = _segment(t, start, segment) & (tele["state"][:, 0] == Mode.POLICY)
         survived = fell_at is None or fell_at >= start + segment
         entry = {"speed": v, "survived": bool(survived)}
         if mask.sum() > 10:
             entry.update(gait_analysis(tele, b.manifest.gait, mask, b.manifest.nominal_orientation))
+        motor_mask = _segment(motors["t"], start, segment)
+        if motor_mask.sum() > 10:
+            entry["motors"] = saturation_figures(motors["tau"][motor_mask], motors["omega"][motor_mask], region, t_range)
         per_speed.append(entry)
     summary = {"policy": str(policy), "fidelity": fidelity_name(fidelity), "segment_s": segment, "seed": seed,
                "steered": steer,
                "survived": fell_at is None, "faults": res.faults, "speeds": per_speed}
-    return TreadmillRun(summary, tele)
+    return TreadmillRun(summary, tele, motors)
+
+
+def _segment(t: np.ndarray, start: float, segment: float) -> np.ndarray:
+    """Samples at times ``t`` [s from the run's start] of the speed starting at ``start``, past its settling."""
+    return (t >= start + SETTLE) & (t < start + segment)
 
 
 def evaluate(policy: str | Path, speeds: list[float], segment: float, out: Path, seed: int = 0,
@@ -96,12 +116,18 @@ def evaluate(policy: str | Path, speeds: list[float], segment: float, out: Path,
     manifest = bundle_mod.read_manifest(policy)
     report = {"scenario": "treadmill", "runs": {}, "lifted_leg": manifest.gait.lifted_leg}
     for name in FIDELITIES:
-        r = run(policy, speeds, segment, named_fidelity(name, params), seed, estimator)
+        fidelity = named_fidelity(name, params)
+        r = run(policy, speeds, segment, fidelity, seed, estimator)
         report["runs"][name] = r.summary
         source = "estimate" if estimator else "truth"
         plot_contacts_and_pitch(r.telemetry, manifest.gait, out / f"treadmill_{name}.png",
                                 title=f"{Path(policy).name} on the treadmill ({name}): {speeds} m/s",
                                 nominal_orientation=manifest.nominal_orientation, contact_source=source)
+        surviving = [(i, v) for i, v in enumerate(speeds) if r.summary["speeds"][i]["survived"]]
+        segments = {f"{v:g} m/s": _segment(r.motors["t"], WARMUP + i * segment, segment) for i, v in surviving}
+        plot_saturation({k: (r.motors["tau"][m], r.motors["omega"][m]) for k, m in segments.items() if m.any()},
+                        fidelity.motor_region or MotorRegion(), out / f"treadmill_{name}_motors.png",
+                        title=f"{Path(policy).name}: motor torque against speed ({name})")
         t = r.telemetry["t"][:, 0] - r.telemetry["t"][0, 0]
         for i, v in enumerate(speeds):
             start = WARMUP + i * segment + SETTLE

@@ -35,8 +35,13 @@ def test_treadmill_with_the_estimator_draws_each_speed_as_the_paper_does(tmp_pat
     speed a 2 s window of its own (the paper's treadmill figures)."""
     assert hound_eval(["treadmill", "--policy", "policies/trot.pt", "--speeds", "0.5", "--segment", "4.5",
                        "--estimator", "--out", str(tmp_path)]) == 0
+    rep = json.loads((tmp_path / "treadmill.json").read_text())
     for name in ("ideal", "faithful"):
         assert (tmp_path / f"treadmill_{name}_0.5.png").stat().st_size > 10_000
+        assert (tmp_path / f"treadmill_{name}_motors.png").stat().st_size > 10_000  # torque against speed
+        motors = rep["runs"][name]["speeds"][0]["motors"]
+        assert set(motors) == {"roll", "hip", "knee"}
+        assert all(0 < m["speed_use"] < 1 and 0 < m["torque_use"] < 1 for m in motors.values()), motors
     from sim2sim import treadmill
 
     r = treadmill.run("policies/trot.pt", [0.5], segment=4.5, estimator=True)
