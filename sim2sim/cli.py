@@ -437,8 +437,9 @@ def _treadmill(args) -> int:
             fs = s.get("forward_speed", {})
             pct = {leg: (round(v["percent_of_range"]) if v["percent_of_range"] is not None else None)
                    for leg, v in s.get("legs", {}).items()}
+            use = {kind: f"{m['torque_use']:.0%} τ, {m['speed_use']:.0%} ω" for kind, m in s.get("motors", {}).items()}
             print(f"hound-eval: treadmill {name} {s['speed']} m/s: survived {s['survived']}, speed rmse "
-                  f"{fs.get('rmse', float('nan')):.3f} m/s, stance % of range {pct}")
+                  f"{fs.get('rmse', float('nan')):.3f} m/s, stance % of range {pct}, motors' region used {use}")
     print(f"hound-eval: wrote {out / 'treadmill.json'} and PNGs")
     return 0
 
