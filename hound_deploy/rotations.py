@@ -13,13 +13,17 @@ import numpy as np
 def quat_to_rot(q_wxyz: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3), body → world, of quaternions (..., 4) wxyz (normalised here)."""
     q = np.asarray(q_wxyz, dtype=float)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    if q.shape == (4,):  # one quaternion (the estimator's every tick): Python floats, the same arithmetic
+        return np.array(_rotation_entries(*q.tolist())).reshape(3, 3)
+    return np.stack(_rotation_entries(q[..., 0], q[..., 1], q[..., 2], q[..., 3]), axis=-1).reshape(q.shape[:-1] + (3, 3))
+
+
+def _rotation_entries(w, x, y, z) -> list:
+    """The nine entries, row by row, of the rotation of quaternion (w, x, y, z) (floats or arrays)."""
     n = 2.0 / (w * w + x * x + y * y + z * z)
-    return np.stack([
-        1 - n * (y * y + z * z), n * (x * y - w * z), n * (x * z + w * y),
-        n * (x * y + w * z), 1 - n * (x * x + z * z), n * (y * z - w * x),
-        n * (x * z - w * y), n * (y * z + w * x), 1 - n * (x * x + y * y),
-    ], axis=-1).reshape(q.shape[:-1] + (3, 3))
+    return [1 - n * (y * y + z * z), n * (x * y - w * z), n * (x * z + w * y),
+            n * (x * y + w * z), 1 - n * (x * x + z * z), n * (y * z - w * x),
+            n * (x * z - w * y), n * (y * z + w * x), 1 - n * (x * x + y * y)]
 
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
