@@ -77,6 +77,10 @@ def _export(argv: list[str]) -> int:
     return 0
 
 
+SIGNALS = {"SIGINT": 130, "SIGTERM": 143}
+"""Exit codes of a run stopped by a signal (after the iteration in progress, saved): 128 + its number."""
+
+
 def main(argv: list[str] | None = None) -> int:
     # OpenMP threads that spin-wait starve the physics threads on a shared 2-core machine
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -114,12 +118,21 @@ def main(argv: list[str] | None = None) -> int:
         wall = time.time() - t0
         done = runner.iteration - it0
         steps = done * task.ppo.steps_per_env * task.env.num_envs
+        latest = runner.out / "model_latest.pt"
         print(f"trained {done} iterations ({steps} env steps) in {wall:.0f} s "
-              f"({steps / wall:.0f} env-steps/s); checkpoint {runner.out / 'model_latest.pt'}")
+              f"({steps / max(wall, 1e-9):.0f} env-steps/s); checkpoint {latest}")
+        if runner.stopped_by in SIGNALS:
+            print(f"hound-train: stopped by {runner.stopped_by} at iteration {runner.iteration}; "
+                  f"go on with --resume {latest}", file=sys.stderr)
+            return SIGNALS[runner.stopped_by]
         return 0
     except HoundError as e:  # TaskConfigError, CheckpointError, BundleError: one line each
         print(f"hound-train: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # a second Ctrl-C: at once, the last periodic checkpoint stands
+        print("hound-train: interrupted; the last saved checkpoint stands (the run folder's model_latest.pt, if any)",
+              file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import signal
 import subprocess
+import threading
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -174,7 +177,10 @@ class Runner:
     # --- training -------------------------------------------------------------------------------
     def train(self, iterations: int, save_interval: int = 50, progress: bool = True,
               max_seconds: float | None = None) -> list[dict]:
-        """Run ``iterations`` PPO iterations (or stop after ``max_seconds`` of wall time)."""
+        """Run ``iterations`` PPO iterations (or stop after ``max_seconds`` of wall time, or at the
+        end of the iteration in progress on SIGINT / SIGTERM: ``self.stopped_by`` says which; the
+        checkpoint saved is then that iteration's, whole). A second signal stops at once (the last
+        saved checkpoint stands)."""
         from tqdm import tqdm
 
         task, env, ac, p = self.task, self.env, self.ac, self.task.ppo
@@ -185,61 +191,67 @@ class Runner:
         priv = torch.from_numpy(env.privileged())
         bar = tqdm(range(iterations), disable=not progress, desc=f"hound-train {task.name}", dynamic_ncols=True)
         t_start = time.perf_counter()
-        for _ in bar:
-            t0 = time.perf_counter()
-            if max_seconds is not None and t0 - t_start > max_seconds:
-                break
-            logs: dict[str, list[float]] = {}
-            with torch.no_grad():
-                for t in range(T):
-                    dist = ac.distribution(obs)
-                    actions = dist.sample()
-                    next_obs, info = env.step(actions.numpy())
-                    rewards = {k: torch.from_numpy(info.rewards[k]).float() for k in task.critics}
-                    storage.add(obs, priv, actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev,
-                                {k: torch.zeros(N) for k in task.critics}, rewards, torch.from_numpy(info.done).float())
-                    timeouts[t] = torch.from_numpy(info.timeout).float()
-                    for k, v in info.log.items():
-                        logs.setdefault(k, []).append(v)
-                    obs = torch.from_numpy(next_obs.copy())
-                    priv = torch.from_numpy(env.privileged())
-                t_roll = time.perf_counter() - t0
-                # normalisers follow the data; old policy outputs and values are recomputed with them
-                flat_obs, flat_priv = storage.obs.reshape(T * N, -1), storage.priv.reshape(T * N, -1)
-                ac.update_normalizers(flat_obs, flat_priv)
-                dist = ac.distribution(flat_obs)
-                storage.mu[:] = dist.mean.reshape(T, N, -1)
-                storage.sigma[:] = dist.stddev.reshape(T, N, -1)
-                storage.log_prob[:] = dist.log_prob(storage.actions.reshape(T * N, -1)).sum(-1).reshape(T, N)
-                vals = ac.values(flat_obs, flat_priv)
-                last = ac.values(obs, priv)
+        self.stopped_by = "iterations"
+        with _stop_requests() as stop:
+            for _ in bar:
+                t0 = time.perf_counter()
+                if stop:
+                    self.stopped_by = stop[0]
+                    break
+                if max_seconds is not None and t0 - t_start > max_seconds:
+                    self.stopped_by = "max_seconds"
+                    break
+                logs: dict[str, list[float]] = {}
+                with torch.no_grad():
+                    for t in range(T):
+                        dist = ac.distribution(obs)
+                        actions = dist.sample()
+                        next_obs, info = env.step(actions.numpy())
+                        rewards = {k: torch.from_numpy(info.rewards[k]).float() for k in task.critics}
+                        storage.add(obs, priv, actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev,
+                                    {k: torch.zeros(N) for k in task.critics}, rewards, torch.from_numpy(info.done).float())
+                        timeouts[t] = torch.from_numpy(info.timeout).float()
+                        for k, v in info.log.items():
+                            logs.setdefault(k, []).append(v)
+                        obs = torch.from_numpy(next_obs.copy())
+                        priv = torch.from_numpy(env.privileged())
+                    t_roll = time.perf_counter() - t0
+                    # normalisers follow the data; old policy outputs and values are recomputed with them
+                    flat_obs, flat_priv = storage.obs.reshape(T * N, -1), storage.priv.reshape(T * N, -1)
+                    ac.update_normalizers(flat_obs, flat_priv)
+                    dist = ac.distribution(flat_obs)
+                    storage.mu[:] = dist.mean.reshape(T, N, -1)
+                    storage.sigma[:] = dist.stddev.reshape(T, N, -1)
+                    storage.log_prob[:] = dist.log_prob(storage.actions.reshape(T * N, -1)).sum(-1).reshape(T, N)
+                    vals = ac.values(flat_obs, flat_priv)
+                    last = ac.values(obs, priv)
+                    for k in task.critics:
+                        storage.values[k][:] = vals[k].reshape(T, N)
+                        storage.rewards[k] += p.gamma * storage.values[k] * timeouts  # bootstrap time-outs
+                    storage.compute_returns(last, p.gamma, p.lam)
+                stats = self.ppo.update(storage)
+                t_total = time.perf_counter() - t0
+                self.iteration += 1
+                self.total_steps += T * N
+                rec = {k: float(np.nanmean(v)) if np.isfinite(v).any() else math.nan for k, v in logs.items()}
+                rec.update(stats)
                 for k in task.critics:
-                    storage.values[k][:] = vals[k].reshape(T, N)
-                    storage.rewards[k] += p.gamma * storage.values[k] * timeouts  # bootstrap time-outs
-                storage.compute_returns(last, p.gamma, p.lam)
-            stats = self.ppo.update(storage)
-            t_total = time.perf_counter() - t0
-            self.iteration += 1
-            self.total_steps += T * N
-            rec = {k: float(np.nanmean(v)) if np.isfinite(v).any() else math.nan for k, v in logs.items()}
-            rec.update(stats)
-            for k in task.critics:
-                rec[f"value/{k}"] = float(storage.values[k].mean())
-                rec[f"return/{k}_step_mean"] = float(storage.rewards[k].mean())
-            rec["perf/env_steps_per_s"] = T * N / t_roll
-            rec["perf/total_steps_per_s"] = T * N / t_total
-            rec["perf/update_s"] = t_total - t_roll
-            rec["iteration"] = self.iteration
-            self.history.append(rec)
-            if self.writer is not None:
-                for k, v in rec.items():
-                    if k != "iteration" and np.isfinite(v):
-                        self.writer.add_scalar(k, v, self.iteration)
-            bar.set_postfix(ret=f"{rec.get('episode_return_standard', math.nan):.1f}",
-                            vx_err=f"{rec['tracking/vx_abs_err']:.2f}", sps=f"{rec['perf/total_steps_per_s']:.0f}")
-            if self.writer is not None and (self.iteration % save_interval == 0):
-                self.save(self.out / f"model_{self.iteration}.pt")
-                self.save(self.out / "model_latest.pt")
+                    rec[f"value/{k}"] = float(storage.values[k].mean())
+                    rec[f"return/{k}_step_mean"] = float(storage.rewards[k].mean())
+                rec["perf/env_steps_per_s"] = T * N / t_roll
+                rec["perf/total_steps_per_s"] = T * N / t_total
+                rec["perf/update_s"] = t_total - t_roll
+                rec["iteration"] = self.iteration
+                self.history.append(rec)
+                if self.writer is not None:
+                    for k, v in rec.items():
+                        if k != "iteration" and np.isfinite(v):
+                            self.writer.add_scalar(k, v, self.iteration)
+                bar.set_postfix(ret=f"{rec.get('episode_return_standard', math.nan):.1f}",
+                                vx_err=f"{rec['tracking/vx_abs_err']:.2f}", sps=f"{rec['perf/total_steps_per_s']:.0f}")
+                if self.writer is not None and (self.iteration % save_interval == 0):
+                    self.save(self.out / f"model_{self.iteration}.pt")
+                    self.save(self.out / "model_latest.pt")
         if self.writer is not None:
             self.save(self.out / "model_latest.pt")
             self.writer.flush()
@@ -332,3 +344,26 @@ def export(checkpoint: str | Path, output: str | Path) -> Path:
     if manifest.observation_size != obs_size:
         raise CheckpointError(f"{checkpoint}: observation size {obs_size} != manifest's {manifest.observation_size}")
     return save(module, manifest, output)
+
+
+@contextlib.contextmanager
+def _stop_requests():
+    """A list that gets the signal's name on the first SIGINT / SIGTERM (training stops after the
+    iteration in progress); a second one raises KeyboardInterrupt. Off the main thread (where no
+    handler can be set): a list that stays empty."""
+    requests: list[str] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield requests
+        return
+
+    def handler(signum, frame):
+        if requests:
+            raise KeyboardInterrupt
+        requests.append(signal.Signals(signum).name)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield requests
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)

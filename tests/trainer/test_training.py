@@ -302,3 +302,39 @@ def test_the_steps_task_climbs_the_evaluations_course_with_a_height_curriculum()
     again = HoundEnv(get_task("steps", num_envs=2), seed=1)
     again.load_curriculum_state(env.curriculum_state())
     assert again.step_level == env.step_level
+
+
+@pytest.mark.parametrize("signals", [1, 2])
+def test_a_signal_stops_training_with_a_whole_checkpoint_and_one_line(tmp_path, signals):
+    """Ctrl-C (or SIGTERM) in ``hound-train``: the iteration in progress finishes, is saved, and the
+    run says where it stands and how to go on, in one line, exit 130; a second Ctrl-C stops at once,
+    the last saved checkpoint standing. No traceback either way."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "trainer.cli", "--task", "trot", "--num-envs", "16",
+                             "--iterations", "100000", "--save-interval", "1", "--no-progress", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 240
+        while not (out / "model_1.pt").exists() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert (out / "model_1.pt").exists(), proc.communicate(timeout=5)
+        for _ in range(signals):
+            proc.send_signal(signal.SIGINT)
+            time.sleep(0.05)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and len([x for x in stderr.splitlines() if x.strip()]) == 1, stderr
+    saved = torch.load(out / "model_latest.pt", map_location="cpu", weights_only=True)["iteration"]
+    if signals == 1:
+        assert f"stopped by SIGINT at iteration {saved}; go on with --resume {out / 'model_latest.pt'}" in stderr, stderr
+        assert f"trained {saved} iterations" in stdout
+    else:
+        assert "interrupted; the last saved checkpoint stands" in stderr
+        assert saved >= 1
