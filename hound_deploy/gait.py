@@ -134,6 +134,14 @@ def stance_remaining(phase: np.ndarray, offsets: np.ndarray, stance_fraction: np
     return np.maximum(1.0 - 2.0 * leg_phase(phase, offsets, stance_fraction), 0.0)
 
 
+def clock_stance_remaining(phase: float, offsets, stance_fraction: float) -> list[float]:
+    """``stance_remaining`` of one clock in Python floats (4 legs: the estimator's every tick):
+    1 − ψ_i/s in stance (ψ_i < s, where 1 − 2u_i is that to the bit), 0 in swing."""
+    s = float(stance_fraction)
+    psi = [(float(phase) + o) % 1.0 for o in offsets]
+    return [1.0 - x / s if x < s else 0.0 for x in psi]
+
+
 def effective_cycle(g: np.ndarray, stand: np.ndarray) -> np.ndarray:
     """g_i (n, 4) with stand mode applied: 1 (stance asked of every foot) where ``stand`` (n,) is set."""
     return np.where(np.asarray(stand, dtype=bool)[..., None], 1.0, g)

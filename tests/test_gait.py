@@ -169,3 +169,16 @@ def test_bad_specs():
     with pytest.raises(ValueError, match="offsets"):
         GaitSpec("x", 0.7, (0, 0, 0))
     assert GaitSpec.from_dict(PRESETS["biped"].to_dict()) == PRESETS["biped"]
+
+
+def test_one_clocks_stance_remaining_in_floats_is_the_arrays_to_the_bit():
+    """The estimator's per-tick float path and the batched one agree exactly, stance and swing,
+    for the symmetric clock and the heuristic's warped ones."""
+    from hound_deploy.gait import clock_stance_remaining, stance_remaining
+
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        phase, s = float(rng.uniform(0, 1)), float(rng.choice([0.5, rng.uniform(0.15, 0.85)]))
+        offsets = rng.choice([0.0, 0.2, 0.5, 0.7, float(rng.uniform(0, 1))], size=4)
+        expected = stance_remaining(np.array([phase]), offsets, np.array([s]))[0]
+        assert clock_stance_remaining(phase, offsets.tolist(), s) == expected.tolist()

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dgesv as _gesv
 
-from hound_deploy.gait import GaitState, stance_remaining
+from hound_deploy.gait import GaitState, clock_stance_remaining
 from hound_deploy.estimation.base import as_floats
 from hound_deploy.estimation.config import ContactConfig
 
@@ -54,8 +54,9 @@ def gait_prior(gait: GaitState | None) -> tuple[list[float], list[float], float 
     if bool(stand[0] if getattr(stand, "ndim", 0) else stand):
         return [1.0] * N_LEGS, [1.0] * N_LEGS, None
     g = gait.g[0] if getattr(gait.g, "ndim", 1) == 2 else gait.g
-    remaining = stance_remaining(gait.phase, gait.offsets, gait.stance_fraction).reshape(-1, N_LEGS)[0]
-    return as_floats(g), as_floats(remaining), float(np.ravel(gait.stance_time)[0])
+    offsets = gait.offsets[0] if getattr(gait.offsets, "ndim", 1) == 2 else gait.offsets
+    remaining = clock_stance_remaining(np.ravel(gait.phase)[0], as_floats(offsets), np.ravel(gait.stance_fraction)[0])
+    return as_floats(g), remaining, float(np.ravel(gait.stance_time)[0])
 
 
 class ContactEstimator:
