@@ -15,7 +15,8 @@ def quat_to_rot(q_wxyz: np.ndarray) -> np.ndarray:
     q = np.asarray(q_wxyz, dtype=float)
     if q.shape == (4,):  # one quaternion (the estimator's every tick): Python floats, the same arithmetic
         return np.array(_rotation_entries(*q.tolist())).reshape(3, 3)
-    return np.stack(_rotation_entries(q[..., 0], q[..., 1], q[..., 2], q[..., 3]), axis=-1).reshape(q.shape[:-1] + (3, 3))
+    entries = _rotation_entries(q[..., 0], q[..., 1], q[..., 2], q[..., 3])
+    return np.stack(entries, axis=-1).reshape(q.shape[:-1] + (3, 3))
 
 
 def _rotation_entries(w, x, y, z) -> list:

@@ -27,9 +27,10 @@ least 1) exchanges late; once a second probe, sent with the next exchange, finds
 held up by a stall of the host's reply path says nothing yet), they count as out of step (not
 fresh, so the miss budget makes the motor stale, with the reason) and it is probed every
 ``PROBE_HORIZON`` + 1 exchanges until a probe's pair comes back in its own window (as is a motor
-whose probe's pair was lost: nothing was learnt). A pair merely late (after its window, well before the next send: a slow or loaded host)
-says nothing of the step: its replies miss their windows by their timing alone. The duplicate is
-the same command, so the driver's setpoint is unchanged; it adds one frame and one reply per probe.
+whose probe's pair was lost: nothing was learnt). A pair merely late (after its window, well before
+the next send: a slow or loaded host) says nothing of the step: its replies miss their windows by
+their timing alone. The duplicate is the same command, so the driver's setpoint is unchanged; it
+adds one frame and one reply per probe.
 
 The protocol code (``hw.protocol``) never sees a bus; this module never sees joint space.
 """

@@ -3,11 +3,13 @@
 Each speed runs for ``segment`` seconds after a 2 s stand-up; the belt ramps (1 m/s²) to the
 commanded forward speed, so a tracking robot stays in place. An operator keeps the robot along the
 belt, as on a real treadmill: the yaw-rate command is ``HEADING_GAIN`` times the heading error
-(the mode's frame), within the policy's trained range (``steer=False``: the schedule alone). Per speed: survival, forward-speed tracking
-relative to the belt, stance time per leg and where it falls in the gait constraint's desirable
-range (``hound_deploy.gait.stance_time_range``), contact-schedule agreement and pitch, and the
-motors' use of their operating region (``sim2sim.saturation``: how near a faster command is to
-their torque–speed edge); the paper's contact/pitch figure and the motors' torque–speed figure as PNG.
+(the mode's frame), within the policy's trained range (``steer=False``: the schedule alone).
+
+Per speed: survival, forward-speed tracking relative to the belt, stance time per leg and where it
+falls in the gait constraint's desirable range (``hound_deploy.gait.stance_time_range``),
+contact-schedule agreement and pitch, and the motors' use of their operating region
+(``sim2sim.saturation``: how near a faster command is to their torque–speed edge); the paper's
+contact/pitch figure and the motors' torque–speed figure as PNG.
 """
 
 from __future__ import annotations
@@ -92,7 +94,8 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
             entry.update(gait_analysis(tele, b.manifest.gait, mask, b.manifest.nominal_orientation))
         motor_mask = _segment(motors["t"], start, segment)
         if motor_mask.sum() > 10:
-            entry["motors"] = saturation_figures(motors["tau"][motor_mask], motors["omega"][motor_mask], region, t_range)
+            entry["motors"] = saturation_figures(motors["tau"][motor_mask], motors["omega"][motor_mask], region,
+                                                 t_range)
         per_speed.append(entry)
     summary = {"policy": str(policy), "fidelity": fidelity_name(fidelity), "segment_s": segment, "seed": seed,
                "steered": steer,
