@@ -69,6 +69,26 @@ def test_the_drivers_run_their_effective_gains_and_torque_limit(drivers):
     assert ph.motor_tau[2] == pytest.approx(5.0, abs=1e-9) and ph.motor_tau[0] > 40.0
 
 
+def test_a_replys_one_motor_torque_is_the_drivers_law_of_all_twelve():
+    """``sampled_torque`` (one motor in floats: a driver thread's reply, under the physics lock) is
+    ``_driver_torque``'s 12-motor law, motor by motor, over random commands, gains and states of a
+    robot whose drivers differ (scaled gains, a torque limit)."""
+    limit = np.full(12, np.inf)
+    limit[8] = 90.0
+    p = ActuatorParams.defaults().replace(kp_scale=np.tile([1.0, 0.8, 1.0], 4), kd_scale=np.tile([1.0, 1.0, 1.3], 4),
+                                          torque_limit=limit)
+    ph = HoundPhysics(load_config(), fixed_base=True, params=p)
+    ph.enabled[:] = True
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        ph.setpoint[:] = np.column_stack([rng.normal(0, 0.5, 12), rng.normal(0, 2, 12), rng.uniform(0, 500, 12),
+                                          rng.uniform(0, 10, 12), rng.normal(0, 20, 12)])
+        ph.last_command[:] = ph.sim_time
+        ph.step()
+        law = ph._driver_torque(*ph.setpoint.T, ph.motor_pos, ph.motor_vel)
+        assert [ph.sampled_torque(i) for i in range(12)] == pytest.approx(law.tolist(), rel=1e-12, abs=1e-12)
+
+
 @pytest.mark.parametrize("text, message", [
     ("[kind.tail]\narmature = 1\n", "not a joint kind"),
     ("[joint.LF_toe]\narmature = 1\n", "not a joint name"),
