@@ -14,7 +14,10 @@ def quat_to_rot(q_wxyz: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3), body → world, of quaternions (..., 4) wxyz (normalised here)."""
     q = np.asarray(q_wxyz, dtype=float)
     if q.shape == (4,):  # one quaternion (the estimator's every tick): Python floats, the same arithmetic
-        return np.array(_rotation_entries(*q.tolist())).reshape(3, 3)
+        try:
+            return np.array(_rotation_entries(*q.tolist())).reshape(3, 3)
+        except ZeroDivisionError:  # a zero quaternion: NaN, as the arrays give
+            return np.full((3, 3), np.nan)
     entries = _rotation_entries(q[..., 0], q[..., 1], q[..., 2], q[..., 3])
     return np.stack(entries, axis=-1).reshape(q.shape[:-1] + (3, 3))
 

@@ -39,7 +39,9 @@ def saturation_figures(tau: np.ndarray, omega: np.ndarray, region: MotorRegion,
     """Per joint kind: ``current_limit_share`` and ``voltage_limit_share`` of the samples (n, 12)
     at those edges (any motor of the kind), ``speed_use`` and ``torque_use`` (``USE_PERCENTILE`` of
     |ω_m| / no-load speed, of |τ_m| / τ_peak), ``peak_speed`` [rad/s] and ``no_load_speed``.
-    ``t_range``: the drivers' torque range (lo, hi) (12,), a current limit too."""
+    ``t_range``: the drivers' torque range (lo, hi) (12,), a current limit too. Needs n ≥ 1."""
+    if len(tau) == 0:
+        raise ValueError("saturation figures need at least one sample")
     current, voltage = at_limits(tau, omega, region, t_range)
     no_load = region.v_bus * np.asarray(region.k_v, float)
     out = {}

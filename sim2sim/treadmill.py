@@ -93,7 +93,7 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
         if mask.sum() > 10:
             entry.update(gait_analysis(tele, b.manifest.gait, mask, b.manifest.nominal_orientation))
         motor_mask = _segment(motors["t"], start, segment)
-        if motor_mask.sum() > 10:
+        if survived and motor_mask.sum() > 10:  # (a fall's stumble is no figure of the speed)
             entry["motors"] = saturation_figures(motors["tau"][motor_mask], motors["omega"][motor_mask], region,
                                                  t_range)
         per_speed.append(entry)
@@ -127,7 +127,8 @@ def evaluate(policy: str | Path, speeds: list[float], segment: float, out: Path,
                                 title=f"{Path(policy).name} on the treadmill ({name}): {speeds} m/s",
                                 nominal_orientation=manifest.nominal_orientation, contact_source=source)
         surviving = [(i, v) for i, v in enumerate(speeds) if r.summary["speeds"][i]["survived"]]
-        segments = {f"{v:g} m/s": _segment(r.motors["t"], WARMUP + i * segment, segment) for i, v in surviving}
+        segments = {f"{v:g} m/s" + (f" (#{i + 1})" if speeds.count(v) > 1 else ""):
+                    _segment(r.motors["t"], WARMUP + i * segment, segment) for i, v in surviving}
         plot_saturation({k: (r.motors["tau"][m], r.motors["omega"][m]) for k, m in segments.items() if m.any()},
                         fidelity.motor_region or MotorRegion(), out / f"treadmill_{name}_motors.png",
                         title=f"{Path(policy).name}: motor torque against speed ({name})")

@@ -50,3 +50,18 @@ def test_gravity_pitch_and_yaw():
     assert pitch(np.array([np.cos(th / 2), 0, np.sin(th / 2), 0])) == pytest.approx(th)
     np.testing.assert_allclose(pitch(np.array([[1.0, 0, 0, 0]] * 2)), [0.0, 0.0])
     assert yaw(np.array([np.cos(0.35), 0, 0, np.sin(0.35)])) == pytest.approx(0.7)
+
+
+def test_one_quaternion_and_a_batch_give_the_same_rotation_zero_included():
+    """The single-quaternion float path is the batched arithmetic: the same entries, and NaN (not
+    an exception) for a zero quaternion, as the arrays give."""
+    import warnings
+
+    from hound_deploy.rotations import quat_to_rot
+
+    rng = np.random.default_rng(1)
+    q = rng.normal(size=(20, 4))
+    assert all((quat_to_rot(x) == r).all() for x, r in zip(q, quat_to_rot(q)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        assert np.isnan(quat_to_rot(np.zeros(4))).all() and np.isnan(quat_to_rot(np.zeros((1, 4)))).all()

@@ -129,10 +129,10 @@ def main(argv: list[str] | None = None) -> int:
     except HoundError as e:  # TaskConfigError, CheckpointError, BundleError: one line each
         print(f"hound-train: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:  # a second Ctrl-C: at once, the last periodic checkpoint stands
+    except KeyboardInterrupt as e:  # a second signal (TrainingInterrupted), or Ctrl-C before training started
         print("hound-train: interrupted; the last saved checkpoint stands (the run folder's model_latest.pt, if any)",
               file=sys.stderr)
-        return 130
+        return SIGNALS.get(getattr(e, "signal", "SIGINT"), 130)
 
 
 if __name__ == "__main__":

@@ -179,8 +179,8 @@ class Runner:
               max_seconds: float | None = None) -> list[dict]:
         """Run ``iterations`` PPO iterations (or stop after ``max_seconds`` of wall time, or at the
         end of the iteration in progress on SIGINT / SIGTERM: ``self.stopped_by`` says which; the
-        checkpoint saved is then that iteration's, whole). A second signal stops at once (the last
-        saved checkpoint stands)."""
+        checkpoint saved is then that iteration's, whole). A second signal raises
+        ``TrainingInterrupted`` at once (the last saved checkpoint stands: saves are atomic)."""
         from tqdm import tqdm
 
         task, env, ac, p = self.task, self.env, self.ac, self.task.ppo
@@ -252,9 +252,11 @@ class Runner:
                 if self.writer is not None and (self.iteration % save_interval == 0):
                     self.save(self.out / f"model_{self.iteration}.pt")
                     self.save(self.out / "model_latest.pt")
-        if self.writer is not None:
-            self.save(self.out / "model_latest.pt")
-            self.writer.flush()
+            if stop:  # (also one that came during the last iteration)
+                self.stopped_by = stop[0]
+            if self.writer is not None:  # under the handlers still: a second signal here leaves the last save
+                self.save(self.out / "model_latest.pt")
+                self.writer.flush()
         return self.history
 
 
@@ -346,20 +348,29 @@ def export(checkpoint: str | Path, output: str | Path) -> Path:
     return save(module, manifest, output)
 
 
+class TrainingInterrupted(KeyboardInterrupt):
+    """A second SIGINT / SIGTERM during training: stop at once (``signal``: its name)."""
+
+    def __init__(self, signal_name: str) -> None:
+        super().__init__(signal_name)
+        self.signal = signal_name
+
+
 @contextlib.contextmanager
 def _stop_requests():
     """A list that gets the signal's name on the first SIGINT / SIGTERM (training stops after the
-    iteration in progress); a second one raises KeyboardInterrupt. Off the main thread (where no
-    handler can be set): a list that stays empty."""
+    iteration in progress); a second one raises ``TrainingInterrupted``. Off the main thread (where
+    no handler can be set): a list that stays empty."""
     requests: list[str] = []
     if threading.current_thread() is not threading.main_thread():
         yield requests
         return
 
     def handler(signum, frame):
+        name = signal.Signals(signum).name
         if requests:
-            raise KeyboardInterrupt
-        requests.append(signal.Signals(signum).name)
+            raise TrainingInterrupted(name)
+        requests.append(name)
 
     previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:

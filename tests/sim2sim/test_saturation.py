@@ -29,3 +29,10 @@ def test_samples_at_each_edge_count_for_their_kind_only(tmp_path):
     assert current[:, knee].all()
     plot_saturation({"fast": (tau, omega)}, region, tmp_path / "motors.png", title="synthetic")
     assert (tmp_path / "motors.png").stat().st_size > 10_000
+
+
+def test_no_samples_is_said_not_divided_by():
+    import pytest
+
+    with pytest.raises(ValueError, match="at least one sample"):
+        saturation_figures(np.zeros((0, 12)), np.zeros((0, 12)), MotorRegion())

@@ -304,11 +304,9 @@ def test_the_steps_task_climbs_the_evaluations_course_with_a_height_curriculum()
     assert again.step_level == env.step_level
 
 
-@pytest.mark.parametrize("signals", [1, 2])
-def test_a_signal_stops_training_with_a_whole_checkpoint_and_one_line(tmp_path, signals):
+def test_a_signal_stops_training_with_a_whole_checkpoint_and_one_line(tmp_path):
     """Ctrl-C (or SIGTERM) in ``hound-train``: the iteration in progress finishes, is saved, and the
-    run says where it stands and how to go on, in one line, exit 130; a second Ctrl-C stops at once,
-    the last saved checkpoint standing. No traceback either way."""
+    run says where it stands and how to go on, in one line, exit 130. No traceback."""
     import signal
     import subprocess
     import sys
@@ -323,18 +321,40 @@ def test_a_signal_stops_training_with_a_whole_checkpoint_and_one_line(tmp_path, 
         while not (out / "model_1.pt").exists() and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.2)
         assert (out / "model_1.pt").exists(), proc.communicate(timeout=5)
-        for _ in range(signals):
-            proc.send_signal(signal.SIGINT)
-            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
         proc.kill()
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and len([x for x in stderr.splitlines() if x.strip()]) == 1, stderr
     saved = torch.load(out / "model_latest.pt", map_location="cpu", weights_only=True)["iteration"]
-    if signals == 1:
-        assert f"stopped by SIGINT at iteration {saved}; go on with --resume {out / 'model_latest.pt'}" in stderr, stderr
-        assert f"trained {saved} iterations" in stdout
-    else:
-        assert "interrupted; the last saved checkpoint stands" in stderr
-        assert saved >= 1
+    assert f"stopped by SIGINT at iteration {saved}; go on with --resume {out / 'model_latest.pt'}" in stderr, stderr
+    assert f"trained {saved} iterations" in stdout
+
+
+def test_a_second_signal_stops_at_once_with_its_exit_code(monkeypatch, capsys, tmp_path):
+    """The first signal is a request (training finishes its iteration); a second raises at once,
+    and ``hound-train`` says so in one line with that signal's exit code. Handlers are restored."""
+    import os
+    import signal
+
+    from trainer import runner as runner_mod
+
+    before = signal.getsignal(signal.SIGTERM)
+    with runner_mod._stop_requests() as stop:
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert stop == ["SIGTERM"]
+        with pytest.raises(runner_mod.TrainingInterrupted) as e:
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(1000):  # the handler runs at the next bytecode
+                pass
+        assert e.value.signal == "SIGTERM"
+    assert signal.getsignal(signal.SIGTERM) is before
+
+    def interrupted(self, *a, **k):
+        raise runner_mod.TrainingInterrupted("SIGTERM")
+
+    monkeypatch.setattr(runner_mod.Runner, "train", interrupted)
+    assert main(["--task", "trot", "--num-envs", "2", "--iterations", "1", "--out", str(tmp_path / "run")]) == 143
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "interrupted; the last saved checkpoint stands" in err
