@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 
@@ -77,8 +78,9 @@ def _export(argv: list[str]) -> int:
     return 0
 
 
-SIGNALS = {"SIGINT": 130, "SIGTERM": 143}
-"""Exit codes of a run stopped by a signal (after the iteration in progress, saved): 128 + its number."""
+def _signal_exit_code(name: str) -> int:
+    """A run stopped by signal ``name`` exits 128 + its number (the shells' convention)."""
+    return 128 + signal.Signals[name].value
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -92,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         import torch
 
         from trainer.config import get_task
-        from trainer.runner import Runner
+        from trainer.runner import STOP_SIGNALS, Runner
 
         torch.set_num_threads(max(1, args.torch_threads))
 
@@ -121,10 +123,10 @@ def main(argv: list[str] | None = None) -> int:
         latest = runner.out / "model_latest.pt"
         print(f"trained {done} iterations ({steps} env steps) in {wall:.0f} s "
               f"({steps / max(wall, 1e-9):.0f} env-steps/s); checkpoint {latest}")
-        if runner.stopped_by in SIGNALS:
+        if runner.stopped_by in {s.name for s in STOP_SIGNALS}:
             print(f"hound-train: stopped by {runner.stopped_by} at iteration {runner.iteration}; "
                   f"go on with --resume {latest}", file=sys.stderr)
-            return SIGNALS[runner.stopped_by]
+            return _signal_exit_code(runner.stopped_by)
         return 0
     except HoundError as e:  # TaskConfigError, CheckpointError, BundleError: one line each
         print(f"hound-train: error: {e}", file=sys.stderr)
@@ -132,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as e:  # a second signal (TrainingInterrupted), or Ctrl-C before training started
         print("hound-train: interrupted; the last saved checkpoint stands (the run folder's model_latest.pt, if any)",
               file=sys.stderr)
-        return SIGNALS.get(getattr(e, "signal", "SIGINT"), 130)
+        return _signal_exit_code(getattr(e, "signal", "SIGINT"))
 
 
 if __name__ == "__main__":

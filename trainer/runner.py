@@ -195,8 +195,7 @@ class Runner:
         with _stop_requests() as stop:
             for _ in bar:
                 t0 = time.perf_counter()
-                if stop:
-                    self.stopped_by = stop[0]
+                if stop:  # (its name is taken below)
                     break
                 if max_seconds is not None and t0 - t_start > max_seconds:
                     self.stopped_by = "max_seconds"
@@ -348,6 +347,10 @@ def export(checkpoint: str | Path, output: str | Path) -> Path:
     return save(module, manifest, output)
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""The signals that stop training after the iteration in progress (a second one: at once)."""
+
+
 class TrainingInterrupted(KeyboardInterrupt):
     """A second SIGINT / SIGTERM during training: stop at once (``signal``: its name)."""
 
@@ -372,7 +375,7 @@ def _stop_requests():
             raise TrainingInterrupted(name)
         requests.append(name)
 
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
     try:
         yield requests
     finally:
