@@ -42,7 +42,9 @@ BELT_ACCEL = 1.0  # m/s²: the belt ramps between speeds, as treadmills do
 class TreadmillRun:
     summary: dict
     telemetry: dict
-    motors: dict  # per tick in POLICY: "t" (n,) [s from the run's start], "tau" and "omega" (n, 12) motor space
+    motors: dict  # per tick in POLICY: "tau" and "omega" (n, 12) motor space; "speed" (n,) the index of its
+    # speed where it counts (past the settling, a speed survived), else -1
+    region: MotorRegion  # what the motors' figures were judged against
 
 
 def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity: Fidelity = IDEAL,
@@ -81,8 +83,9 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
     tele = ep.telemetry()
     t = tele["t"][:, 0] - c.t0
     fell_at = next((f["t"] - c.t0 for f in res.faults), None)
-    motors = {"t": np.array([x[0] for x in samples]), "tau": np.array([x[1] for x in samples]).reshape(-1, 12),
-              "omega": np.array([x[2] for x in samples]).reshape(-1, 12)}
+    sample_t = np.array([x[0] for x in samples])
+    motors = {"tau": np.array([x[1] for x in samples]).reshape(-1, 12),
+              "omega": np.array([x[2] for x in samples]).reshape(-1, 12), "speed": np.full(len(samples), -1)}
     region, t_range = fidelity.motor_region or MotorRegion(), (ph.ranges.t_min, ph.ranges.t_max)
     per_speed = []
     for i, v in enumerate(speeds):
@@ -92,15 +95,16 @@ def run(policy: str | Path, speeds: list[float], segment: float = 10.0, fidelity
         entry = {"speed": v, "survived": bool(survived)}
         if mask.sum() > 10:
             entry.update(gait_analysis(tele, b.manifest.gait, mask, b.manifest.nominal_orientation))
-        motor_mask = _segment(motors["t"], start, segment)
-        if survived and motor_mask.sum() > 10:  # (a fall's stumble is no figure of the speed)
+        motor_mask = _segment(sample_t, start, segment) & survived  # (a fall's stumble is no figure of the speed)
+        motors["speed"][motor_mask] = i
+        if motor_mask.sum() > 10:
             entry["motors"] = saturation_figures(motors["tau"][motor_mask], motors["omega"][motor_mask], region,
                                                  t_range)
         per_speed.append(entry)
     summary = {"policy": str(policy), "fidelity": fidelity_name(fidelity), "segment_s": segment, "seed": seed,
                "steered": steer,
                "survived": fell_at is None, "faults": res.faults, "speeds": per_speed}
-    return TreadmillRun(summary, tele, motors)
+    return TreadmillRun(summary, tele, motors, region)
 
 
 def _segment(t: np.ndarray, start: float, segment: float) -> np.ndarray:
@@ -126,11 +130,11 @@ def evaluate(policy: str | Path, speeds: list[float], segment: float, out: Path,
         plot_contacts_and_pitch(r.telemetry, manifest.gait, out / f"treadmill_{name}.png",
                                 title=f"{Path(policy).name} on the treadmill ({name}): {speeds} m/s",
                                 nominal_orientation=manifest.nominal_orientation, contact_source=source)
-        surviving = [(i, v) for i, v in enumerate(speeds) if r.summary["speeds"][i]["survived"]]
-        segments = {f"{v:g} m/s" + (f" (#{i + 1})" if speeds.count(v) > 1 else ""):
-                    _segment(r.motors["t"], WARMUP + i * segment, segment) for i, v in surviving}
-        plot_saturation({k: (r.motors["tau"][m], r.motors["omega"][m]) for k, m in segments.items() if m.any()},
-                        fidelity.motor_region or MotorRegion(), out / f"treadmill_{name}_motors.png",
+        label = {i: f"{v:g} m/s" + (f" (#{i + 1})" if speeds.count(v) > 1 else "") for i, v in enumerate(speeds)}
+        speed_of = r.motors["speed"]
+        plot_saturation({label[i]: (r.motors["tau"][speed_of == i], r.motors["omega"][speed_of == i])
+                         for i in np.unique(speed_of[speed_of >= 0]).tolist()}, r.region,
+                        out / f"treadmill_{name}_motors.png",
                         title=f"{Path(policy).name}: motor torque against speed ({name})")
         t = r.telemetry["t"][:, 0] - r.telemetry["t"][0, 0]
         for i, v in enumerate(speeds):
