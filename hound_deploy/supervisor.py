@@ -89,6 +89,20 @@ def shape_targets(target: np.ndarray, last: np.ndarray | None, lo: np.ndarray, h
     return clamped, (limited != target).any(axis=-1), (clamped != limited).any(axis=-1)
 
 
+def stand_up_target(stand_from: np.ndarray, pose: np.ndarray, progress: float) -> np.ndarray:
+    """The stand-up's joint targets (…, 12) [rad] at ``progress`` ∈ [0, 1]: smoothstep from the
+    pose it started in to ``pose`` (unclamped)."""
+    s = progress * progress * (3 - 2 * progress)
+    return (1 - s) * stand_from + s * pose
+
+
+def tilt_angle(quat_wxyz: np.ndarray, gravity_nominal: np.ndarray) -> np.ndarray:
+    """(n,) [rad] the trunk's tilt from its nominal orientation: the angle between gravity in the
+    body frame of quaternions ``quat_wxyz`` (n, 4) and ``gravity_nominal`` (3,), where it points when
+    nominal (the tilt fault's measure)."""
+    return np.arccos(np.clip(gravity_in_body(quat_wxyz) @ gravity_nominal, -1.0, 1.0))
+
+
 @dataclass
 class Transition:
     tick: int
@@ -114,7 +128,7 @@ class SafetySupervisor:
     def __post_init__(self) -> None:
         if self.locomotion not in NOMINAL_ORIENTATION:
             raise ValueError(f"unknown locomotion mode {self.locomotion!r}; modes are {sorted(NOMINAL_ORIENTATION)}")
-        self._gravity_nominal = gravity_in_body(np.array([NOMINAL_ORIENTATION[self.locomotion]]))[0]
+        self.gravity_nominal = gravity_in_body(np.array([NOMINAL_ORIENTATION[self.locomotion]]))[0]
         self.height_range = self.config.biped_height_range if self.locomotion == "biped" else self.config.height_range
         """[m] the estimated base height allowed in POLICY: the mode's range."""
         self.mode = Mode.DISABLED
@@ -195,8 +209,7 @@ class SafetySupervisor:
         if not state.imu_fresh or not np.isfinite(state.quat_wxyz).all():
             found.append(Fault("stale_imu"))
         else:
-            g = gravity_in_body(state.quat_wxyz[None])[0]  # against where gravity points when nominal
-            tilt = math.acos(min(1.0, max(-1.0, float(g @ self._gravity_nominal))))
+            tilt = float(tilt_angle(state.quat_wxyz[None], self.gravity_nominal)[0])
             if tilt > self.config.max_tilt and not self.put_down:
                 found.append(Fault("tilt", f"beyond {math.degrees(self.config.max_tilt):.0f} deg: "
                                            f"{math.degrees(tilt):.0f} deg"))
@@ -225,7 +238,7 @@ class SafetySupervisor:
             for f in found:
                 self.fault(tick, t, f)
 
-    def _stand_progress(self, t: float) -> float:
+    def stand_progress(self, t: float) -> float:
         """Fraction of the stand-up done at time t [s]."""
         T = self.config.stand_up_time
         return 1.0 if T <= 0 else min(1.0, (t - self._stand_t0) / T)
@@ -244,9 +257,7 @@ class SafetySupervisor:
             q = state.q if np.isfinite(state.q).all() else self.default_pose
             return JointCommand.damping(self.config.damping_kd, q=q)
         if self.mode == Mode.STAND_UP:
-            s = self._stand_progress(t)
-            s = s * s * (3 - 2 * s)  # smoothstep
-            target = (1 - s) * self._stand_from + s * self.default_pose
+            target = stand_up_target(self._stand_from, self.default_pose, self.stand_progress(t))
             clamped = np.clip(target, self.lo, self.hi)
             self.clamped_targets += bool((clamped != target).any())
         else:
@@ -259,7 +270,7 @@ class SafetySupervisor:
         return JointCommand(q=clamped, kp=self.kp.copy(), kd=self.kd.copy())
 
     def enter_policy(self, tick: int, t: float) -> bool:
-        if self.mode == Mode.STAND_UP and self._stand_progress(t) >= 1.0 and not self.latched:
+        if self.mode == Mode.STAND_UP and self.stand_progress(t) >= 1.0 and not self.latched:
             self._go(Mode.POLICY, tick, t, "stand-up done: policy in control")
             self._estimate_valid_t = t  # the estimate's budget starts with the policy
             return True

@@ -103,6 +103,14 @@ def physics_dt() -> float:
     return float(robot.load_mujoco(scene=False).opt.timestep)
 
 
+def episode_fidelity(b: Bundle, fidelity: Fidelity, seed: int | None = None) -> Fidelity:
+    """The fidelity a run of bundle ``b`` gets: the ideal ones take the bundle's trained action
+    latency (``training_like``); ``seed`` replaces the fidelity's (noise, jitter, drops)."""
+    if fidelity in (IDEAL, REFERENCE_FIDELITIES["ideal-reference"]):  # equal, not only the same object: pickled tasks
+        fidelity = dataclasses.replace(training_like(b.manifest, physics_dt()), drivers=fidelity.drivers)
+    return fidelity if seed is None else dataclasses.replace(fidelity, seed=seed)
+
+
 def make_episode(policy: str | Path, duration: float, fidelity: Fidelity = IDEAL, *, seed: int | None = None,
                  scene: Scene | None = None, belt_length: float = 0.0, estimator: bool = False,
                  config: HardwareConfig | None = None, estimator_lag: EstimatorLag | None = None) -> Episode:
@@ -111,10 +119,7 @@ def make_episode(policy: str | Path, duration: float, fidelity: Fidelity = IDEAL
     ``config``: the hardware config (default the shipped one; its miss budgets judge ``Fidelity.replies``);
     ``estimator_lag``: the estimator falls behind as its process does on a loaded host."""
     b = load_bundle(policy)
-    if fidelity is IDEAL or fidelity is REFERENCE_FIDELITIES["ideal-reference"]:  # the bundle's trained latency
-        fidelity = dataclasses.replace(training_like(b.manifest, physics_dt()), drivers=fidelity.drivers)
-    if seed is not None:
-        fidelity = dataclasses.replace(fidelity, seed=seed)
+    fidelity = episode_fidelity(b, fidelity, seed)
     clock = SimClock()
     mode = b.manifest.training.mode if b.manifest.training is not None else "quadruped"
     robot_if = LockstepRobot(clock, b.manifest.control_period, config=config, fidelity=fidelity,

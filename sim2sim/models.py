@@ -136,22 +136,23 @@ class Quantiser:
         self._reply = self.lo[:, cols], self.hi[:, cols], protocol.FIELD_BITS[cols]
 
     def command(self, p, v, kp, kd, t) -> tuple[np.ndarray, ...]:
-        """Motor-space command fields (n,) each as the drivers parse them (bins' lower edges)."""
-        x = np.stack((p, v, kp, kd, t), axis=1)
+        """Motor-space command fields (..., n) each as the drivers parse them (bins' lower edges)."""
+        x = np.stack((p, v, kp, kd, t), axis=-1)
         u = protocol.float_to_uint(x, self.lo, self.hi, protocol.FIELD_BITS)
-        return tuple(protocol.uint_to_float(u, self.lo, self.hi, protocol.FIELD_BITS).T)
+        return tuple(np.moveaxis(protocol.uint_to_float(u, self.lo, self.hi, protocol.FIELD_BITS), -1, 0))
 
     def reply(self, p, v, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Motor state (n,) each as the host decodes a reply (bins' centres)."""
+        """Motor state (..., n) each as the host decodes a reply (bins' centres)."""
         lo, hi, bits = self._reply
-        u = protocol.float_to_uint(np.stack((p, v, t), axis=1), lo, hi, bits)
+        u = protocol.float_to_uint(np.stack((p, v, t), axis=-1), lo, hi, bits)
         x = protocol.uint_to_float(u, lo, hi, bits, centre=True)
-        return x[:, 0], x[:, 1], x[:, 2]
+        return x[..., 0], x[..., 1], x[..., 2]
 
 
 @dataclass
 class ImuNoise:
-    """Gaussian noise (std) and random-walk bias (std per √s) on gyro [rad/s] and accel [m/s²]."""
+    """Gaussian noise (std) and random-walk bias (std per √s) on gyro [rad/s] and accel [m/s²], per
+    IMU: readings (3,) of one, or (n, 3) of n IMUs (each its own bias, from the first ``apply``)."""
 
     gyro_std: float = 0.01
     accel_std: float = 0.05
@@ -161,15 +162,17 @@ class ImuNoise:
 
     def __post_init__(self) -> None:
         self._rng = np.random.default_rng(self.seed)
-        self.gyro_bias = np.zeros(3)
-        self.accel_bias = np.zeros(3)
+        self.gyro_bias: np.ndarray | None = None
+        self.accel_bias: np.ndarray | None = None
 
     def apply(self, gyro: np.ndarray, accel: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        r = self._rng
-        self.gyro_bias += r.normal(0, self.gyro_bias_walk * np.sqrt(dt), 3)
-        self.accel_bias += r.normal(0, self.accel_bias_walk * np.sqrt(dt), 3)
-        return (gyro + self.gyro_bias + r.normal(0, self.gyro_std, 3),
-                accel + self.accel_bias + r.normal(0, self.accel_std, 3))
+        r, shape = self._rng, np.shape(gyro)
+        if self.gyro_bias is None:
+            self.gyro_bias, self.accel_bias = np.zeros(shape), np.zeros(shape)
+        self.gyro_bias += r.normal(0, self.gyro_bias_walk * np.sqrt(dt), shape)
+        self.accel_bias += r.normal(0, self.accel_bias_walk * np.sqrt(dt), shape)
+        return (gyro + self.gyro_bias + r.normal(0, self.gyro_std, shape),
+                accel + self.accel_bias + r.normal(0, self.accel_std, shape))
 
 
 @dataclass(frozen=True)

@@ -20,12 +20,16 @@ from pathlib import Path
 
 import numpy as np
 
-from hound_deploy.errors import HoundInputError
+from hound_deploy.clock import SimClock
 from hound_deploy.commands import CommandSchedule
+from hound_deploy.errors import HoundInputError
 from hound_deploy.robot import TRUNK_BODY
-from hound_deploy.supervisor import Mode
+from hound_deploy.supervisor import Mode, SupervisorConfig
 from sim2sim.actuator_params import ActuatorParams
-from sim2sim.episode import FIDELITIES, NAMED_FIDELITIES, fall_reason, make_episode, named_fidelity
+from sim2sim.batch_loop import BatchController
+from sim2sim.batch_robot import RobotBatch
+from sim2sim.episode import (FALL_HEIGHT, FIDELITIES, NAMED_FIDELITIES, STAND_UP_S, episode_fidelity, fall_reason,
+                             load_bundle, make_episode, named_fidelity)
 from sim2sim.lockstep import Fidelity
 from sim2sim.models import MotorRegion
 from sim2sim.saturation import at_limits
@@ -79,34 +83,21 @@ def episode_seed(seed: int, index: int) -> int:
     return 4 * (seed * 100_000 + index)
 
 
-def run_episode(policy: str, command: tuple[float, float, float], fidelity: Fidelity, seed: int,
-                duration: float, scene: Scene | None = None, estimator: bool = False) -> dict:
-    """One episode at one command; the measures of the module docstring."""
-    ep = make_episode(policy, WARMUP + duration, fidelity, seed=seed, scene=scene, estimator=estimator)
-    ph, c, period = ep.robot.physics, ep.controller, ep.bundle.manifest.control_period
-    region = fidelity.motor_region or MotorRegion()
-    t_lo, t_hi = ph.ranges.t_min, ph.ranges.t_max
-    mass = float(ph.model.body_subtreemass[ph.model.body(TRUNK_BODY).id])  # robot + payload [kg]
-    rows: list[tuple] = []  # vx, vy, wz, speed over ground, power, at current limit, at voltage limit
-    fell: list[str] = []
+def _rows(v_body: np.ndarray, qvel: np.ndarray, tau: np.ndarray, omega: np.ndarray, region: MotorRegion,
+          t_range: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(k, 7) measured rows of k robots: v_x, v_y [m/s] and ω_z [rad/s] (body frame: the free joint's
+    angular velocity is the body's), speed over ground [m/s], mechanical power Σ|τ_m ω_m| [W], any motor
+    at its current limit, any at its voltage limit."""
+    current, voltage = at_limits(tau, omega, region, t_range)
+    return np.column_stack([v_body[:, 0], v_body[:, 1], qvel[:, 5], np.hypot(qvel[:, 0], qvel[:, 1]),
+                            np.abs(tau * omega).sum(axis=1), current.any(axis=1), voltage.any(axis=1)])
 
-    def hook() -> str | None:
-        reason = fall_reason(ep)
-        if reason:
-            fell.append(reason)
-            return reason
-        if ep.elapsed() >= WARMUP + SETTLE and c.supervisor.mode == Mode.POLICY:
-            v = ph.truth()["velocity_body"]
-            tau, omega = ph.motor_tau, ph.motor_vel
-            current, voltage = at_limits(tau, omega, region, (t_lo, t_hi))
-            rows.append((v[0], v[1], ph.data.qvel[5], math.hypot(*ph.data.qvel[0:2]), float(np.abs(tau * omega).sum()),
-                         current.any(), voltage.any()))
-        return None
 
-    schedule = CommandSchedule(np.array([0.0, WARMUP]), np.array([[0.0, 0.0, 0.0], command]))
-    c.run(WARMUP + duration, schedule, should_stop=hook, damp_time=0.0)
-    out = {"command": list(command), "seed": seed, "survived": not fell, "fall": fell[0] if fell else None,
-           "fall_s": ep.elapsed() - WARMUP if fell else None, "measured_s": len(rows) * period}
+def _summary(command, seed: int, fell: str | None, fall_s: float | None, rows: list, period: float,
+             mass: float) -> dict:
+    """One episode's measures (module docstring) from its rows (``_rows``), the same for either engine."""
+    out = {"command": list(command), "seed": seed, "survived": fell is None, "fall": fell,
+           "fall_s": fall_s, "measured_s": len(rows) * period}
     if not rows:
         return out | {"error": None, "rmse": None, "distance_m": 0.0, "cost_of_transport": None,
                       "torque_limit_time": None, "speed_limit_time": None}
@@ -120,6 +111,74 @@ def run_episode(policy: str, command: tuple[float, float, float], fidelity: Fide
         "cost_of_transport": float(a[:, 4].sum() * period / (mass * G * distance)) if distance >= MIN_DISTANCE else None,
         "torque_limit_time": float(a[:, 5].mean()), "speed_limit_time": float(a[:, 6].mean()),
     }
+
+
+def _trunk_mass(model) -> float:
+    """[kg] robot + payload."""
+    return float(model.body_subtreemass[model.body(TRUNK_BODY).id])
+
+
+def run_episode(policy: str, command: tuple[float, float, float], fidelity: Fidelity, seed: int,
+                duration: float, scene: Scene | None = None, estimator: bool = False) -> dict:
+    """One episode at one command on the lockstep deploy loop; the measures of the module docstring."""
+    ep = make_episode(policy, WARMUP + duration, fidelity, seed=seed, scene=scene, estimator=estimator)
+    ph, c, period = ep.robot.physics, ep.controller, ep.bundle.manifest.control_period
+    region, t_range = fidelity.motor_region or MotorRegion(), (ph.ranges.t_min, ph.ranges.t_max)
+    rows: list[np.ndarray] = []
+    fell: list[str] = []
+
+    def hook() -> str | None:
+        reason = fall_reason(ep)
+        if reason:
+            fell.append(reason)
+            return reason
+        if ep.elapsed() >= WARMUP + SETTLE and c.supervisor.mode == Mode.POLICY:
+            rows.append(_rows(ph.truth()["velocity_body"][None], ph.data.qvel[None], ph.motor_tau[None],
+                              ph.motor_vel[None], region, t_range)[0])
+        return None
+
+    schedule = CommandSchedule(np.array([0.0, WARMUP]), np.array([[0.0, 0.0, 0.0], command]))
+    c.run(WARMUP + duration, schedule, should_stop=hook, damp_time=0.0)
+    return _summary(command, seed, fell[0] if fell else None, ep.elapsed() - WARMUP if fell else None, rows, period,
+                    _trunk_mass(ph.model))
+
+
+def run_batch(policy: str, commands: list[tuple[float, float, float]], fidelity: Fidelity, seeds: list[int],
+              duration: float, scene: Scene | None = None) -> list[dict]:
+    """``run_episode`` for every command at once, one robot each, on ``RobotBatch`` and the
+    ``BatchController`` (their docstrings: what they model and what not); the batch's draws are
+    seeded by ``seeds[0]``, each episode's result labelled with its own seed."""
+    b = load_bundle(policy)
+    n = len(commands)
+    f = episode_fidelity(b, fidelity, seeds[0])
+    mode = b.manifest.training.mode if b.manifest.training is not None else "quadruped"
+    robots = RobotBatch(n, b.manifest.control_period, f, f.seed, scene=scene, stance=mode, nthread=1)
+    clock = SimClock()
+    c = BatchController(robots, b, clock, SupervisorConfig(stand_up_time=STAND_UP_S[mode]))
+    ph, period = robots.physics, b.manifest.control_period
+    region, t_range = f.motor_region or MotorRegion(), (ph.ranges.t_min, ph.ranges.t_max)
+    command = np.asarray(commands, float).reshape(n, 3)
+    rows: list[list[np.ndarray]] = [[] for _ in range(n)]
+    fell: list[str | None] = [None] * n
+    fall_s: list[float | None] = [None] * n
+
+    def hook(elapsed: float) -> np.ndarray:
+        ended = c.live & (c.latched | (robots.trunk_over_feet() < FALL_HEIGHT))
+        for i in np.flatnonzero(ended):
+            fault = c.faults[i]
+            fell[i], fall_s[i] = ("fault: " + fault.reason) if fault is not None else "fell", elapsed - WARMUP
+        live = np.flatnonzero(c.live & ~ended)
+        if elapsed >= WARMUP + SETTLE and c.supervisor.mode == Mode.POLICY and len(live):
+            new = _rows(robots.velocity_body()[live], robots.qvel[live], robots.motor_tau[live], robots.motor_vel[live],
+                        region, t_range)
+            for i, row in zip(live, new):
+                rows[i].append(row)
+        return ended
+
+    zero = np.zeros((n, 3))
+    c.run(WARMUP + duration, lambda elapsed: command if elapsed >= WARMUP else zero, hook)
+    mass = _trunk_mass(ph.model)
+    return [_summary(tuple(command[i]), seeds[i], fell[i], fall_s[i], rows[i], period, mass) for i in range(n)]
 
 
 def aggregate(episodes: list[dict]) -> dict:

@@ -1,0 +1,243 @@
+"""``RobotBatch``: n lockstep robots of one fidelity stepped together on ``mujoco.batch``.
+
+The batched twin of ``sim2sim.lockstep.LockstepRobot`` (the reference for single runs): the same
+``HoundPhysics`` model with the drivers inside MuJoCo, one ``Batch.rollout`` call per control
+period for all robots, the fidelity's models applied over arrays of robots at the points they act:
+
+- action latency (± jitter, drops) picks per physics step and robot which written command the
+  drivers hold (``Delay``'s rule over write numbers), so a period's controls are (n, nstep, nu);
+- the motor operating region: a robot whose period left it runs that period again from its
+  start on the per-step law (``HoundPhysics``'s rerun), the others are not touched;
+- readings delayed (± jitter, drops) per robot, the IMU's period mean, its noise and bias walk,
+  CAN quantisation of commands and replies, encoder noise.
+
+Not modelled here (``UNSUPPORTED``: a fidelity that needs them is refused with one line, run it on
+the lockstep robot): reply faults, the gyro's output lag, the drivers' per-step Python law,
+pushes, treadmill belts. Random draws are the batch's own (one generator for all robots), so a
+faithful robot here and its lockstep twin see other noise: their results agree in distribution.
+
+Shapes: n robots; motor and joint arrays (n, 12), IMU (n, 3) / quaternions (n, 4) wxyz.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from hound_deploy import robot
+from hound_deploy.errors import HoundInputError
+from hw.config import HardwareConfig, TransmissionConfig, load_config
+from sim2sim.lockstep import Fidelity
+from sim2sim.models import ImuNoise, Quantiser
+from sim2sim.physics import HoundPhysics
+from sim2sim.terrain import Scene
+
+_CTRL = int(mujoco.mjtState.mjSTATE_CTRL)
+_RECORD = ("qpos", "qvel", "sensordata")
+_SAVED = ("qpos", "qvel", "qacc_warmstart", "time")
+"""The state a period is run again from (no actuator activations, mocap or plugins in this model)."""
+
+
+def unsupported(f: Fidelity) -> list[str]:
+    """The fidelity's models this batch does not run (module docstring); empty if it runs them all."""
+    missing = []
+    if f.replies is not None:
+        missing.append("reply faults (Fidelity.replies)")
+    if f.params is not None and f.params.gyro_lag > 0:
+        missing.append("the gyro's output lag")
+    if f.drivers != "mujoco":
+        missing.append(f"drivers={f.drivers!r} (the per-step reference)")
+    return missing
+
+
+@dataclass
+class BatchReading:
+    """What the n robots' loops read at a tick: joint space, body/IMU frame, SI units."""
+
+    q: np.ndarray  # (n, 12) rad
+    dq: np.ndarray  # (n, 12) rad/s
+    tau: np.ndarray  # (n, 12) N·m
+    quat_wxyz: np.ndarray  # (n, 4)
+    gyro: np.ndarray  # (n, 3) rad/s
+    accel: np.ndarray  # (n, 3) m/s²
+
+
+class RobotBatch:
+    """n robots at ``fidelity`` on one scene, each starting in the ``stance`` mode's nominal stance."""
+
+    def __init__(self, n: int, control_period: float, fidelity: Fidelity, seed: int = 0, *,
+                 scene: Scene | None = None, stance: str = "quadruped", config: HardwareConfig | None = None,
+                 nthread: int = 0) -> None:
+        missing = unsupported(fidelity)
+        if missing:
+            raise HoundInputError(f"the batched robots do not model {', '.join(missing)}: run it on the lockstep robot")
+        self.n, self.fidelity = n, f = n, fidelity
+        config = config or load_config()
+        if not f.transmission:  # each motor drives its own joint, as LockstepRobot
+            config = dataclasses.replace(config, transmission=TransmissionConfig(coupling=((1, 0, 0), (0, 1, 0), (0, 0, 1))))
+        self.physics = ph = HoundPhysics(config, motor_region=f.motor_region, scene=scene, drivers="mujoco",
+                                         stance=stance, params=f.params)
+        m = self.model = ph.model
+        self.transmission = ph.transmission
+        self.steps = max(1, int(round(control_period / ph.dt)))
+        self.period_s = self.steps * ph.dt
+        self.batch = b = mujoco.batch.Batch(m, n, nthread=nthread, persistent=True)
+        self._state = {name: b.bind(name) for name in _SAVED}
+        self._state["qpos"][:] = ph.data.qpos
+        self._state["qvel"][:] = ph.data.qvel
+        b.forward()
+        self._ctrl, self._xmat, self._geom_xpos = b.bind("ctrl"), b.bind("xmat"), b.bind("geom_xpos")
+        self._iq, self._iv = robot.qpos_indices(m), robot.dof_indices(m)
+        self._trunk = m.body(robot.TRUNK_BODY).id
+        self.foot_geoms = np.array([m.geom(f"{leg}_foot_geom").id for leg in robot.LEG_NAMES])
+        self._sensor = ph._sensor
+        self._rng = np.random.default_rng(seed)
+        self._quantiser = Quantiser(ph.ranges)
+        self._imu_noise = None if f.imu_noise is None else dataclasses.replace(f.imu_noise, seed=seed + 3)
+        # a period's records (per step), and the newest ``obs_delay + 1`` of them per robot
+        sd = b.bind("sensordata")
+        self.motor_pos = np.tile(ph.motor_pos, (n, 1))
+        self.motor_vel = np.tile(ph.motor_vel, (n, 1))
+        self.motor_tau = np.zeros((n, 12))
+        window = f.obs_delay + 1
+        self._hist = {"pos": np.repeat(self.motor_pos[:, None], window, 1), "vel": np.repeat(self.motor_vel[:, None], window, 1),
+                      "tau": np.zeros((n, window, 12)), "quat": np.repeat(sd[:, None, self._sensor["imu_quat"]], window, 1)}
+        self._reading_held: dict | None = None
+        self._imu_mean: tuple[np.ndarray, np.ndarray] | None = None
+        self._gyro_now, self._accel_now = sd[:, self._sensor["imu_gyro"]].copy(), sd[:, self._sensor["imu_acc"]].copy()
+        self._writes = 0
+        self._steps_done = 0
+        self._ring = f.action_delay // self.steps + 3  # writes the latency can still reach (drops aside)
+        self._held = np.zeros((self._ring, n, 12, 5))  # the last writes' motor setpoints
+        self._version = np.ones(n, dtype=np.intp)  # the write each robot's drivers held at the last step
+        self._rows = np.arange(n)
+
+    # --- the loop's side ------------------------------------------------------------------------
+    def read(self) -> BatchReading:
+        """Every robot's reading, as ``LockstepRobot.read`` makes one (its delay drawn per robot)."""
+        f, rng, n, h = self.fidelity, self._rng, self.n, self._hist
+        window = f.obs_delay + 1
+        d = rng.integers(f.obs_delay - f.obs_jitter, f.obs_delay + 1, n) if f.obs_jitter else np.full(n, f.obs_delay)
+        at = window - 1 - d
+        sample = {k: v[self._rows, at] for k, v in h.items()}
+        if self._reading_held is not None and f.drop:  # a lost sample: the last delivered one is held
+            lost = rng.random(n) < f.drop
+            for k, v in sample.items():
+                v[lost] = self._reading_held[k][lost]
+        self._reading_held = sample
+        gyro, accel = self._imu_mean if self._imu_mean is not None else (self._gyro_now, self._accel_now)
+        if self._imu_noise is not None:
+            gyro, accel = self._imu_noise.apply(gyro, accel, self.period_s)
+        pos, vel, tau = sample["pos"], sample["vel"], sample["tau"]
+        if f.quantise:
+            pos, vel, tau = self._quantiser.reply(pos, vel, tau)
+        tr = self.transmission
+        q = tr.to_joint_position(pos)
+        if f.encoder_noise:
+            q = q + rng.normal(0, f.encoder_noise, q.shape)
+        return BatchReading(q, tr.to_joint_velocity(vel), tr.to_joint_torque(tau), sample["quat"].copy(),
+                            np.array(gyro), np.array(accel))
+
+    def write(self, q: np.ndarray, dq: np.ndarray, kp: np.ndarray, kd: np.ndarray, tau: np.ndarray,
+              live: np.ndarray | None = None) -> None:
+        """Joint commands (n, 12) each; then one control period of physics for the ``live`` robots
+        (indices; None: all): the others stand still where they are."""
+        fields = self.transmission.command_to_motor(q, dq, kp, kd, tau)
+        if self.fidelity.quantise:
+            fields = self._quantiser.command(*fields)
+        self._writes += 1
+        self._held[self._writes % self._ring] = np.stack(fields, axis=-1)
+        version = self._versions()
+        setpoints = self._held[version % self._ring, self._rows[:, None]]  # (n, nstep, 12, 5)
+        ids = self._rows if live is None else np.asarray(live, dtype=np.intp)
+        if len(ids):
+            self._period(ids, setpoints[ids])
+        self._steps_done += self.steps
+
+    def _versions(self) -> np.ndarray:
+        """(n, nstep): the write each robot's drivers hold at each step of this period
+        (``Delay``: the write of ``delay`` steps before, a lost sample holding the last one)."""
+        f, rng, n = self.fidelity, self._rng, self.n
+        out = np.empty((n, self.steps), dtype=np.intp)
+        oldest = self._writes - self._ring + 1
+        for k in range(self.steps):
+            s = self._steps_done + k
+            d = rng.integers(f.action_delay - f.action_jitter, f.action_delay + 1, n) if f.action_jitter else f.action_delay
+            v = np.maximum(s - d, 0) // self.steps + 1
+            if f.drop:
+                v = np.where(rng.random(n) < f.drop, self._version, v)
+            self._version = np.maximum(v, oldest)
+            out[:, k] = self._version
+        return out
+
+    def _period(self, ids: np.ndarray, setpoints: np.ndarray) -> None:
+        """One control period for robots ``ids`` on their per-step setpoints (k, nstep, 12, 5)."""
+        ph, region, tr = self.physics, self.fidelity.motor_region, self.transmission
+        saved = {name: v[ids].copy() for name, v in self._state.items()} if region is not None else None
+        control = ph.driver_controls(setpoints)
+        rec = self.batch.rollout(self.steps, control=control, control_spec=_CTRL, record=_RECORD, ids=ids)
+        pos, vel = tr.to_motor_position(rec["qpos"][..., self._iq]), tr.to_motor_velocity(rec["qvel"][..., self._iv])
+        pos_before = np.concatenate([self.motor_pos[ids, None], pos[:, :-1]], axis=1)
+        vel_before = np.concatenate([self.motor_vel[ids, None], vel[:, :-1]], axis=1)
+        tau = ph._driver_torque(*np.moveaxis(setpoints, -1, 0), pos_before, vel_before)
+        sensors = rec["sensordata"]
+        if region is not None:
+            lo, hi = region.bounds(vel_before)
+            out = ~((tau >= lo - 1e-9) & (tau <= hi + 1e-9)).all(axis=(1, 2))
+            if out.any():  # those robots' periods again, from their start, on the per-step law
+                pos[out], vel[out], tau[out], sensors[out] = self._rerun(
+                    ids[out], setpoints[out], {k: v[out] for k, v in saved.items()}, sensors.shape[-1])
+        self.motor_pos[ids], self.motor_vel[ids], self.motor_tau[ids] = pos[:, -1], vel[:, -1], tau[:, -1]
+        window = self._hist["pos"].shape[1]
+        s = self._sensor
+        for key, new in (("pos", pos), ("vel", vel), ("tau", tau), ("quat", sensors[..., s["imu_quat"]])):
+            self._hist[key][ids] = np.concatenate([self._hist[key][ids], new], axis=1)[:, -window:]
+        gyro, accel = sensors[..., s["imu_gyro"]], sensors[..., s["imu_acc"]]
+        if self._imu_mean is None:
+            self._imu_mean = (self._gyro_now.copy(), self._accel_now.copy())
+        self._imu_mean[0][ids], self._imu_mean[1][ids] = gyro.mean(axis=1), accel.mean(axis=1)
+
+    def _rerun(self, ids: np.ndarray, setpoints: np.ndarray, saved: dict, nsensor: int) -> tuple[np.ndarray, ...]:
+        """The per-step law (``HoundPhysics.step`` with the motor region) for robots ``ids`` from
+        their ``saved`` states: the period's records (motor pos, vel, tau (k, nstep, 12), sensors)."""
+        ph, region, tr, b = self.physics, self.fidelity.motor_region, self.transmission, self.batch
+        for name, v in saved.items():
+            self._state[name][ids] = v
+        ia, pd = robot.actuator_indices(self.model), ph._pd
+        p_now, v_now = self.motor_pos[ids].copy(), self.motor_vel[ids].copy()
+        sd = b.bind("sensordata")
+        k_ids = len(ids)
+        pos, vel, tau = (np.empty((k_ids, self.steps, 12)) for _ in range(3))
+        sensors = np.empty((k_ids, self.steps, nsensor))
+        for k in range(self.steps):
+            t = region.limit(ph._driver_torque(*np.moveaxis(setpoints[:, k], -1, 0), p_now, v_now), v_now)
+            ctrl = self._ctrl[ids]
+            ctrl[:, ia], ctrl[:, pd[0]], ctrl[:, pd[1]] = t, 0.0, 0.0
+            self._ctrl[ids] = ctrl
+            b.step(ids=ids)
+            p_now = tr.to_motor_position(self._state["qpos"][ids][:, self._iq])
+            v_now = tr.to_motor_velocity(self._state["qvel"][ids][:, self._iv])
+            pos[:, k], vel[:, k], tau[:, k], sensors[:, k] = p_now, v_now, t, sd[ids]
+        return pos, vel, tau, sensors
+
+    # --- truth ----------------------------------------------------------------------------------
+    def velocity_body(self) -> np.ndarray:
+        """(n, 3) [m/s] base velocity over the ground in the body frame."""
+        rot = self._xmat[:, self._trunk].reshape(-1, 3, 3)
+        return np.einsum("nji,nj->ni", rot, self._state["qvel"][:, 0:3])
+
+    @property
+    def qpos(self) -> np.ndarray:
+        return self._state["qpos"]
+
+    @property
+    def qvel(self) -> np.ndarray:
+        return self._state["qvel"]
+
+    def trunk_over_feet(self) -> np.ndarray:
+        """(n,) [m] the trunk's height over its feet' mean height (``episode.fall_reason``'s measure)."""
+        return self._state["qpos"][:, 2] - self._geom_xpos[:, self.foot_geoms, 2].mean(axis=1)
