@@ -12,6 +12,7 @@ from pathlib import Path
 from hound_deploy import timebase
 from hound_deploy.errors import HoundError, HoundInputError
 from hound_deploy.training_contract import MODES
+from sim2sim.sweep import BATCH_ROBOTS
 
 
 def eval_parser() -> argparse.ArgumentParser:
@@ -61,7 +62,7 @@ def eval_parser() -> argparse.ArgumentParser:
     k.add_argument("--seed", type=int, default=0, help="battery seed: commands and noise (default %(default)s)")
     k.add_argument("--out", default="eval_out")
     _fidelity_file_arg(k)
-    _runner_args(k)
+    _runner_args(k, "the episodes")
     s = sub.add_parser("steps", help="three consecutive steps per height and speed: Max-Height",
                        description="Trials of climbing three consecutive steps of one height at a forward command, "
                                    "ideal and faithful; Max-Height per speed = highest height whose success rate "
@@ -93,7 +94,7 @@ def eval_parser() -> argparse.ArgumentParser:
     w.add_argument("--payload", default="0", metavar="KG[,KG...]", help="trunk payloads (default %(default)s)")
     _track_args(w)
     w.add_argument("--out", default="eval_out")
-    _runner_args(w)
+    _runner_args(w, "the episodes")
     c = sub.add_parser("scorecard", help="a small battery of every scenario with pass/fail gates; index.html",
                        description="Treadmill, push, velocity tracking and steps at small sizes (a few minutes on "
                                    "two cores), ideal and faithful; JSON, PNGs and an index.html report with the "
@@ -104,7 +105,7 @@ def eval_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--out", default="scorecard")
     _fidelity_file_arg(c)
-    _runner_args(c)
+    _runner_args(c, "its tracking battery")
     a = sub.add_parser("analyze", help="the treadmill measures from a hound-deploy --log MCAP file",
                        description="Stance times vs the desirable range, contact-schedule agreement, pitch and "
                                    "speed tracking from a run log (simulated or real robot); JSON + PNG.")
@@ -139,10 +140,16 @@ def eval_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _runner_args(p: argparse.ArgumentParser) -> None:
+def _runner_args(p: argparse.ArgumentParser, batched: str | None = None) -> None:
+    """``batched``: what of the scenario runs batched (adds ``--batch``)."""
     p.add_argument("--workers", type=int, default=2, help="local processes (default %(default)s; 1: in this process)")
     p.add_argument("--ray", default=None, metavar="ADDRESS",
                    help="run the episodes on Ray instead: 'local', 'auto' or HOST:PORT (needs the [ray] extra)")
+    if batched:
+        p.add_argument("--batch", type=int, default=None, metavar="N",
+                       help=f"{batched}: N robots a run on the batched loop (sim2sim.batch_loop; default "
+                            f"{BATCH_ROBOTS}, without --estimator); 0: each episode on its own lockstep deploy "
+                            "Controller (the reference; with --estimator always)")
 
 
 def _fidelity_file_arg(p: argparse.ArgumentParser) -> None:
@@ -273,7 +280,10 @@ def _runner(args):
             import ray  # noqa: F401
         except ImportError:
             raise HoundInputError("--ray needs Ray: pip install -e '.[ray]'") from None
-    return Runner(args.workers, args.ray)
+    batch = getattr(args, "batch", None)
+    if batch is None:
+        batch = 0 if getattr(args, "estimator", False) else BATCH_ROBOTS
+    return Runner(args.workers, args.ray, batch)
 
 
 def _policies(paths: list[str]) -> list[str]:
@@ -392,7 +402,7 @@ def _sweep(args) -> int:
     out = Path(args.out)
     path = _write(out, "sweep", {"scenario": "sweep", "episodes": config.episodes, "duration_s": config.duration,
                                  "conditions": rows})
-    keys = ["policy", "fidelity", "fidelity_file", "terrain", "payload_kg", "seed", "survival"]
+    keys = ["policy", "fidelity", "fidelity_file", "terrain", "payload_kg", "seed", "engine", "survival"]
     with open(out / "sweep.csv", "w", newline="") as f:
         wr = csv.writer(f)
         wr.writerow(keys + [f"error_{k}" for k in AXES] + ["cost_of_transport"])

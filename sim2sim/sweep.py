@@ -22,16 +22,36 @@ from tqdm import tqdm
 from hound_deploy.errors import HoundInputError
 
 
+BATCH_ROBOTS = 64
+"""Robots a batched run holds by default (``hound-eval --batch``): past ~50 the per-tick Python is
+a small share of the physics; smaller runs keep the progress bar moving and both workers busy."""
+
+
 @dataclass(frozen=True)
 class Runner:
     """Where episodes run: ``workers`` local processes (1: in this process), or Ray at ``ray_address``."""
 
     workers: int = 2
     ray_address: str | None = None
+    batch: int = 0
+    """Robots per batched run where a scenario has one (``sim2sim.batch_loop``: many robots per
+    MuJoCo call and one policy call per tick); 0: every episode on its own lockstep robot."""
 
     def __post_init__(self) -> None:
         if self.workers < 1:
             raise HoundInputError(f"workers must be >= 1, got {self.workers}")
+        if self.batch < 0:
+            raise HoundInputError(f"batch must be >= 0 robots, got {self.batch}")
+
+    @property
+    def engine(self) -> str:
+        """How the episodes run, for reports."""
+        return f"batched ({self.batch} robots a run)" if self.batch else "lockstep"
+
+    @property
+    def physics_threads(self) -> int:
+        """MuJoCo threads per batched run: every CPU in this process alone, else one per worker."""
+        return 0 if self.workers == 1 and self.ray_address is None else 1
 
 
 def run_all(fn: Callable[..., Any], tasks: Sequence[dict], runner: Runner = Runner(), desc: str = "episodes") -> list:

@@ -27,7 +27,7 @@ from hound_deploy.robot import TRUNK_BODY
 from hound_deploy.supervisor import Mode, SupervisorConfig
 from sim2sim.actuator_params import ActuatorParams
 from sim2sim.batch_loop import BatchController
-from sim2sim.batch_robot import RobotBatch
+from sim2sim.batch_robot import RobotBatch, unsupported
 from sim2sim.episode import (FALL_HEIGHT, FIDELITIES, NAMED_FIDELITIES, STAND_UP_S, episode_fidelity, fall_reason,
                              load_bundle, make_episode, named_fidelity)
 from sim2sim.lockstep import Fidelity
@@ -144,15 +144,16 @@ def run_episode(policy: str, command: tuple[float, float, float], fidelity: Fide
 
 
 def run_batch(policy: str, commands: list[tuple[float, float, float]], fidelity: Fidelity, seeds: list[int],
-              duration: float, scene: Scene | None = None) -> list[dict]:
+              duration: float, scene: Scene | None = None, nthread: int = 0) -> list[dict]:
     """``run_episode`` for every command at once, one robot each, on ``RobotBatch`` and the
     ``BatchController`` (their docstrings: what they model and what not); the batch's draws are
-    seeded by ``seeds[0]``, each episode's result labelled with its own seed."""
+    seeded by ``seeds[0]``, each episode's result labelled with its own seed; ``nthread``: MuJoCo's
+    threads (0: every CPU)."""
     b = load_bundle(policy)
     n = len(commands)
     f = episode_fidelity(b, fidelity, seeds[0])
     mode = b.manifest.training.mode if b.manifest.training is not None else "quadruped"
-    robots = RobotBatch(n, b.manifest.control_period, f, f.seed, scene=scene, stance=mode, nthread=1)
+    robots = RobotBatch(n, b.manifest.control_period, f, f.seed, scene=scene, stance=mode, nthread=nthread)
     clock = SimClock()
     c = BatchController(robots, b, clock, SupervisorConfig(stand_up_time=STAND_UP_S[mode]))
     ph, period = robots.physics, b.manifest.control_period
@@ -214,22 +215,47 @@ class Condition:
 
 
 def battery(conditions: list[Condition], config: TrackConfig, runner: Runner = Runner()) -> list[dict]:
-    """Every condition's episodes on ``runner`` (one pool for all); per condition its label, the
-    aggregate and the episodes. The commands depend only on the seed, so conditions that share a
+    """Every condition's episodes on ``runner`` (one pool for all; batched where ``runner.batch`` and
+    the batch models the fidelity, else each on the lockstep ``Controller``); per condition its label,
+    the engine, the aggregate and the episodes. The commands depend only on the seed, so conditions that share a
     seed see the same commands."""
     for cond in conditions:
         if cond.fidelity not in NAMED_FIDELITIES:
             raise HoundInputError(f"unknown fidelity {cond.fidelity!r}; known: {sorted(NAMED_FIDELITIES)}")
+    if runner.batch and config.estimator:
+        raise HoundInputError("the batched battery runs without the state estimator: leave out --batch or --estimator")
     tasks = []
     for cond, i in itertools.product(conditions, range(config.episodes)):
         seed = episode_seed(cond.seed, i)
         tasks.append({"policy": cond.policy, "command": config.ranges.sample(np.random.default_rng(seed)),
                       "fidelity": named_fidelity(cond.fidelity, cond.params), "seed": seed, "duration": config.duration,
                       "scene": cond.scene, "estimator": config.estimator})
-    results = run_all(run_episode, tasks, runner, desc="track")
+    batched = [bool(runner.batch) and not unsupported(t["fidelity"]) for t in tasks]
+    results: list = [None] * len(tasks)
+    for on, run in ((True, lambda ts: _run_batched(ts, runner)), (False, lambda ts: run_all(run_episode, ts, runner, desc="track"))):
+        index = [i for i, b in enumerate(batched) if b == on]
+        for i, r in zip(index, run([tasks[i] for i in index])):
+            results[i] = r
     n = config.episodes
-    return [{**cond.label(), **aggregate(results[k * n:(k + 1) * n]), "runs": results[k * n:(k + 1) * n]}
+    return [{**cond.label(), "engine": runner.engine if batched[k * n] else "lockstep",
+             **aggregate(results[k * n:(k + 1) * n]), "runs": results[k * n:(k + 1) * n]}
             for k, cond in enumerate(conditions)]
+
+
+def _run_batched(tasks: list[dict], runner: Runner) -> list[dict]:
+    """``run_episode``'s tasks as batched runs of up to ``runner.batch`` robots (consecutive tasks of
+    one policy, fidelity and scene share a run); results in task order."""
+    chunks: list[dict] = []
+    for t in tasks:
+        c = chunks[-1] if chunks else None
+        if (c is None or len(c["commands"]) >= runner.batch or
+                any(c[k] != t[k] for k in ("policy", "fidelity", "duration", "scene"))):
+            c = {k: t[k] for k in ("policy", "fidelity", "duration", "scene")} | {
+                "commands": [], "seeds": [], "nthread": runner.physics_threads}
+            chunks.append(c)
+        c["commands"].append(t["command"])
+        c["seeds"].append(t["seed"])
+    return [r for chunk in run_all(run_batch, chunks, runner, desc=f"track ({runner.batch} robots a run)") for r in chunk]
 
 
 def transfer(ideal: dict, faithful: dict) -> dict:
