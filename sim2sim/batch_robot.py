@@ -115,6 +115,8 @@ class RobotBatch:
         self._held = np.zeros((self._ring, n, 12, 5))  # the last writes' motor setpoints
         self._version = np.ones(n, dtype=np.intp)  # the write each robot's drivers held at the last step
         self._rows = np.arange(n)
+        self.reruns = 0
+        """Robot-periods run again on the per-step law because the motor region bounded them."""
 
     # --- the loop's side ------------------------------------------------------------------------
     def read(self) -> BatchReading:
@@ -189,6 +191,7 @@ class RobotBatch:
             lo, hi = region.bounds(vel_before)
             out = ~((tau >= lo - 1e-9) & (tau <= hi + 1e-9)).all(axis=(1, 2))
             if out.any():  # those robots' periods again, from their start, on the per-step law
+                self.reruns += int(out.sum())
                 pos[out], vel[out], tau[out], sensors[out] = self._rerun(
                     ids[out], setpoints[out], {k: v[out] for k, v in saved.items()}, sensors.shape[-1])
         self.motor_pos[ids], self.motor_vel[ids], self.motor_tau[ids] = pos[:, -1], vel[:, -1], tau[:, -1]

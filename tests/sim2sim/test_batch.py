@@ -1,0 +1,124 @@
+"""The batched robots and loop against their references, the lockstep robot and the deploy Controller."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hound_deploy import robot
+from hound_deploy.clock import SimClock
+from hound_deploy.errors import HoundInputError
+from hound_deploy.interface import JointCommand
+from hound_deploy.stand import DEFAULT_KD, DEFAULT_KP
+from hw.config import load_config
+from hw.protocol import RangeTable
+from sim2sim.batch_robot import RobotBatch
+from sim2sim.lockstep import FAITHFUL, IDEAL, LockstepRobot
+from sim2sim.models import ImuNoise, MotorRegion, Quantiser, ReplyFaults
+from sim2sim.sweep import Runner
+from sim2sim.terrain import Scene, parse_terrain
+from sim2sim.track import Condition, TrackConfig, battery, run_batch, run_episode
+
+DETERMINISTIC_FAITHFUL = dataclasses.replace(FAITHFUL, obs_jitter=0, action_jitter=0, drop=0.0, imu_noise=None,
+                                             encoder_noise=0.0, motor_region=MotorRegion(tau_peak=(40.0, 40.0, 60.0)))
+"""Every model of the faithful robot that draws nothing, with motors weak enough that the region bounds them."""
+
+
+@pytest.mark.parametrize("fidelity", [IDEAL, DETERMINISTIC_FAITHFUL], ids=["ideal", "faithful-deterministic"])
+def test_batched_robots_read_what_the_lockstep_robot_reads(fidelity):
+    rng = np.random.default_rng(0)
+    targets = [robot.NOMINAL_POSE + rng.normal(0, 0.3, 12) for _ in range(40)]
+    gains = np.full(12, DEFAULT_KP, float), np.full(12, DEFAULT_KD, float)
+    single = LockstepRobot(SimClock(), fidelity=fidelity)
+    single.start()
+    n = 3
+    batch = RobotBatch(n, 0.01, fidelity)
+    for q in targets:
+        a, b = single.read(), batch.read()
+        for name in ("q", "dq", "tau", "gyro", "accel"):
+            np.testing.assert_allclose(getattr(b, name), np.tile(getattr(a, name), (n, 1)), rtol=0, atol=1e-9, err_msg=name)
+        np.testing.assert_allclose(b.quat_wxyz[1], a.quat_wxyz, atol=1e-12)
+        single.write(JointCommand(q=q, kp=gains[0], kd=gains[1]))
+        tile = lambda x: np.tile(x, (n, 1))
+        batch.write(tile(q), np.zeros((n, 12)), tile(gains[0]), tile(gains[1]), np.zeros((n, 12)))
+    np.testing.assert_allclose(batch.qpos[2], single.physics.data.qpos, atol=1e-9)
+    np.testing.assert_allclose(batch.velocity_body()[0], single.truth()["velocity_body"], atol=1e-9)
+    if fidelity.motor_region is not None:
+        assert batch.reruns > 0  # the region bounded some periods: the per-step law ran, and agreed
+
+
+def _assert_same_episode(a: dict, b: dict, tol: float) -> None:
+    assert (a["survived"], a["fall"], a["command"], a["seed"]) == (b["survived"], b["fall"], b["command"], b["seed"])
+    assert a["measured_s"] == pytest.approx(b["measured_s"], abs=1e-9)
+    if a["fall_s"] is not None:
+        assert a["fall_s"] == pytest.approx(b["fall_s"], abs=1e-9)
+    for measure in ("error", "rmse"):
+        if a[measure] is not None:
+            for axis in a[measure]:
+                assert b[measure][axis] == pytest.approx(a[measure][axis], abs=tol), (measure, axis)
+    if a["cost_of_transport"] is not None:
+        assert b["cost_of_transport"] == pytest.approx(a["cost_of_transport"], rel=tol)
+
+
+def test_the_batched_battery_equals_the_lockstep_episodes_on_the_ideal_robot():
+    """Ideal (nothing drawn): the same episodes to rounding, a fall among them (a 30 cm step at 1.2 m/s)."""
+    commands = [(0.8, 0.0, 0.0), (0.3, 0.2, -0.3), (-0.4, 0.0, 0.5)]
+    seeds = [0, 4, 8]
+    ref = [run_episode("policies/trot.pt", c, IDEAL, s, 3.0) for c, s in zip(commands, seeds)]
+    fast = run_batch("policies/trot.pt", commands, IDEAL, seeds, 3.0)
+    for a, b in zip(ref, fast):
+        assert a["survived"]
+        _assert_same_episode(a, b, 1e-9)
+    step = Scene(parse_terrain("steps:0.3"))
+    a = run_episode("policies/trot.pt", (1.2, 0.0, 0.0), IDEAL, 0, 3.0, scene=step)
+    (b,) = run_batch("policies/trot.pt", [(1.2, 0.0, 0.0)], IDEAL, [0], 3.0, scene=step)
+    assert not a["survived"] and a["fall"].startswith("fault: tilt")
+    _assert_same_episode(a, b, 1e-9)
+
+
+def test_the_batched_battery_agrees_with_the_lockstep_episodes_on_the_faithful_robot():
+    """Faithful: the noise, jitter and drops are drawn by other generators, so the episodes agree
+    within what those draws change: the same survival, tracking errors within 0.02 m/s and rad/s
+    (a few % of the 0.03–0.1 errors), the cost of transport within 5 %."""
+    commands = [(0.8, 0.0, 0.0), (0.3, 0.2, -0.3), (1.1, -0.1, 0.2)]
+    seeds = [0, 4, 8]
+    ref = [run_episode("policies/trot.pt", c, FAITHFUL, s, 4.0) for c, s in zip(commands, seeds)]
+    fast = run_batch("policies/trot.pt", commands, FAITHFUL, seeds, 4.0)
+    for a, b in zip(ref, fast):
+        assert a["survived"] and b["survived"]
+        for axis in ("vx", "vy", "wz"):
+            assert b["error"][axis] == pytest.approx(a["error"][axis], abs=0.02)
+        assert b["cost_of_transport"] == pytest.approx(a["cost_of_transport"], rel=0.05)
+
+
+def test_a_battery_runs_what_the_batch_does_not_model_on_the_lockstep_and_says_so():
+    config = TrackConfig(episodes=2, duration=1.5)
+    rows = battery([Condition("policies/stand.pt", "ideal"), Condition("policies/stand.pt", "ideal-reference")],
+                   config, Runner(workers=1, batch=8))
+    assert [r["engine"] for r in rows] == ["batched (8 robots a run)", "lockstep"]
+    for a, b in zip(rows[0]["runs"], rows[1]["runs"]):  # the drivers inside MuJoCo and their reference agree
+        assert a["error"]["vx"] == pytest.approx(b["error"]["vx"], abs=0.01)
+    with pytest.raises(HoundInputError, match="without the state estimator"):
+        battery([Condition("policies/stand.pt")], dataclasses.replace(config, estimator=True), Runner(workers=1, batch=8))
+    with pytest.raises(HoundInputError, match="reply faults"):
+        RobotBatch(2, 0.01, dataclasses.replace(FAITHFUL, replies=ReplyFaults()))
+
+
+def test_quantiser_and_imu_noise_take_many_robots_at_once():
+    ranges = RangeTable(load_config().ranges)
+    quantiser = Quantiser(ranges)
+    rng = np.random.default_rng(1)
+    fields = [rng.normal(0, 2, (5, 12)) for _ in range(5)]
+    together = quantiser.command(*fields)
+    for i in range(5):
+        for a, b in zip(together, quantiser.command(*(f[i] for f in fields))):
+            np.testing.assert_array_equal(a[i], b)
+    together = quantiser.reply(*fields[:3])
+    for i in range(5):
+        for a, b in zip(together, quantiser.reply(*(f[i] for f in fields[:3]))):
+            np.testing.assert_array_equal(a[i], b)
+    noise = ImuNoise(gyro_bias_walk=1.0, seed=2)
+    for _ in range(100):
+        noise.apply(np.zeros((4, 3)), np.zeros((4, 3)), 0.01)
+    assert noise.gyro_bias.shape == (4, 3)
+    assert len({tuple(np.round(b, 12)) for b in noise.gyro_bias}) == 4  # each IMU its own bias
