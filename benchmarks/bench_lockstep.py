@@ -19,6 +19,12 @@ and batched evaluation throughput.
    episodes per minute and simulated seconds per wall second, with and without the pool's start-up
    (spawn, imports, bundle; measured on its own), and the time a 1000-episode × 20 s battery would
    take, EXTRAPOLATED from the measured steady rate plus one start-up (said so).
+3. Batched (``sim2sim.batch_loop``: many robots per MuJoCo call, one policy call per tick): one
+   run of ``--batch`` faithful robots walking at 0.5 m/s on one core, as robot-seconds per wall
+   second and its ratio to the bare peer (the same core, the same process); then the tracking
+   battery of ``--battery-episodes`` episodes × 20 s, faithful, on the 2-worker pool with batched
+   runs, MEASURED from start to end (spawn and start-up included), and the same battery's ideal
+   half. ``--only batched`` runs the bare peer and this part.
 
 Targets (issue 18): faithful + estimator ≥ 1.0× the bare peer and ≥ 25× real time on one core;
 ideal ≥ 2× the bare peer. Other processes show up in every figure: the load average and the CPU
@@ -44,7 +50,7 @@ from hound_deploy.observation import ObservationBuilder, raw_inputs
 from sim2sim import track
 from sim2sim.episode import REFERENCE_FIDELITIES, load_bundle, make_episode
 from sim2sim.lockstep import FAITHFUL, IDEAL
-from sim2sim.sweep import Runner, run_all
+from sim2sim.sweep import BATCH_ROBOTS, Runner, run_all
 
 LOCKSTEP_TARGET = 25.0  # × real time, one core, faithful + estimator
 PEER_TARGETS = {"faithful+estimator": 1.0, "ideal": 2.0}  # × the bare peer's speed
@@ -141,6 +147,28 @@ def throughput(policy: str, episodes: int, episode_s: float, workers: int, fidel
             "survival": rows[0]["survival"]}
 
 
+def batched_speed(policy: str, duration: float, robots: int) -> dict:
+    """Robot-seconds per wall second of one batched faithful run on this process's core (nthread 1)."""
+    commands = [(WALK, 0.0, 0.0)] * robots
+    t0, c0 = time.perf_counter(), time.process_time()
+    results = track.run_batch(policy, commands, FAITHFUL, list(range(0, 4 * robots, 4)), duration - track.WARMUP, nthread=1)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    sim = robots * duration
+    return {"robots": robots, "sim_s": sim, "wall_s": wall, "x_real_time": sim / wall, "x_real_time_cpu": sim / cpu,
+            "survival": float(np.mean([r["survived"] for r in results]))}
+
+
+def battery_time(policy: str, episodes: int, fidelity: str, workers: int, robots: int) -> dict:
+    """A measured tracking battery (20 s episodes) on the pool with batched runs."""
+    config = track.TrackConfig(episodes=episodes, duration=BATTERY[1])
+    t0 = time.perf_counter()
+    rows = track.battery([track.Condition(policy, fidelity)], config, Runner(workers=workers, batch=robots))
+    wall = time.perf_counter() - t0
+    return {"fidelity": fidelity, "episodes": episodes, "episode_s": BATTERY[1], "robots_a_run": robots,
+            "workers": workers, "wall_min": wall / 60, "survival": rows[0]["survival"],
+            "vx_error": rows[0]["error"]["vx"]["mean"] if rows[0]["error"]["vx"] else None}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--policy", default="policies/trot.pt")
@@ -149,6 +177,9 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=16, help="episodes of the throughput run")
     ap.add_argument("--episode-s", type=float, default=5.0, help="command seconds per throughput episode")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--batch", type=int, default=BATCH_ROBOTS, help="robots of the batched runs")
+    ap.add_argument("--battery-episodes", type=int, default=BATTERY[0], help="episodes of the measured battery")
+    ap.add_argument("--only", choices=("batched",), default=None, help="the bare peer and the batched part only")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     print(f"{cpu_model()}, {os.cpu_count()} CPUs; load average before: {os.getloadavg()}")
@@ -162,6 +193,8 @@ def main() -> None:
           f"{peer['sim_s']:.0f} s{'' if peer['upright_at_end'] else ' (it fell: no stand-up, no supervisor)'}")
     configurations = (("faithful+estimator", FAITHFUL, True), ("faithful", FAITHFUL, False), ("ideal", IDEAL, False),
                       ("faithful-reference", REFERENCE_FIDELITIES["faithful-reference"], False))
+    if args.only == "batched":
+        configurations = ()
     for name, fid, est in configurations:
         runs = [lockstep_speed(args.policy, args.duration, fid, est) for _ in range(args.repeats)]
         r = out["lockstep"][name] = max(runs, key=lambda x: x["x_real_time"])  # the least disturbed run
@@ -174,6 +207,9 @@ def main() -> None:
               f"estimate {st['estimate']:.2f} policy {st['policy']:.2f} supervise {st['supervise']:.2f} write+physics "
               f"{st['write']:.2f}, outside the stages {r['other_ms_per_tick']:.2f}"
               + (f"; faults {r['faults']}" if r["faults"] else ""))
+    batched(args, out, peer)
+    if args.only == "batched":
+        return _finish(args, out)
     full = out["lockstep"]["faithful+estimator"]["x_real_time"]
     print(f"  faithful+estimator vs target {LOCKSTEP_TARGET:g}x real time: {full / LOCKSTEP_TARGET:.2f} of target "
           f"({'met' if full >= LOCKSTEP_TARGET else 'NOT met'})")
@@ -195,6 +231,30 @@ def main() -> None:
               f"target {BATTERY_TARGET_MIN:g} min ({BATTERY_TARGET_MIN / r['battery_extrapolated_min']:.2f} of the "
               f"needed rate: {'met' if r['battery_extrapolated_min'] <= BATTERY_TARGET_MIN else 'NOT met'}), "
               f"i.e. {n / r['battery_extrapolated_min']:.1f} episodes/min of {d:g} s")
+    _finish(args, out)
+
+
+def batched(args, out: dict, peer: dict) -> None:
+    """Part 3 of the module docstring; the one-core run while this process is still pinned."""
+    r = out["batched_one_core"] = batched_speed(args.policy, args.duration, args.batch)
+    r["x_bare_peer"] = r["x_real_time"] / peer["x_real_time"]
+    print(f"batched faithful, {r['robots']} robots on one core: {r['x_real_time']:5.1f}x real time per core "
+          f"(robot-s per wall s) = {r['x_bare_peer']:.2f}x the bare peer over {r['sim_s'] / r['robots']:.0f} s each "
+          f"(survival {r['survival']:.0%})")
+    cpu = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+    out["battery_measured"] = []
+    for fidelity in ("faithful", "ideal"):
+        b = battery_time(args.policy, args.battery_episodes, fidelity, args.workers, args.batch)
+        out["battery_measured"].append(b)
+        print(f"battery {fidelity:8s} MEASURED: {b['episodes']} episodes x ({track.WARMUP:g} + {b['episode_s']:g}) s, "
+              f"{b['robots_a_run']} robots a run on {b['workers']} workers: {b['wall_min']:.2f} min vs target "
+              f"{BATTERY_TARGET_MIN:g} min ({'met' if b['wall_min'] <= BATTERY_TARGET_MIN else 'NOT met'}); survival "
+              f"{b['survival']:.1%}, mean |e_vx| {b['vx_error']:.3f} m/s")
+    os.sched_setaffinity(0, set(cpu))
+
+
+def _finish(args, out: dict) -> None:
     out["load_after"] = os.getloadavg()
     print(f"load average after: {out['load_after']}")
     if args.json:

@@ -402,13 +402,13 @@ def _sweep(args) -> int:
     out = Path(args.out)
     path = _write(out, "sweep", {"scenario": "sweep", "episodes": config.episodes, "duration_s": config.duration,
                                  "conditions": rows})
-    keys = ["policy", "fidelity", "fidelity_file", "terrain", "payload_kg", "seed", "engine", "survival"]
+    keys = ["policy", "fidelity", "fidelity_file", "terrain", "payload_kg", "seed", "survival"]
     with open(out / "sweep.csv", "w", newline="") as f:
         wr = csv.writer(f)
-        wr.writerow(keys + [f"error_{k}" for k in AXES] + ["cost_of_transport"])
+        wr.writerow(keys + [f"error_{k}" for k in AXES] + ["cost_of_transport", "engine"])
         for r in rows:
             wr.writerow([r[k] for k in keys] + [(r["error"][k] or {}).get("mean") for k in AXES]
-                        + [(r["cost_of_transport"] or {}).get("mean")])
+                        + [(r["cost_of_transport"] or {}).get("mean"), r["engine"]])
     print(f"hound-eval: {len(rows)} conditions x {config.episodes} episodes; wrote {path} and {out / 'sweep.csv'}")
     return 0
 

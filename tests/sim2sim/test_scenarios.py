@@ -188,6 +188,7 @@ def test_sweep_cli_one_row_per_condition(tmp_path):
                                                       ["slope:5", "5.0"]]
     rep = json.loads((tmp_path / "sweep.json").read_text())
     assert all(c["survival"] == 1.0 and len(c["runs"]) == 1 for c in rep["conditions"])
+    assert {c["engine"] for c in rep["conditions"]} == {"batched (64 robots a run)"} and rows[1].endswith(",batched (64 robots a run)")
 
 
 WEAK = "[kind.roll]\ntorque_limit = 4\n[kind.hip]\ntorque_limit = 4\n[kind.knee]\ntorque_limit = 4\n"
