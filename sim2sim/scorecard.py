@@ -53,15 +53,18 @@ def run(policy: str, out: Path, gates: Gates, config: ScorecardConfig = Scorecar
         "track": lambda: track.evaluate(policy, config.track, out, Scene(), seed, runner, params),
         "steps": lambda: steps.evaluate(policy, config.steps, out, seed, runner=runner, params=params),
     }
-    reports = {}
+    reports, wall = {}, {}
     for name in (bar := tqdm(scenarios, desc="scorecard", unit="scenario", disable=None)):
         bar.set_postfix_str(name)
+        t0 = time.perf_counter()
         reports[name] = scenarios[name]()
+        wall[name] = time.perf_counter() - t0
     for name, rep in reports.items():
         (out / f"{name}.json").write_text(json.dumps(rep, indent=2))
     verdicts = check(gates, measures(reports))
     card = {"policy": policy, "fidelity_file": None if fidelity_file is None else str(fidelity_file), "provenance": read_manifest(policy).provenance, "git_commit": _git_commit(),
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "wall_s": time.perf_counter() - started,
+            "scenario_wall_s": wall,
             "passed": all(v["passed"] for v in verdicts), "gates": verdicts, "reports": reports}
     (out / "scorecard.json").write_text(json.dumps(card, indent=2))
     (out / "index.html").write_text(render(card))

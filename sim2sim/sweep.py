@@ -11,6 +11,7 @@ the file there, e.g. on a shared filesystem).
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -48,10 +49,14 @@ class Runner:
         """How the episodes run, for reports."""
         return f"batched ({self.batch} robots a run)" if self.batch else "lockstep"
 
-    @property
-    def physics_threads(self) -> int:
-        """MuJoCo threads per batched run: every CPU in this process alone, else one per worker."""
-        return 0 if self.workers == 1 and self.ray_address is None else 1
+    def for_runs(self, runs: int) -> tuple["Runner", int]:
+        """Where ``runs`` batched runs go, and each one's MuJoCo threads: as many runs as workers or
+        fewer run in this process one after another, their physics on ``workers`` threads (a pool's
+        start-up, seconds, would cost more than its parallel Python saves); more on the pool, a
+        thread each."""
+        if self.ray_address is None and runs <= self.workers:
+            return dataclasses.replace(self, workers=1), self.workers
+        return self, 1
 
 
 def run_all(fn: Callable[..., Any], tasks: Sequence[dict], runner: Runner = Runner(), desc: str = "episodes") -> list:

@@ -250,11 +250,13 @@ def _run_batched(tasks: list[dict], runner: Runner) -> list[dict]:
         c = chunks[-1] if chunks else None
         if (c is None or len(c["commands"]) >= runner.batch or
                 any(c[k] != t[k] for k in ("policy", "fidelity", "duration", "scene"))):
-            c = {k: t[k] for k in ("policy", "fidelity", "duration", "scene")} | {
-                "commands": [], "seeds": [], "nthread": runner.physics_threads}
+            c = {k: t[k] for k in ("policy", "fidelity", "duration", "scene")} | {"commands": [], "seeds": []}
             chunks.append(c)
         c["commands"].append(t["command"])
         c["seeds"].append(t["seed"])
+    runner, threads = runner.for_runs(len(chunks))
+    for c in chunks:
+        c["nthread"] = threads
     return [r for chunk in run_all(run_batch, chunks, runner, desc=f"track ({runner.batch} robots a run)") for r in chunk]
 
 
