@@ -155,6 +155,8 @@ class HoundEnv:
         self.step_level = cfg.step_curriculum.start
         """[m] the rise's current upper bound (the step curriculum's level)."""
         self._step_results: list[np.ndarray] = []
+        self._commanded_x = np.zeros(n)
+        """[m] Σ v_x* dt over each episode so far: how far its commands would have carried it."""
 
         self.frame = nominal_frame(NOMINAL_ORIENTATION[task.mode])
         """The mode's frame (``rotations.nominal_frame``): the biped's turned 90° nose up, None for
@@ -265,15 +267,18 @@ class HoundEnv:
 
     def _judge_steps(self, ids: np.ndarray, failed: np.ndarray) -> None:
         """The step curriculum: episodes ending for ``ids`` (``failed``: by a fall) whose rise was in
-        the top band are judged (crossed: the trunk over the last tread); a full pool that crossed
-        raises ``step_level``."""
+        the top band and whose commands would have carried the robot over the last tread (its
+        commanded forward distance from the start, x = 0: a command too slow for the episode says
+        nothing of climbing) are judged (crossed: the trunk over the last tread); a full pool that
+        crossed raises ``step_level``."""
         k = self.cfg.step_curriculum
         if self.step_boxes is None or self.step_level >= k.top:
             return
-        judged = (self.step_rise[ids] > 0) & (self.step_rise[ids] >= self.step_level - k.band)
+        last = self.step_x0[ids] + (STEP_COURSE.count - 1) * STEP_COURSE.tread
+        judged = ((self.step_rise[ids] > 0) & (self.step_rise[ids] >= self.step_level - k.band)
+                  & (self._commanded_x[ids] >= last))
         if not judged.any():
             return
-        last = self.step_x0[ids] + (STEP_COURSE.count - 1) * STEP_COURSE.tread
         self._step_results.append((~failed & (self.base_pos[ids, 0] >= last))[judged])
         results = np.concatenate(self._step_results)
         if len(results) >= k.pool:
@@ -348,6 +353,7 @@ class HoundEnv:
         self.latency[ids] = rng.integers(cfg.latency_substeps[0], cfg.latency_substeps[1] + 1, k)
         self.reading_age[ids] = rng.integers(cfg.reading_age_ticks[0], cfg.reading_age_ticks[1] + 1, k)
         self.episode_step[ids] = 0
+        self._commanded_x[ids] = 0.0
         self.push_timer[ids] = rng.integers(1, max(2, int(cfg.push_interval_s / self.dt)), k)
         self.air_time[ids] = 0.0
         self.last_contact[ids] = True
@@ -444,6 +450,7 @@ class HoundEnv:
             self.ctrl[:, self.iact] = target @ self.coupling_t
             self.batch.step(nstep=1, stage=_STAGE_VEL if s == dec - 1 else 0)
         self.episode_step += 1
+        self._commanded_x += self.command[:, 0] * self.dt
         gstate = self.gait.step(self.dt, self.command)
         self._last_reading = (self.q, self.dq, self.feet_body)  # _update_state makes new arrays
         self._update_state()

@@ -296,7 +296,10 @@ def test_the_steps_task_climbs_the_evaluations_course_with_a_height_curriculum()
     ids = np.arange(8)
     env.step_rise[:] = env.step_level
     env.base_pos[:, 0] = env.step_x0 + 2 * STEP_COURSE.tread + 0.2
-    for _ in range(k.pool // 8):
+    env._commanded_x[:] = env.base_pos[:, 0]
+    env._commanded_x[:4] = 0.5  # commanded too slowly to cross the course: not judged (judged, they would fail half)
+    env.base_pos[:4, 0] = 0.0
+    for _ in range(k.pool // 4):
         env._judge_steps(ids, np.zeros(8, bool))
     assert env.step_level == pytest.approx(k.start + k.step)
     again = HoundEnv(get_task("steps", num_envs=2), seed=1)
