@@ -6,9 +6,10 @@ read → observe (``raw_inputs`` + ``ObservationBuilder``; the feet by Pinocchio
 target shaping (``shape_targets``, ``stand_up_target``, ``tilt_angle``, ``near_joint_limit``: the
 supervisor's own functions) → write. The modes advance together: every robot starts damped,
 stands up and enters POLICY on the same ticks, kept by one ``SafetySupervisor``; each robot's
-faults are its own, latched (it is damped from then on) and end its run, as ``episode.fall_reason``
-ends a lockstep episode. ``Controller.run``'s loop is ``run``'s: the caller's ``hook`` sees every
-tick's start, before the command is read.
+faults are its own and latched (it is damped from then on); the caller's ``hook`` ends a robot's
+run (the tracking battery's at its first fault, as ``episode.fall_reason`` ends a lockstep
+episode). ``Controller.run``'s loop is ``run``'s: the hook sees every tick's start, before the
+command is read.
 
 Not here (the lockstep ``Controller`` is the reference for them): the state estimator and its
 height and estimate checks, operator requests, overrun and stale-reply checks, telemetry.
@@ -59,8 +60,8 @@ class BatchController:
         self.prev_target = np.tile(m.default_pose, (n, 1))
         self.live = np.ones(n, dtype=bool)
         """Robots still running: not ended by the caller's hook."""
-        self.faults: list[Fault | None] = [None] * n
-        """Each robot's first fault (it is damped from then on), or None."""
+        self.faults: list[list[Fault]] = [[] for _ in range(n)]
+        """Each robot's faults, each kind once, in the order found (damped from the first on)."""
         self._stand_from: np.ndarray | None = None
         self._last_target: np.ndarray | None = None
         self._in_policy = False
@@ -69,12 +70,13 @@ class BatchController:
     @property
     def latched(self) -> np.ndarray:
         """(n,) bool: the robots that faulted."""
-        return np.array([f is not None for f in self.faults])
+        return np.array([bool(f) for f in self.faults])
 
     def _fault(self, found: np.ndarray, make: Callable[[int], Fault]) -> None:
         for i in np.flatnonzero(found):
-            if self.faults[i] is None:
-                self.faults[i] = make(i)
+            fault = make(i)
+            if all(f.kind != fault.kind for f in self.faults[i]):
+                self.faults[i].append(fault)
 
     def _check(self, state: BatchReading) -> None:
         """The supervisor's checks of a reading (``SafetySupervisor.check``, in its order) per robot."""
@@ -86,8 +88,8 @@ class BatchController:
         tilt = np.where(quat_finite, tilt_angle(np.where(quat_finite[:, None], state.quat_wxyz, 1.0), sup.gravity_nominal), 0.0)
         self._fault(tilt > cfg.max_tilt, lambda i: Fault(
             "tilt", f"beyond {np.degrees(cfg.max_tilt):.0f} deg: {np.degrees(tilt[i]):.0f} deg"))
-        if sup.mode == Mode.POLICY:
-            near = near_joint_limit(np.where(q_finite[:, None], state.q, 0.0), cfg) & q_finite[:, None]
+        if sup.mode == Mode.POLICY:  # a robot that faulted is damped: in DAMPING, not POLICY
+            near = near_joint_limit(np.where(q_finite[:, None], state.q, 0.0), cfg) & (q_finite & ~self.latched)[:, None]
 
             def joint_limit(i: int) -> Fault:
                 names = tuple(robot.JOINT_NAMES[j] for j in np.flatnonzero(near[i]))
@@ -125,9 +127,10 @@ class BatchController:
         m, cfg = self.manifest, sup.config
         kp, kd = np.tile(m.kp, (n, 1)), np.tile(m.kd, (n, 1))
         if sup.mode == Mode.POLICY:
-            peak = np.abs(action).max(axis=1)
-            self._fault(~np.isfinite(peak), lambda i: Fault("non_finite_action"))
-            self._fault(np.isfinite(peak) & (peak > cfg.action_bound), lambda i: Fault("action_range", f"|a| = {peak[i]:.1f}"))
+            peak, policy = np.abs(action).max(axis=1), ~self.latched
+            self._fault(policy & ~np.isfinite(peak), lambda i: Fault("non_finite_action"))
+            self._fault(policy & np.isfinite(peak) & (peak > cfg.action_bound),
+                        lambda i: Fault("action_range", f"|a| = {peak[i]:.1f}"))
             q, _, _ = shape_targets(targets, self._last_target, sup.lo, sup.hi, cfg.max_target_rate * self.period)
         elif sup.mode == Mode.STAND_UP:
             q = np.clip(stand_up_target(self._stand_from, m.default_pose, sup.stand_progress(t)), sup.lo, sup.hi)

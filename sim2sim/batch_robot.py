@@ -11,9 +11,9 @@ period for all robots, the fidelity's models applied over arrays of robots at th
 - readings delayed (± jitter, drops) per robot, the IMU's period mean, its noise and bias walk,
   CAN quantisation of commands and replies, encoder noise.
 
-Not modelled here (``UNSUPPORTED``: a fidelity that needs them is refused with one line, run it on
-the lockstep robot): reply faults, the gyro's output lag, the drivers' per-step Python law,
-pushes, treadmill belts. Random draws are the batch's own (one generator for all robots), so a
+Pushes (``push``) act on the trunk as ``HoundPhysics.push``'s. Not modelled here (``unsupported``: a
+fidelity that needs them is refused with one line, run it on the lockstep robot): reply faults, the
+gyro's output lag, the drivers' per-step Python law; nor treadmill belts. Random draws are the batch's own (one generator for all robots), so a
 faithful robot here and its lockstep twin see other noise: their results agree in distribution.
 
 Shapes: n robots; motor and joint arrays (n, 12), IMU (n, 3) / quaternions (n, 4) wxyz.
@@ -37,6 +37,7 @@ from sim2sim.physics import HoundPhysics
 from sim2sim.terrain import Scene
 
 _CTRL = int(mujoco.mjtState.mjSTATE_CTRL)
+_CTRL_XFRC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
 _RECORD = ("qpos", "qvel", "sensordata")
 _SAVED = ("qpos", "qvel", "qacc_warmstart", "time")
 """The state a period is run again from (no actuator activations, mocap or plugins in this model)."""
@@ -91,6 +92,9 @@ class RobotBatch:
         self._state["qvel"][:] = ph.data.qvel
         b.forward()
         self._ctrl, self._xmat, self._geom_xpos = b.bind("ctrl"), b.bind("xmat"), b.bind("geom_xpos")
+        self._xfrc = b.bind("xfrc_applied")
+        self._push_force = np.zeros((n, 3))
+        self._push_steps = np.zeros(n, dtype=int)  # physics steps a push still lasts, + 1 (``HoundPhysics.push``)
         self._iq, self._iv = robot.qpos_indices(m), robot.dof_indices(m)
         self._trunk = m.body(robot.TRUNK_BODY).id
         self.foot_geoms = np.array([m.geom(f"{leg}_foot_geom").id for leg in robot.LEG_NAMES])
@@ -176,12 +180,35 @@ class RobotBatch:
             out[:, k] = self._version
         return out
 
+    def push(self, ids: np.ndarray, force: np.ndarray, duration: float) -> None:
+        """World-frame forces (k, 3) [N] at the trunks of robots ``ids`` for ``duration`` [s] from
+        their next period (``HoundPhysics.push``)."""
+        self._push_force[ids] = force
+        self._push_steps[ids] = max(1, int(round(duration / self.physics.dt))) + 1
+
+    def _pushes(self, ids: np.ndarray) -> np.ndarray | None:
+        """(k, nstep, nbody · 6): the external forces of this period's steps for robots ``ids``, or
+        None if none of them is pushed (as ``HoundPhysics._run_inside``: the force until its end)."""
+        left = self._push_steps[ids]
+        if not left.any():
+            return None
+        m, k = self.model, len(ids)
+        xfrc = np.zeros((k, self.steps, m.nbody, 6))
+        carry = np.arange(self.steps)[None] < (left - 1)[:, None]  # (k, nstep)
+        xfrc[:, :, self._trunk, :3] = carry[..., None] * self._push_force[ids][:, None]
+        self._push_steps[ids] = np.maximum(left - self.steps, 0)
+        return xfrc.reshape(k, self.steps, -1)
+
     def _period(self, ids: np.ndarray, setpoints: np.ndarray) -> None:
         """One control period for robots ``ids`` on their per-step setpoints (k, nstep, 12, 5)."""
         ph, region, tr = self.physics, self.fidelity.motor_region, self.transmission
         saved = {name: v[ids].copy() for name, v in self._state.items()} if region is not None else None
         control = ph.driver_controls(setpoints)
-        rec = self.batch.rollout(self.steps, control=control, control_spec=_CTRL, record=_RECORD, ids=ids)
+        xfrc = self._pushes(ids)
+        if xfrc is not None:
+            control = np.concatenate([control, xfrc], axis=-1)
+        rec = self.batch.rollout(self.steps, control=control, control_spec=_CTRL if xfrc is None else _CTRL_XFRC,
+                                 record=_RECORD, ids=ids)
         pos, vel = tr.to_motor_position(rec["qpos"][..., self._iq]), tr.to_motor_velocity(rec["qvel"][..., self._iv])
         pos_before = np.concatenate([self.motor_pos[ids, None], pos[:, :-1]], axis=1)
         vel_before = np.concatenate([self.motor_vel[ids, None], vel[:, :-1]], axis=1)
@@ -193,7 +220,8 @@ class RobotBatch:
             if out.any():  # those robots' periods again, from their start, on the per-step law
                 self.reruns += int(out.sum())
                 pos[out], vel[out], tau[out], sensors[out] = self._rerun(
-                    ids[out], setpoints[out], {k: v[out] for k, v in saved.items()}, sensors.shape[-1])
+                    ids[out], setpoints[out], {k: v[out] for k, v in saved.items()}, sensors.shape[-1],
+                    None if xfrc is None else xfrc[out])
         self.motor_pos[ids], self.motor_vel[ids], self.motor_tau[ids] = pos[:, -1], vel[:, -1], tau[:, -1]
         window = self._hist["pos"].shape[1]
         s = self._sensor
@@ -204,9 +232,11 @@ class RobotBatch:
             self._imu_mean = (self._gyro_now.copy(), self._accel_now.copy())
         self._imu_mean[0][ids], self._imu_mean[1][ids] = gyro.mean(axis=1), accel.mean(axis=1)
 
-    def _rerun(self, ids: np.ndarray, setpoints: np.ndarray, saved: dict, nsensor: int) -> tuple[np.ndarray, ...]:
+    def _rerun(self, ids: np.ndarray, setpoints: np.ndarray, saved: dict, nsensor: int,
+               xfrc: np.ndarray | None) -> tuple[np.ndarray, ...]:
         """The per-step law (``HoundPhysics.step`` with the motor region) for robots ``ids`` from
-        their ``saved`` states: the period's records (motor pos, vel, tau (k, nstep, 12), sensors)."""
+        their ``saved`` states, under the period's pushes ``xfrc`` (``_pushes``): the period's records
+        (motor pos, vel, tau (k, nstep, 12), sensors)."""
         ph, region, tr, b = self.physics, self.fidelity.motor_region, self.transmission, self.batch
         for name, v in saved.items():
             self._state[name][ids] = v
@@ -221,6 +251,8 @@ class RobotBatch:
             ctrl = self._ctrl[ids]
             ctrl[:, ia], ctrl[:, pd[0]], ctrl[:, pd[1]] = t, 0.0, 0.0
             self._ctrl[ids] = ctrl
+            if xfrc is not None:
+                self._xfrc[ids] = xfrc[:, k].reshape(len(ids), *self._xfrc.shape[1:])
             b.step(ids=ids)
             p_now = tr.to_motor_position(self._state["qpos"][ids][:, self._iq])
             v_now = tr.to_motor_velocity(self._state["qvel"][ids][:, self._iv])

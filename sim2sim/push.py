@@ -5,7 +5,8 @@ horizontal force of ``magnitude / duration`` pushes the trunk for ``duration`` (
 public harnesses). Measures per cell: survival (no supervisor fault, trunk above 0.3 m, for
 ``after`` s), recovery time (until the body speed stays under 0.1 m/s), peak horizontal
 speed (the largest horizontal trunk speed after the push, m/s). Cells run on a ``sweep.Runner``
-(a local process pool by default, or Ray).
+(a local process pool by default, or Ray), batched (``run_cells``: many robots per MuJoCo call,
+``sim2sim.batch_loop``) where it says so, else each on its own lockstep ``Controller`` (``run_cell``).
 """
 
 from __future__ import annotations
@@ -17,13 +18,19 @@ from pathlib import Path
 import numpy as np
 
 from hound_deploy import bundle as bundle_mod
+from hound_deploy.clock import SimClock
 from hound_deploy.commands import CommandSchedule
+from hound_deploy.supervisor import SupervisorConfig
 from sim2sim.actuator_params import ActuatorParams
-from sim2sim.episode import make_episode, named_fidelity
+from sim2sim.batch_loop import BatchController
+from sim2sim.batch_robot import RobotBatch, unsupported
+from sim2sim.episode import STAND_UP_S, episode_fidelity, load_bundle, make_episode, named_fidelity
 from sim2sim.sweep import Runner, run_all
 
 PUSH_AT = 2.0  # s after start (stand-up 1 s + settling)
 DURATION = 0.08  # s
+FALL_HEIGHT = 0.3  # m: the trunk below this after the push is a fall
+MOVING = 0.1  # m/s: the horizontal speed under which the robot has recovered
 
 
 def run_cell(policy: str, impulse: float, direction_deg: float, phase: float, fidelity: str = "ideal",
@@ -43,7 +50,7 @@ def run_cell(policy: str, impulse: float, direction_deg: float, phase: float, fi
         if not start_xy and t >= at:
             start_xy.append(r.physics.data.qpos[0:2].copy())
             r.physics.push(force, DURATION)
-        if start_xy and r.physics.data.qpos[2] < 0.3:
+        if start_xy and r.physics.data.qpos[2] < FALL_HEIGHT:
             return "fell"
         return None
 
@@ -52,7 +59,7 @@ def run_cell(policy: str, impulse: float, direction_deg: float, phase: float, fi
     t = tele["t"][:, 0] - c.t0
     post = t >= at
     speed = np.linalg.norm(tele["vel_true"][post, :2], axis=1)
-    moving = np.flatnonzero(speed > 0.1)
+    moving = np.flatnonzero(speed > MOVING)
     survived = res.stopped_by == "duration" and not res.faults
     return {"impulse": impulse, "direction_deg": direction_deg, "phase": phase, "survived": bool(survived),
             "recovery_s": float(t[post][moving[-1]] - at) if len(moving) and survived else (0.0 if survived else None),
@@ -60,11 +67,66 @@ def run_cell(policy: str, impulse: float, direction_deg: float, phase: float, fi
             "faults": [f["reason"] for f in res.faults]}
 
 
+def run_cells(policy: str, cells: list[tuple[float, float, float]], fidelity: str = "ideal", after: float = 3.0,
+              command=(0.0, 0.0, 0.0), params: ActuatorParams | None = None, seed: int = 0, nthread: int = 0) -> list[dict]:
+    """``run_cell`` for every (impulse, direction, phase) at once, a robot each, on the batched loop
+    (``sim2sim.batch_loop``; its draws seeded by ``seed``); ``nthread``: MuJoCo's threads (0: every CPU)."""
+    b = load_bundle(policy)
+    n, period = len(cells), b.manifest.gait.period
+    f = episode_fidelity(b, named_fidelity(fidelity, params), seed)
+    mode = b.manifest.training.mode if b.manifest.training is not None else "quadruped"
+    robots = RobotBatch(n, b.manifest.control_period, f, f.seed, stance=mode, nthread=nthread)
+    c = BatchController(robots, b, SimClock(), SupervisorConfig(stand_up_time=STAND_UP_S[mode]))
+    impulse, direction, phase = (np.array(x, float) for x in zip(*cells))
+    at = PUSH_AT + phase * period
+    end = at + after
+    a = np.radians(direction)
+    force = (impulse / DURATION)[:, None] * np.stack([np.cos(a), np.sin(a), np.zeros(n)], axis=1)
+    pushed, fell, ended_at = np.zeros(n, bool), np.zeros(n, bool), np.full(n, np.inf)
+    rows: list[tuple[float, np.ndarray]] = []  # (tick time, true horizontal velocity (n, 2) after it)
+
+    def hook(elapsed: float) -> np.ndarray:
+        if elapsed > 0:  # the state after the last tick: its telemetry row's truth
+            rows.append((elapsed - c.period, robots.velocity_body()[:, :2].copy()))
+        start = c.live & ~pushed & (elapsed >= at)
+        if start.any():
+            robots.push(np.flatnonzero(start), force[start], DURATION)
+            pushed[start] = True
+        fell[:] |= c.live & pushed & (robots.qpos[:, 2] < FALL_HEIGHT)
+        ended = c.live & (fell | (elapsed >= end))
+        ended_at[ended] = elapsed
+        return ended
+
+    c.run(float(end.max()), lambda elapsed: np.broadcast_to(np.asarray(command, float), (n, 3)), hook)
+    t = np.array([r[0] for r in rows])
+    speeds = np.linalg.norm(np.stack([r[1] for r in rows], axis=1), axis=2)  # (n, ticks)
+    out = []
+    for i in range(n):
+        post = (t < ended_at[i]) & (t >= at[i])  # its telemetry: the ticks it ran, from the push on
+        speed = speeds[i, post]
+        moving = np.flatnonzero(speed > MOVING)
+        survived = not fell[i] and not c.faults[i]
+        out.append({"impulse": float(impulse[i]), "direction_deg": float(direction[i]), "phase": float(phase[i]),
+                    "survived": bool(survived),
+                    "recovery_s": float(t[post][moving[-1]] - at[i]) if len(moving) and survived else (0.0 if survived else None),
+                    "peak_speed": float(speed.max()) if len(speed) else None,
+                    "faults": [x.reason for x in c.faults[i]]})
+    return out
+
+
 def grid(policy: str, impulses, directions, phases, fidelity: str = "ideal", runner: Runner = Runner(),
          params: ActuatorParams | None = None) -> list[dict]:
-    """Every cell of impulse × direction × phase on ``runner``, in that order."""
+    """Every cell of impulse × direction × phase on ``runner`` (batched runs of ``runner.batch``
+    cells where the batch models the fidelity), in that order."""
+    cells = list(itertools.product(impulses, directions, phases))
+    if runner.batch and not unsupported(named_fidelity(fidelity, params)):
+        chunks = [cells[k:k + runner.batch] for k in range(0, len(cells), runner.batch)]
+        where, threads = runner.for_runs(len(chunks))
+        tasks = [{"policy": policy, "cells": ch, "fidelity": fidelity, "params": params, "nthread": threads}
+                 for ch in chunks]
+        return [r for rs in run_all(run_cells, tasks, where, desc=f"push ({runner.batch} robots a run)") for r in rs]
     tasks = [{"policy": policy, "impulse": i, "direction_deg": d, "phase": p, "fidelity": fidelity, "params": params}
-             for i, d, p in itertools.product(impulses, directions, phases)]
+             for i, d, p in cells]
     return run_all(run_cell, tasks, runner, desc="push")
 
 

@@ -166,8 +166,8 @@ def run_batch(policy: str, commands: list[tuple[float, float, float]], fidelity:
     def hook(elapsed: float) -> np.ndarray:
         ended = c.live & (c.latched | (robots.trunk_over_feet() < FALL_HEIGHT))
         for i in np.flatnonzero(ended):
-            fault = c.faults[i]
-            fell[i], fall_s[i] = ("fault: " + fault.reason) if fault is not None else "fell", elapsed - WARMUP
+            faults = c.faults[i]
+            fell[i], fall_s[i] = ("fault: " + faults[0].reason) if faults else "fell", elapsed - WARMUP
         live = np.flatnonzero(c.live & ~ended)
         if elapsed >= WARMUP + SETTLE and c.supervisor.mode == Mode.POLICY and len(live):
             new = _rows(robots.velocity_body()[live], robots.qvel[live], robots.motor_tau[live], robots.motor_vel[live],

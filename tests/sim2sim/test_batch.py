@@ -122,3 +122,19 @@ def test_quantiser_and_imu_noise_take_many_robots_at_once():
         noise.apply(np.zeros((4, 3)), np.zeros((4, 3)), 0.01)
     assert noise.gyro_bias.shape == (4, 3)
     assert len({tuple(np.round(b, 12)) for b in noise.gyro_bias}) == 4  # each IMU its own bias
+
+
+def test_batched_push_cells_equal_the_lockstep_cells_on_the_ideal_robot():
+    """Pushes at other times (gait phases), one recovered and two that tip the robot over."""
+    from sim2sim.push import run_cell, run_cells
+
+    cells = [(20.0, 0.0, 0.0), (60.0, 90.0, 0.0), (200.0, 270.0, 0.25)]
+    ref = [run_cell("policies/trot.pt", *cell) for cell in cells]
+    fast = run_cells("policies/trot.pt", cells)
+    assert [r["survived"] for r in ref] == [True, False, False]
+    for a, b in zip(ref, fast):
+        assert (a["survived"], a["faults"]) == (b["survived"], b["faults"])
+        assert b["peak_speed"] == pytest.approx(a["peak_speed"], abs=1e-9)
+        assert (a["recovery_s"] is None) == (b["recovery_s"] is None)
+        if a["recovery_s"] is not None:
+            assert b["recovery_s"] == pytest.approx(a["recovery_s"], abs=1e-9)
