@@ -91,7 +91,7 @@ class RobotBatch:
         self._state["qpos"][:] = ph.data.qpos
         self._state["qvel"][:] = ph.data.qvel
         b.forward()
-        self._ctrl, self._xmat, self._geom_xpos = b.bind("ctrl"), b.bind("xmat"), b.bind("geom_xpos")
+        self._ctrl, self._xmat, self._geom_xpos, self.xpos = b.bind("ctrl"), b.bind("xmat"), b.bind("geom_xpos"), b.bind("xpos")
         self._xfrc = b.bind("xfrc_applied")
         self._push_force = np.zeros((n, 3))
         self._push_steps = np.zeros(n, dtype=int)  # physics steps a push still lasts, + 1 (``HoundPhysics.push``)
@@ -179,6 +179,16 @@ class RobotBatch:
             self._version = np.maximum(v, oldest)
             out[:, k] = self._version
         return out
+
+    def shift_terrain(self, dx: np.ndarray) -> None:
+        """Move each robot's terrain geoms (``terrain_*``: its own copy) by ``dx`` (n,) [m] along x,
+        e.g. a course starting elsewhere per robot."""
+        m = self.model
+        ids = [i for i in range(m.ngeom) if m.geom(i).name.startswith("terrain_")]
+        if ids:
+            self.batch.expand("geom_pos")[:, ids, 0] += np.asarray(dx, float)[:, None]
+            self.batch.set_const()
+            self.batch.forward()
 
     def push(self, ids: np.ndarray, force: np.ndarray, duration: float) -> None:
         """World-frame forces (k, 3) [N] at the trunks of robots ``ids`` for ``duration`` [s] from

@@ -16,11 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from hound_deploy.errors import HoundInputError
+from hound_deploy.clock import SimClock
 from hound_deploy.commands import CommandSchedule
+from hound_deploy.errors import HoundInputError
 from hound_deploy.robot import ROLL_BODIES
+from hound_deploy.supervisor import SupervisorConfig
 from sim2sim.actuator_params import ActuatorParams
-from sim2sim.episode import FIDELITIES, fall_reason, make_episode, named_fidelity
+from sim2sim.batch_loop import BatchController
+from sim2sim.batch_robot import RobotBatch, unsupported
+from sim2sim.episode import (FALL_HEIGHT, FIDELITIES, STAND_UP_S, episode_fidelity, fall_reason, load_bundle,
+                             make_episode, named_fidelity)
 from sim2sim.lockstep import Fidelity
 from sim2sim.sweep import Runner, run_all
 from sim2sim.terrain import Scene, steps
@@ -83,6 +88,48 @@ def run_trial(policy: str, rise: float, speed: float, fidelity: Fidelity, seed: 
             "time_s": ep.elapsed() - WARMUP, "steps_climbed": int(steps_done)}
 
 
+def run_trials(policy: str, rise: float, speeds: list[float], fidelity: Fidelity, seeds: list[int],
+               time_limits: list[float], payload: float = 0.0, nthread: int = 0) -> list[dict]:
+    """``run_trial`` for every (speed, seed, time limit) at once on three steps of ``rise``, a robot
+    each (its own course start, from its seed), on the batched loop (``sim2sim.batch_loop``; its
+    draws seeded by ``seeds[0]``); ``nthread``: MuJoCo's threads (0: every CPU)."""
+    b = load_bundle(policy)
+    n = len(speeds)
+    starts = np.array([1.0 + float(np.random.default_rng(s).uniform(-START_JITTER, START_JITTER)) for s in seeds])
+    courses = [steps(rise, start=float(x)) for x in starts]
+    f = episode_fidelity(b, fidelity, seeds[0])
+    mode = b.manifest.training.mode if b.manifest.training is not None else "quadruped"
+    robots = RobotBatch(n, b.manifest.control_period, f, f.seed, scene=Scene(courses[0], payload=payload),
+                        stance=mode, nthread=nthread)
+    robots.shift_terrain(starts - starts[0])
+    c = BatchController(robots, b, SimClock(), SupervisorConfig(stand_up_time=STAND_UP_S[mode]))
+    roll = np.array([robots.model.body(x).id for x in ROLL_BODIES])
+    goal = np.array([cr.edge(cr.count - 1) + PAST for cr in courses])
+    limit = np.asarray(time_limits, float)
+    outcome: list[str | None] = [None] * n
+    ended_at, final_x = np.zeros(n), np.zeros((n, len(roll)))
+
+    def hook(elapsed: float) -> np.ndarray:
+        x = robots.xpos[:, roll, 0]
+        fallen = c.latched | (robots.trunk_over_feet() < FALL_HEIGHT)
+        climbed = ~fallen & (x.min(axis=1) > goal)
+        ended = c.live & (fallen | climbed | (elapsed >= limit))
+        for i in np.flatnonzero(ended):
+            outcome[i] = (f"fault: {c.faults[i][0].reason}" if c.faults[i] else "fell") if fallen[i] else \
+                ("climbed" if climbed[i] else None)
+        ended_at[ended], final_x[ended] = elapsed, x[ended]
+        return ended
+
+    command = np.stack([np.asarray(speeds, float), np.zeros(n), np.zeros(n)], axis=1)
+    zero = np.zeros((n, 3))
+    c.run(float(limit.max()), lambda elapsed: command if elapsed >= WARMUP else zero, hook)
+    return [{"rise": rise, "speed": float(speeds[i]), "seed": seeds[i], "start_m": courses[i].start,
+             "success": outcome[i] == "climbed", "outcome": outcome[i] or "time limit",
+             "time_s": float(ended_at[i] - WARMUP),
+             "steps_climbed": int(sum(final_x[i].min() > courses[i].edge(k) + PAST for k in range(courses[i].count)))}
+            for i in range(n)]
+
+
 def max_height(trials: list[dict]) -> dict:
     """Per speed: success rate per rise and Max-Height (highest rise with rate > 50 %, None if none)."""
     out = {}
@@ -95,6 +142,27 @@ def max_height(trials: list[dict]) -> dict:
     return out
 
 
+def _run(tasks: list[dict], runner: Runner) -> list:
+    """``run_trial``'s tasks, batched per (fidelity, rise) in runs of up to ``runner.batch`` robots
+    where the runner says so and the batch models the fidelity (not with the estimator); in order."""
+    if not runner.batch or any(t["estimator"] or unsupported(t["fidelity"]) for t in tasks):
+        return run_all(run_trial, tasks, runner, desc="steps")
+    groups: dict[tuple, list[int]] = {}
+    for i, t in enumerate(tasks):
+        groups.setdefault((t["fidelity"], t["rise"], t["payload"]), []).append(i)
+    chunks = [index[k:k + runner.batch] for index in groups.values() for k in range(0, len(index), runner.batch)]
+    where, threads = runner.for_runs(len(chunks))
+    runs = [{"policy": tasks[ix[0]]["policy"], "rise": tasks[ix[0]]["rise"], "fidelity": tasks[ix[0]]["fidelity"],
+             "payload": tasks[ix[0]]["payload"], "speeds": [tasks[i]["speed"] for i in ix],
+             "seeds": [tasks[i]["seed"] for i in ix], "time_limits": [tasks[i]["time_limit"] for i in ix],
+             "nthread": threads} for ix in chunks]
+    results: list = [None] * len(tasks)
+    for ix, rs in zip(chunks, run_all(run_trials, runs, where, desc=f"steps ({runner.batch} robots a run)")):
+        for i, r in zip(ix, rs):
+            results[i] = r
+    return results
+
+
 def evaluate(policy: str, config: StepsConfig, out: Path, seed: int = 0, payload: float = 0.0,
              runner: Runner = Runner(), params: ActuatorParams | None = None) -> dict:
     """Ideal and faithful trials (``params``: the faithful robot's figures, if not the robot file's),
@@ -104,7 +172,7 @@ def evaluate(policy: str, config: StepsConfig, out: Path, seed: int = 0, payload
     tasks = [{"policy": policy, "rise": h, "speed": v, "fidelity": named_fidelity(name, params),
               "seed": 4 * (seed * 100_000 + i), "time_limit": config.time_limit(v), "payload": payload,
               "estimator": config.estimator} for name, v, h, i in grid]
-    results = run_all(run_trial, tasks, runner, desc="steps")
+    results = _run(tasks, runner)
     runs = {}
     for name in FIDELITIES:
         trials = [r for r, (n, *_) in zip(results, grid) if n == name]

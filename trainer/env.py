@@ -321,7 +321,6 @@ class HoundEnv:
             return
         k, rng, cfg = len(ids), self.rng, self.cfg
         self._randomise(ids)
-        self.batch.set_const(ids)
         if self.step_boxes is not None:
             sc = cfg.step_curriculum
             self.step_rise[ids] = rng.uniform(0.0, self.step_level, k) * (rng.uniform(size=k) >= sc.flat)
@@ -333,6 +332,7 @@ class HoundEnv:
                 [(x_from + x_to[:, None]) / 2, np.zeros_like(top), np.where(top > 0, half_z, -half_z)], axis=-1)
             gsize[np.ix_(ids, self.step_boxes)] = np.stack(
                 [(x_to[:, None] - x_from) / 2, np.full_like(top, WIDTH / 2), half_z], axis=-1)
+        self.batch.set_const(ids)  # after every input of mj_setConst: masses, and the blocks' bounding volumes
         qpos = np.tile(self._reset_qpos, (k, 1))  # the mode's nominal stance, turned to a random heading
         yaw = rng.uniform(-np.pi, np.pi, k) if self.step_boxes is None else rng.uniform(-0.3, 0.3, k)
         heading = np.stack([np.cos(yaw / 2), np.zeros(k), np.zeros(k), np.sin(yaw / 2)], axis=-1)

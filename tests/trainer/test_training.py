@@ -292,6 +292,11 @@ def test_the_steps_task_climbs_the_evaluations_course_with_a_height_curriculum()
     xs = np.array([[x0 - 0.1, x0 + 0.1, x0 + STEP_COURSE.tread + 0.1, x0 + 2 * STEP_COURSE.tread + 0.1]])
     h = env.terrain_height(np.stack([np.repeat(xs, 8, 0), np.zeros((8, 4))], -1))[i]
     np.testing.assert_allclose(h, rise * np.array([0, 1, 2, 3]), atol=1e-12)
+    # the blocks' bounding volumes are those of where they are (set_const after the geometry): else
+    # MuJoCo culls contacts with them by the volumes of where they were
+    bounds = env.batch.expanded("bvh_aabb").copy()
+    env.batch.set_const()
+    np.testing.assert_array_equal(env.batch.expanded("bvh_aabb"), bounds)
     # crossings in the top band raise the level
     ids = np.arange(8)
     env.step_rise[:] = env.step_level
