@@ -34,7 +34,7 @@ from hw.config import HardwareConfig, TransmissionConfig, load_config
 from sim2sim.lockstep import Fidelity
 from sim2sim.models import ImuNoise, Quantiser
 from sim2sim.physics import HoundPhysics
-from sim2sim.terrain import Scene
+from sim2sim.terrain import Scene, Staircase, block_box, staircase_geoms
 
 _CTRL = int(mujoco.mjtState.mjSTATE_CTRL)
 _CTRL_XFRC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
@@ -180,15 +180,18 @@ class RobotBatch:
             out[:, k] = self._version
         return out
 
-    def shift_terrain(self, dx: np.ndarray) -> None:
-        """Move each robot's terrain geoms (``terrain_*``: its own copy) by ``dx`` (n,) [m] along x,
-        e.g. a course starting elsewhere per robot."""
-        m = self.model
-        ids = [i for i in range(m.ngeom) if m.geom(i).name.startswith("terrain_")]
-        if ids:
-            self.batch.expand("geom_pos")[:, ids, 0] += np.asarray(dx, float)[:, None]
-            self.batch.set_const()
-            self.batch.forward()
+    def set_courses(self, courses: list[Staircase]) -> None:
+        """Each robot its own staircase (n courses of the scene's step count, rises > 0): its
+        blocks (``terrain_step{k}``) moved and sized to it, their bounding volumes recomputed."""
+        ids = staircase_geoms(self.model)
+        if len(ids) == 0 or any(c.count != len(ids) or c.rise <= 0 for c in courses):
+            raise HoundInputError(f"set_courses needs a scene with a staircase and {len(ids)}-step courses with a rise")
+        x_from, x_to, top = zip(*(c.blocks() for c in courses))
+        pos, size = block_box(np.array(x_from), np.array(x_to)[:, None], np.array(top))
+        b = self.batch
+        b.expand("geom_pos")[:, ids], b.expand("geom_size")[:, ids] = pos, size
+        b.set_const()  # mj_setConst reads the geometry: the blocks' bounding volumes follow it
+        b.forward()
 
     def push(self, ids: np.ndarray, force: np.ndarray, duration: float) -> None:
         """World-frame forces (k, 3) [N] at the trunks of robots ``ids`` for ``duration`` [s] from

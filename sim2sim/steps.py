@@ -28,7 +28,7 @@ from sim2sim.episode import (FALL_HEIGHT, FIDELITIES, STAND_UP_S, episode_fideli
                              make_episode, named_fidelity)
 from sim2sim.lockstep import Fidelity
 from sim2sim.sweep import Runner, run_all
-from sim2sim.terrain import Scene, steps
+from sim2sim.terrain import Scene, Staircase, steps
 
 WARMUP = 2.0  # s at a zero command
 PAST = 0.1  # m beyond the last edge
@@ -62,8 +62,7 @@ class StepsConfig:
 def run_trial(policy: str, rise: float, speed: float, fidelity: Fidelity, seed: int, time_limit: float,
               payload: float = 0.0, estimator: bool = False) -> dict:
     """One climb of three steps of ``rise`` [m] at ``speed`` [m/s]: success, time, how far it got."""
-    rng = np.random.default_rng(seed)
-    course = steps(rise, start=1.0 + float(rng.uniform(-START_JITTER, START_JITTER)))
+    course = trial_course(rise, seed)
     ep = make_episode(policy, time_limit, fidelity, seed=seed, scene=Scene(course, payload=payload),
                       estimator=estimator)
     ph = ep.robot.physics
@@ -88,20 +87,25 @@ def run_trial(policy: str, rise: float, speed: float, fidelity: Fidelity, seed: 
             "time_s": ep.elapsed() - WARMUP, "steps_climbed": int(steps_done)}
 
 
-def run_trials(policy: str, rise: float, speeds: list[float], fidelity: Fidelity, seeds: list[int],
+def trial_course(rise: float, seed: int) -> Staircase:
+    """A trial's three steps of ``rise`` [m], the first edge where its seed puts it."""
+    return steps(rise, start=1.0 + float(np.random.default_rng(seed).uniform(-START_JITTER, START_JITTER)))
+
+
+def run_trials(policy: str, rises: list[float], speeds: list[float], fidelity: Fidelity, seeds: list[int],
                time_limits: list[float], payload: float = 0.0, nthread: int = 0) -> list[dict]:
-    """``run_trial`` for every (speed, seed, time limit) at once on three steps of ``rise``, a robot
-    each (its own course start, from its seed), on the batched loop (``sim2sim.batch_loop``; its
-    draws seeded by ``seeds[0]``); ``nthread``: MuJoCo's threads (0: every CPU)."""
+    """``run_trial`` for every (rise, speed, seed, time limit) at once, a robot each on its own
+    course (``trial_course``; rises all > 0, or one rise for all), on the batched loop
+    (``sim2sim.batch_loop``; its draws seeded by ``seeds[0]``); ``nthread``: MuJoCo's threads (0: every CPU)."""
     b = load_bundle(policy)
     n = len(speeds)
-    starts = np.array([1.0 + float(np.random.default_rng(s).uniform(-START_JITTER, START_JITTER)) for s in seeds])
-    courses = [steps(rise, start=float(x)) for x in starts]
+    courses = [trial_course(r, s) for r, s in zip(rises, seeds)]
     f = episode_fidelity(b, fidelity, seeds[0])
     mode = b.manifest.training.mode if b.manifest.training is not None else "quadruped"
     robots = RobotBatch(n, b.manifest.control_period, f, f.seed, scene=Scene(courses[0], payload=payload),
                         stance=mode, nthread=nthread)
-    robots.shift_terrain(starts - starts[0])
+    if courses[0].rise > 0:
+        robots.set_courses(courses)
     c = BatchController(robots, b, SimClock(), SupervisorConfig(stand_up_time=STAND_UP_S[mode]))
     roll = np.array([robots.model.body(x).id for x in ROLL_BODIES])
     goal = np.array([cr.edge(cr.count - 1) + PAST for cr in courses])
@@ -123,7 +127,7 @@ def run_trials(policy: str, rise: float, speeds: list[float], fidelity: Fidelity
     command = np.stack([np.asarray(speeds, float), np.zeros(n), np.zeros(n)], axis=1)
     zero = np.zeros((n, 3))
     c.run(float(limit.max()), lambda elapsed: command if elapsed >= WARMUP else zero, hook)
-    return [{"rise": rise, "speed": float(speeds[i]), "seed": seeds[i], "start_m": courses[i].start,
+    return [{"rise": rises[i], "speed": float(speeds[i]), "seed": seeds[i], "start_m": courses[i].start,
              "success": outcome[i] == "climbed", "outcome": outcome[i] or "time limit",
              "time_s": float(ended_at[i] - WARMUP),
              "steps_climbed": int(sum(final_x[i].min() > courses[i].edge(k) + PAST for k in range(courses[i].count)))}
@@ -143,16 +147,21 @@ def max_height(trials: list[dict]) -> dict:
 
 
 def _run(tasks: list[dict], runner: Runner) -> list:
-    """``run_trial``'s tasks, batched per (fidelity, rise) in runs of up to ``runner.batch`` robots
-    where the runner says so and the batch models the fidelity (not with the estimator); in order."""
+    """``run_trial``'s tasks, batched per fidelity (the rises > 0 together, flat courses apart) in runs
+    of up to ``runner.batch`` robots where the runner says so and the batch models the fidelity (not
+    with the estimator); in order."""
     if not runner.batch or any(t["estimator"] or unsupported(t["fidelity"]) for t in tasks):
         return run_all(run_trial, tasks, runner, desc="steps")
-    groups: dict[tuple, list[int]] = {}
+    groups: list[tuple[tuple, list[int]]] = []  # (fidelity, rise, payload), the tasks' indices (a Fidelity is not hashable)
     for i, t in enumerate(tasks):
-        groups.setdefault((t["fidelity"], t["rise"], t["payload"]), []).append(i)
-    chunks = [index[k:k + runner.batch] for index in groups.values() for k in range(0, len(index), runner.batch)]
+        key = (t["fidelity"], t["rise"] > 0, t["payload"])
+        group = next((ix for k, ix in groups if k == key), None)
+        if group is None:
+            groups.append((key, group := []))
+        group.append(i)
+    chunks = [ix[k:k + runner.batch] for _, ix in groups for k in range(0, len(ix), runner.batch)]
     where, threads = runner.for_runs(len(chunks))
-    runs = [{"policy": tasks[ix[0]]["policy"], "rise": tasks[ix[0]]["rise"], "fidelity": tasks[ix[0]]["fidelity"],
+    runs = [{"policy": tasks[ix[0]]["policy"], "rises": [tasks[i]["rise"] for i in ix], "fidelity": tasks[ix[0]]["fidelity"],
              "payload": tasks[ix[0]]["payload"], "speeds": [tasks[i]["speed"] for i in ix],
              "seeds": [tasks[i]["seed"] for i in ix], "time_limits": [tasks[i]["time_limit"] for i in ix],
              "nthread": threads} for ix in chunks]

@@ -151,6 +151,27 @@ def parse_terrain(text: str) -> Terrain | None:
     return makers[kind]() if x is None else makers[kind](x)
 
 
+BLOCK_BASE = 0.05
+"""[m] below the floor every terrain block starts: no gap under thin blocks."""
+
+
+def block_box(x0, x1, top, y=0.0, half_y=WIDTH / 2) -> tuple[np.ndarray, np.ndarray]:
+    """A terrain block from x0 to x1 [m] and ``BLOCK_BASE`` under the floor up to ``top``, as a
+    box's (pos (..., 3), half sizes (..., 3)); arrays broadcast (many courses at once)."""
+    x0, x1, top = np.broadcast_arrays(*(np.asarray(v, float) for v in (x0, x1, top)))
+    pos = np.stack([(x0 + x1) / 2, np.full_like(x0, y), (top - BLOCK_BASE) / 2], axis=-1)
+    size = np.stack([(x1 - x0) / 2, np.full_like(x0, half_y), (top + BLOCK_BASE) / 2], axis=-1)
+    return pos, size
+
+
+def staircase_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """The geom ids of a scene's staircase blocks (``terrain_step{k}``), in step order."""
+    ids = []
+    while (g := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"terrain_step{len(ids)}")) >= 0:
+        ids.append(g)
+    return np.array(ids, dtype=int)
+
+
 def add_to_spec(spec: mujoco.MjSpec, scene: Scene) -> None:
     """Add the scene's terrain geoms to the world body and its payload to the trunk."""
     t = scene.terrain
@@ -159,9 +180,8 @@ def add_to_spec(spec: mujoco.MjSpec, scene: Scene) -> None:
     floor_friction = list(spec.geom("floor").friction) if t is not None else None  # terrain needs the floor
 
     def block(name: str, x0: float, x1: float, top: float, y: float = 0.0, half_y: float = WIDTH / 2) -> None:
-        # from 5 cm below the floor up to ``top``: no gap under thin blocks
-        world.add_geom(name=name, type=box, size=[(x1 - x0) / 2, half_y, (top + 0.05) / 2],
-                       pos=[(x0 + x1) / 2, y, (top - 0.05) / 2], friction=floor_friction,
+        pos, size = block_box(x0, x1, top, y, half_y)
+        world.add_geom(name=name, type=box, size=size.tolist(), pos=pos.tolist(), friction=floor_friction,
                        rgba=[0.55, 0.5, 0.45, 1], **FLOOR_CONTACT)
 
     if isinstance(t, Staircase):

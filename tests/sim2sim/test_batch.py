@@ -138,3 +138,21 @@ def test_batched_push_cells_equal_the_lockstep_cells_on_the_ideal_robot():
         assert (a["recovery_s"] is None) == (b["recovery_s"] is None)
         if a["recovery_s"] is not None:
             assert b["recovery_s"] == pytest.approx(a["recovery_s"], abs=1e-9)
+
+
+def test_batched_step_trials_equal_the_lockstep_trials_on_the_ideal_robot():
+    """Each robot its own course (its rise, its seed's start), the blocks moved there in the batch:
+    the same trials, climbed and fallen, together and each alone."""
+    from sim2sim.episode import FIDELITIES
+    from sim2sim.steps import StepsConfig, run_trial, run_trials
+
+    rises, speeds, seeds = [0.05, 0.15, 0.05, 0.15], [0.5, 1.0, 0.5, 1.0], [0, 4, 8, 12]
+    limits = [StepsConfig().time_limit(v) for v in speeds]
+    ref = [run_trial("policies/trot.pt", h, v, FIDELITIES["ideal"], s, t) for h, v, s, t in zip(rises, speeds, seeds, limits)]
+    assert [r["success"] for r in ref] == [True, False, True, False]
+    for fast in (run_trials("policies/trot.pt", rises, speeds, FIDELITIES["ideal"], seeds, limits),
+                 [run_trials("policies/trot.pt", [h], [v], FIDELITIES["ideal"], [s], [t])[0]
+                  for h, v, s, t in zip(rises, speeds, seeds, limits)]):
+        for a, b in zip(ref, fast):
+            assert {k: a[k] for k in a if k != "time_s"} == {k: b[k] for k in b if k != "time_s"}
+            assert b["time_s"] == pytest.approx(a["time_s"], abs=1e-9)
