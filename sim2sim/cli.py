@@ -48,7 +48,7 @@ def eval_parser() -> argparse.ArgumentParser:
     u.add_argument("--phases", default="0,0.5", metavar="P[,...]", help="gait phase 0..1 (default %(default)s)")
     u.add_argument("--out", default="eval_out")
     _fidelity_file_arg(u)
-    _runner_args(u)
+    _runner_args(u, "the cells")
     k = sub.add_parser("track", help="velocity tracking over randomised commands: error norms, survival, CoT, limits",
                        description="Many episodes, each one command (vx, vy, wz) drawn uniformly from the ranges, "
                                    "ideal and faithful on the same commands: mean tracking-error norms of vx, vy, wz "
@@ -80,7 +80,7 @@ def eval_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", default="eval_out")
     _fidelity_file_arg(s)
-    _runner_args(s)
+    _runner_args(s, "the trials")
     w = sub.add_parser("sweep", help="the tracking battery over policies x seeds x fidelities x terrains x payloads",
                        description="Every combination of the given policies, seeds, fidelities, terrains and payloads "
                                    "runs the velocity-tracking battery; all episodes share one pool (or Ray); "
@@ -148,8 +148,8 @@ def _runner_args(p: argparse.ArgumentParser, batched: str | None = None) -> None
     if batched:
         p.add_argument("--batch", type=int, default=None, metavar="N",
                        help=f"{batched}: N robots a run on the batched loop (sim2sim.batch_loop; default "
-                            f"{BATCH_ROBOTS}, without --estimator); 0: each episode on its own lockstep deploy "
-                            "Controller (the reference; with --estimator always)")
+                            f"{BATCH_ROBOTS}); 0: each on its own lockstep deploy Controller, the reference (what "
+                            "an --estimator run always takes)")
 
 
 def _fidelity_file_arg(p: argparse.ArgumentParser) -> None:
