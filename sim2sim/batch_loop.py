@@ -73,7 +73,9 @@ class BatchController:
         return np.array([bool(f) for f in self.faults])
 
     def _fault(self, found: np.ndarray, make: Callable[[int], Fault]) -> None:
-        for i in np.flatnonzero(found):
+        """Record ``make(i)`` for the live robots ``found`` (an ended robot's run is over: its lockstep
+        twin reads nothing more)."""
+        for i in np.flatnonzero(found & self.live):
             fault = make(i)
             if all(f.kind != fault.kind for f in self.faults[i]):
                 self.faults[i].append(fault)
@@ -153,11 +155,10 @@ class BatchController:
         return state
 
     def run(self, duration: float, commands: Callable[[float], np.ndarray],
-            hook: Callable[[float], np.ndarray | None] = lambda elapsed: None,
-            progress: Callable[[int], None] | None = None) -> None:
+            hook: Callable[[float], np.ndarray | None] = lambda elapsed: None) -> None:
         """Stand up and run the policy until ``duration`` [s] or until no robot is live.
         ``commands(elapsed)``: (n, 3), clamped to the trained ranges; ``hook(elapsed)`` at each
-        tick's start returns the robots whose run ends there (bool (n,)), or None; ``progress(ticks)``."""
+        tick's start returns the robots whose run ends there (bool (n,)), or None."""
         sup, clock = self.supervisor, self.clock
         t0 = self.t0 = clock.now()
         sup.enable(0, t0)
@@ -178,5 +179,3 @@ class BatchController:
                 self._stand_from = state.q.copy()
                 sup.stand_up(self.tick_index, clock.now(), state.q[0])
             k += 1
-            if progress is not None:
-                progress(1)

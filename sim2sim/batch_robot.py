@@ -32,7 +32,7 @@ from hound_deploy import robot
 from hound_deploy.errors import HoundInputError
 from hw.config import HardwareConfig, TransmissionConfig, load_config
 from sim2sim.lockstep import Fidelity
-from sim2sim.models import ImuNoise, Quantiser
+from sim2sim.models import Delay, Quantiser
 from sim2sim.physics import HoundPhysics
 from sim2sim.terrain import Scene, Staircase, block_box, staircase_geoms
 
@@ -77,6 +77,8 @@ class RobotBatch:
         if missing:
             raise HoundInputError(f"the batched robots do not model {', '.join(missing)}: run it on the lockstep robot")
         self.n, self.fidelity = n, f = n, fidelity
+        for steps, jitter in ((f.obs_delay, f.obs_jitter), (f.action_delay, f.action_jitter)):
+            Delay.check(steps, jitter, f.drop)
         config = config or load_config()
         if not f.transmission:  # each motor drives its own joint, as LockstepRobot
             config = dataclasses.replace(config, transmission=TransmissionConfig(coupling=((1, 0, 0), (0, 1, 0), (0, 0, 1))))

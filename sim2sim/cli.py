@@ -105,7 +105,7 @@ def eval_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--out", default="scorecard")
     _fidelity_file_arg(c)
-    _runner_args(c, "its tracking battery")
+    _runner_args(c, "its push cells, tracking episodes and step trials")
     a = sub.add_parser("analyze", help="the treadmill measures from a hound-deploy --log MCAP file",
                        description="Stance times vs the desirable range, contact-schedule agreement, pitch and "
                                    "speed tracking from a run log (simulated or real robot); JSON + PNG.")

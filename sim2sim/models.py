@@ -105,12 +105,17 @@ class Delay:
     lost and the last delivered one is held. ``push(x)`` then ``get()`` once per step."""
 
     def __init__(self, steps: int = 0, jitter: int = 0, drop: float = 0.0, seed: int = 0) -> None:
-        if steps < 0 or jitter < 0 or jitter > steps or not 0 <= drop < 1:
-            raise HoundInputError("delay needs steps >= jitter >= 0 and 0 <= drop < 1")
+        self.check(steps, jitter, drop)
         self.steps, self.jitter, self.drop = steps, jitter, drop
         self._buf: deque = deque(maxlen=steps + 1)
         self._rng = np.random.default_rng(seed)
         self._held = None
+
+    @staticmethod
+    def check(steps: int, jitter: int, drop: float) -> None:
+        """The settings a delay takes (``HoundInputError`` otherwise)."""
+        if steps < 0 or jitter < 0 or jitter > steps or not 0 <= drop < 1:
+            raise HoundInputError("delay needs steps >= jitter >= 0 and 0 <= drop < 1")
 
     def push(self, x) -> None:
         self._buf.append(x)

@@ -86,8 +86,9 @@ def run_cells(policy: str, cells: list[tuple[float, float, float]], fidelity: st
     rows: list[tuple[float, np.ndarray]] = []  # (tick time, true horizontal velocity (n, 2) after it)
 
     def hook(elapsed: float) -> np.ndarray:
-        if elapsed > 0:  # the state after the last tick: its telemetry row's truth
-            rows.append((elapsed - c.period, robots.velocity_body()[:, :2].copy()))
+        if elapsed > 0:  # the state after the last tick: its telemetry row's truth, in the policy's frame
+            v = robots.velocity_body() if c.frame is None else robots.velocity_body() @ c.frame.T
+            rows.append((elapsed - c.period, v[:, :2]))
         start = c.live & ~pushed & (elapsed >= at)
         if start.any():
             robots.push(np.flatnonzero(start), force[start], DURATION)
@@ -164,7 +165,9 @@ def evaluate(policy: str, impulses, directions, phases, out: Path, runner: Runne
     report = {"scenario": "push", "policy": policy, "duration_s": DURATION, "runs": {}}
     for name in ("ideal", "faithful"):
         cells = grid(policy, impulses, directions, phases, fidelity=name, runner=runner, params=params)
-        report["runs"][name] = {"survival": float(np.mean([c["survived"] for c in cells])), "cells": cells}
+        engine = runner.engine if runner.batch and not unsupported(named_fidelity(name, params)) else "lockstep"
+        report["runs"][name] = {"survival": float(np.mean([c["survived"] for c in cells])), "engine": engine,
+                                "cells": cells}
         heatmap(cells, out / f"push_{name}.png", f"{Path(policy).name}: push survival ({name})")
     ideal, faithful = report["runs"]["ideal"]["survival"], report["runs"]["faithful"]["survival"]
     report["transfer_ratio"] = faithful / ideal if ideal else None

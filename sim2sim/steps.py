@@ -27,7 +27,7 @@ from sim2sim.batch_robot import RobotBatch, unsupported
 from sim2sim.episode import (FALL_HEIGHT, FIDELITIES, STAND_UP_S, episode_fidelity, fall_reason, load_bundle,
                              make_episode, named_fidelity)
 from sim2sim.lockstep import Fidelity
-from sim2sim.sweep import Runner, run_all
+from sim2sim.sweep import Runner, group_runs, run_all
 from sim2sim.terrain import Scene, Staircase, steps
 
 WARMUP = 2.0  # s at a zero command
@@ -146,26 +146,26 @@ def max_height(trials: list[dict]) -> dict:
     return out
 
 
+def batched(task: dict, runner: Runner) -> bool:
+    """Whether ``run_trial``'s ``task`` runs batched on ``runner`` (the batch models its fidelity; no estimator)."""
+    return bool(runner.batch) and not task["estimator"] and not unsupported(task["fidelity"])
+
+
 def _run(tasks: list[dict], runner: Runner) -> list:
-    """``run_trial``'s tasks, batched per fidelity (the rises > 0 together, flat courses apart) in runs
-    of up to ``runner.batch`` robots where the runner says so and the batch models the fidelity (not
-    with the estimator); in order."""
-    if not runner.batch or any(t["estimator"] or unsupported(t["fidelity"]) for t in tasks):
-        return run_all(run_trial, tasks, runner, desc="steps")
-    groups: list[tuple[tuple, list[int]]] = []  # (fidelity, rise, payload), the tasks' indices (a Fidelity is not hashable)
-    for i, t in enumerate(tasks):
-        key = (t["fidelity"], t["rise"] > 0, t["payload"])
-        group = next((ix for k, ix in groups if k == key), None)
-        if group is None:
-            groups.append((key, group := []))
-        group.append(i)
-    chunks = [ix[k:k + runner.batch] for _, ix in groups for k in range(0, len(ix), runner.batch)]
+    """``run_trial``'s tasks, in order: batched per fidelity (the rises > 0 together, flat courses apart)
+    in runs of up to ``runner.batch`` robots where ``batched``, else each on the lockstep."""
+    results: list = [None] * len(tasks)
+    single = [i for i, t in enumerate(tasks) if not batched(t, runner)]
+    for i, r in zip(single, run_all(run_trial, [tasks[i] for i in single], runner, desc="steps")):
+        results[i] = r
+    many = [i for i in range(len(tasks)) if i not in set(single)]
+    keyed = [dict(tasks[i], flat=tasks[i]["rise"] == 0) for i in many]
+    chunks = [[many[j] for j in ix] for ix in group_runs(keyed, ("policy", "fidelity", "flat", "payload"), runner.batch)]
     where, threads = runner.for_runs(len(chunks))
     runs = [{"policy": tasks[ix[0]]["policy"], "rises": [tasks[i]["rise"] for i in ix], "fidelity": tasks[ix[0]]["fidelity"],
              "payload": tasks[ix[0]]["payload"], "speeds": [tasks[i]["speed"] for i in ix],
              "seeds": [tasks[i]["seed"] for i in ix], "time_limits": [tasks[i]["time_limit"] for i in ix],
              "nthread": threads} for ix in chunks]
-    results: list = [None] * len(tasks)
     for ix, rs in zip(chunks, run_all(run_trials, runs, where, desc=f"steps ({runner.batch} robots a run)")):
         for i, r in zip(ix, rs):
             results[i] = r
@@ -185,7 +185,9 @@ def evaluate(policy: str, config: StepsConfig, out: Path, seed: int = 0, payload
     runs = {}
     for name in FIDELITIES:
         trials = [r for r, (n, *_) in zip(results, grid) if n == name]
-        runs[name] = {"per_speed": max_height(trials), "trials": trials}
+        mine = [t for t, (n, *_) in zip(tasks, grid) if n == name]
+        runs[name] = {"per_speed": max_height(trials), "engine": runner.engine if batched(mine[0], runner) else "lockstep",
+                      "trials": trials}
     ratio = {}
     for v in config.speeds:
         a, b = runs["ideal"]["per_speed"][v]["max_height"], runs["faithful"]["per_speed"][v]["max_height"]

@@ -59,6 +59,19 @@ class Runner:
         return self, 1
 
 
+def group_runs(tasks: Sequence[dict], keys: Sequence[str], size: int) -> list[list[int]]:
+    """Task indices in runs of up to ``size``: tasks equal in ``keys`` share runs (in task order;
+    values compared by ``==``, as a ``Fidelity`` is not hashable)."""
+    groups: list[tuple[list, list[int]]] = []
+    for i, t in enumerate(tasks):
+        key = [t[k] for k in keys]
+        group = next((ix for k, ix in groups if k == key), None)
+        if group is None:
+            groups.append((key, group := []))
+        group.append(i)
+    return [ix[k:k + size] for _, ix in groups for k in range(0, len(ix), size)]
+
+
 def run_all(fn: Callable[..., Any], tasks: Sequence[dict], runner: Runner = Runner(), desc: str = "episodes") -> list:
     """``fn(**task)`` for every task, results in task order; a tqdm bar on a terminal."""
     if not tasks:

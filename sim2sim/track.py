@@ -33,7 +33,7 @@ from sim2sim.episode import (FALL_HEIGHT, FIDELITIES, NAMED_FIDELITIES, STAND_UP
 from sim2sim.lockstep import Fidelity
 from sim2sim.models import MotorRegion
 from sim2sim.saturation import at_limits
-from sim2sim.sweep import Runner, run_all
+from sim2sim.sweep import Runner, group_runs, run_all
 from sim2sim.terrain import Scene
 
 WARMUP = 2.0  # s at a zero command: stand-up (1 s) and settling
@@ -243,21 +243,19 @@ def battery(conditions: list[Condition], config: TrackConfig, runner: Runner = R
 
 
 def _run_batched(tasks: list[dict], runner: Runner) -> list[dict]:
-    """``run_episode``'s tasks as batched runs of up to ``runner.batch`` robots (consecutive tasks of
-    one policy, fidelity and scene share a run); results in task order."""
-    chunks: list[dict] = []
-    for t in tasks:
-        c = chunks[-1] if chunks else None
-        if (c is None or len(c["commands"]) >= runner.batch or
-                any(c[k] != t[k] for k in ("policy", "fidelity", "duration", "scene"))):
-            c = {k: t[k] for k in ("policy", "fidelity", "duration", "scene")} | {"commands": [], "seeds": []}
-            chunks.append(c)
-        c["commands"].append(t["command"])
-        c["seeds"].append(t["seed"])
-    runner, threads = runner.for_runs(len(chunks))
-    for c in chunks:
-        c["nthread"] = threads
-    return [r for chunk in run_all(run_batch, chunks, runner, desc=f"track ({runner.batch} robots a run)") for r in chunk]
+    """``run_episode``'s tasks as batched runs of up to ``runner.batch`` robots (tasks of one policy,
+    fidelity, duration and scene share runs); results in task order."""
+    keys = ("policy", "fidelity", "duration", "scene")
+    chunks = group_runs(tasks, keys, runner.batch)
+    where, threads = runner.for_runs(len(chunks))
+    runs = [{k: tasks[ix[0]][k] for k in keys} | {"commands": [tasks[i]["command"] for i in ix],
+                                                 "seeds": [tasks[i]["seed"] for i in ix], "nthread": threads}
+            for ix in chunks]
+    results: list = [None] * len(tasks)
+    for ix, rs in zip(chunks, run_all(run_batch, runs, where, desc=f"track ({runner.batch} robots a run)")):
+        for i, r in zip(ix, rs):
+            results[i] = r
+    return results
 
 
 def transfer(ideal: dict, faithful: dict) -> dict:

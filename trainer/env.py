@@ -267,16 +267,16 @@ class HoundEnv:
 
     def _judge_steps(self, ids: np.ndarray, failed: np.ndarray) -> None:
         """The step curriculum: episodes ending for ``ids`` (``failed``: by a fall) whose rise was in
-        the top band and whose commands would have carried the robot over the last tread (its
-        commanded forward distance from the start, x = 0: a command too slow for the episode says
-        nothing of climbing) are judged (crossed: the trunk over the last tread); a full pool that
+        the top band are judged if they fell or their commands would have carried the robot over the
+        last tread (its commanded forward distance from the start, x = 0: a command too slow for the
+        episode says nothing of climbing) (crossed: the trunk over the last tread); a full pool that
         crossed raises ``step_level``."""
         k = self.cfg.step_curriculum
         if self.step_boxes is None or self.step_level >= k.top:
             return
         last = self.step_x0[ids] + (STEP_COURSE.count - 1) * STEP_COURSE.tread
         judged = ((self.step_rise[ids] > 0) & (self.step_rise[ids] >= self.step_level - k.band)
-                  & (self._commanded_x[ids] >= last))
+                  & (failed | (self._commanded_x[ids] >= last)))
         if not judged.any():
             return
         self._step_results.append((~failed & (self.base_pos[ids, 0] >= last))[judged])

@@ -156,3 +156,20 @@ def test_batched_step_trials_equal_the_lockstep_trials_on_the_ideal_robot():
         for a, b in zip(ref, fast):
             assert {k: a[k] for k in a if k != "time_s"} == {k: b[k] for k in b if k != "time_s"}
             assert b["time_s"] == pytest.approx(a["time_s"], abs=1e-9)
+
+
+def test_scenarios_batch_what_the_batch_models_and_say_which_engine_ran(tmp_path):
+    """A fidelity file with a gyro lag (sysid's usually has one): its faithful trials and cells run on
+    the lockstep, the ideal ones still batched; each run says so."""
+    from sim2sim import push, steps
+    from sim2sim.actuator_params import ActuatorParams
+
+    lagging = dataclasses.replace(ActuatorParams.defaults(), gyro_lag=0.004)
+    runner = Runner(workers=1, batch=8)
+    report = steps.evaluate("policies/stand.pt", steps.StepsConfig(heights=(0.03,), speeds=(0.5,), trials=1),
+                            tmp_path, runner=runner, params=lagging)
+    assert {k: r["engine"] for k, r in report["runs"].items()} == {"ideal": "batched (8 robots a run)",
+                                                                   "faithful": "lockstep"}
+    report = push.evaluate("policies/stand.pt", (10.0,), (0.0,), (0.0,), tmp_path, runner, lagging)
+    assert {k: r["engine"] for k, r in report["runs"].items()} == {"ideal": "batched (8 robots a run)",
+                                                                   "faithful": "lockstep"}
