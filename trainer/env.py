@@ -174,6 +174,8 @@ class HoundEnv:
         self.supervisor = supervisor = SupervisorConfig()
         self.target_lo, self.target_hi = target_limits(supervisor)
         self.max_target_step = supervisor.max_target_rate * cfg.physics_dt * cfg.decimation
+        self.cos_max_tilt = float(np.cos(supervisor.max_tilt))
+        """Episodes end where the supervisor faults: the trunk tilted past ``max_tilt``."""
         self.prev_target, self.prev2_target = self.target.copy(), self.target.copy()
         self.latency = np.zeros(n, dtype=int)
         self.reading_age = np.zeros(n, dtype=int)  # control periods (cfg.reading_age_ticks)
@@ -532,7 +534,8 @@ class HoundEnv:
             foot_pos_sq=fpos, air_time=air if task.baseline else None)
 
         gz = g[:, 2]
-        terminated = self.bad_contact | (gz > -0.5) | (self.base_pos[:, 2] - self.terrain_height(self.base_pos[:, None, :2])[:, 0] < 0.25)
+        tilted = -gz < self.cos_max_tilt  # the deployed supervisor's tilt fault (from the mode's nominal orientation)
+        terminated = self.bad_contact | tilted | (self.base_pos[:, 2] - self.terrain_height(self.base_pos[:, None, :2])[:, 0] < 0.25)
         terminated |= near_joint_limit(self.q, self.supervisor).any(axis=1)  # the deployed supervisor's fault
         terminated &= self.episode_step > 1
         r_std = r_std - sc.termination_penalty * terminated

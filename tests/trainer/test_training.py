@@ -366,3 +366,23 @@ def test_a_second_signal_stops_at_once_with_its_exit_code(monkeypatch, capsys, t
     assert main(["--task", "trot", "--num-envs", "2", "--iterations", "1", "--out", str(tmp_path / "run")]) == 143
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "interrupted; the last saved checkpoint stands" in err
+
+
+def test_an_episode_ends_at_the_supervisors_tilt_not_past_it():
+    """Training ends an episode where the deployed supervisor faults (``SupervisorConfig.max_tilt``,
+    50°): a robot rolled 55° is terminated, one rolled 40° is not."""
+    import math
+
+    from hound_deploy.supervisor import SupervisorConfig
+    from trainer.env import HoundEnv
+
+    env = HoundEnv(get_task("trot", num_envs=2), seed=0)
+    assert env.cos_max_tilt == pytest.approx(math.cos(SupervisorConfig().max_tilt))
+    env.episode_step[:] = 5
+    for i, deg in enumerate((55.0, 40.0)):
+        a = math.radians(deg) / 2
+        env.qpos[i, 3:7] = [math.cos(a), math.sin(a), 0.0, 0.0]
+        env.qpos[i, 2] += 0.1
+    env.batch.forward()
+    _, info = env.step(np.zeros((2, 12)))
+    assert info.done.tolist() == [True, False] and not info.timeout.any()
