@@ -62,15 +62,12 @@ class BatchController:
         """Robots still running: not ended by the caller's hook."""
         self.faults: list[list[Fault]] = [[] for _ in range(n)]
         """Each robot's faults, each kind once, in the order found (damped from the first on)."""
+        self.latched = np.zeros(n, dtype=bool)
+        """(n,) the robots that faulted."""
         self._stand_from: np.ndarray | None = None
         self._last_target: np.ndarray | None = None
         self._in_policy = False
         self._feet = np.zeros((n, 4, 3))
-
-    @property
-    def latched(self) -> np.ndarray:
-        """(n,) bool: the robots that faulted."""
-        return np.array([bool(f) for f in self.faults])
 
     def _fault(self, found: np.ndarray, make: Callable[[int], Fault]) -> None:
         """Record ``make(i)`` for the live robots ``found`` (an ended robot's run is over: its lockstep
@@ -79,6 +76,7 @@ class BatchController:
             fault = make(i)
             if all(f.kind != fault.kind for f in self.faults[i]):
                 self.faults[i].append(fault)
+                self.latched[i] = True
 
     def _check(self, state: BatchReading) -> None:
         """The supervisor's checks of a reading (``SafetySupervisor.check``, in its order) per robot."""
