@@ -27,6 +27,8 @@ from hound_deploy.supervisor import STAND_UP_S as SUPERVISOR_STAND_UP_S, Supervi
 from hound_deploy.telemetry import TelemetryRing
 from hw.config import HardwareConfig
 from sim2sim.actuator_params import ActuatorParams
+from sim2sim.batch_loop import BatchController
+from sim2sim.batch_robot import RobotBatch
 from sim2sim.lockstep import FAITHFUL, IDEAL, Fidelity, LockstepRobot, training_like
 from sim2sim.models import EstimatorLag, LaggingEstimator
 from sim2sim.terrain import Scene
@@ -111,6 +113,23 @@ def episode_fidelity(b: Bundle, fidelity: Fidelity, seed: int | None = None) -> 
     return fidelity if seed is None else dataclasses.replace(fidelity, seed=seed)
 
 
+def bundle_mode(b: Bundle) -> str:
+    """The locomotion mode bundle ``b`` was trained in (a bundle without a training contract: quadruped)."""
+    return b.manifest.training.mode if b.manifest.training is not None else "quadruped"
+
+
+def make_batch(policy: str | Path, n: int, fidelity: Fidelity = IDEAL, seed: int | None = None, *,
+               scene: Scene | None = None, nthread: int = 0) -> BatchController:
+    """``make_episode``'s batched twin: n robots at ``fidelity`` (``episode_fidelity``; ``seed`` seeds
+    the batch's draws) on ``scene``, the bundle's mode and stand-up, on the batched loop; the
+    controller holds its ``robots`` and ``bundle``. ``nthread``: MuJoCo's threads (0: every CPU)."""
+    b = load_bundle(policy)
+    f = episode_fidelity(b, fidelity, seed)
+    mode = bundle_mode(b)
+    robots = RobotBatch(n, b.manifest.control_period, f, f.seed, scene=scene, stance=mode, nthread=nthread)
+    return BatchController(robots, b, SimClock(), SupervisorConfig(stand_up_time=STAND_UP_S[mode]))
+
+
 def make_episode(policy: str | Path, duration: float, fidelity: Fidelity = IDEAL, *, seed: int | None = None,
                  scene: Scene | None = None, belt_length: float = 0.0, estimator: bool = False,
                  config: HardwareConfig | None = None, estimator_lag: EstimatorLag | None = None) -> Episode:
@@ -121,7 +140,7 @@ def make_episode(policy: str | Path, duration: float, fidelity: Fidelity = IDEAL
     b = load_bundle(policy)
     fidelity = episode_fidelity(b, fidelity, seed)
     clock = SimClock()
-    mode = b.manifest.training.mode if b.manifest.training is not None else "quadruped"
+    mode = bundle_mode(b)
     robot_if = LockstepRobot(clock, b.manifest.control_period, config=config, fidelity=fidelity,
                              belt_length=belt_length, scene=scene, stance=mode)
     ring = TelemetryRing(capacity=int(duration / b.manifest.control_period) + 200)

@@ -18,13 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from hound_deploy import bundle as bundle_mod
-from hound_deploy.clock import SimClock
 from hound_deploy.commands import CommandSchedule
-from hound_deploy.supervisor import SupervisorConfig
 from sim2sim.actuator_params import ActuatorParams
-from sim2sim.batch_loop import BatchController
-from sim2sim.batch_robot import RobotBatch, unsupported
-from sim2sim.episode import STAND_UP_S, episode_fidelity, load_bundle, make_episode, named_fidelity
+from sim2sim.batch_robot import unsupported
+from sim2sim.episode import make_batch, make_episode, named_fidelity
 from sim2sim.sweep import Runner, run_all
 
 PUSH_AT = 2.0  # s after start (stand-up 1 s + settling)
@@ -71,12 +68,9 @@ def run_cells(policy: str, cells: list[tuple[float, float, float]], fidelity: st
               command=(0.0, 0.0, 0.0), params: ActuatorParams | None = None, seed: int = 0, nthread: int = 0) -> list[dict]:
     """``run_cell`` for every (impulse, direction, phase) at once, a robot each, on the batched loop
     (``sim2sim.batch_loop``; its draws seeded by ``seed``); ``nthread``: MuJoCo's threads (0: every CPU)."""
-    b = load_bundle(policy)
-    n, period = len(cells), b.manifest.gait.period
-    f = episode_fidelity(b, named_fidelity(fidelity, params), seed)
-    mode = b.manifest.training.mode if b.manifest.training is not None else "quadruped"
-    robots = RobotBatch(n, b.manifest.control_period, f, f.seed, stance=mode, nthread=nthread)
-    c = BatchController(robots, b, SimClock(), SupervisorConfig(stand_up_time=STAND_UP_S[mode]))
+    n = len(cells)
+    c = make_batch(policy, n, named_fidelity(fidelity, params), seed, nthread=nthread)
+    robots, period = c.robots, c.manifest.gait.period
     impulse, direction, phase = (np.array(x, float) for x in zip(*cells))
     at = PUSH_AT + phase * period
     end = at + after

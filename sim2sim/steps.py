@@ -16,16 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from hound_deploy.clock import SimClock
 from hound_deploy.commands import CommandSchedule
 from hound_deploy.errors import HoundInputError
 from hound_deploy.robot import ROLL_BODIES
-from hound_deploy.supervisor import SupervisorConfig
 from sim2sim.actuator_params import ActuatorParams
-from sim2sim.batch_loop import BatchController
-from sim2sim.batch_robot import RobotBatch, unsupported
-from sim2sim.episode import (FALL_HEIGHT, FIDELITIES, STAND_UP_S, episode_fidelity, fall_reason, load_bundle,
-                             make_episode, named_fidelity)
+from sim2sim.batch_robot import unsupported
+from sim2sim.episode import FALL_HEIGHT, FIDELITIES, fall_reason, make_batch, make_episode, named_fidelity
 from sim2sim.lockstep import Fidelity
 from sim2sim.sweep import Runner, group_runs, run_all
 from sim2sim.terrain import Scene, Staircase, steps
@@ -97,16 +93,12 @@ def run_trials(policy: str, rises: list[float], speeds: list[float], fidelity: F
     """``run_trial`` for every (rise, speed, seed, time limit) at once, a robot each on its own
     course (``trial_course``; rises all > 0, or one rise for all), on the batched loop
     (``sim2sim.batch_loop``; its draws seeded by ``seeds[0]``); ``nthread``: MuJoCo's threads (0: every CPU)."""
-    b = load_bundle(policy)
     n = len(speeds)
     courses = [trial_course(r, s) for r, s in zip(rises, seeds)]
-    f = episode_fidelity(b, fidelity, seeds[0])
-    mode = b.manifest.training.mode if b.manifest.training is not None else "quadruped"
-    robots = RobotBatch(n, b.manifest.control_period, f, f.seed, scene=Scene(courses[0], payload=payload),
-                        stance=mode, nthread=nthread)
+    c = make_batch(policy, n, fidelity, seeds[0], scene=Scene(courses[0], payload=payload), nthread=nthread)
+    robots = c.robots
     if courses[0].rise > 0:
         robots.set_courses(courses)
-    c = BatchController(robots, b, SimClock(), SupervisorConfig(stand_up_time=STAND_UP_S[mode]))
     roll = np.array([robots.model.body(x).id for x in ROLL_BODIES])
     goal = np.array([cr.edge(cr.count - 1) + PAST for cr in courses])
     limit = np.asarray(time_limits, float)

@@ -20,16 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-from hound_deploy.clock import SimClock
 from hound_deploy.commands import CommandSchedule
 from hound_deploy.errors import HoundInputError
 from hound_deploy.robot import TRUNK_BODY
-from hound_deploy.supervisor import Mode, SupervisorConfig
+from hound_deploy.supervisor import Mode
 from sim2sim.actuator_params import ActuatorParams
-from sim2sim.batch_loop import BatchController
-from sim2sim.batch_robot import RobotBatch, unsupported
-from sim2sim.episode import (FALL_HEIGHT, FIDELITIES, NAMED_FIDELITIES, STAND_UP_S, episode_fidelity, fall_reason,
-                             load_bundle, make_episode, named_fidelity)
+from sim2sim.batch_robot import unsupported
+from sim2sim.episode import FALL_HEIGHT, FIDELITIES, NAMED_FIDELITIES, fall_reason, make_batch, make_episode, named_fidelity
 from sim2sim.lockstep import Fidelity
 from sim2sim.models import MotorRegion
 from sim2sim.saturation import at_limits
@@ -149,15 +146,11 @@ def run_batch(policy: str, commands: list[tuple[float, float, float]], fidelity:
     ``BatchController`` (their docstrings: what they model and what not); the batch's draws are
     seeded by ``seeds[0]``, each episode's result labelled with its own seed; ``nthread``: MuJoCo's
     threads (0: every CPU)."""
-    b = load_bundle(policy)
     n = len(commands)
-    f = episode_fidelity(b, fidelity, seeds[0])
-    mode = b.manifest.training.mode if b.manifest.training is not None else "quadruped"
-    robots = RobotBatch(n, b.manifest.control_period, f, f.seed, scene=scene, stance=mode, nthread=nthread)
-    clock = SimClock()
-    c = BatchController(robots, b, clock, SupervisorConfig(stand_up_time=STAND_UP_S[mode]))
-    ph, period = robots.physics, b.manifest.control_period
-    region, t_range = f.motor_region or MotorRegion(), (ph.ranges.t_min, ph.ranges.t_max)
+    c = make_batch(policy, n, fidelity, seeds[0], scene=scene, nthread=nthread)
+    robots = c.robots
+    ph, period = robots.physics, c.period
+    region, t_range = robots.fidelity.motor_region or MotorRegion(), (ph.ranges.t_min, ph.ranges.t_max)
     command = np.asarray(commands, float).reshape(n, 3)
     rows: list[list[np.ndarray]] = [[] for _ in range(n)]
     fell: list[str | None] = [None] * n
