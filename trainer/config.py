@@ -159,13 +159,16 @@ class SpeedCurriculum:
     """The forward command's upper bound starts at ``start`` [m/s] and rises by ``step`` (up to
     ``CommandConfig.vx[1]``) whenever ``success`` of the last ``pool`` finished command segments
     in the top ``band`` [m/s] of the current range were tracked: survived, mean |v_x error| below
-    ``max_error`` [m/s]."""
+    ``max_error`` [m/s] after the segment's first ``settle_s`` [s]."""
 
     start: float = 2.0
     step: float = 0.25
     band: float = 0.5
     max_error: float = 0.4
     """The target-velocity constraint's bound (Table I)."""
+    settle_s: float = 2.0
+    """The speed change at a segment's start is not judged (the treadmill's ``SETTLE``): from a
+    standstill or a slow command, reaching 3 m/s takes 1-2 s, whose error alone fails the segment."""
     success: float = 0.7
     pool: int = 256
 

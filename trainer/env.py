@@ -154,6 +154,8 @@ class HoundEnv:
         self.step_x0 = np.full(n, 1e9)  # [m] world x of its first edge
         self.step_level = cfg.step_curriculum.start
         """[m] the rise's current upper bound (the step curriculum's level)."""
+        self.step_success = np.nan
+        """The last judged pool's share of crossed courses (NaN before the first)."""
         self._step_results: list[np.ndarray] = []
         self._commanded_x = np.zeros(n)
         """[m] Σ v_x* dt over each episode so far: how far its commands would have carried it."""
@@ -185,8 +187,11 @@ class HoundEnv:
         curriculum = cfg.commands.curriculum
         self.vx_max = curriculum.start if curriculum else cfg.commands.vx[1]
         """The forward command's current upper bound [m/s] (the speed curriculum's level)."""
-        self._segment_error = z()  # Σ |v_x^cmd − v_x| over the current command segment [m/s]
-        self._segment_steps = np.zeros(n, dtype=int)
+        self.vx_success = np.nan
+        """The last judged pool's share of tracked segments (NaN before the first)."""
+        self._segment_error = z()  # Σ |v_x^cmd − v_x| over the settled part of the segment [m/s]
+        self._segment_steps = np.zeros(n, dtype=int)  # steps since the segment's start
+        self._settle_steps = round(curriculum.settle_s / self.dt) if curriculum else 0
         self._segment_results: list[np.ndarray] = []  # per judged segment: tracked (bool)
         self.push_timer = np.zeros(n, dtype=int)
         self.air_time = z(4)
@@ -248,6 +253,13 @@ class HoundEnv:
         self._segment_error[ids] = 0.0
         self._segment_steps[ids] = 0
 
+    def _track_segments(self, vx: np.ndarray) -> None:
+        """One step of every env's command segment at forward speed ``vx`` (n,) [m/s, policy
+        frame]: its error counts once the segment has settled (``SpeedCurriculum.settle_s``)."""
+        settled = self._segment_steps >= self._settle_steps
+        self._segment_error += np.abs(self.command[:, 0] - vx) * settled
+        self._segment_steps += 1
+
     def _judge_segments(self, ids: np.ndarray, failed: np.ndarray) -> None:
         """The speed curriculum: segments ending for ``ids`` (``failed``: by a fall) that were
         commanded in the top band are judged; a full pool that tracked well raises ``vx_max``."""
@@ -255,14 +267,16 @@ class HoundEnv:
         if k is None or self.vx_max >= self.cfg.commands.vx[1]:
             return
         top = self.command[ids, 0] >= self.vx_max - k.band
-        steps = self._segment_steps[ids]
-        judged = top & (failed | (steps >= round(self.cfg.commands.resample_s / self.dt) // 2))
+        settled = self._segment_steps[ids] - self._settle_steps
+        segment = round(self.cfg.commands.resample_s / self.dt)
+        judged = top & (failed | (settled >= (segment - self._settle_steps) // 2))
         if not judged.any():
             return
-        mean_error = self._segment_error[ids] / np.maximum(steps, 1)
+        mean_error = self._segment_error[ids] / np.maximum(settled, 1)
         self._segment_results.append((~failed & (mean_error < k.max_error))[judged])
         results = np.concatenate(self._segment_results)
         if len(results) >= k.pool:
+            self.vx_success = float(results.mean())
             if results.mean() >= k.success:
                 self.vx_max = min(self.vx_max + k.step, self.cfg.commands.vx[1])
             self._segment_results.clear()
@@ -284,6 +298,7 @@ class HoundEnv:
         self._step_results.append((~failed & (self.base_pos[ids, 0] >= last))[judged])
         results = np.concatenate(self._step_results)
         if len(results) >= k.pool:
+            self.step_success = float(results.mean())
             if results.mean() >= k.success:
                 self.step_level = min(self.step_level + k.step, k.top)
             self._step_results.clear()
@@ -465,11 +480,12 @@ class HoundEnv:
         log["episode_return_barrier"] = float(self.episode_return["barrier"][done].mean()) if done.any() else np.nan
         log["termination_rate"] = float(terminated.mean())
         self.prev_foot_world[:] = self.foot_world
-        self._segment_error += np.abs(self.command[:, 0] - self.lin_vel[:, 0])
-        self._segment_steps += 1
+        self._track_segments(self.lin_vel[:, 0])
         log["curriculum/vx_max"] = self.vx_max
+        log["curriculum/vx_success"] = self.vx_success
         if self.step_boxes is not None:
             log["curriculum/step_level"] = self.step_level
+            log["curriculum/step_success"] = self.step_success
         # command resampling
         self.cmd_timer -= 1
         resample = np.flatnonzero((self.cmd_timer <= 0) & ~done)

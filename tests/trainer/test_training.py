@@ -386,3 +386,26 @@ def test_an_episode_ends_at_the_supervisors_tilt_not_past_it():
     env.batch.forward()
     _, info = env.step(np.zeros((2, 12)))
     assert info.done.tolist() == [True, False] and not info.timeout.any()
+
+
+def test_the_speed_curriculum_judges_a_segment_once_it_has_settled():
+    """A segment that accelerates from a standstill for 1.5 s, then tracks, counts as tracked (its
+    start is not judged, as the treadmill's ``SETTLE``); one that settles 0.5 m/s short does not."""
+    from dataclasses import replace
+
+    from trainer.env import HoundEnv
+
+    task = get_task("gallop", num_envs=2)
+    k = replace(task.env.commands.curriculum, pool=2, success=0.5)
+    task = replace(task, env=replace(task.env, commands=replace(task.env.commands, curriculum=k)))
+    env = HoundEnv(task, seed=0)
+    env.vx_max = 3.0  # judged from the start, the 1.5 s ramp alone would be a 0.45 m/s mean error
+    env.command[:, 0] = env.vx_max
+    env._segment_error[:], env._segment_steps[:] = 0.0, 0
+    segment = round(task.env.commands.resample_s / env.dt)
+    for i in range(segment):
+        v = min(1.0, i * env.dt / 1.5) * env.vx_max
+        env._track_segments(np.array([v, v - 0.5 * (i * env.dt >= 1.5)]))
+    level = env.vx_max
+    env._judge_segments(np.array([0, 1]), np.zeros(2, dtype=bool))
+    assert env.vx_success == 0.5 and env.vx_max == level + k.step
