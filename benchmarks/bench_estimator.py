@@ -5,13 +5,14 @@
 
 Readings come from MuJoCo (``sim2sim.estimator_eval`` with a scripted trot, IMU noise on), so the
 contact estimator and the KF see real stance / swing switching. Prints, per estimator, the update
-cost p50 / p99 / max [µs] of a clean run, then an instrumented run's split into Pinocchio
-(``Kinematics.foot_frame_kinematics_body``), filterpy (``KalmanFilter.predict`` + ``update``), contact
-fusion (``ContactEstimator.update`` + ``leg_trust`` + the KF's slip gate), input checks, and the rest
-(leg odometry around Pinocchio, measurement assembly, outputs), as medians per tick. The split's timers add a little overhead of their own;
-the clean run has none. p5 is close to what an otherwise idle machine gives.
-Target (issue 5): p99 ≤ 150 µs. Other processes on the machine show up in p99: the load average
-is printed with the figures.
+cost p5 / p50 / p99 / max / mean [µs] of a clean run, then an instrumented run's split into
+Pinocchio (``Kinematics.foot_frame_kinematics_body``), the compiled kernels (``estimation.kernels``:
+leg odometry; contact fusion with the leg trust; the KF's measurement tick, with filterpy's
+``predict`` on ticks without a leg measurement), input checks, and the rest (the Python around
+them: gait prior, outputs), as medians per tick. The split's timers add a little overhead of their
+own; the clean run has none. p5 is close to what an otherwise idle machine gives.
+Targets (issues 5 and 18): p99 ≤ 150 µs, mean ≤ 80 µs. Other processes on the machine show up in
+p99: the load average is printed with the figures.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import time
 import numpy as np
 
 from hound_deploy.estimation import LinearKalmanEstimator, NaiveEstimator
-from hound_deploy.estimation import linear_kf as est_kf
+from hound_deploy.estimation import kernels, linear_kf as est_kf
 from hound_deploy.kinematics import Kinematics
 from sim2sim.estimator_eval import ScriptedTrot, evaluate
 
@@ -67,15 +68,16 @@ def _split(readings, replays: int) -> dict:
     """Instrumented KF run: per part, the median over ticks of its time in that tick [µs]
     (medians: robust to the preemptions a busy machine adds to single ticks)."""
     est = LinearKalmanEstimator(kinematics=Kinematics())
-    parts = {k: _Timer() for k in ("pinocchio", "filterpy", "contact_fusion", "input_checks")}
+    parts = {k: _Timer() for k in ("pinocchio", "leg_odometry", "contact_fusion", "kalman", "input_checks")}
     est.kin.foot_frame_kinematics_body = parts["pinocchio"].wrap(est.kin.foot_frame_kinematics_body)
-    est.kf.predict = parts["filterpy"].wrap(est.kf.predict)
-    est.kf.update = parts["filterpy"].wrap(est.kf.update)
-    est.contact.update = parts["contact_fusion"].wrap(est.contact.update)
-    est._slip_weight = parts["contact_fusion"].wrap(est._slip_weight)
-    saved = est_kf.leg_trust, est_kf.check_inputs
-    est_kf.leg_trust = parts["contact_fusion"].wrap(est_kf.leg_trust)
-    est_kf.check_inputs = parts["input_checks"].wrap(est_kf.check_inputs)
+    est.kf.predict = parts["kalman"].wrap(est.kf.predict)
+    # the compiled kernels, where their callers look them up
+    patched = [(kernels, "leg_odometry", "leg_odometry"), (kernels, "contact_fusion", "contact_fusion"),
+               (kernels, "leg_trust", "contact_fusion"), (est_kf, "kf_measurement_tick", "kalman"),
+               (est_kf, "check_inputs", "input_checks")]
+    saved = [(mod, name, getattr(mod, name)) for mod, name, _ in patched]
+    for mod, name, part in patched:
+        setattr(mod, name, parts[part].wrap(getattr(mod, name)))
     rows = []
     pc = time.perf_counter
     try:
@@ -89,7 +91,8 @@ def _split(readings, replays: int) -> dict:
                 total = pc() - t0
                 rows.append([t.total for t in parts.values()] + [total])
     finally:
-        est_kf.leg_trust, est_kf.check_inputs = saved
+        for mod, name, f in saved:
+            setattr(mod, name, f)
     rows = np.array(rows) * 1e6
     rows = np.c_[rows[:, :-1], rows[:, -1] - rows[:, :-1].sum(axis=1), rows[:, -1]]
     med = np.median(rows, axis=0)
@@ -131,12 +134,13 @@ def main() -> None:
           f"{report['cpus']} CPUs, niceness {report['niceness']})")
     for name, p in report["estimators"].items():
         print(f"  {name:10s} p5 {p['p5']:6.1f} µs   p50 {p['p50']:7.1f} µs   p99 {p['p99']:7.1f} µs   "
-              f"max {p['max']:8.1f} µs")
+              f"max {p['max']:8.1f} µs   mean {p['mean']:6.1f} µs")
     print(f"  linear_kf split (instrumented; medians per tick, total {split['total']:.1f} µs):")
-    for k in ("pinocchio", "filterpy", "contact_fusion", "input_checks", "rest"):
+    for k in ("pinocchio", "leg_odometry", "contact_fusion", "kalman", "input_checks", "rest"):
         print(f"    {k:15s} {split[k]:6.1f} µs  {report['linear_kf_split_percent'][k]:5.1f} %")
-    target = report["estimators"]["linear_kf"]["p99"] <= 150.0
-    print(f"  target p99 <= 150 µs: {'met' if target else 'NOT met'}")
+    kf = report["estimators"]["linear_kf"]
+    for what, value, bound in (("p99", kf["p99"], 150.0), ("mean", kf["mean"], 80.0)):
+        print(f"  target {what} <= {bound:.0f} µs: {'met' if value <= bound else 'NOT met'}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(report, f, indent=2)

@@ -21,7 +21,7 @@ import numpy as np
 
 from hound_deploy.errors import HoundInitError
 
-START_TIMEOUT_S = 30.0
+START_TIMEOUT_S = 60.0
 """Default wait [s] for a helper process's ready message (``hound-deploy --start-timeout``)."""
 END_TIMEOUT_S = 5.0
 

@@ -256,21 +256,13 @@ class LegOdometry:
     """
 
     def __init__(self, kinematics, foot_radius: float, gyro_delay: float = 0.0) -> None:
+        from hound_deploy.estimation import kernels  # numba (and scipy) only where an estimator runs
+
+        self._kernels = kernels
         self.kin = kinematics
         self.foot_radius = float(foot_radius)
         self.gyro_delay = float(gyro_delay)
         self._prev_gyro: list[float] | None = None
-        # scratch (body axes), rotated to the world in one product: rows 0:12 are per leg
-        # [r_i, J_i q̇, J_ω,i q̇ + ω] (the (4, 9) view), row 12 is ω
-        self._rows = np.zeros((3 * N_LEGS + 1, 3))
-        self._legs = self._rows[:3 * N_LEGS].reshape(N_LEGS, 9)
-        # world [r_i, R J_i q̇, Ω_i] @ _combine = [base velocity, rolling velocity]; rows 0:3 of
-        # column block 0 hold −S(R ω) (a @ that = −(R ω) × a), written per reading
-        rho = self.foot_radius
-        roll = np.array([[0.0, -rho, 0.0], [rho, 0.0, 0.0], [0.0, 0.0, 0.0]])  # a @ roll = ρ a × e_z
-        self._combine = np.zeros((9, 6))
-        self._combine[3:6, 0:3] = -np.eye(3)
-        self._combine[6:9, 0:3] = self._combine[6:9, 3:6] = roll
 
     def reset(self) -> None:
         """Forget the previous gyro reading (after a gap in usable readings)."""
@@ -294,21 +286,9 @@ class LegOdometry:
         the foot centre rolls at ρ Ω_i × e_z and the base moves at that − R J_i q̇ − (R ω) × (R r_i)."""
         pos, jac = self.kin.foot_frame_kinematics_body(state.q)
         rot = quat_to_rot(state.quat_wxyz)
-        legs = self._legs
-        legs[:, 0:3] = pos
-        np.matmul(jac, state.dq, out=legs[:, 3:9])  # foot-centre and shank angular velocity, relative to the trunk
-        w = self.aligned_gyro(state.gyro, dt)
-        legs[:, 6:9] += w
-        self._rows[3 * N_LEGS] = w
-        world = self._rows @ rot.T
-        wx, wy, wz = world[3 * N_LEGS].tolist()
-        c = self._combine  # −S(R ω), element-wise (cheaper than a 3 × 3 from a nested sequence)
-        c[0, 1], c[0, 2], c[1, 0], c[1, 2], c[2, 0], c[2, 1] = -wz, wy, wz, -wx, -wy, wx
-        legs_world = world[:3 * N_LEGS].reshape(N_LEGS, 9)
-        vel_roll = legs_world @ c
-        rel = legs_world[:, 0:3]
-        z = rel[:, 2]
-        return LegMeasurement(rot, pos, rel, jac[:, :3], vel_roll[:, 0:3], vel_roll[:, 3:6], z - min(z.tolist()))
+        w = np.array(self.aligned_gyro(state.gyro, dt))
+        legs = self._kernels.leg_odometry(pos, jac, np.asarray(state.dq, dtype=float), rot, w, self.foot_radius)
+        return LegMeasurement(rot, pos, legs[:, 0:3], jac[:, :3], legs[:, 3:6], legs[:, 6:9], legs[:, 9])
 
 
 # --- the baseline ----------------------------------------------------------------------------

@@ -10,21 +10,20 @@ Three cues per foot, each an evidence value in [−1, 1] (``ContactConfig`` has 
 - **prior**: the gait clock: g_i ≥ 0 → stance expected (stand mode: every foot; no gait: none).
 
 Fusion: logit = Σ wₖ eₖ + bias, probability = sigmoid(logit); the boolean switches on at
-``probability_on`` and off at ``probability_off``. The force solve is one 12×12 system for all
-legs; the per-leg fusion runs on Python scalars (cheaper than numpy calls on 4-vectors).
+``probability_on`` and off at ``probability_off``. The force solve (one 3×3 per leg) and the
+fusion are compiled (``kernels.contact_fusion``).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dgesv as _gesv
 
 from hound_deploy.gait import GaitState, clock_stance_remaining
 from hound_deploy.estimation.base import as_floats
 from hound_deploy.estimation.config import ContactConfig
+from hound_deploy.estimation import kernels
 
 N_LEGS = 4
 
@@ -66,12 +65,11 @@ class ContactEstimator:
         self.config = config or ContactConfig()
         self.default_stance_time = default_stance_time
         c = self.config
-        self._damping = np.eye(3 * N_LEGS) * c.jacobian_damping ** 2
-        # per cue: thresholds, evidence gain, weight; then bias; then the boolean's hysteresis
-        self._fusion = ((c.force_on, c.force_off, 1.0 / c.force_width, c.force_weight),
-                        (0.5 * (c.height_stance + c.height_swing), -2.0 / (c.height_swing - c.height_stance),
-                         c.height_weight),
-                        (1.0 / c.prior_saturation, c.prior_weight), c.bias, (c.probability_on, c.probability_off))
+        self._damping = c.jacobian_damping ** 2
+        self._fusion = np.array([c.force_on, c.force_off, 1.0 / c.force_width, c.force_weight,
+                                 0.5 * (c.height_stance + c.height_swing), -2.0 / (c.height_swing - c.height_stance),
+                                 c.height_weight, 1.0 / c.prior_saturation, c.prior_weight, c.bias,
+                                 c.probability_on, c.probability_off])  # kernels.FUSION_PARAMS order
         self.reset()
 
     def reset(self, contact: bool | np.ndarray = True) -> None:
@@ -82,50 +80,21 @@ class ContactEstimator:
         self.force_z = np.zeros(N_LEGS)
         self._last: ContactEstimate | None = None
 
-    def foot_forces_body(self, jacobians: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """Ground reaction on each foot (4, 3) [N], body frame: f = −(Jᵀ)⁺ τ per leg, with the
-        damped pseudo-inverse (Jᵀ)⁺ ≈ (J Jᵀ + λ² I)⁻¹ J. The feet's Jacobians (4, 3, 12) stacked
-        are a block-diagonal 12×12 (foot i moves with leg i's joints only): one 12×12 solve."""
-        jac = np.reshape(jacobians, (3 * N_LEGS, 3 * N_LEGS))
-        a = jac @ jac.T
-        a += self._damping
-        _, _, f, info = _gesv(a, jac @ tau)
-        if info:  # not reachable with λ > 0; numpy raises a clear error if it were
-            f = np.linalg.solve(a, jac @ tau)
-        return np.negative(f.reshape(N_LEGS, 3), out=f.reshape(N_LEGS, 3))
-
     def update(self, jacobians: np.ndarray, tau: np.ndarray, rot: np.ndarray, foot_height: np.ndarray,
                gait: GaitState | None, dt: float) -> ContactEstimate:
         """jacobians (4, 3, 12) body frame; tau (12,) [N·m]; rot (3, 3) body -> world;
-        foot_height (4,) [m] above the ground (or the lowest foot); dt [s]."""
-        fz = self.foot_forces_body(jacobians, tau) @ rot[2]  # world vertical component
+        foot_height (4,) [m] above the ground (or the lowest foot); dt [s]. The ground reaction on
+        each foot is f = −(Jᵀ)⁺ τ with the damped pseudo-inverse (Jᵀ)⁺ ≈ (J Jᵀ + λ² I)⁻¹ J (foot i
+        moves with leg i's joints only: one 3×3 solve per leg)."""
         g, remaining, clock_stance_time = gait_prior(gait)
-        (f_on, f_off, k_f, w_f), (h_mid, k_h, w_h), (k_p, w_p), bias, (p_on, p_off) = self._fusion
-        prob, new, tic, td, lo = [], [], [], [], []
-        exp = math.exp
-        # four legs: Python scalars cost less than a dozen numpy calls on 4-vectors (and conditional
-        # expressions less than min / max calls)
-        for f, h, gi, was, t in zip(fz.tolist(), foot_height.tolist(), g, self.contact.tolist(),
-                                    self.time_in_contact.tolist()):
-            # evidence per cue (force, height, prior), clipped to [−1, 1] in the logit
-            e_f, e_h, e_p = (f - (f_off if was else f_on)) * k_f, (h - h_mid) * k_h, gi * k_p
-            logit = (w_f * (-1.0 if e_f < -1.0 else 1.0 if e_f > 1.0 else e_f)
-                     + w_h * (-1.0 if e_h < -1.0 else 1.0 if e_h > 1.0 else e_h)
-                     + w_p * (-1.0 if e_p < -1.0 else 1.0 if e_p > 1.0 else e_p) + bias)
-            p = 1.0 / (1.0 + exp(-logit))  # |logit| ≤ Σw + |bias|: no overflow
-            on = p > p_off if was else p >= p_on
-            prob.append(p)
-            new.append(on)
-            tic.append(t + dt if on and was else 0.0)  # 0 at touchdown and in swing
-            td.append(on and not was)
-            lo.append(was and not on)
-        # one array per dtype, its rows the outputs (new every tick, never changed afterwards)
-        self.contact, touchdown, liftoff = np.array((new, td, lo), dtype=bool)
-        self.probability, self.time_in_contact, remaining_share = np.array((prob, tic, remaining))
-        self.force_z = fz
+        values, flags = kernels.contact_fusion(jacobians, np.asarray(tau, dtype=float), rot[2], foot_height, np.array(g),
+                                               self.contact, self.time_in_contact, float(dt), self._fusion, self._damping)
+        # the rows of new arrays each tick, never changed afterwards
+        self.probability, self.time_in_contact, self.force_z = values
+        self.contact, touchdown, liftoff = flags
         stance_time = clock_stance_time if clock_stance_time is not None else self.default_stance_time
-        self._last = ContactEstimate(self.probability, self.contact, fz, touchdown, liftoff, self.time_in_contact,
-                                     remaining_share, stance_time)
+        self._last = ContactEstimate(self.probability, self.contact, self.force_z, touchdown, liftoff,
+                                     self.time_in_contact, np.array(remaining), stance_time)
         return self._last
 
     def hold(self, dt: float) -> ContactEstimate:
@@ -146,18 +115,5 @@ def leg_trust(contact: ContactEstimate, p_low: float, p_high: float, ramp: float
     the first ``ramp`` fraction of the expected stance time after touchdown and falls over the
     last ``ramp`` fraction of the gait clock's stance (MIT Cheetah's 20 % windows).
     """
-    k = 1.0 / (p_high - p_low)
-    k_time, k_left = 1.0 / (ramp * contact.expected_stance_time), 1.0 / ramp
-    trust = []
-    # four legs: Python scalars and conditional expressions cost less than numpy calls on 4-vectors
-    # (or min / max calls)
-    for p, c, t, r in zip(contact.probability.tolist(), contact.contact.tolist(), contact.time_in_contact.tolist(),
-                          contact.stance_remaining.tolist()):
-        if c:
-            confidence, rise, fall = (p - p_low) * k, t * k_time, r * k_left
-            edge = rise if rise < fall else fall  # the nearer of touchdown and expected lift-off
-            v = (confidence if confidence < 1.0 else 1.0) * (edge if edge < 1.0 else 1.0)
-            trust.append(v if v > 0.0 else 0.0)
-        else:
-            trust.append(0.0)
-    return np.array(trust)
+    return kernels.leg_trust(contact.probability, contact.contact, contact.time_in_contact, contact.stance_remaining,
+                             p_low, p_high, 1.0 / (ramp * contact.expected_stance_time), 1.0 / ramp)

@@ -47,7 +47,6 @@ import math
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
-from scipy.linalg.lapack import dgetrf as _getrf, dgetri as _getri
 
 from hound_deploy.gait import GaitState
 from hound_deploy.interface import RobotState
@@ -56,6 +55,7 @@ from hound_deploy.estimation.base import N_LEGS, Estimate, Estimator, LegOdometr
 from hound_deploy.rotations import quat_to_rot
 from hound_deploy.estimation.config import EstimatorConfig
 from hound_deploy.estimation.contact import ContactEstimator, leg_trust
+from hound_deploy.estimation.kernels import KF_PARAMS, kf_measurement_tick
 
 DIM_X, DIM_Z, DIM_U = 21, 28, 15
 REACQUIRE_CONTACT = 1.5
@@ -76,17 +76,6 @@ def _measurement_matrix() -> np.ndarray:
     return h
 
 
-def _inverse(s: np.ndarray) -> np.ndarray:
-    """filterpy's ``inv`` hook: LU inverse straight from LAPACK (half of numpy.linalg.inv's
-    overhead at 28×28); numpy's inv when LAPACK reports a singular matrix."""
-    lu, piv, info = _getrf(s)
-    if info == 0:
-        inv, info = _getri(lu, piv)
-        if info == 0:
-            return inv
-    return np.linalg.inv(s)
-
-
 class LinearKalmanEstimator(Estimator):
     """MIT Cheetah linear KF + contact fusion behind the ``Estimator`` interface."""
 
@@ -100,19 +89,16 @@ class LinearKalmanEstimator(Estimator):
         self.contact = ContactEstimator(self.config.contact, k.default_stance_time)
         self.kf = KalmanFilter(dim_x=DIM_X, dim_z=DIM_Z, dim_u=DIM_U)
         self.kf.H = self._H = _measurement_matrix()
-        self.kf.inv = _inverse
         self.kf.Q = np.zeros((DIM_X, DIM_X))
         self.kf.R = np.diag(np.full(DIM_Z, k.sensor_position))
-        # preallocated inputs and views written in place each tick (filterpy reads them)
-        self._z = np.zeros((DIM_Z, 1))
-        self._zp = self._z[0:12, 0].reshape(N_LEGS, 3)
-        self._zv = self._z[12:24, 0].reshape(N_LEGS, 3)
-        self._zh = self._z[24:28, 0]
+        # preallocated inputs and diagonal views written in place (kf_measurement_tick writes Q's feet and R)
         q = self.kf.Q.reshape(-1)[::DIM_X + 1]  # diagonal views
         self._q_pos, self._q_vel, self._q_feet, self._q_bias = q[0:3], q[3:6], q[6:18].reshape(N_LEGS, 3), q[18:21]
-        r = self.kf.R.reshape(-1)[::DIM_Z + 1]
-        self._r_pos, self._r_vel, self._r_height = r[0:12].reshape(N_LEGS, 3), r[12:24].reshape(N_LEGS, 3), r[24:28]
         self._r_vel_axes = k.sensor_velocity * np.array([1.0, 1.0, k.sensor_velocity_vertical_scale])
+        self._params = np.zeros(KF_PARAMS)  # kf_measurement_tick's (dt and q_foot set with dt)
+        self._params[1:3] = k.slip_gate, k.untrusted_scale
+        self._params[4:7] = k.sensor_position if k.inflate_position_noise else -1.0, k.sensor_foot_height, \
+            k.ground_height + self.config.foot_radius
         self._u = np.zeros((DIM_U, 1))  # [world acceleration (3), foot-centre rolling velocities (12)]
         self._u_accel, self._u_roll = self._u[0:3, 0], self._u[3:15, 0].reshape(N_LEGS, 3)
         self._gravity = np.array([0.0, 0.0, k.gravity])
@@ -175,6 +161,7 @@ class LinearKalmanEstimator(Estimator):
         self._imu_outage = False
         self._q_vel_outage = q_vel + (k.outage_accel_std * dt) ** 2
         self._q_foot = dt * k.process_foot
+        self._params[0], self._params[3] = dt, self._q_foot
         self._q_bias[:] = dt * k.process_accel_bias
         self._dt = dt
 
@@ -213,44 +200,28 @@ class LinearKalmanEstimator(Estimator):
             self._u_accel[:] = 0.0
             self._f_bias[:] = 0.0
 
-        # leg trust: contact confidence × stance ramp × slip gate
+        # leg trust (contact confidence × stance ramp × slip gate), predict, update: kernels.kf_measurement_tick
         if m is not None:
             self._u_roll[:] = m.rolling_world
             contact = self.contact.update(m.jacobians, state.tau, rot, m.foot_height, gait, dt)
             trust = leg_trust(contact, k.trust_probability_low, k.trust_probability_high, k.trust_ramp)
             if not chk.all_fresh:
                 trust *= chk.leg_fresh
-            if k.slip_gate > 0:
-                self._slip_weight(trust, m.velocity_world)
-        else:
+            try:
+                kf.x, kf.P, trust, _ = kf_measurement_tick(kf.x, kf.P, kf.F, kf.B, self._u, kf.Q, self._H, kf.R,
+                                                           trust, m.foot_rel_world, m.velocity_world,
+                                                           self._r_vel_axes, self._params)
+            except np.linalg.LinAlgError:  # S not positive definite: a corrupt covariance, reset below
+                kf.x = np.full((DIM_X, 1), np.nan)
+        else:  # no leg measurement: the prediction alone, every foot untrusted
             self._u_roll[:] = 0.0
             self.contact.hold(dt)
             self.legs.reset()
             trust = np.zeros(N_LEGS)
+            self._q_feet[:] = (1.0 + k.untrusted_scale) * self._q_foot
+            kf.predict(u=self._u)
         self._rot, self._trust = rot, trust
         ts = trust.tolist()
-        inflate = np.array([1.0 + k.untrusted_scale * (1.0 - t) for t in ts])
-        inflate3 = inflate[:, None]
-
-        np.multiply(inflate3, self._q_foot, out=self._q_feet)
-        kf.predict(u=self._u)
-
-        # measurement update: untrusted legs' velocity and height blended towards the prediction
-        if m is not None:
-            x = kf.x[:, 0]
-            v, zv = x[3:6], self._zv
-            np.negative(m.foot_rel_world, out=self._zp)
-            np.subtract(m.velocity_world, v, out=zv)
-            zv *= trust[:, None]
-            zv += v
-            z0, ground = float(x[2]), self._foot_ground  # foot heights: (1 − t) kinematics + t ground
-            feet_z = [z0 + r for r in m.foot_rel_world[:, 2].tolist()]
-            self._zh[:] = [f + t * (ground - f) for f, t in zip(feet_z, ts)]
-            if k.inflate_position_noise:
-                np.multiply(inflate3, k.sensor_position, out=self._r_pos)
-            np.multiply(inflate3, self._r_vel_axes, out=self._r_vel)
-            np.multiply(inflate, k.sensor_foot_height, out=self._r_height)
-            kf.update(self._z, H=self._H)  # H given: filterpy takes z as the column it is
 
         x = kf.x
         if x.shape != (DIM_X, 1) or not math.isfinite(float(x.sum()) + float(kf.P.sum())):
@@ -330,23 +301,6 @@ class LinearKalmanEstimator(Estimator):
         self._u_roll[:] = 0.0
         self.kf.predict(u=self._u)
         return 0.0
-
-    def _slip_weight(self, trust: np.ndarray, leg_velocity: np.ndarray) -> None:
-        """Scale trust (4,) in place by min(1, (g / |ν_i|)²): ν_i = leg velocity − predicted
-        velocity [m/s] (v + a dt, before ``predict``), g² = slip_gate² +
-        9 σ²_v (σ²_v the mean velocity variance). A stance foot that slides, bounces or lifts off
-        while still trusted disagrees with the IMU-propagated velocity by more than the gate and
-        is weighted down; a filter that lost track (σ_v large) widens the gate and re-acquires."""
-        kf, dt = self.kf, self._dt
-        # predicted velocity v + a dt (the bias term of F·x, ≲ 1e-3 m/s, left out); Python floats for 4 legs
-        px, py, pz = [v + a * dt for v, a in zip(kf.x[3:6, 0].tolist(), self._u_accel.tolist())]
-        pxx, pyy, pzz = kf.P.diagonal()[3:6].tolist()
-        g2 = self.config.kalman.slip_gate ** 2 + 3.0 * (pxx + pyy + pzz)
-        weight = []
-        for a, b, c in leg_velocity.tolist():
-            a, b, c = a - px, b - py, c - pz
-            weight.append(min(1.0, g2 / (a * a + b * b + c * c + 1e-12)))
-        trust *= weight
 
     # --- outputs ------------------------------------------------------------------------------
     @property

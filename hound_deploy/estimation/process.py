@@ -267,6 +267,22 @@ def _gait(m: np.ndarray) -> GaitState | None:
                      stance_fraction=m[s["stance_fraction"]].copy())
 
 
+def _warm_up(est: Estimator) -> None:
+    """Run the estimator on a standing reading, then reset it, before the child says it is ready:
+    its compiled kernels load (or, the first time after an install, compile: seconds) now, not on
+    the loop's first readings."""
+    from hound_deploy import robot
+
+    z = np.zeros(12)
+    state = RobotState(stamp=0.0, q=robot.NOMINAL_POSE.copy(), dq=z.copy(), tau=z.copy(),
+                       quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]), gyro=np.zeros(3), accel=np.array([0.0, 0.0, 9.81]),
+                       motor_fresh=np.ones(12, bool), motor_stale=np.zeros(12, bool), motor_error=np.zeros(12, int),
+                       motor_temperature=np.full(12, np.nan), imu_fresh=True)
+    for _ in range(2):
+        est.update(state, 0.01)
+    est.reset()
+
+
 def _child_main(argv: list[str]) -> int:
     from hound_deploy.realtime import start_in_background
 
@@ -289,6 +305,7 @@ def _child_main(argv: list[str]) -> int:
     except Exception as e:  # a bad config: the parent reports it
         sock.send(json.dumps({"error": f"{type(e).__name__}: {e}"}).encode())
         return 2
+    _warm_up(est)
     ready()
     try:
         sock.send(b'{"ready": true}')

@@ -17,16 +17,18 @@ def kin():
 
 
 def test_force_from_torques_round_trip(kin):
-    """τ = −Jᵀ f for known forces at random poses and orientations: f comes back (world z)."""
+    """τ = −Jᵀ f for known forces at random poses and orientations: f's vertical component comes
+    back (world z)."""
     rng = np.random.default_rng(0)
     c = ContactEstimator()
     for _ in range(20):
         q = robot.NOMINAL_POSE + rng.uniform(-0.3, 0.3, 12)
         rot = expm_so3(rng.normal(0, 0.2, 3))
         f = rng.uniform([-30, -30, 0], [30, 30, 250], (4, 3))
-        m = LegOdometry(kin, robot.FOOT_RADIUS).measure(reading(q, np.zeros(12), stance_torques(kin, q, rot, f), rot))
-        np.testing.assert_allclose(c.foot_forces_body(m.jacobians, stance_torques(kin, q, rot, f)) @ rot.T, f,
-                                   rtol=1e-4, atol=0.02)  # the damping λ = 1 mm costs < 0.01 %
+        tau = stance_torques(kin, q, rot, f)
+        m = LegOdometry(kin, robot.FOOT_RADIUS).measure(reading(q, np.zeros(12), tau, rot))
+        e = c.update(m.jacobians, tau, m.rot, m.foot_height, None, 0.01)
+        np.testing.assert_allclose(e.force_z, f[:, 2], rtol=1e-4, atol=0.02)  # the damping λ = 1 mm costs < 0.01 %
 
 
 def _step(c, kin, fz, height=None, gait=None):
