@@ -24,7 +24,7 @@ and batched evaluation throughput.
    second and its ratio to the bare peer (the same core, the same process); then the tracking
    battery of ``--battery-episodes`` episodes × 20 s, faithful, on the 2-worker pool with batched
    runs, MEASURED from start to end (spawn and start-up included), and the same battery's ideal
-   half. ``--only batched`` runs the bare peer and this part.
+   half. ``--only batched`` runs the bare peer and this part; ``--only lockstep`` part 1 alone.
 
 Targets (issue 18): faithful + estimator ≥ 1.0× the bare peer and ≥ 25× real time on one core;
 ideal ≥ 2× the bare peer. Other processes show up in every figure: the load average and the CPU
@@ -179,7 +179,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--batch", type=int, default=BATCH_ROBOTS, help="robots of the batched runs")
     ap.add_argument("--battery-episodes", type=int, default=BATTERY[0], help="episodes of the measured battery")
-    ap.add_argument("--only", choices=("batched",), default=None, help="the bare peer and the batched part only")
+    ap.add_argument("--only", choices=("batched", "lockstep"), default=None,
+                    help="the bare peer and the batched part (part 3) or the lockstep runs (part 1) only")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     print(f"{cpu_model()}, {os.cpu_count()} CPUs; load average before: {os.getloadavg()}")
@@ -207,7 +208,8 @@ def main() -> None:
               f"estimate {st['estimate']:.2f} policy {st['policy']:.2f} supervise {st['supervise']:.2f} write+physics "
               f"{st['write']:.2f}, outside the stages {r['other_ms_per_tick']:.2f}"
               + (f"; faults {r['faults']}" if r["faults"] else ""))
-    batched(args, out, peer)
+    if args.only != "lockstep":
+        batched(args, out, peer)
     if args.only == "batched":
         return _finish(args, out)
     full = out["lockstep"]["faithful+estimator"]["x_real_time"]
@@ -217,6 +219,8 @@ def main() -> None:
         x = out["lockstep"][name]["x_bare_peer"]
         print(f"  {name} vs target {target:g}x the bare peer: {x:.2f}x ({'met' if x >= target else 'NOT met'})")
     os.sched_setaffinity(0, set(cpu))
+    if args.only == "lockstep":
+        return _finish(args, out)
     out["throughput"] = []
     for fidelity, estimator in (("faithful", True), ("faithful", False), ("ideal", False)):
         r = throughput(args.policy, args.episodes, args.episode_s, args.workers, fidelity, estimator)

@@ -24,10 +24,9 @@ from sim2sim.batch_robot import unsupported
 from sim2sim.episode import FALL_HEIGHT, FIDELITIES, fall_reason, make_batch, make_episode, named_fidelity
 from sim2sim.lockstep import Fidelity
 from sim2sim.sweep import Runner, group_runs, run_all
-from sim2sim.terrain import Scene, Staircase, steps
+from sim2sim.terrain import COURSE_PAST as PAST, Scene, Staircase, steps
 
 WARMUP = 2.0  # s at a zero command
-PAST = 0.1  # m beyond the last edge
 START_JITTER = 0.25  # m, ± on the first edge's distance
 HALF_LENGTH = 0.35  # m, trunk origin to the hind roll joints
 

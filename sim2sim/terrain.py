@@ -64,6 +64,11 @@ class Staircase:
             raise HoundInputError(f"bad staircase {self}: rise >= 0, count >= 1, tread > 0, start > 0 needed")
 
 
+COURSE_PAST = 0.1
+"""[m] A step course is crossed when every roll joint (hip module) is this far past its last edge
+(the Max-Height scenario's success, ``sim2sim.steps``; the step curriculum's, ``trainer.env``)."""
+
+
 def steps(rise: float, start: float = 1.0) -> Staircase:
     """The paper's consecutive-step course: three steps of ``rise`` [m], treads longer than the robot."""
     return Staircase(rise=rise, count=3, tread=1.5, start=start)

@@ -36,7 +36,7 @@ from hw.config import load_config
 from hw.protocol import RangeTable
 from hw.transmission import Transmission
 from sim2sim.actuator_params import ActuatorParams, params_from_dict
-from sim2sim.terrain import FLOOR_CONTACT, WIDTH, steps
+from sim2sim.terrain import COURSE_PAST, FLOOR_CONTACT, WIDTH, steps
 from trainer.rewards import barrier_reward, standard_reward
 
 PRIVILEGED = (("base_lin_vel", 3), ("foot_contact", 4), ("foot_clearance", 4))
@@ -283,19 +283,22 @@ class HoundEnv:
 
     def _judge_steps(self, ids: np.ndarray, failed: np.ndarray) -> None:
         """The step curriculum: episodes ending for ``ids`` (``failed``: by a fall) whose rise was in
-        the top band are judged if they fell or their commands would have carried the robot over the
-        last tread (its commanded forward distance from the start, x = 0: a command too slow for the
-        episode says nothing of climbing) (crossed: the trunk over the last tread); a full pool that
-        crossed raises ``step_level``."""
+        the top band are judged if they fell or their commands would have carried the robot across
+        (its commanded forward distance from the start, x = 0, less its roll joints' present distance
+        behind the trunk: a command too slow for the episode says nothing of climbing); crossed as
+        the Max-Height scenario's success: every roll joint ``COURSE_PAST`` past the last edge. A full
+        pool that crossed raises ``step_level``."""
         k = self.cfg.step_curriculum
         if self.step_boxes is None or self.step_level >= k.top:
             return
-        last = self.step_x0[ids] + (STEP_COURSE.count - 1) * STEP_COURSE.tread
+        goal = self.step_x0[ids] + (STEP_COURSE.count - 1) * STEP_COURSE.tread + COURSE_PAST
+        roll_x = self.xpos[ids][:, self.roll_bodies, 0].min(axis=1)
+        behind = self.base_pos[ids, 0] - roll_x
         judged = ((self.step_rise[ids] > 0) & (self.step_rise[ids] >= self.step_level - k.band)
-                  & (failed | (self._commanded_x[ids] >= last)))
+                  & (failed | (self._commanded_x[ids] - behind >= goal)))
         if not judged.any():
             return
-        self._step_results.append((~failed & (self.base_pos[ids, 0] >= last))[judged])
+        self._step_results.append((~failed & (roll_x >= goal))[judged])
         results = np.concatenate(self._step_results)
         if len(results) >= k.pool:
             self.step_success = float(results.mean())

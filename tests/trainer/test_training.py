@@ -278,6 +278,7 @@ def test_the_steps_task_climbs_the_evaluations_course_with_a_height_curriculum()
     """'steps' terrain: each env its own three consecutive steps (``sim2sim.terrain.steps``, the
     Max-Height course), the rise drawn up to the curriculum's level; the terrain height the
     rewards see is the course's; a pool of crossings raises the level, which a resume restores."""
+    from sim2sim.terrain import COURSE_PAST
     from trainer.env import STEP_COURSE, HoundEnv
 
     env = HoundEnv(get_task("steps", num_envs=8), seed=0)
@@ -297,13 +298,27 @@ def test_the_steps_task_climbs_the_evaluations_course_with_a_height_curriculum()
     bounds = env.batch.expanded("bvh_aabb").copy()
     env.batch.set_const()
     np.testing.assert_array_equal(env.batch.expanded("bvh_aabb"), bounds)
-    # crossings in the top band raise the level
+    # crossed as the Max-Height scenario's success: every roll joint COURSE_PAST past the last edge
     ids = np.arange(8)
     env.step_rise[:] = env.step_level
-    env.base_pos[:, 0] = env.step_x0 + 2 * STEP_COURSE.tread + 0.2
-    env._commanded_x[:] = env.base_pos[:, 0]
+    goal = env.step_x0 + 2 * STEP_COURSE.tread + COURSE_PAST
+
+    env.xpos = env.xpos.copy()  # the batch's view is read-only: body positions set by hand
+
+    def place(roll_x):  # the robot with its roll joints at roll_x, the trunk 0.35 m ahead of them
+        env.xpos[:, env.roll_bodies, 0] = roll_x[:, None] + np.array([0.7, 0.7, 0.0, 0.0])
+        env.base_pos[:, 0] = roll_x + 0.35
+        env._commanded_x[:] = env.base_pos[:, 0]
+
+    place(goal - 0.05)  # the trunk over the last edge, the hind roll joints short of the goal: failed
+    env._commanded_x[:] = goal + 1.0  # (commanded far enough to be judged)
+    for _ in range(k.pool // 8):
+        env._judge_steps(ids, np.zeros(8, bool))
+    assert env.step_level == k.start and env.step_success == 0.0
+    place(goal + 0.05)  # crossings in the top band raise the level
     env._commanded_x[:4] = 0.5  # commanded too slowly to cross the course: not judged (judged, they would fail half)
-    env.base_pos[:4, 0] = 0.0
+    env.base_pos[:4, 0] = 0.35
+    env.xpos[:4, env.roll_bodies, 0] = 0.0
     for _ in range(k.pool // 4):
         env._judge_steps(ids, np.zeros(8, bool))
     assert env.step_level == pytest.approx(k.start + k.step)
