@@ -23,7 +23,7 @@ from sim2sim.actuator_params import ActuatorParams
 from sim2sim.batch_robot import unsupported
 from sim2sim.episode import FALL_HEIGHT, FIDELITIES, fall_reason, make_batch, make_episode, named_fidelity
 from sim2sim.lockstep import Fidelity
-from sim2sim.sweep import Runner, group_runs, run_all
+from sim2sim.sweep import Runner, run_all, run_batched, run_split
 from sim2sim.terrain import COURSE_PAST as PAST, Scene, Staircase, steps
 
 WARMUP = 2.0  # s at a zero command
@@ -145,22 +145,10 @@ def batched(task: dict, runner: Runner) -> bool:
 def _run(tasks: list[dict], runner: Runner) -> list:
     """``run_trial``'s tasks, in order: batched per fidelity (the rises > 0 together, flat courses apart)
     in runs of up to ``runner.batch`` robots where ``batched``, else each on the lockstep."""
-    results: list = [None] * len(tasks)
-    single = [i for i, t in enumerate(tasks) if not batched(t, runner)]
-    for i, r in zip(single, run_all(run_trial, [tasks[i] for i in single], runner, desc="steps")):
-        results[i] = r
-    many = [i for i in range(len(tasks)) if i not in set(single)]
-    keyed = [dict(tasks[i], flat=tasks[i]["rise"] == 0) for i in many]
-    chunks = [[many[j] for j in ix] for ix in group_runs(keyed, ("policy", "fidelity", "flat", "payload"), runner.batch)]
-    where, threads = runner.for_runs(len(chunks))
-    runs = [{"policy": tasks[ix[0]]["policy"], "rises": [tasks[i]["rise"] for i in ix], "fidelity": tasks[ix[0]]["fidelity"],
-             "payload": tasks[ix[0]]["payload"], "speeds": [tasks[i]["speed"] for i in ix],
-             "seeds": [tasks[i]["seed"] for i in ix], "time_limits": [tasks[i]["time_limit"] for i in ix],
-             "nthread": threads} for ix in chunks]
-    for ix, rs in zip(chunks, run_all(run_trials, runs, where, desc=f"steps ({runner.batch} robots a run)")):
-        for i, r in zip(ix, rs):
-            results[i] = r
-    return results
+    return run_split(tasks, [batched(t, runner) for t in tasks], lambda ts: run_batched(
+        run_trials, [dict(t, flat=t["rise"] == 0) for t in ts], runner, keys=("policy", "fidelity", "payload"),
+        group=("flat",), per_task={"rises": "rise", "speeds": "speed", "seeds": "seed", "time_limits": "time_limit"},
+        desc=f"steps ({runner.batch} robots a run)"), lambda ts: run_all(run_trial, ts, runner, desc="steps"))
 
 
 def evaluate(policy: str, config: StepsConfig, out: Path, seed: int = 0, payload: float = 0.0,

@@ -72,6 +72,36 @@ def group_runs(tasks: Sequence[dict], keys: Sequence[str], size: int) -> list[li
     return [ix[k:k + size] for _, ix in groups for k in range(0, len(ix), size)]
 
 
+def run_batched(fn: Callable[..., list], tasks: Sequence[dict], runner: "Runner", keys: Sequence[str],
+                per_task: dict[str, str], group: Sequence[str] = (), desc: str = "episodes") -> list:
+    """``fn`` over runs of up to ``runner.batch`` tasks equal in ``keys`` and ``group``
+    (``group_runs``), each run given the shared ``keys`` (from its first task), every task's
+    ``per_task`` fields as lists (run argument: task field) and its ``nthread``; one result per task
+    (``fn`` returns a run's in its order), in task order."""
+    chunks = group_runs(tasks, [*keys, *group], runner.batch)
+    where, threads = runner.for_runs(len(chunks))
+    runs = [{k: tasks[ix[0]][k] for k in keys} | {a: [tasks[i][f] for i in ix] for a, f in per_task.items()}
+            | {"nthread": threads} for ix in chunks]
+    results: list = [None] * len(tasks)
+    for ix, rs in zip(chunks, run_all(fn, runs, where, desc=desc)):
+        for i, r in zip(ix, rs):
+            results[i] = r
+    return results
+
+
+def run_split(tasks: Sequence[dict], on: Sequence[bool], when_on: Callable[[list], list],
+              when_off: Callable[[list], list]) -> list:
+    """``when_on`` over the tasks where ``on``, ``when_off`` over the rest (each given its tasks in
+    order, returning a result per task); the results in task order."""
+    results: list = [None] * len(tasks)
+    for flag, run in ((True, when_on), (False, when_off)):
+        index = [i for i, b in enumerate(on) if bool(b) == flag]
+        if index:
+            for i, r in zip(index, run([tasks[i] for i in index])):
+                results[i] = r
+    return results
+
+
 def run_all(fn: Callable[..., Any], tasks: Sequence[dict], runner: Runner = Runner(), desc: str = "episodes") -> list:
     """``fn(**task)`` for every task, results in task order; a tqdm bar on a terminal."""
     if not tasks:

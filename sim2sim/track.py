@@ -30,7 +30,7 @@ from sim2sim.episode import FALL_HEIGHT, FIDELITIES, NAMED_FIDELITIES, fall_reas
 from sim2sim.lockstep import Fidelity
 from sim2sim.models import MotorRegion
 from sim2sim.saturation import at_limits
-from sim2sim.sweep import Runner, group_runs, run_all
+from sim2sim.sweep import Runner, run_all, run_batched, run_split
 from sim2sim.terrain import Scene
 
 WARMUP = 2.0  # s at a zero command: stand-up (1 s) and settling
@@ -224,31 +224,14 @@ def battery(conditions: list[Condition], config: TrackConfig, runner: Runner = R
                       "fidelity": named_fidelity(cond.fidelity, cond.params), "seed": seed, "duration": config.duration,
                       "scene": cond.scene, "estimator": config.estimator})
     batched = [bool(runner.batch) and not unsupported(t["fidelity"]) for t in tasks]
-    results: list = [None] * len(tasks)
-    for on, run in ((True, lambda ts: _run_batched(ts, runner)), (False, lambda ts: run_all(run_episode, ts, runner, desc="track"))):
-        index = [i for i, b in enumerate(batched) if b == on]
-        for i, r in zip(index, run([tasks[i] for i in index])):
-            results[i] = r
+    results = run_split(tasks, batched, lambda ts: run_batched(
+        run_batch, ts, runner, keys=("policy", "fidelity", "duration", "scene"),
+        per_task={"commands": "command", "seeds": "seed"}, desc=f"track ({runner.batch} robots a run)"),
+        lambda ts: run_all(run_episode, ts, runner, desc="track"))
     n = config.episodes
     return [{**cond.label(), "engine": runner.engine if batched[k * n] else "lockstep",
              **aggregate(results[k * n:(k + 1) * n]), "runs": results[k * n:(k + 1) * n]}
             for k, cond in enumerate(conditions)]
-
-
-def _run_batched(tasks: list[dict], runner: Runner) -> list[dict]:
-    """``run_episode``'s tasks as batched runs of up to ``runner.batch`` robots (tasks of one policy,
-    fidelity, duration and scene share runs); results in task order."""
-    keys = ("policy", "fidelity", "duration", "scene")
-    chunks = group_runs(tasks, keys, runner.batch)
-    where, threads = runner.for_runs(len(chunks))
-    runs = [{k: tasks[ix[0]][k] for k in keys} | {"commands": [tasks[i]["command"] for i in ix],
-                                                 "seeds": [tasks[i]["seed"] for i in ix], "nthread": threads}
-            for ix in chunks]
-    results: list = [None] * len(tasks)
-    for ix, rs in zip(chunks, run_all(run_batch, runs, where, desc=f"track ({runner.batch} robots a run)")):
-        for i, r in zip(ix, rs):
-            results[i] = r
-    return results
 
 
 def transfer(ideal: dict, faithful: dict) -> dict:
