@@ -22,6 +22,7 @@ Shapes: n robots; motor and joint arrays (n, 12), IMU (n, 3) / quaternions (n, 4
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -32,7 +33,7 @@ from hound_deploy import robot
 from hound_deploy.errors import HoundInputError
 from hw.config import HardwareConfig, TransmissionConfig, load_config
 from sim2sim.lockstep import Fidelity
-from sim2sim.models import Delay, Quantiser
+from sim2sim.models import Delay, Quantiser, RobotStreams
 from sim2sim.physics import HoundPhysics
 from sim2sim.terrain import Scene, Staircase, block_box, staircase_geoms
 
@@ -70,7 +71,7 @@ class BatchReading:
 class RobotBatch:
     """n robots at ``fidelity`` on one scene, each starting in the ``stance`` mode's nominal stance."""
 
-    def __init__(self, n: int, control_period: float, fidelity: Fidelity, seed: int = 0, *,
+    def __init__(self, n: int, control_period: float, fidelity: Fidelity, seeds: Sequence[int] | None = None, *,
                  scene: Scene | None = None, stance: str = "quadruped", config: HardwareConfig | None = None,
                  nthread: int = 0) -> None:
         missing = unsupported(fidelity)
@@ -101,9 +102,13 @@ class RobotBatch:
         self._trunk = m.body(robot.TRUNK_BODY).id
         self.foot_geoms = np.array([m.geom(f"{leg}_foot_geom").id for leg in robot.LEG_NAMES])
         self._sensor = ph._sensor
-        self._rng = np.random.default_rng(seed)
+        seeds = [f.seed] * n if seeds is None else [int(x) for x in seeds]
+        if len(seeds) != n:
+            raise HoundInputError(f"RobotBatch needs a seed per robot: {len(seeds)} for {n}")
+        self._rng = RobotStreams(seeds)  # a robot's draws follow from its seed, whatever runs beside it
         self._quantiser = Quantiser(ph.ranges)
-        self._imu_noise = None if f.imu_noise is None else dataclasses.replace(f.imu_noise, seed=seed + 3)
+        self._imu_noise = None if f.imu_noise is None else dataclasses.replace(f.imu_noise,
+                                                                               seeds=tuple(x + 3 for x in seeds))
         # a period's records (per step), and the newest ``obs_delay + 1`` of them per robot
         sd = b.bind("sensordata")
         self.motor_pos = np.tile(ph.motor_pos, (n, 1))
@@ -129,11 +134,11 @@ class RobotBatch:
         """Every robot's reading, as ``LockstepRobot.read`` makes one (its delay drawn per robot)."""
         f, rng, n, h = self.fidelity, self._rng, self.n, self._hist
         window = f.obs_delay + 1
-        d = rng.integers(f.obs_delay - f.obs_jitter, f.obs_delay + 1, n) if f.obs_jitter else np.full(n, f.obs_delay)
+        d = rng.integers(f.obs_delay - f.obs_jitter, f.obs_delay + 1, (n,)) if f.obs_jitter else np.full(n, f.obs_delay)
         at = window - 1 - d
         sample = {k: v[self._rows, at] for k, v in h.items()}
         if self._reading_held is not None and f.drop:  # a lost sample: the last delivered one is held
-            lost = rng.random(n) < f.drop
+            lost = rng.random((n,)) < f.drop
             for k, v in sample.items():
                 v[lost] = self._reading_held[k][lost]
         self._reading_held = sample
@@ -172,12 +177,15 @@ class RobotBatch:
         f, rng, n = self.fidelity, self._rng, self.n
         out = np.empty((n, self.steps), dtype=np.intp)
         oldest = self._writes - self._ring + 1
+        shape = (n, self.steps)  # one draw per robot for the whole period
+        delays = rng.integers(f.action_delay - f.action_jitter, f.action_delay + 1, shape) if f.action_jitter else None
+        lost = rng.random(shape) < f.drop if f.drop else None
         for k in range(self.steps):
             s = self._steps_done + k
-            d = rng.integers(f.action_delay - f.action_jitter, f.action_delay + 1, n) if f.action_jitter else f.action_delay
+            d = delays[:, k] if delays is not None else f.action_delay
             v = np.maximum(s - d, 0) // self.steps + 1
-            if f.drop:
-                v = np.where(rng.random(n) < f.drop, self._version, v)
+            if lost is not None:
+                v = np.where(lost[:, k], self._version, v)
             self._version = np.maximum(v, oldest)
             out[:, k] = self._version
         return out

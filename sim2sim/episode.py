@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -118,15 +119,16 @@ def bundle_mode(b: Bundle) -> str:
     return b.manifest.training.mode if b.manifest.training is not None else "quadruped"
 
 
-def make_batch(policy: str | Path, n: int, fidelity: Fidelity = IDEAL, seed: int | None = None, *,
+def make_batch(policy: str | Path, n: int, fidelity: Fidelity = IDEAL, seeds: Sequence[int] | None = None, *,
                scene: Scene | None = None, nthread: int = 0) -> BatchController:
-    """``make_episode``'s batched twin: n robots at ``fidelity`` (``episode_fidelity``; ``seed`` seeds
-    the batch's draws) on ``scene``, the bundle's mode and stand-up, on the batched loop; the
+    """``make_episode``'s batched twin: n robots at ``fidelity`` (``episode_fidelity``; ``seeds``, one
+    per robot, seed each robot's own draws, as ``make_episode``'s seed its robot's; None: the
+    fidelity's seed for all) on ``scene``, the bundle's mode and stand-up, on the batched loop; the
     controller holds its ``robots`` and ``bundle``. ``nthread``: MuJoCo's threads (0: every CPU)."""
     b = load_bundle(policy)
-    f = episode_fidelity(b, fidelity, seed)
+    f = episode_fidelity(b, fidelity)
     mode = bundle_mode(b)
-    robots = RobotBatch(n, b.manifest.control_period, f, f.seed, scene=scene, stance=mode, nthread=nthread)
+    robots = RobotBatch(n, b.manifest.control_period, f, seeds, scene=scene, stance=mode, nthread=nthread)
     return BatchController(robots, b, SimClock(), SupervisorConfig(stand_up_time=STAND_UP_S[mode]))
 
 

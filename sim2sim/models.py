@@ -154,19 +154,39 @@ class Quantiser:
         return x[..., 0], x[..., 1], x[..., 2]
 
 
+class RobotStreams:
+    """One random generator per robot, each seeded by its own seed: a robot's draws depend on its
+    seed alone, not on the robots batched beside it. The draws of numpy's ``Generator`` (``integers``,
+    ``random``, ``normal``) with ``size`` (n, ...): row i from robot i's generator."""
+
+    def __init__(self, seeds) -> None:
+        self._gens = [np.random.default_rng(int(s)) for s in seeds]
+
+    def integers(self, low, high, size) -> np.ndarray:
+        return np.array([g.integers(low, high, size[1:]) for g in self._gens])
+
+    def random(self, size) -> np.ndarray:
+        return np.array([g.random(size[1:]) for g in self._gens])
+
+    def normal(self, loc, scale, size) -> np.ndarray:
+        return np.array([g.normal(loc, scale, size[1:]) for g in self._gens])
+
+
 @dataclass
 class ImuNoise:
     """Gaussian noise (std) and random-walk bias (std per √s) on gyro [rad/s] and accel [m/s²], per
-    IMU: readings (3,) of one, or (n, 3) of n IMUs (each its own bias, from the first ``apply``)."""
+    IMU: readings (3,) of one, or (n, 3) of n IMUs (each its own bias, from the first ``apply``;
+    ``seeds``: each its own random stream, ``RobotStreams``; else one generator from ``seed``)."""
 
     gyro_std: float = 0.01
     accel_std: float = 0.05
     gyro_bias_walk: float = 0.002
     accel_bias_walk: float = 0.01
     seed: int = 0
+    seeds: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
-        self._rng = np.random.default_rng(self.seed)
+        self._rng = np.random.default_rng(self.seed) if self.seeds is None else RobotStreams(self.seeds)
         self.gyro_bias: np.ndarray | None = None
         self.accel_bias: np.ndarray | None = None
 

@@ -65,11 +65,12 @@ def run_cell(policy: str, impulse: float, direction_deg: float, phase: float, fi
 
 
 def run_cells(policy: str, cells: list[tuple[float, float, float]], fidelity: str = "ideal", after: float = 3.0,
-              command=(0.0, 0.0, 0.0), params: ActuatorParams | None = None, seed: int = 0, nthread: int = 0) -> list[dict]:
+              command=(0.0, 0.0, 0.0), params: ActuatorParams | None = None, seed: int | None = None, nthread: int = 0) -> list[dict]:
     """``run_cell`` for every (impulse, direction, phase) at once, a robot each, on the batched loop
-    (``sim2sim.batch_loop``; its draws seeded by ``seed``); ``nthread``: MuJoCo's threads (0: every CPU)."""
+    (``sim2sim.batch_loop``; every robot's draws seeded by ``seed``, None: the fidelity's, as every
+    lockstep cell's); ``nthread``: MuJoCo's threads (0: every CPU)."""
     n = len(cells)
-    c = make_batch(policy, n, named_fidelity(fidelity, params), seed, nthread=nthread)
+    c = make_batch(policy, n, named_fidelity(fidelity, params), None if seed is None else [seed] * n, nthread=nthread)
     robots, period = c.robots, c.manifest.gait.period
     impulse, direction, phase = (np.array(x, float) for x in zip(*cells))
     at = PUSH_AT + phase * period

@@ -91,10 +91,10 @@ def run_trials(policy: str, rises: list[float], speeds: list[float], fidelity: F
                time_limits: list[float], payload: float = 0.0, nthread: int = 0) -> list[dict]:
     """``run_trial`` for every (rise, speed, seed, time limit) at once, a robot each on its own
     course (``trial_course``; rises all > 0, or one rise for all), on the batched loop
-    (``sim2sim.batch_loop``; its draws seeded by ``seeds[0]``); ``nthread``: MuJoCo's threads (0: every CPU)."""
+    (``sim2sim.batch_loop``; each robot's draws seeded by its trial's seed); ``nthread``: MuJoCo's threads (0: every CPU)."""
     n = len(speeds)
     courses = [trial_course(r, s) for r, s in zip(rises, seeds)]
-    c = make_batch(policy, n, fidelity, seeds[0], scene=Scene(courses[0], payload=payload), nthread=nthread)
+    c = make_batch(policy, n, fidelity, seeds, scene=Scene(courses[0], payload=payload), nthread=nthread)
     robots = c.robots
     if courses[0].rise > 0:
         robots.set_courses(courses)

@@ -143,11 +143,11 @@ def run_episode(policy: str, command: tuple[float, float, float], fidelity: Fide
 def run_batch(policy: str, commands: list[tuple[float, float, float]], fidelity: Fidelity, seeds: list[int],
               duration: float, scene: Scene | None = None, nthread: int = 0) -> list[dict]:
     """``run_episode`` for every command at once, one robot each, on ``RobotBatch`` and the
-    ``BatchController`` (their docstrings: what they model and what not); the batch's draws are
-    seeded by ``seeds[0]``, each episode's result labelled with its own seed; ``nthread``: MuJoCo's
-    threads (0: every CPU)."""
+    ``BatchController`` (their docstrings: what they model and what not); each robot's draws seeded
+    by its episode's seed (the same episode whatever runs beside it), each result labelled with it;
+    ``nthread``: MuJoCo's threads (0: every CPU)."""
     n = len(commands)
-    c = make_batch(policy, n, fidelity, seeds[0], scene=scene, nthread=nthread)
+    c = make_batch(policy, n, fidelity, seeds, scene=scene, nthread=nthread)
     robots = c.robots
     ph, period = robots.physics, c.period
     region, t_range = robots.fidelity.motor_region or MotorRegion(), (ph.ranges.t_min, ph.ranges.t_max)

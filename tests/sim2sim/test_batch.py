@@ -173,3 +173,16 @@ def test_scenarios_batch_what_the_batch_models_and_say_which_engine_ran(tmp_path
     report = push.evaluate("policies/stand.pt", (10.0,), (0.0,), (0.0,), tmp_path, runner, lagging)
     assert {k: r["engine"] for k, r in report["runs"].items()} == {"ideal": "batched (8 robots a run)",
                                                                    "faithful": "lockstep"}
+
+
+def test_a_faithful_batched_episode_is_its_seeds_whatever_runs_beside_it():
+    """Every model that draws (latency jitter, drops, IMU and encoder noise) draws from the robot's
+    own stream: an episode alone, first of two or second of three is the same episode."""
+    a, b, c = (0.6, 0.0, 0.0), (0.2, 0.1, 0.3), (-0.3, 0.0, -0.4)
+    alone = run_batch("policies/trot.pt", [a], FAITHFUL, [11], 1.0, nthread=1)[0]
+    first = run_batch("policies/trot.pt", [a, b], FAITHFUL, [11, 12], 1.0, nthread=1)[0]
+    second = run_batch("policies/trot.pt", [c, a, b], FAITHFUL, [13, 11, 12], 1.0, nthread=1)[1]
+    other = run_batch("policies/trot.pt", [a], FAITHFUL, [12], 1.0, nthread=1)[0]
+    for ep in (first, second):
+        _assert_same_episode(alone, ep, 1e-12)
+    assert other["error"]["vx"] != alone["error"]["vx"]  # another seed, other draws
