@@ -157,19 +157,50 @@ class Quantiser:
 class RobotStreams:
     """One random generator per robot, each seeded by its own seed: a robot's draws depend on its
     seed alone, not on the robots batched beside it. The draws of numpy's ``Generator`` (``integers``,
-    ``random``, ``normal``) with ``size`` (n, ...): row i from robot i's generator."""
+    ``random``, ``normal``) with ``size`` (n, ...): row i from robot i's stream. Each robot's standard
+    normals and uniforms are drawn ahead in blocks (``_Ahead``), one generator call per robot per
+    block rather than per draw (no per-robot Python on a tick)."""
 
     def __init__(self, seeds) -> None:
-        self._gens = [np.random.default_rng(int(s)) for s in seeds]
+        gens = [np.random.default_rng(int(s)) for s in seeds]
+        self._normal = _Ahead([g.standard_normal for g in gens])
+        self._uniform = _Ahead([g.random for g in gens])
 
-    def integers(self, low, high, size) -> np.ndarray:
-        return np.array([g.integers(low, high, size[1:]) for g in self._gens])
+    def integers(self, low: int, high: int, size) -> np.ndarray:
+        """Integers in [low, high), uniform."""
+        return low + np.floor(self._uniform.take(size) * (high - low)).astype(np.int64)
 
     def random(self, size) -> np.ndarray:
-        return np.array([g.random(size[1:]) for g in self._gens])
+        """Floats in [0, 1), uniform."""
+        return self._uniform.take(size)
 
     def normal(self, loc, scale, size) -> np.ndarray:
-        return np.array([g.normal(loc, scale, size[1:]) for g in self._gens])
+        return loc + scale * self._normal.take(size)
+
+
+class _Ahead:
+    """Values of one kind drawn ahead per robot: (n, BLOCK) at a time, taken in order."""
+
+    BLOCK = 4096
+
+    def __init__(self, draws: list) -> None:
+        self._draws = draws
+        self._buf = np.empty((len(draws), 0))
+        self._at = 0
+
+    def take(self, size) -> np.ndarray:
+        """The next values of every robot, ``size`` (n, ...) with n the robots."""
+        size = tuple(np.atleast_1d(size))
+        k = int(np.prod(size[1:], dtype=np.int64))
+        if size[0] != len(self._draws):
+            raise ValueError(f"draws for {size[0]} robots from the streams of {len(self._draws)}")
+        if self._at + k > self._buf.shape[1]:
+            block = max(self.BLOCK, k)
+            self._buf = np.concatenate((self._buf[:, self._at:], np.array([d(block) for d in self._draws])), axis=1)
+            self._at = 0
+        out = self._buf[:, self._at:self._at + k]
+        self._at += k
+        return out.reshape(size)
 
 
 @dataclass

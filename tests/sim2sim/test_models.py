@@ -11,7 +11,7 @@ from hound_deploy.interface import JointCommand
 from hw import protocol
 from hw.config import load_config
 from sim2sim.lockstep import FAITHFUL, IDEAL, Fidelity, LockstepRobot
-from sim2sim.models import Delay, ImuNoise, MotorRegion, Quantiser
+from sim2sim.models import Delay, ImuNoise, MotorRegion, Quantiser, RobotStreams
 
 
 def test_motor_region_is_a_speed_dependent_trapezoid():
@@ -127,3 +127,24 @@ def test_the_gyro_lag_is_its_time_constant_at_any_sample_rate():
         err = [np.mean((y[half:, 0] - np.sin(2 * np.pi * 1.5 * (t[half:] - s))) ** 2) for s in shifts]
         assert shifts[int(np.argmin(err))] == pytest.approx(0.004, abs=2e-4)
     assert GyroLag(0.0)(x, 0.001) is x  # none: the readings as they are
+
+
+def test_a_robots_stream_is_its_seeds_across_blocks_and_draw_kinds():
+    """Row i of every draw is robot i's own stream: the same as a batch of that robot alone, past
+    the draw-ahead blocks' refills, whatever the other kinds drawn between; the values keep their
+    distributions."""
+    def draws(streams: RobotStreams, n: int) -> list[np.ndarray]:
+        out = []
+        for _ in range(700):  # 700 × 13 uniforms and normals: past two 4096-value blocks
+            out += [streams.normal(0.0, 2.0, (n, 12)), streams.integers(3, 6, (n,)), streams.random((n,))]
+        return out
+
+    both, alone = draws(RobotStreams([11, 22]), 2), draws(RobotStreams([22]), 1)
+    assert all(np.array_equal(a[1], b[0]) for a, b in zip(both, alone))
+    assert not np.array_equal(both[0][0], both[0][1])  # two seeds, two streams
+    normal, ints, unif = (np.concatenate([x.ravel() for x in both[k::3]]) for k in range(3))
+    assert abs(normal.mean()) < 0.05 and abs(normal.std() - 2.0) < 0.05
+    assert set(ints.tolist()) == {3, 4, 5}
+    assert unif.min() >= 0.0 and unif.max() < 1.0 and abs(unif.mean() - 0.5) < 0.03
+    with pytest.raises(ValueError):
+        RobotStreams([1, 2]).normal(0.0, 1.0, (3, 2))
