@@ -1,12 +1,14 @@
 """The scorecard: a small battery of every scenario, gates, and one HTML report.
 
 Treadmill, push, velocity tracking and steps, each ideal and faithful, at sizes that finish in a
-few minutes on two cores (``ScorecardConfig``); ``out/`` receives each scenario's JSON and PNGs,
+few minutes on two cores (``ScorecardConfig``; the tracking battery's commands cut to the bundle's
+trained ranges, ``CommandRanges.within``); ``out/`` receives each scenario's JSON and PNGs,
 ``scorecard.json`` (reports + gate verdicts) and ``index.html``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import html
 import json
 import subprocess
@@ -45,12 +47,14 @@ def run(policy: str, out: Path, gates: Gates, config: ScorecardConfig = Scorecar
     params = load_params(fidelity_file) if fidelity_file else None
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
+    trained = read_manifest(policy).training
     scenarios = {
         "treadmill": lambda: treadmill.evaluate(policy, list(config.treadmill_speeds), config.treadmill_segment, out,
                                                 seed=seed, params=params),
         "push": lambda: push.evaluate(policy, config.push_impulses, config.push_directions, config.push_phases, out,
                                       runner, params),
-        "track": lambda: track.evaluate(policy, config.track, out, Scene(), seed, runner, params),
+        "track": lambda: track.evaluate(policy, dataclasses.replace(config.track, ranges=config.track.ranges.within(
+            trained.command_ranges if trained else None)), out, Scene(), seed, runner, params),
         "steps": lambda: steps.evaluate(policy, config.steps, out, seed, runner=runner, params=params),
     }
     reports, wall = {}, {}

@@ -60,6 +60,19 @@ class CommandRanges:
     def sample(self, rng: np.random.Generator) -> tuple[float, float, float]:
         return tuple(float(rng.uniform(*getattr(self, name))) for name in AXES)
 
+    def within(self, trained: dict[str, tuple[float, float]] | None) -> "CommandRanges":
+        """These ranges cut to a bundle's trained ones (``TrainingContract.command_ranges``; None:
+        any): a battery asks a policy only for commands it was trained on (the deploy loop clamps
+        the others, and their error would measure the clamp). An axis the two do not share keeps
+        the trained range."""
+        if trained is None:
+            return self
+        cut = {}
+        for name in AXES:
+            (lo, hi), (t_lo, t_hi) = getattr(self, name), trained[name]
+            cut[name] = (max(lo, t_lo), min(hi, t_hi)) if max(lo, t_lo) <= min(hi, t_hi) else (t_lo, t_hi)
+        return CommandRanges(**cut)
+
 
 @dataclass(frozen=True)
 class TrackConfig:

@@ -76,3 +76,15 @@ def test_a_shipped_policy_has_its_own_speeds_and_gates(tmp_path):
     user.write_text("[gates]\npush_survival_min = 0.9\n[policy.tripod.gates]\npush_survival_min = 1\n")
     with pytest.raises(GatesError, match="expected one"):
         Gates.load(user)
+
+
+def test_a_battery_asks_only_for_trained_commands():
+    """The scorecard's tracking commands are cut to the bundle's trained ranges: a forward-only
+    gallop is not asked to walk backwards (the deploy loop would clamp it and the error measure the
+    clamp); an axis outside the battery's keeps the trained range; no record: unchanged."""
+    from sim2sim.track import CommandRanges
+
+    r = CommandRanges(vx=(-0.6, 1.2), vy=(-0.4, 0.4), wz=(-0.8, 0.8))
+    cut = r.within({"vx": (0.0, 5.0), "vy": (-0.3, 0.3), "wz": (1.0, 2.0)})
+    assert (cut.vx, cut.vy, cut.wz) == ((0.0, 1.2), (-0.3, 0.3), (1.0, 2.0))
+    assert r.within(None) is r
