@@ -47,7 +47,8 @@ def run(policy: str, out: Path, gates: Gates, config: ScorecardConfig = Scorecar
     params = load_params(fidelity_file) if fidelity_file else None
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    trained = read_manifest(policy).training
+    manifest = read_manifest(policy)
+    trained = manifest.training
     scenarios = {
         "treadmill": lambda: treadmill.evaluate(policy, list(config.treadmill_speeds), config.treadmill_segment, out,
                                                 seed=seed, params=params),
@@ -66,7 +67,7 @@ def run(policy: str, out: Path, gates: Gates, config: ScorecardConfig = Scorecar
     for name, rep in reports.items():
         (out / f"{name}.json").write_text(json.dumps(rep, indent=2))
     verdicts = check(gates, measures(reports))
-    card = {"policy": policy, "fidelity_file": None if fidelity_file is None else str(fidelity_file), "provenance": read_manifest(policy).provenance, "git_commit": _git_commit(),
+    card = {"policy": policy, "fidelity_file": None if fidelity_file is None else str(fidelity_file), "provenance": manifest.provenance, "git_commit": _git_commit(),
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "wall_s": time.perf_counter() - started,
             "scenario_wall_s": wall,
             "passed": all(v["passed"] for v in verdicts), "gates": verdicts, "reports": reports}
