@@ -1,81 +1,68 @@
-"""Trainer throughput: env-steps/s end to end (physics + observations + rewards + policy), PPO update
-time and whole iterations (rollout + update), at a few batch sizes and torch thread counts side by
-side, with the host's CPU named. Prints a table; nothing is asserted. Issue 16's target: >= 15 k
-end-to-end env-steps/s on 2 cores.
+"""Trainer throughput, end to end: whole PPO iterations of the real ``Runner`` (rollout of
+steps_per_env x envs through physics, observations, rewards and policy sampling; the old policy
+recomputed; one PPO update), at a few batch sizes, torch thread counts and update precisions side
+by side, with the host's CPU named. Prints a table; nothing is asserted. Issue 16's target:
+>= 15 k end-to-end env-steps/s on 2 cores.
 
-    python benchmarks/bench_trainer.py [--envs 512 1024] [--steps 24] [--torch-threads 1 2]
+    python benchmarks/bench_trainer.py [--envs 512 1024] [--iterations 3] [--torch-threads 2]
+                                       [--precision float32 bfloat16]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
-import time
+import statistics
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import torch  # noqa: E402
 
-from trainer.config import get_task  # noqa: E402
-from trainer.runner import make_actor_critic  # noqa: E402
-from trainer.env import HoundEnv  # noqa: E402
-from trainer.ppo import PPO  # noqa: E402
-from trainer.storage import RolloutStorage  # noqa: E402
+from trainer.config import UPDATE_PRECISIONS, get_task  # noqa: E402
+from trainer.ppo import bfloat16_native  # noqa: E402
+from trainer.runner import Runner  # noqa: E402
 
 
-def bench(num_envs: int, steps: int) -> dict:
+def bench(num_envs: int, iterations: int, precision: str) -> dict:
+    """Medians over ``iterations`` after one warm-up iteration (the first pays for allocation)."""
     task = get_task("trot", num_envs=num_envs)
-    env = HoundEnv(task, seed=0)
-    ac = make_actor_critic(task, env.obs_size, env.priv_size)
-    obs = torch.from_numpy(env.reset_all().copy())
-    t_phys = t_pol = 0.0
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        a = time.perf_counter()
-        with torch.no_grad():
-            act = ac.distribution(obs).sample()
-        b = time.perf_counter()
-        o, _ = env.step(act.numpy())
-        obs = torch.from_numpy(o.copy())
-        t_pol += b - a
-        t_phys += time.perf_counter() - b
-    total = time.perf_counter() - t0
-    # one PPO update on a full rollout of steps_per_env x num_envs
-    p = task.ppo
-    st = RolloutStorage(p.steps_per_env, num_envs, env.obs_size, env.priv_size, 12, task.critics)
-    st.obs.normal_(); st.priv.normal_(); st.actions.normal_(); st.sigma.fill_(0.5)
-    for k in task.critics:
-        st.rewards[k].normal_()
-    st.compute_returns({k: torch.zeros(num_envs) for k in task.critics}, p.gamma, p.lam)
-    ppo = PPO(ac, p)
-    u0 = time.perf_counter()
-    ppo.update(st)
-    upd = time.perf_counter() - u0
-    n = steps * num_envs
-    return {"envs": num_envs, "env_steps_s": n / total, "env_only_s": n / t_phys, "policy_ms": 1e3 * t_pol / steps,
-            "batch": p.steps_per_env * num_envs, "update_s": upd,
-            "iter_steps_s": p.steps_per_env * num_envs / (p.steps_per_env * total / steps + upd)}
+    task = dataclasses.replace(task, ppo=dataclasses.replace(task.ppo, update_precision=precision))
+    runner = Runner(task, seed=0, log=False)
+    hist = runner.train(1 + iterations, progress=False)[1:]
+    med = {k: statistics.median(h[k] for h in hist) for k in ("perf/env_steps_per_s", "perf/update_s", "perf/total_steps_per_s")}
+    return {"envs": num_envs, "precision": runner.ppo.precision, "batch": task.ppo.steps_per_env * num_envs, **med}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--envs", type=int, nargs="+", default=[512, 1024])
-    ap.add_argument("--steps", type=int, default=24)
-    ap.add_argument("--torch-threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--iterations", type=int, default=3)
+    ap.add_argument("--torch-threads", type=int, nargs="+", default=[2])
+    ap.add_argument("--precision", nargs="+", choices=UPDATE_PRECISIONS, default=list(UPDATE_PRECISIONS)[::-1])
     args = ap.parse_args()
     from hound_deploy.realtime import cpu_model
 
-    print(f"host: {cpu_model()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}")
-    print(f"{'envs':>6} {'threads':>7} {'env-steps/s':>12} {'env only':>10} {'policy ms':>10} {'batch':>7} "
-          f"{'PPO update s':>13} {'train steps/s':>14}")
+    print(f"host: {cpu_model()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}, "
+          f"native bfloat16 matrix multiply: {'yes' if bfloat16_native() else 'no (bfloat16 runs as float32)'}")
+    print(f"{'envs':>6} {'threads':>7} {'update in':>9} {'rollout steps/s':>16} {'batch':>7} {'update s':>9} "
+          f"{'train steps/s':>14}")
+    rows = {}
     for n in args.envs:
         for threads in args.torch_threads:
             torch.set_num_threads(threads)
-            r = bench(n, args.steps)
-            print(f"{r['envs']:>6} {threads:>7} {r['env_steps_s']:>12.0f} {r['env_only_s']:>10.0f} {r['policy_ms']:>10.2f} "
-                  f"{r['batch']:>7} {r['update_s']:>13.2f} {r['iter_steps_s']:>14.0f}")
-    print("env-steps/s: physics (5 ms, 2 substeps) + observations + rewards + policy sampling, end to end;\n"
-          "train steps/s: one iteration (rollout of steps_per_env x envs + one PPO update).")
+            for prec in args.precision:
+                r = bench(n, args.iterations, prec)
+                rows[(n, threads, prec)] = r
+                print(f"{n:>6} {threads:>7} {r['precision']:>9} {r['perf/env_steps_per_s']:>16.0f} {r['batch']:>7} "
+                      f"{r['perf/update_s']:>9.2f} {r['perf/total_steps_per_s']:>14.0f}")
+    for (n, threads, prec), r in rows.items():
+        ref = rows.get((n, threads, "float32"))
+        if prec != "float32" and ref is not None:
+            print(f"{n} envs, {threads} threads: {prec} update {r['perf/total_steps_per_s'] / ref['perf/total_steps_per_s']:.2f}x "
+                  f"float32's end-to-end")
+    print("rollout steps/s: physics (5 ms, 2 substeps) + observations + rewards + policy sampling;\n"
+          "update s: the old policy recomputed + GAE + the PPO update; train steps/s: whole iterations (medians).")
 
 
 if __name__ == "__main__":

@@ -15,13 +15,25 @@ import torch
 from torch import nn
 
 
-def mlp(inp: int, hidden: tuple[int, ...], out: int) -> nn.Sequential:
+class MLP(nn.Sequential):
+    """ELU hidden layers and a linear output layer. Under a reduced-precision autocast (the PPO
+    update's bfloat16) the output layer still runs in float32 on float32 inputs: its outputs are
+    the Gaussian's mean, the estimate and the values that the PPO ratio and losses compare."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for i in range(len(self) - 1):
+            x = self[i](x)
+        with torch.autocast("cpu", enabled=False):
+            return self[-1](x.float())
+
+
+def mlp(inp: int, hidden: tuple[int, ...], out: int) -> MLP:
     layers: list[nn.Module] = []
     for h in hidden:
         layers += [nn.Linear(inp, h), nn.ELU()]
         inp = h
     layers.append(nn.Linear(inp, out))
-    return nn.Sequential(*layers)
+    return MLP(*layers)
 
 
 class Normalizer(nn.Module):
@@ -121,10 +133,11 @@ class ExportedPolicy(nn.Module):
         return self.estimator(o)
 
 
-def _copy(m: nn.Module) -> nn.Module:
+def _copy(m: MLP) -> nn.Sequential:
+    """A frozen float32 copy as a plain ``nn.Sequential`` (what TorchScript and ONNX export take)."""
     import copy
 
-    c = copy.deepcopy(m)
+    c = nn.Sequential(*copy.deepcopy(list(m)))
     for p in c.parameters():
         p.requires_grad_(False)
     return c

@@ -113,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
             runner.resume(args.resume)
         elif args.init_from:
             print(f"hound-train: warm start from {args.init_from}: {runner.init_from(args.init_from)}")
+        print(f"hound-train: {task.name}, {task.env.num_envs} envs, PPO update in {runner.ppo.precision}")
         t0 = time.time()
         it0 = runner.iteration
         runner.train(args.iterations, save_interval=args.save_interval, progress=not args.no_progress,

@@ -238,6 +238,9 @@ class EnvConfig:
     friction, the drivers' gain scales (the gain randomisation is around them) and torque limits."""
 
 
+UPDATE_PRECISIONS = ("bfloat16", "float32")
+
+
 @dataclass(frozen=True)
 class PPOConfig:
     steps_per_env: int = 24
@@ -256,6 +259,10 @@ class PPOConfig:
     actor_hidden: tuple[int, ...] = (256, 128, 64)
     critic_hidden: tuple[int, ...] = (256, 128, 64)
     estimator_hidden: tuple[int, ...] = (256, 128)
+    update_precision: str = "bfloat16"
+    """'bfloat16': the update's hidden layers in bfloat16 autocast (weights, Adam and the output
+    layers stay float32), used where the CPU multiplies bfloat16 natively (AVX512-BF16/AMX: ~4x
+    float32's matrix rate), float32 elsewhere; 'float32': always float32. Rollouts are float32."""
 
 
 @dataclass(frozen=True)
@@ -360,6 +367,8 @@ def validate(task: TaskConfig) -> None:
     _check(_finite(p.learning_rate) and p.learning_rate > 0, f"ppo.learning_rate must be positive, got {p.learning_rate!r}")
     _check(p.clip > 0 and p.learning_epochs >= 1 and p.num_minibatches >= 1, "ppo.clip, learning_epochs, num_minibatches must be positive")
     _check(p.num_minibatches <= e.num_envs * p.steps_per_env, "ppo.num_minibatches exceeds the batch size")
+    _check(p.update_precision in UPDATE_PRECISIONS,
+           f"ppo.update_precision must be one of {UPDATE_PRECISIONS}, got {p.update_precision!r}")
     names = [b.name for b in task.barriers]
     _check(len(set(names)) == len(names), f"barrier terms repeat: {names}")
     for b in task.barrier_table:

@@ -9,13 +9,25 @@ from trainer.actor_critic import ActorCritic
 from trainer.storage import RolloutStorage
 
 
+def bfloat16_native() -> bool:
+    """Whether this CPU multiplies bfloat16 matrices natively (oneDNN: AVX512-BF16 or AMX)."""
+    return bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
 class PPO:
     def __init__(self, ac: ActorCritic, cfg) -> None:
         self.ac, self.cfg = ac, cfg
+        self.precision = "bfloat16" if cfg.update_precision == "bfloat16" and bfloat16_native() else "float32"
+        """The precision the update's hidden layers run in here (config's, or float32 without native bfloat16)."""
         self.lr = cfg.learning_rate
         self.optimizer = torch.optim.Adam(ac.parameters(), lr=self.lr)
         policy = [*ac.actor.parameters(), ac.log_std]
         self.clip_groups = [policy, list(ac.estimator.parameters())] + [list(c.parameters()) for c in ac.critics.values()]
+
+    def autocast(self) -> torch.autocast:
+        """The update's precision as a context: the old policy's outputs and values are recomputed
+        under it too, so the first epoch's ratio is 1 up to summation order."""
+        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.precision == "bfloat16")
 
     def update(self, storage: RolloutStorage) -> dict[str, float]:
         """One PPO update over the storage; returns mean losses {name: float}."""
@@ -23,7 +35,9 @@ class PPO:
         sums: dict[str, float] = {}
         count = 0
         for mb in storage.minibatches(cfg.num_minibatches, cfg.learning_epochs):
-            dist, estimate = ac.act_and_estimate(mb["obs"])
+            with self.autocast():
+                dist, estimate = ac.act_and_estimate(mb["obs"])
+                values = ac.values(mb["obs"], mb["priv"])
             log_prob = dist.log_prob(mb["actions"]).sum(-1)
             entropy = dist.entropy().sum(-1).mean()
             # adaptive learning rate (KL between old and new Gaussian policies)
@@ -40,7 +54,6 @@ class PPO:
             ratio = torch.exp(log_prob - mb["log_prob"])
             adv = mb["advantage"]
             surrogate = -torch.min(ratio * adv, torch.clamp(ratio, 1 - cfg.clip, 1 + cfg.clip) * adv).mean()
-            values = ac.values(mb["obs"], mb["priv"])
             value_losses = {}
             for k, v in values.items():
                 ret, old = mb[f"return/{k}"], mb[f"value/{k}"]

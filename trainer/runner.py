@@ -203,7 +203,8 @@ class Runner:
                 logs: dict[str, list[float]] = {}
                 with torch.no_grad():
                     for t in range(T):
-                        dist = ac.distribution(obs)
+                        with self.ppo.autocast():  # exploration only: the update recomputes the old policy
+                            dist = ac.distribution(obs)
                         actions = dist.sample()
                         next_obs, info = env.step(actions.numpy())
                         rewards = {k: torch.from_numpy(info.rewards[k]).float() for k in task.critics}
@@ -218,12 +219,13 @@ class Runner:
                     # normalisers follow the data; old policy outputs and values are recomputed with them
                     flat_obs, flat_priv = storage.obs.reshape(T * N, -1), storage.priv.reshape(T * N, -1)
                     ac.update_normalizers(flat_obs, flat_priv)
-                    dist = ac.distribution(flat_obs)
+                    with self.ppo.autocast():
+                        dist = ac.distribution(flat_obs)
+                        vals = ac.values(flat_obs, flat_priv)
+                        last = ac.values(obs, priv)
                     storage.mu[:] = dist.mean.reshape(T, N, -1)
                     storage.sigma[:] = dist.stddev.reshape(T, N, -1)
                     storage.log_prob[:] = dist.log_prob(storage.actions.reshape(T * N, -1)).sum(-1).reshape(T, N)
-                    vals = ac.values(flat_obs, flat_priv)
-                    last = ac.values(obs, priv)
                     for k in task.critics:
                         storage.values[k][:] = vals[k].reshape(T, N)
                         storage.rewards[k] += p.gamma * storage.values[k] * timeouts  # bootstrap time-outs

@@ -9,17 +9,22 @@ import torch
 from trainer.cli import main
 from trainer.config import TaskConfigError, TASKS, get_task
 from trainer.actor_critic import ActorCritic
-from trainer.ppo import PPO
+from trainer.ppo import PPO, bfloat16_native
 from trainer.storage import RolloutStorage
 from trainer.runner import CheckpointError, Runner
 
 
-def test_short_training_raises_mean_return():
+needs_bf16 = pytest.mark.skipif(not bfloat16_native(), reason="this CPU has no native bfloat16 matrix multiply")
+
+
+@pytest.mark.parametrize("precision", ["float32", pytest.param("bfloat16", marks=needs_bf16)])
+def test_short_training_raises_mean_return(precision):
     """PPO (storage, GAE per critic, normalised advantage sum, estimator) on a small batch of a toy task:
     reach joint targets given in the observation, two reward streams like the env's."""
     torch.manual_seed(0)
     cfg = get_task("trot").ppo
-    cfg = replace(cfg, steps_per_env=8, learning_epochs=4, num_minibatches=2, learning_rate=3e-3)
+    cfg = replace(cfg, steps_per_env=8, learning_epochs=4, num_minibatches=2, learning_rate=3e-3,
+                  update_precision=precision)
     N, O, P, A = 64, 16, 11, 12
     ac = ActorCritic(O, P, A, ("barrier", "standard"), init_noise_std=0.5)
     ppo = PPO(ac, cfg)
@@ -48,6 +53,36 @@ def test_short_training_raises_mean_return():
         ppo.update(st)
         returns.append(r)
     assert np.mean(returns[-5:]) > np.mean(returns[:5]) + 0.3, returns
+
+
+@needs_bf16
+def test_bfloat16_update_follows_float32():
+    """The bfloat16 update's outputs are float32 and near float32's, and its gradient points the same
+    way; under one precision the recomputed old policy gives a ratio of 1 (first epoch)."""
+    torch.manual_seed(0)
+    cfg = get_task("trot").ppo
+    O, P, B = 132, 11, 2048
+    ac = ActorCritic(O, P, 12, ("barrier", "standard"), init_noise_std=0.5)
+    obs, priv = 3 * torch.randn(B, O), torch.randn(B, P)
+    ac.update_normalizers(obs, priv)
+    fast, exact = PPO(ac, cfg), PPO(ac, replace(cfg, update_precision="float32"))
+    assert (fast.precision, exact.precision) == ("bfloat16", "float32")
+    grads = {}
+    for ppo in (fast, exact):
+        ac.zero_grad()
+        with ppo.autocast():
+            dist, est = ac.act_and_estimate(obs)
+            values = ac.values(obs, priv)
+        assert dist.mean.dtype == est.dtype == values["barrier"].dtype == torch.float32
+        loss = dist.mean.square().mean() + est.square().mean() + sum(v.square().mean() for v in values.values())
+        loss.backward()
+        grads[ppo.precision] = (dist.mean.detach(), torch.cat([p.grad.flatten() for p in ac.actor.parameters()]))
+        with torch.no_grad(), ppo.autocast():
+            again = ac.distribution(obs)
+        assert torch.equal(again.mean, dist.mean.detach())
+    (mu_b, g_b), (mu_f, g_f) = grads["bfloat16"], grads["float32"]
+    assert float((mu_b - mu_f).abs().max()) < 0.02 * float(mu_f.abs().max())
+    assert float(torch.nn.functional.cosine_similarity(g_b, g_f, dim=0)) > 0.99
 
 
 def test_short_env_training_runs_and_logs():
