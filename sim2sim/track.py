@@ -94,12 +94,16 @@ def episode_seed(seed: int, index: int) -> int:
 
 
 def _rows(v_body: np.ndarray, qvel: np.ndarray, tau: np.ndarray, omega: np.ndarray, region: MotorRegion,
-          t_range: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """(k, 7) measured rows of k robots: v_x, v_y [m/s] and ω_z [rad/s] (body frame: the free joint's
+          t_range: tuple[np.ndarray, np.ndarray], frame: np.ndarray | None) -> np.ndarray:
+    """(k, 7) measured rows of k robots: v_x, v_y [m/s] and ω_z [rad/s] in the policy's frame, the
+    command's (``frame``: the mode's ``rotations.nominal_frame``, None: the body frame; the free joint's
     angular velocity is the body's), speed over ground [m/s], mechanical power Σ|τ_m ω_m| [W], any motor
     at its current limit, any at its voltage limit."""
+    v, w = v_body, qvel[:, 3:6]
+    if frame is not None:  # an upright biped's forward is its body's +z
+        v, w = v @ frame.T, w @ frame.T
     current, voltage = at_limits(tau, omega, region, t_range)
-    return np.column_stack([v_body[:, 0], v_body[:, 1], qvel[:, 5], np.hypot(qvel[:, 0], qvel[:, 1]),
+    return np.column_stack([v[:, 0], v[:, 1], w[:, 2], np.hypot(qvel[:, 0], qvel[:, 1]),
                             np.abs(tau * omega).sum(axis=1), current.any(axis=1), voltage.any(axis=1)])
 
 
@@ -144,7 +148,7 @@ def run_episode(policy: str, command: tuple[float, float, float], fidelity: Fide
             return reason
         if ep.elapsed() >= WARMUP + SETTLE and c.supervisor.mode == Mode.POLICY:
             rows.append(_rows(ph.truth()["velocity_body"][None], ph.data.qvel[None], ph.motor_tau[None],
-                              ph.motor_vel[None], region, t_range)[0])
+                              ph.motor_vel[None], region, t_range, c.frame)[0])
         return None
 
     schedule = CommandSchedule(np.array([0.0, WARMUP]), np.array([[0.0, 0.0, 0.0], command]))
@@ -177,7 +181,7 @@ def run_batch(policy: str, commands: list[tuple[float, float, float]], fidelity:
         live = np.flatnonzero(c.live & ~ended)
         if elapsed >= WARMUP + SETTLE and c.supervisor.mode == Mode.POLICY and len(live):
             new = _rows(robots.velocity_body()[live], robots.qvel[live], robots.motor_tau[live], robots.motor_vel[live],
-                        region, t_range)
+                        region, t_range, c.frame)
             for i, row in zip(live, new):
                 rows[i].append(row)
         return ended

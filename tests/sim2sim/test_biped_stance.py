@@ -56,6 +56,24 @@ def test_a_biped_walking_on_the_belt_reads_forward_speed_and_upright_pitch(biped
     assert abs(np.mean(body_vz)) < 0.2  # in the mode's frame the vertical speed is the small one
 
 
+@pytest.mark.parametrize("engine", ["lockstep", "batched"])
+def test_the_tracking_battery_measures_a_biped_in_its_frame(biped_bundle, engine):
+    """The velocity-tracking battery reads the shipped biped walking at 0.5 m/s as +v_x in the
+    policy's frame, on either engine (in the body frame forward is v_z: its v_x error read as the
+    whole command, 0.5 m/s)."""
+    from sim2sim.lockstep import IDEAL
+    from sim2sim.track import run_batch, run_episode
+
+    command, seed, duration = (0.5, 0.0, 0.0), 1, 4.0
+    if engine == "lockstep":
+        r = run_episode(str(biped_bundle), command, IDEAL, seed, duration)
+    else:
+        (r,) = run_batch(str(biped_bundle), [command], IDEAL, [seed], duration, nthread=1)
+    assert r["survived"]
+    assert r["error"]["vx"] < 0.25, r["error"]
+    assert r["distance_m"] > 0.25 * duration
+
+
 def test_a_biped_deploys_over_can_to_the_simulated_robot(tmp_path):
     """``hound-deploy --hw sim --policy biped.pt``: the simulated robot starts upright in the biped's
     stance, held until its drivers hold a position; the 0.05 s stand-up hands it to the policy, which
