@@ -52,21 +52,14 @@ from sim2sim.episode import REFERENCE_FIDELITIES, load_bundle, make_episode
 from sim2sim.lockstep import FAITHFUL, IDEAL
 from sim2sim.sweep import BATCH_ROBOTS, Runner, run_all
 
+from host import describe  # noqa: E402  (benchmarks/host.py, beside this script)
+from hound_deploy.realtime import cpu_model  # noqa: E402
+
 LOCKSTEP_TARGET = 25.0  # × real time, one core, faithful + estimator
 PEER_TARGETS = {"faithful+estimator": 1.0, "ideal": 2.0}  # × the bare peer's speed
 BATTERY = (1000, 20.0)  # episodes, s each
 BATTERY_TARGET_MIN = 3.0
 WALK = 0.5  # m/s
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        import platform
-
-        return platform.processor() or "unknown CPU"
 
 
 def bare_peer(policy: str, duration: float) -> dict:
@@ -183,10 +176,10 @@ def main() -> None:
                     help="the bare peer and the batched part (part 3) or the lockstep runs (part 1) only")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    print(f"{cpu_model()}, {os.cpu_count()} CPUs; load average before: {os.getloadavg()}")
+    print(host := describe())
     cpu = sorted(os.sched_getaffinity(0))
     os.sched_setaffinity(0, {cpu[-1]})  # one core for the lockstep runs
-    out = {"policy": args.policy, "cpu": cpu_model(), "load_before": os.getloadavg(), "lockstep": {}}
+    out = {"policy": args.policy, "cpu": cpu_model(), "host": host, "load_before": os.getloadavg(), "lockstep": {}}
     peers = [bare_peer(args.policy, args.duration) for _ in range(args.repeats)]
     peer = out["bare_peer"] = max(peers, key=lambda x: x["x_real_time"])
     print(f"bare peer (mj_step by step, joint PD in Python, policy every period): {peer['x_real_time']:5.1f}x real "

@@ -41,10 +41,10 @@ def main() -> None:
     ap.add_argument("--torch-threads", type=int, nargs="+", default=[2])
     ap.add_argument("--precision", nargs="+", choices=UPDATE_PRECISIONS, default=list(UPDATE_PRECISIONS)[::-1])
     args = ap.parse_args()
-    from hound_deploy.realtime import cpu_model
+    from host import describe
 
-    print(f"host: {cpu_model()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}, "
-          f"native bfloat16 matrix multiply: {'yes' if bfloat16_native() else 'no (bfloat16 runs as float32)'}")
+    print(f"{describe()}; native bfloat16 matrix multiply: "
+          f"{'yes' if bfloat16_native() else 'no (bfloat16 runs as float32)'}")
     print(f"{'envs':>6} {'threads':>7} {'update in':>9} {'rollout steps/s':>16} {'batch':>7} {'update s':>9} "
           f"{'train steps/s':>14}")
     rows = {}

@@ -19,7 +19,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 SHIPPED = ("hound_deploy", "hw", "sim2sim", "trainer", "dashboards")
-LOCAL = set(SHIPPED) | {"tests", "benchmarks"}
+LOCAL = set(SHIPPED) | {"tests", "benchmarks"} | {p.stem for p in (ROOT / "benchmarks").glob("*.py")}
+"""The project's own modules (a benchmark script imports its siblings, e.g. ``host``, by name)."""
 
 
 def _dist(requirement: str) -> str:
