@@ -450,12 +450,19 @@ def test_six_byte_replies(can_channel):
     try:
         r = CanRobot(cfg)
         r.start()
-        s = _run(r, JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD), 10)
+        command = JointCommand(q=robot.NOMINAL_POSE.copy(), kp=KP, kd=KD)
+        s = _run(r, command, 10)
         if can_channel[0] == "virtual":
             assert s.motor_fresh.sum() >= 10
-        else:  # the emulated VM stalls whole exchanges at times: judge the replies of all ten
+        else:  # the emulated VM stalls whole exchanges at times: judge the replies of all ten, and the
+            # six-byte fields on the next reading with fresh replies (a stalled exchange's has none)
             replies = sum(m["replies"] for m in r.health()["motors"].values())
-            assert s.motor_fresh.any() and replies >= (1 - EMULATED_MISS_SHARE) * 12 * 10
+            assert replies >= (1 - EMULATED_MISS_SHARE) * 12 * 10
+            for _ in range(10):
+                if s.motor_fresh.any():
+                    break
+                s = _run(r, command, 1)
+            assert s.motor_fresh.any()
         assert not s.motor_stale.any() or can_channel[0] != "virtual"  # the VM may stall one past its budget
         assert np.all(s.motor_error == -1) and np.all(np.isnan(s.motor_temperature[s.motor_fresh]))
         r.stop()
