@@ -262,7 +262,8 @@ class PPOConfig:
     update_precision: str = "bfloat16"
     """'bfloat16': the update's hidden layers in bfloat16 autocast (weights, Adam and the output
     layers stay float32), used where the CPU multiplies bfloat16 natively (AVX512-BF16/AMX: ~4x
-    float32's matrix rate), float32 elsewhere; 'float32': always float32. Rollouts are float32."""
+    float32's matrix rate), float32 elsewhere; 'float32': always float32. The rollout's sampling and
+    the old policy's recompute run under the same precision (``PPO.autocast``)."""
 
 
 @dataclass(frozen=True)
