@@ -62,8 +62,10 @@ BATTERY_TARGET_MIN = 3.0
 WALK = 0.5  # m/s
 
 
-def bare_peer(policy: str, duration: float) -> dict:
-    """× real time of the public sim2sim script's loop (module docstring), walking at ``WALK``."""
+def bare_peer(policy: str, duration: float, time_physics: bool = False) -> dict:
+    """× real time of the public sim2sim script's loop (module docstring), walking at ``WALK``;
+    ``time_physics``: also the wall time inside ``mj_step`` (a separate run: the timer's own cost
+    stays out of the peer's figure)."""
     b = load_bundle(policy)
     man = b.manifest
     m = robot.load_mujoco()
@@ -77,6 +79,7 @@ def bare_peer(policy: str, duration: float) -> dict:
     prev_action, target = np.zeros((1, 12)), man.default_pose.copy()
     steps = int(round(man.control_period / m.opt.timestep))
     ticks = int(round(duration / man.control_period))
+    physics = 0.0
     t0 = time.perf_counter()
     for _ in range(ticks):
         q, dq = d.qpos[iq], d.qvel[iv]
@@ -89,10 +92,16 @@ def bare_peer(policy: str, duration: float) -> dict:
         target = man.joint_targets(prev_action)[0]
         for _ in range(steps):
             d.ctrl[ia] = man.kp * (target - d.qpos[iq]) - man.kd * d.qvel[iv]
-            mujoco.mj_step(m, d)
+            if time_physics:
+                ts = time.perf_counter()
+                mujoco.mj_step(m, d)
+                physics += time.perf_counter() - ts
+            else:
+                mujoco.mj_step(m, d)
     wall = time.perf_counter() - t0
-    return {"sim_s": ticks * man.control_period, "wall_s": wall, "x_real_time": ticks * man.control_period / wall,
-            "upright_at_end": bool(d.qpos[2] > 0.3)}
+    out = {"sim_s": ticks * man.control_period, "wall_s": wall, "x_real_time": ticks * man.control_period / wall,
+           "ms_per_tick": wall / ticks * 1e3, "physics_dt_ms": m.opt.timestep * 1e3, "upright_at_end": bool(d.qpos[2] > 0.3)}
+    return out | ({"physics_s": physics, "physics_ms_per_tick": physics / ticks * 1e3} if time_physics else {})
 
 
 def lockstep_speed(policy: str, duration: float, fidelity, estimator: bool) -> dict:
@@ -185,6 +194,12 @@ def main() -> None:
     print(f"bare peer (mj_step by step, joint PD in Python, policy every period): {peer['x_real_time']:5.1f}x real "
           f"time (best of {args.repeats}: {', '.join(f'{x:.1f}' for x in [p['x_real_time'] for p in peers])}) over "
           f"{peer['sim_s']:.0f} s{'' if peer['upright_at_end'] else ' (it fell: no stand-up, no supervisor)'}")
+    floor = out["physics_floor"] = bare_peer(args.policy, args.duration, time_physics=True)
+    ceiling = floor["sim_s"] / floor["physics_s"]
+    floor["x_real_time_ceiling"], floor["x_bare_peer_ceiling"] = ceiling, ceiling / peer["x_real_time"]
+    print(f"  of which MuJoCo's own mj_step (timed in a second run): {floor['physics_ms_per_tick']:.3f} ms of "
+          f"{peer['ms_per_tick']:.3f} ms a tick: any loop on this model at its "
+          f"{floor['physics_dt_ms']:g} ms step runs at most {ceiling:.1f}x real time = {floor['x_bare_peer_ceiling']:.2f}x the bare peer")
     configurations = (("faithful+estimator", FAITHFUL, True), ("faithful", FAITHFUL, False), ("ideal", IDEAL, False),
                       ("faithful-reference", REFERENCE_FIDELITIES["faithful-reference"], False))
     if args.only == "batched":

@@ -4,7 +4,7 @@ recomputed; one PPO update), at a few batch sizes, torch thread counts and updat
 by side, with the host's CPU named. Prints a table; nothing is asserted. Issue 16's target:
 >= 15 k end-to-end env-steps/s on 2 cores.
 
-    python benchmarks/bench_trainer.py [--envs 512 1024] [--iterations 3] [--torch-threads 2]
+    python benchmarks/bench_trainer.py [--envs 1024 2048] [--iterations 3] [--torch-threads 2]
                                        [--precision float32 bfloat16]
 """
 
@@ -36,7 +36,7 @@ def bench(num_envs: int, iterations: int, precision: str) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--envs", type=int, nargs="+", default=[512, 1024])
+    ap.add_argument("--envs", type=int, nargs="+", default=[1024, 2048])
     ap.add_argument("--iterations", type=int, default=3)
     ap.add_argument("--torch-threads", type=int, nargs="+", default=[2])
     ap.add_argument("--precision", nargs="+", choices=UPDATE_PRECISIONS, default=list(UPDATE_PRECISIONS)[::-1])

@@ -205,7 +205,10 @@ class CommandConfig:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    num_envs: int = 1024
+    num_envs: int = 2048
+    """Parallel simulations. 2048 x ``PPOConfig.steps_per_env`` = 49,152 samples an iteration (the
+    paper's batch is 160,000): on 2 CPU cores the fastest whole iterations measured
+    (``benchmarks/bench_trainer.py``: ~16 k env-steps/s against ~12.5 k at 1024 and ~9.5 k at 4096)."""
     physics_dt: float = 0.005
     decimation: int = 2
     """Physics steps per control step: physics_dt * decimation = ``CONTROL_PERIOD_S`` (100 Hz)."""
