@@ -219,7 +219,7 @@ class GaitState:
     """The clock's outputs for a batch of n environments at one instant."""
 
     phase: np.ndarray  # (n,) in [0, 1)
-    g: np.ndarray  # (n, 4) gait cycle values
+    g: np.ndarray  # (n, 4) gait cycle values; −1 for a leg the gait keeps in the air (``GaitClock.held_up``)
     stand: np.ndarray  # (n,) bool, stand mode
     period: np.ndarray  # (n,) [s]
     offsets: np.ndarray  # (n, 4)
@@ -252,6 +252,10 @@ class GaitClock:
         stance = self.spec.stance_legs
         self.active = np.array([stance is None or leg in stance for leg in LEG_NAMES])
         """(4,) bool: legs whose gait/clearance constraints apply."""
+        self.held_up = self._lifted | ~self.active
+        """(4,) bool: legs the gait keeps off the ground (the tripod's lifted leg, the biped's front
+        legs): their g is −1 at every phase, so whatever reads the clock (the estimator's contact
+        prior, the dashboard, the schedule measures) expects them in the air."""
 
     def reset(self, env_ids: np.ndarray | slice = slice(None), phase: float | np.ndarray = 0.0) -> None:
         self.phase[env_ids] = phase
@@ -291,7 +295,8 @@ class GaitClock:
         stand = np.zeros(self.num_envs, dtype=bool)
         if self.spec.stand_mode:
             stand = np.linalg.norm(command, axis=-1) < STAND_COMMAND_NORM
-        return GaitState(self.phase.copy(), gait_cycle(self.phase, offsets, share), stand, period, offsets, share)
+        g = np.where(self.held_up, -1.0, gait_cycle(self.phase, offsets, share))
+        return GaitState(self.phase.copy(), g, stand, period, offsets, share)
 
     def constraints(self, state: GaitState, contact: np.ndarray, foot_height: np.ndarray,
                     terrain_max: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:

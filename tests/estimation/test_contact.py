@@ -6,6 +6,7 @@ import pytest
 
 from hound_deploy import robot
 from hound_deploy.estimation import ContactEstimator, LegOdometry
+from hound_deploy.estimation.contact import gait_prior
 from hound_deploy.gait import PRESETS, GaitClock
 from hound_deploy.kinematics import Kinematics
 from tests.estimation.helpers import WEIGHT_PER_LEG, reading, stance_torques, expm_so3
@@ -93,3 +94,28 @@ def test_scripted_trot_matches_true_contacts():
         assert min(e["contact"]["per_leg_f1"]) >= 0.93, (name, e["contact"])
         td = e["touchdown_latency_ms"]
         assert td["count"] >= 15 and td["median"] <= 20.0, td
+
+
+@pytest.mark.parametrize("gait, held_up", [("biped", ["RF", "LF"]), ("tripod", ["LF"])])
+def test_a_leg_the_gait_keeps_up_is_expected_in_the_air(kin, gait, held_up):
+    """The biped's front legs and the tripod's lifted leg read g = −1 at every phase, so on evidence
+    that leaves the decision to the prior (force at its threshold, height between its bounds) they
+    stay out of contact, while the cyclic legs follow their clock (the biped's KF took swinging front
+    feet for stance legs over CAN and read 0.0 m/s for a true 0.6)."""
+    clock = GaitClock(PRESETS[gait])
+    up = np.isin(robot.LEG_NAMES, held_up)
+    assert clock.held_up.tolist() == up.tolist()
+    cfg = ContactEstimator().config
+    mid = 0.5 * (cfg.height_stance + cfg.height_swing)
+    for phase in np.linspace(0.0, 1.0, 24, endpoint=False):
+        clock.phase[:] = phase
+        state = clock.state(np.array([[0.5, 0.0, 0.0]]))
+        assert (state.g[0, up] == -1.0).all()
+        _, remaining, _ = gait_prior(state)
+        assert not np.array(remaining)[up].any()  # never a stance leg the KF's odometry trusts
+        c = ContactEstimator()
+        c.reset(False)
+        e = _step(c, kin, np.full(4, cfg.force_on), np.full(4, mid), gait=state)
+        assert not e.contact[up].any()
+        clear = ~up & (np.abs(state.g[0]) > cfg.prior_saturation)
+        assert (e.contact[clear] == (state.g[0, clear] > 0)).all()
