@@ -27,6 +27,7 @@ from hound_deploy.robot import LEG_NAMES
 from hound_deploy.supervisor import STAND_UP_S as SUPERVISOR_STAND_UP_S, SupervisorConfig
 from hound_deploy.telemetry import TelemetryRing
 from hw.config import HardwareConfig
+from sim2sim import onnx_cache
 from sim2sim.actuator_params import ActuatorParams
 from sim2sim.batch_loop import BatchController
 from sim2sim.batch_robot import RobotBatch
@@ -74,10 +75,17 @@ module keeps its TorchScript (only it reproduces its state)."""
 
 @lru_cache(maxsize=4)
 def _load(path: str, mtime_ns: int) -> Bundle:
+    """On ``EVAL_RUNTIME``; a ``.pt`` bundle through its cached ONNX twin (``onnx_cache``)."""
+    twin = onnx_cache.load_twin(path) if path.endswith(".pt") else None
+    if twin is not None:
+        return twin
     try:
-        return bundle_mod.load(path, runtime=EVAL_RUNTIME)
+        loaded = bundle_mod.load(path, runtime=EVAL_RUNTIME)
     except (RuntimeUnavailable, HoundInputError):
         return bundle_mod.load(path)
+    if path.endswith(".pt"):
+        onnx_cache.store_twin(loaded, path)
+    return loaded
 
 
 @dataclass

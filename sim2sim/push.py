@@ -114,16 +114,25 @@ def grid(policy: str, impulses, directions, phases, fidelity: str = "ideal", run
          params: ActuatorParams | None = None) -> list[dict]:
     """Every cell of impulse × direction × phase on ``runner`` (batched runs of ``runner.batch``
     cells where the batch models the fidelity), in that order."""
+    return grids(policy, impulses, directions, phases, (fidelity,), runner, params)[0]
+
+
+def grids(policy: str, impulses, directions, phases, fidelities, runner: Runner = Runner(),
+          params: ActuatorParams | None = None) -> list[list[dict]]:
+    """``grid`` for each of ``fidelities``; where the batch models them all, every run goes to one
+    ``run_all`` (side by side on a pool)."""
     cells = list(itertools.product(impulses, directions, phases))
-    if runner.batch and not unsupported(named_fidelity(fidelity, params)):
-        chunks = [cells[k:k + runner.batch] for k in range(0, len(cells), runner.batch)]
-        where, threads = runner.for_runs(len(chunks))
-        tasks = [{"policy": policy, "cells": ch, "fidelity": fidelity, "params": params, "nthread": threads}
-                 for ch in chunks]
-        return [r for rs in run_all(run_cells, tasks, where, desc=f"push ({runner.batch} robots a run)") for r in rs]
-    tasks = [{"policy": policy, "impulse": i, "direction_deg": d, "phase": p, "fidelity": fidelity, "params": params}
-             for i, d, p in cells]
-    return run_all(run_cell, tasks, runner, desc="push")
+    if not (runner.batch and all(not unsupported(named_fidelity(f, params)) for f in fidelities)):
+        tasks = [{"policy": policy, "impulse": i, "direction_deg": d, "phase": p, "fidelity": f, "params": params}
+                 for f in fidelities for i, d, p in cells]
+        out = run_all(run_cell, tasks, runner, desc="push")
+        return [out[k * len(cells):(k + 1) * len(cells)] for k in range(len(fidelities))]
+    chunks = [cells[k:k + runner.batch] for k in range(0, len(cells), runner.batch)]
+    where, threads = runner.for_runs(len(chunks) * len(fidelities))
+    tasks = [{"policy": policy, "cells": ch, "fidelity": f, "params": params, "nthread": threads}
+             for f in fidelities for ch in chunks]
+    runs = run_all(run_cells, tasks, where, desc=f"push ({runner.batch} robots a run)")
+    return [[r for rs in runs[k * len(chunks):(k + 1) * len(chunks)] for r in rs] for k in range(len(fidelities))]
 
 
 def heatmap(cells: list[dict], path: Path, title: str) -> None:
@@ -158,8 +167,8 @@ def evaluate(policy: str, impulses, directions, phases, out: Path, runner: Runne
     file's), survival and its transfer ratio (faithful / ideal); JSON-ready, and a heatmap PNG per fidelity."""
     out.mkdir(parents=True, exist_ok=True)
     report = {"scenario": "push", "policy": policy, "duration_s": DURATION, "runs": {}}
-    for name in ("ideal", "faithful"):
-        cells = grid(policy, impulses, directions, phases, fidelity=name, runner=runner, params=params)
+    names = ("ideal", "faithful")
+    for name, cells in zip(names, grids(policy, impulses, directions, phases, names, runner, params)):
         engine = runner.engine if runner.batch and not unsupported(named_fidelity(name, params)) else "lockstep"
         report["runs"][name] = {"survival": float(np.mean([c["survived"] for c in cells])), "engine": engine,
                                 "cells": cells}

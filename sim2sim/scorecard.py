@@ -3,7 +3,9 @@
 Treadmill, push, velocity tracking and steps, each ideal and faithful, at sizes that finish in a
 few minutes on two cores (``ScorecardConfig``; the tracking battery's commands cut to the bundle's
 trained ranges, ``CommandRanges.within``); ``out/`` receives each scenario's JSON and PNGs,
-``scorecard.json`` (reports + gate verdicts) and ``index.html``.
+``scorecard.json`` (reports + gate verdicts) and ``index.html``. With more than one worker the
+scenarios share one started pool (``Runner.started``): the lockstep treadmill runs as a task of its
+own, one process more, beside the batched runs of push, track and steps.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from tqdm import tqdm
 
 from hound_deploy.bundle import read_manifest
 from sim2sim import push, steps, track, treadmill
+from sim2sim.episode import load_bundle
 from sim2sim.gates import Gates, check
 from sim2sim.sweep import Runner
 from sim2sim.terrain import Scene
@@ -49,21 +52,31 @@ def run(policy: str, out: Path, gates: Gates, config: ScorecardConfig = Scorecar
     started = time.perf_counter()
     manifest = read_manifest(policy)
     trained = manifest.training
+    tread = {"policy": policy, "speeds": list(config.treadmill_speeds), "segment": config.treadmill_segment,
+             "out": out, "seed": seed, "params": params}
     scenarios = {
-        "treadmill": lambda: treadmill.evaluate(policy, list(config.treadmill_speeds), config.treadmill_segment, out,
-                                                seed=seed, params=params),
-        "push": lambda: push.evaluate(policy, config.push_impulses, config.push_directions, config.push_phases, out,
-                                      runner, params),
-        "track": lambda: track.evaluate(policy, dataclasses.replace(config.track, ranges=config.track.ranges.within(
-            trained.command_ranges if trained else None)), out, Scene(), seed, runner, params),
-        "steps": lambda: steps.evaluate(policy, config.steps, out, seed, runner=runner, params=params),
+        "push": lambda r: push.evaluate(policy, config.push_impulses, config.push_directions, config.push_phases, out,
+                                        r, params),
+        "track": lambda r: track.evaluate(policy, dataclasses.replace(config.track, ranges=config.track.ranges.within(
+            trained.command_ranges if trained else None)), out, Scene(), seed, r, params),
+        "steps": lambda r: steps.evaluate(policy, config.steps, out, seed, runner=r, params=params),
     }
-    reports, wall = {}, {}
-    for name in (bar := tqdm(scenarios, desc="scorecard", unit="scenario", disable=None)):
-        bar.set_postfix_str(name)
-        t0 = time.perf_counter()
-        reports[name] = scenarios[name]()
-        wall[name] = time.perf_counter() - t0
+    load_bundle(policy)  # here first: its ONNX twin cached before the pool's processes load it (``onnx_cache``)
+    done, wall = {}, {}
+    bar = tqdm(total=1 + len(scenarios), desc="scorecard", unit="scenario", disable=None)
+    # the lockstep treadmill beside the batched scenarios: one process more on the pool
+    with bar, runner.started(extra=1) as r:
+        beside = r.pool.submit(_timed_treadmill, **tread) if r.pool is not None else None
+        for name, scenario in scenarios.items():
+            bar.set_postfix_str(name)
+            t0 = time.perf_counter()
+            done[name] = scenario(r)
+            wall[name] = time.perf_counter() - t0
+            bar.update()
+        bar.set_postfix_str("treadmill")
+        done["treadmill"], wall["treadmill"] = beside.result() if beside is not None else _timed_treadmill(**tread)
+        bar.update()
+    reports = {name: done[name] for name in ("treadmill", *scenarios)}
     for name, rep in reports.items():
         (out / f"{name}.json").write_text(json.dumps(rep, indent=2))
     verdicts = check(gates, measures(reports))
@@ -74,6 +87,12 @@ def run(policy: str, out: Path, gates: Gates, config: ScorecardConfig = Scorecar
     (out / "scorecard.json").write_text(json.dumps(card, indent=2))
     (out / "index.html").write_text(render(card))
     return card
+
+
+def _timed_treadmill(**kwargs) -> tuple[dict, float]:
+    """``treadmill.evaluate(**kwargs)`` and its wall time [s] (a pool's task: module-level)."""
+    t0 = time.perf_counter()
+    return treadmill.evaluate(**kwargs), time.perf_counter() - t0
 
 
 def measures(reports: dict) -> dict[str, float | None]:

@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import dataclasses
 import multiprocessing
-from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from typing import Any
 
 from tqdm import tqdm
@@ -37,6 +38,9 @@ class Runner:
     batch: int = 0
     """Robots per batched run where a scenario has one (``sim2sim.batch_loop``: many robots per
     MuJoCo call and one policy call per tick); 0: every episode on its own lockstep robot."""
+    pool: Executor | None = field(default=None, compare=False, repr=False)
+    """A started pool (``started``) that every ``run_all`` of this runner submits to, instead of
+    starting its own: its processes, imports and loaded bundles serve one scenario after another."""
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -54,9 +58,21 @@ class Runner:
         fewer run in this process one after another, their physics on ``workers`` threads (a pool's
         start-up, seconds, would cost more than its parallel Python saves); more on the pool, a
         thread each."""
-        if self.ray_address is None and runs <= self.workers:
+        if self.ray_address is None and runs <= self.workers and self.pool is None:
             return dataclasses.replace(self, workers=1), self.workers
         return self, 1
+
+    @contextmanager
+    def started(self, extra: int = 0) -> Iterator["Runner"]:
+        """This runner with a spawn pool of ``workers + extra`` processes kept for the block
+        (``pool``); itself unchanged when it runs in this process (``workers`` 1) or on Ray.
+        ``extra``: processes for the caller's own submissions (the scorecard's lockstep treadmill
+        beside the batched runs)."""
+        if self.workers == 1 or self.ray_address is not None:
+            yield self
+            return
+        with ProcessPoolExecutor(self.workers + extra, mp_context=multiprocessing.get_context("spawn")) as pool:
+            yield dataclasses.replace(self, pool=pool)
 
 
 def group_runs(tasks: Sequence[dict], keys: Sequence[str], size: int) -> list[list[int]]:
@@ -110,21 +126,28 @@ def run_all(fn: Callable[..., Any], tasks: Sequence[dict], runner: Runner = Runn
     try:
         if runner.ray_address is not None:
             return _ray(fn, tasks, runner.ray_address, bar)
-        if runner.workers == 1 or len(tasks) == 1:
+        if runner.pool is None and (runner.workers == 1 or len(tasks) == 1):
             out = []
             for t in tasks:
                 out.append(fn(**t))
                 bar.update()
             return out
-        results: list = [None] * len(tasks)
+        if runner.pool is not None:
+            return _gather(runner.pool, fn, tasks, bar)
         with ProcessPoolExecutor(min(runner.workers, len(tasks)), mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(fn, **t): i for i, t in enumerate(tasks)}
-            for f in as_completed(futures):
-                results[futures[f]] = f.result()
-                bar.update()
-        return results
+            return _gather(pool, fn, tasks, bar)
     finally:
         bar.close()
+
+
+def _gather(pool: Executor, fn: Callable[..., Any], tasks: Sequence[dict], bar: tqdm) -> list:
+    """``fn(**task)`` for every task on ``pool``, results in task order."""
+    results: list = [None] * len(tasks)
+    futures = {pool.submit(fn, **t): i for i, t in enumerate(tasks)}
+    for f in as_completed(futures):
+        results[futures[f]] = f.result()
+        bar.update()
+    return results
 
 
 def _ray(fn: Callable[..., Any], tasks: Sequence[dict], address: str, bar: tqdm) -> list:
