@@ -6,8 +6,8 @@ pool's every worker paid that. The first process to load a bundle writes its exp
 against the module (``bundle.save_onnx``: actions equal within ``policy_runtime.TOLERANCE``), as
 ``<cache>/onnx/<sha256 of the .pt file>.onnx``; later processes load that file (~0.04 s, no
 torch). The key is the file's content, so an edited bundle never meets a stale twin. The cache
-is ``$HOUND_CACHE_DIR``, else ``$XDG_CACHE_HOME/hound``, else ``~/.cache/hound``; where it cannot
-be written, nothing is cached (an optimisation, never a failure).
+is ``$HOUND_CACHE_DIR``, else ``$XDG_CACHE_HOME/hound``, else ``~/.cache/hound``, holding the
+``KEEP`` newest twins; where it cannot be written, nothing is cached (an optimisation, never a failure).
 """
 
 from __future__ import annotations
@@ -22,6 +22,10 @@ from hound_deploy.errors import HoundError
 
 TWIN_FORMAT = 1
 """Part of each twin's name: bump it when what a twin holds changes."""
+KEEP = 32
+"""Twins kept (each ~1 MB): storing one more removes the least recently written."""
+_UNUSABLE = (OSError, HoundError, RuntimeError, KeyError)
+"""What a cache that cannot be used raises (RuntimeError, KeyError: no home directory to find)."""
 
 
 def cache_dir() -> Path:
@@ -40,7 +44,7 @@ def load_twin(policy: str | Path) -> Bundle | None:
     try:
         twin = twin_path(policy)
         return bundle_mod.load(twin, runtime="onnx") if twin.exists() else None
-    except (OSError, HoundError):
+    except _UNUSABLE:
         return None
 
 
@@ -51,5 +55,8 @@ def store_twin(bundle: Bundle, policy: str | Path) -> None:
         final = twin_path(policy)
         mine = bundle_mod.save_onnx(bundle, final.with_name(f"{final.stem}.{os.getpid()}.onnx"))
         os.replace(mine, final)
-    except (OSError, HoundError):
+        twins = sorted(final.parent.glob(f"*-v{TWIN_FORMAT}.onnx"), key=lambda p: p.stat().st_mtime_ns)
+        for old in twins[:-KEEP]:
+            old.unlink(missing_ok=True)
+    except _UNUSABLE:
         return

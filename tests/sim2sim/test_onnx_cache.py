@@ -48,3 +48,16 @@ def test_an_unwritable_cache_only_costs_time(tmp_path, monkeypatch):
     b = episode.load_bundle(TROT)
     assert b.manifest.observation_size > 0 and onnx_cache.load_twin(TROT) is None
     episode._load.cache_clear()
+
+
+def test_the_cache_keeps_the_newest_twins(tmp_path, monkeypatch):
+    monkeypatch.setenv("HOUND_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(onnx_cache, "KEEP", 2)
+    trot = bundle_mod.load(TROT, runtime="onnx")
+    paths = []
+    for k in range(3):  # three bundles of other contents (the same module, other bytes appended)
+        p = tmp_path / f"b{k}.pt"
+        p.write_bytes(open(TROT, "rb").read() + bytes([k]))
+        onnx_cache.store_twin(trot, p)
+        paths.append(onnx_cache.twin_path(p))
+    assert [p.exists() for p in paths] == [False, True, True]
