@@ -35,7 +35,8 @@ def cache_dir() -> Path:
 
 def twin_path(policy: str | Path) -> Path:
     """Where the ONNX twin of the ``.pt`` bundle ``policy`` is (or would be) cached."""
-    digest = hashlib.sha256(Path(policy).read_bytes()).hexdigest()
+    with open(policy, "rb") as f:
+        digest = hashlib.file_digest(f, "sha256").hexdigest()  # in chunks: a user's file is not read whole
     return cache_dir() / f"{digest}-v{TWIN_FORMAT}.onnx"
 
 

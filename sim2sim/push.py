@@ -110,17 +110,11 @@ def run_cells(policy: str, cells: list[tuple[float, float, float]], fidelity: st
     return out
 
 
-def grid(policy: str, impulses, directions, phases, fidelity: str = "ideal", runner: Runner = Runner(),
-         params: ActuatorParams | None = None) -> list[dict]:
-    """Every cell of impulse × direction × phase on ``runner`` (batched runs of ``runner.batch``
-    cells where the batch models the fidelity), in that order."""
-    return grids(policy, impulses, directions, phases, (fidelity,), runner, params)[0]
-
-
 def grids(policy: str, impulses, directions, phases, fidelities, runner: Runner = Runner(),
           params: ActuatorParams | None = None) -> list[list[dict]]:
-    """``grid`` for each of ``fidelities``; where the batch models them all, every run goes to one
-    ``run_all`` (side by side on a pool)."""
+    """Per fidelity of ``fidelities``, every cell of impulse × direction × phase, in that order, on
+    ``runner``: batched runs of ``runner.batch`` cells where the batch models them all (every run in
+    one ``run_all``: side by side on a pool), else each cell on the lockstep."""
     cells = list(itertools.product(impulses, directions, phases))
     if not (runner.batch and all(not unsupported(named_fidelity(f, params)) for f in fidelities)):
         tasks = [{"policy": policy, "impulse": i, "direction_deg": d, "phase": p, "fidelity": f, "params": params}

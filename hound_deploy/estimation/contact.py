@@ -56,7 +56,7 @@ def gait_prior(gait: GaitState | None) -> tuple[list[float], list[float], float 
     offsets = gait.offsets[0] if getattr(gait.offsets, "ndim", 1) == 2 else gait.offsets
     g = as_floats(g)
     remaining = clock_stance_remaining(np.ravel(gait.phase)[0], as_floats(offsets), np.ravel(gait.stance_fraction)[0])
-    # a leg the gait keeps up (g = −1 at every phase: the biped's front legs) is in the clock's swing
+    # none where the clock says swing (g < 0): a cyclic leg's swing half, a held-up leg at every phase
     remaining = [0.0 if gi < 0.0 else r for gi, r in zip(g, remaining)]
     return g, remaining, float(np.ravel(gait.stance_time)[0])
 
