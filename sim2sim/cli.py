@@ -287,13 +287,14 @@ def _runner(args):
 
 
 def _policies(paths: list[str]) -> list[str]:
-    """Load each bundle once here (a clear error before any worker starts); absolute paths, which
-    workers in another directory (Ray) also find."""
+    """Load each bundle once here (a clear error before any worker starts; a ``.pt`` through its
+    cached ONNX twin, ``episode.load_bundle``: no torch here when it is cached); absolute paths,
+    which workers in another directory (Ray) also find."""
 
-    from hound_deploy.bundle import load
+    from sim2sim.episode import load_bundle
 
     for p in paths:
-        load(p)
+        load_bundle(p)
     return [str(Path(p).resolve()) for p in paths]
 
 

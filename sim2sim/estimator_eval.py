@@ -69,6 +69,7 @@ from hound_deploy.supervisor import SupervisorConfig
 from hound_deploy.telemetry import TelemetryRing
 from sim2sim.lockstep import IDEAL, LockstepRobot
 from sim2sim.models import ImuNoise
+from sim2sim.plotting import drawn_alone, pyplot
 
 STAND_UP_TIME = 0.5
 """[s] the supervisor's stand-up (from the key pose, already nominal) before the policy runs."""
@@ -446,12 +447,10 @@ def to_json(result: dict, path: str | Path | None = None, include_trace: bool = 
     return out
 
 
+@drawn_alone
 def plot(result: dict, path: str | Path) -> Path:
     """PNG of estimate vs truth: body velocity per axis, height, contacts per leg."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     tr = result["trace"]
     t = tr["time"]

@@ -17,6 +17,7 @@ from hound_deploy.robot import LEG_NAMES
 from hound_deploy.rotations import in_nominal_frame, pitch, quat_to_rot
 from hound_deploy.training_contract import NOMINAL_ORIENTATION
 from hound_deploy.telemetry import foot_contacts
+from sim2sim.plotting import drawn_alone, pyplot
 
 LEVEL = NOMINAL_ORIENTATION["quadruped"]
 
@@ -101,15 +102,13 @@ def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None,
     }
 
 
+@drawn_alone
 def plot_contacts_and_pitch(tele: dict, gait: GaitSpec, path, title: str = "", nominal_orientation=LEVEL,
                             contact_source: str = "truth") -> None:
     """The paper's gait figure: per-leg contact bars over the gait schedule, pitch (the mode's
     frame, as ``gait_analysis``) below; ``contact_source``: 'truth' (the simulator's) or
     'estimate' (the robot's estimator's, as the paper's figures show, where logged)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     t = tele["t"][:, 0] - tele["t"][0, 0]
     c = foot_contacts(tele, prefer=contact_source)

@@ -22,6 +22,7 @@ from hound_deploy.commands import CommandSchedule
 from sim2sim.actuator_params import ActuatorParams
 from sim2sim.batch_robot import unsupported
 from sim2sim.episode import make_batch, make_episode, named_fidelity
+from sim2sim.plotting import drawn_alone, pyplot
 from sim2sim.sweep import Runner, run_all
 
 PUSH_AT = 2.0  # s after start (stand-up 1 s + settling)
@@ -129,12 +130,10 @@ def grids(policy: str, impulses, directions, phases, fidelities, runner: Runner 
     return [[r for rs in runs[k * len(chunks):(k + 1) * len(chunks)] for r in rs] for k in range(len(fidelities))]
 
 
+@drawn_alone
 def heatmap(cells: list[dict], path: Path, title: str) -> None:
     """Survival rate over magnitude × direction (averaged over phases)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     imps = sorted({c["impulse"] for c in cells})
     dirs = sorted({c["direction_deg"] for c in cells})

@@ -34,6 +34,7 @@ from sim2sim.actuator_params import ActuatorParams
 from sim2sim.episode import make_episode, physics_dt
 from sim2sim.lockstep import FAITHFUL, Fidelity
 from sim2sim.metrics import gait_analysis, plot_contacts_and_pitch
+from sim2sim.plotting import drawn_alone, pyplot
 
 SETTLE_S = 2.0
 """s of POLICY left out of every measure (the gait's start)."""
@@ -129,13 +130,11 @@ OVERLAY_PNG = "overlay.png"
 OVERLAY_JOINT = "LF_knee"  # the joint whose angle the overlay draws (the knees' tracking moves most with the figures)
 
 
+@drawn_alone
 def _overlay(log: dict, replays: dict[str, dict], nominal, path: Path, title: str) -> None:
     """The log and every replay on one time axis (from the start of POLICY): forward speed,
     pitch (the mode's frame) and one knee's angle, robot against simulator."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     j = robot.JOINT_NAMES.index(OVERLAY_JOINT)
     fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)

@@ -18,6 +18,7 @@ import numpy as np
 
 from hound_deploy.robot import JOINT_KINDS, KIND_MASKS
 from sim2sim.models import MotorRegion
+from sim2sim.plotting import drawn_alone, pyplot
 
 USE_PERCENTILE = 99.0
 """The percentile of |ω_m| and |τ_m| that says how much of the region a run uses (the largest
@@ -59,14 +60,12 @@ def saturation_figures(tau: np.ndarray, omega: np.ndarray, region: MotorRegion,
     return out
 
 
+@drawn_alone
 def plot_saturation(samples: dict[str, tuple[np.ndarray, np.ndarray]], region: MotorRegion, path: str | Path,
                     title: str = "") -> None:
     """One panel per joint kind: the motor-space samples (ω_m, τ_m) of each labelled set
     (``samples``: label → (τ (n, 12), ω (n, 12))) on the region's edges."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, len(JOINT_KINDS), figsize=(4.2 * len(JOINT_KINDS), 3.8))
     for k, (ax, kind) in enumerate(zip(axes, JOINT_KINDS)):

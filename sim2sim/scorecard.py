@@ -4,8 +4,10 @@ Treadmill, push, velocity tracking and steps, each ideal and faithful, at sizes 
 few minutes on two cores (``ScorecardConfig``; the tracking battery's commands cut to the bundle's
 trained ranges, ``CommandRanges.within``); ``out/`` receives each scenario's JSON and PNGs,
 ``scorecard.json`` (reports + gate verdicts) and ``index.html``. With more than one worker the
-scenarios share one started pool (``Runner.started``): the lockstep treadmill runs as a task of its
-own, one process more, beside the batched runs of push, track and steps.
+scenarios share one started pool (``Runner.started``) and run at once: the lockstep treadmill as a
+task of its own, one process more, and push, track and steps each on a thread of this process that
+submits its batched runs to the pool and draws its figures (``plotting``) when they are back, so
+the pool has work queued until the last run.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import html
 import json
 import subprocess
 import time
+from concurrent.futures import Future, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -54,29 +57,29 @@ def run(policy: str, out: Path, gates: Gates, config: ScorecardConfig = Scorecar
     trained = manifest.training
     tread = {"policy": policy, "speeds": list(config.treadmill_speeds), "segment": config.treadmill_segment,
              "out": out, "seed": seed, "params": params}
-    scenarios = {
-        "push": lambda r: push.evaluate(policy, config.push_impulses, config.push_directions, config.push_phases, out,
-                                        r, params),
+    scenarios = {  # the longest first: the pool's queue ends on short runs
+        "steps": lambda r: steps.evaluate(policy, config.steps, out, seed, runner=r, params=params),
         "track": lambda r: track.evaluate(policy, dataclasses.replace(config.track, ranges=config.track.ranges.within(
             trained.command_ranges if trained else None)), out, Scene(), seed, r, params),
-        "steps": lambda r: steps.evaluate(policy, config.steps, out, seed, runner=r, params=params),
+        "push": lambda r: push.evaluate(policy, config.push_impulses, config.push_directions, config.push_phases, out,
+                                        r, params),
     }
     load_bundle(policy)  # here first: its ONNX twin cached before the pool's processes load it (``onnx_cache``)
-    done, wall = {}, {}
     bar = tqdm(total=1 + len(scenarios), desc="scorecard", unit="scenario", disable=None)
-    # the lockstep treadmill beside the batched scenarios: one process more on the pool
-    with bar, runner.started(extra=1) as r:
-        beside = r.pool.submit(_timed_treadmill, **tread) if r.pool is not None else None
-        for name, scenario in scenarios.items():
-            bar.set_postfix_str(name)
-            t0 = time.perf_counter()
-            done[name] = scenario(r)
-            wall[name] = time.perf_counter() - t0
+    with bar, runner.started(extra=1) as r, ThreadPoolExecutor(len(scenarios) if r.pool else 1) as threads:
+        jobs: dict[Future, str] = {}
+        if r.pool is not None:  # the lockstep treadmill beside the batched scenarios: one process more on the pool
+            jobs[r.pool.submit(_timed, treadmill.evaluate, **tread)] = "treadmill"
+        jobs |= {threads.submit(_timed, scenario, r): name for name, scenario in scenarios.items()}
+        if r.pool is None:
+            jobs[threads.submit(_timed, treadmill.evaluate, **tread)] = "treadmill"
+        done, wall = {}, {}
+        for job in as_completed(jobs):
+            name = jobs[job]
+            done[name], wall[name] = job.result()
+            bar.set_postfix_str(f"{name} done")
             bar.update()
-        bar.set_postfix_str("treadmill")
-        done["treadmill"], wall["treadmill"] = beside.result() if beside is not None else _timed_treadmill(**tread)
-        bar.update()
-    reports = {name: done[name] for name in ("treadmill", *scenarios)}
+    reports = {name: done[name] for name in ("treadmill", "push", "track", "steps")}
     for name, rep in reports.items():
         (out / f"{name}.json").write_text(json.dumps(rep, indent=2))
     verdicts = check(gates, measures(reports))
@@ -89,10 +92,10 @@ def run(policy: str, out: Path, gates: Gates, config: ScorecardConfig = Scorecar
     return card
 
 
-def _timed_treadmill(**kwargs) -> tuple[dict, float]:
-    """``treadmill.evaluate(**kwargs)`` and its wall time [s] (a pool's task: module-level)."""
+def _timed(fn, *args, **kwargs) -> tuple[dict, float]:
+    """``fn(*args, **kwargs)`` and its wall time [s] (module-level: a pool's task)."""
     t0 = time.perf_counter()
-    return treadmill.evaluate(**kwargs), time.perf_counter() - t0
+    return fn(*args, **kwargs), time.perf_counter() - t0
 
 
 def measures(reports: dict) -> dict[str, float | None]:

@@ -23,6 +23,7 @@ from sim2sim.actuator_params import ActuatorParams
 from sim2sim.batch_robot import unsupported
 from sim2sim.episode import FALL_HEIGHT, FIDELITIES, fall_reason, make_batch, make_episode, named_fidelity
 from sim2sim.lockstep import Fidelity
+from sim2sim.plotting import drawn_alone, pyplot
 from sim2sim.sweep import Runner, run_all, run_batched, run_split
 from sim2sim.terrain import COURSE_PAST as PAST, Scene, Staircase, steps
 
@@ -186,12 +187,10 @@ def _json_keys(d):
     return d
 
 
+@drawn_alone
 def plot(runs: dict, path: Path, title: str) -> None:
     """Success rate against step height per speed (solid ideal, dashed faithful) and Max-Height per speed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, (ax, axm) = plt.subplots(1, 2, figsize=(10, 4))
     speeds = sorted(runs["ideal"]["per_speed"])

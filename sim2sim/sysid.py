@@ -46,6 +46,7 @@ from hw.config import HardwareConfig
 from sim2sim import driver_fit
 from sim2sim.actuator_params import DRIVER_FIELDS, JOINT_FIELDS, UNITS, ActuatorParams
 from sim2sim.driver_fit import Figure
+from sim2sim.plotting import drawn_alone, pyplot
 
 MOVING_RAD_S = 0.1
 """rad/s: a joint counts as moving in an exchange from this speed (its friction acts then)."""
@@ -504,13 +505,11 @@ def write_outputs(result: Result, out: str | Path, sources: list[str]) -> dict[s
     return paths
 
 
+@drawn_alone
 def _figure(result: Result, path: Path) -> None:
     """Per joint: the logged joint velocity at each exchange against the replay's prediction with
     the identified figures and with the defaults (the first 4 s of exchanges)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(4, 3, figsize=(12, 10))
     for ax, joint in zip(axes.ravel(), robot.JOINT_NAMES):

@@ -29,6 +29,7 @@ from sim2sim.batch_robot import unsupported
 from sim2sim.episode import FALL_HEIGHT, FIDELITIES, NAMED_FIDELITIES, fall_reason, make_batch, make_episode, named_fidelity
 from sim2sim.lockstep import Fidelity
 from sim2sim.models import MotorRegion
+from sim2sim.plotting import drawn_alone, pyplot
 from sim2sim.saturation import at_limits
 from sim2sim.sweep import Runner, run_all, run_batched, run_split
 from sim2sim.terrain import Scene
@@ -278,13 +279,11 @@ def evaluate(policy: str, config: TrackConfig, out: Path, scene: Scene = Scene()
     return report
 
 
+@drawn_alone
 def plot(runs: dict, path: Path, title: str) -> None:
     """Mean tracking-error norms of v_x, v_y, ω_z per fidelity (the δ-sensitivity figure's bars),
     and each episode's |e_vx| against its commanded v_x."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, (ax, axs) = plt.subplots(1, 2, figsize=(10, 4))
     width = 0.8 / len(runs)

@@ -39,11 +39,13 @@ def test_min_and_max_gates_and_missing_measures():
     assert not rows["steps_max_height_min"]["passed"]  # not measured: fails
 
 
+TINY = ScorecardConfig(treadmill_speeds=(0.0,), treadmill_segment=3.0, push_impulses=(10.0,),
+                      push_directions=(0.0,), track=TrackConfig(episodes=2, duration=2.0),
+                      steps=StepsConfig(heights=(0.05,), speeds=(1.0,), trials=1, time_factor=1.0))
+
+
 def test_scorecard_writes_the_report(tmp_path):
-    tiny = ScorecardConfig(treadmill_speeds=(0.0,), treadmill_segment=3.0, push_impulses=(10.0,),
-                           push_directions=(0.0,), track=TrackConfig(episodes=2, duration=2.0),
-                           steps=StepsConfig(heights=(0.05,), speeds=(1.0,), trials=1, time_factor=1.0))
-    card = run("policies/stand.pt", tmp_path, Gates.load(), tiny, Runner(workers=1))
+    card = run("policies/stand.pt", tmp_path, Gates.load(), TINY, Runner(workers=1))
     verdict = {g["gate"]: g["passed"] for g in card["gates"]}
     assert verdict["push_survival_min"] and verdict["treadmill_survival_min"]  # it stands through a small push
     assert not verdict["track_vx_error_max"] and not verdict["steps_max_height_min"]  # but does not walk
@@ -55,6 +57,18 @@ def test_scorecard_writes_the_report(tmp_path):
         assert f"src='{png}'" in page and (tmp_path / png).stat().st_size > 5_000
     saved = json.loads((tmp_path / "scorecard.json").read_text())
     assert saved["gates"] == card["gates"] and set(saved["reports"]) == {"treadmill", "push", "track", "steps"}
+
+
+def test_the_scenarios_at_once_on_a_pool_give_the_reports_of_one_after_another(tmp_path):
+    """Two workers: the scenarios run at once (threads submitting to one started pool, their figures
+    drawn one at a time); every report and figure is the one of the scenarios run in turn here."""
+    alone = run("policies/trot.pt", tmp_path / "alone", Gates.load(), TINY, Runner(workers=1, batch=8))
+    pooled = run("policies/trot.pt", tmp_path / "pool", Gates.load(), TINY, Runner(workers=2, batch=8))
+    assert json.dumps(pooled["reports"]) == json.dumps(alone["reports"])  # as text: NaN (no footfall) equals NaN
+    assert pooled["gates"] == alone["gates"]
+    assert set(pooled["scenario_wall_s"]) == {"treadmill", "push", "track", "steps"}
+    for png in sorted(p.name for p in (tmp_path / "alone").glob("*.png")):
+        assert (tmp_path / "pool" / png).stat().st_size > 5_000
 
 
 def test_a_shipped_policy_has_its_own_speeds_and_gates(tmp_path):
