@@ -1,4 +1,4 @@
-"""``RobotBatch``: n lockstep robots of one fidelity stepped together on ``mujoco.batch``.
+"""``RobotBatch``: n lockstep robots stepped together on ``mujoco.batch``, each at its fidelity.
 
 The batched twin of ``sim2sim.lockstep.LockstepRobot`` (the reference for single runs): the same
 ``HoundPhysics`` model with the drivers inside MuJoCo, one ``Batch.rollout`` call per control
@@ -10,6 +10,11 @@ period for all robots, the fidelity's models applied over arrays of robots at th
   start on the per-step law (``HoundPhysics``'s rerun), the others are not touched;
 - readings delayed (± jitter, drops) per robot, the IMU's period mean, its noise and bias walk,
   CAN quantisation of commands and replies, encoder noise.
+
+Robots of other fidelities share a batch where the fidelities agree in what makes the MuJoCo
+model (``model_key``: transmission, drivers, actuator figures) and in the motor region and IMU
+noise figures where they have them: an evaluation's ideal and faithful robots run side by side
+in one batch, one control period one call for all, each robot's models its own fidelity's.
 
 Pushes (``push``) act on the trunk as ``HoundPhysics.push``'s. Not modelled here (``unsupported``: a
 fidelity that needs them is refused with one line, run it on the lockstep robot): reply faults, the
@@ -44,6 +49,21 @@ _SAVED = ("qpos", "qvel", "qacc_warmstart", "time")
 """The state a period is run again from (no actuator activations, mocap or plugins in this model)."""
 
 
+def model_key(f: Fidelity) -> tuple:
+    """What of a fidelity makes a batch's one MuJoCo model and drivers: robots whose fidelities
+    agree in it can share a batch (``RobotBatch``)."""
+    return f.transmission, f.drivers, f.params
+
+
+def _shared(values: list, what: str):
+    """The one value of ``values`` that is not None (None if none): robots of a batch that have a
+    ``what`` have the same one."""
+    given = [v for v in values if v is not None]
+    if any(v != given[0] for v in given[1:]):
+        raise HoundInputError(f"the robots of a batch that model {what} need the same figures for it: batch them apart")
+    return given[0] if given else None
+
+
 def unsupported(f: Fidelity) -> list[str]:
     """The fidelity's models this batch does not run (module docstring); empty if it runs them all."""
     missing = []
@@ -54,6 +74,13 @@ def unsupported(f: Fidelity) -> list[str]:
     if f.drivers != "mujoco":
         missing.append(f"drivers={f.drivers!r} (the per-step reference)")
     return missing
+
+
+def _where(mask: np.ndarray, new: tuple, old: tuple) -> tuple:
+    """Per robot (``mask`` (n,)) ``new``'s arrays (n, ...) where it is set, ``old``'s elsewhere."""
+    if mask.all():
+        return tuple(new)
+    return tuple(np.where(mask.reshape(-1, *[1] * (np.ndim(a) - 1)), a, b) for a, b in zip(new, old))
 
 
 @dataclass
@@ -69,21 +96,41 @@ class BatchReading:
 
 
 class RobotBatch:
-    """n robots at ``fidelity`` on one scene, each starting in the ``stance`` mode's nominal stance."""
+    """n robots on one scene, each at its fidelity (``fidelity``: one for all, or one per robot;
+    module docstring: which share a batch), each starting in the ``stance`` mode's nominal stance."""
 
-    def __init__(self, n: int, control_period: float, fidelity: Fidelity, seeds: Sequence[int] | None = None, *,
-                 scene: Scene | None = None, stance: str = "quadruped", config: HardwareConfig | None = None,
-                 nthread: int = 0) -> None:
-        missing = unsupported(fidelity)
-        if missing:
-            raise HoundInputError(f"the batched robots do not model {', '.join(missing)}: run it on the lockstep robot")
-        self.n, self.fidelity = n, f = n, fidelity
-        for steps, jitter in ((f.obs_delay, f.obs_jitter), (f.action_delay, f.action_jitter)):
-            Delay.check(steps, jitter, f.drop)
+    def __init__(self, n: int, control_period: float, fidelity: Fidelity | Sequence[Fidelity],
+                 seeds: Sequence[int] | None = None, *, scene: Scene | None = None, stance: str = "quadruped",
+                 config: HardwareConfig | None = None, nthread: int = 0) -> None:
+        fs = self.fidelities = tuple([fidelity] * n if isinstance(fidelity, Fidelity) else fidelity)
+        """(n,) each robot's fidelity."""
+        if len(fs) != n:
+            raise HoundInputError(f"RobotBatch needs a fidelity per robot: {len(fs)} for {n}")
+        for f in [f for i, f in enumerate(fs) if f not in fs[:i]]:  # each fidelity once (not all hashable)
+            missing = unsupported(f)
+            if missing:
+                raise HoundInputError(f"the batched robots do not model {', '.join(missing)}: run it on the lockstep robot")
+            for steps, jitter in ((f.obs_delay, f.obs_jitter), (f.action_delay, f.action_jitter)):
+                Delay.check(steps, jitter, f.drop)
+        if any(model_key(x) != model_key(fs[0]) for x in fs):
+            raise HoundInputError("a batch's robots share one MuJoCo model: their fidelities must agree in "
+                                  "transmission, drivers and actuator figures (batch them apart)")
+        f = fs[0]
+        self.motor_region = _shared([x.motor_region for x in fs], "a motor operating region")
+        """The motor operating region of the robots that model one (``bounded``), or None."""
+        self.bounded = np.array([x.motor_region is not None for x in fs])
+        noise = _shared([None if x.imu_noise is None else dataclasses.replace(x.imu_noise, seed=0, seeds=None)
+                         for x in fs], "IMU noise")
+        self._noisy = np.array([x.imu_noise is not None for x in fs])
+        self._quantised = np.array([x.quantise for x in fs])
+        self._obs_delay, self._obs_jitter, self._action_delay, self._action_jitter = (
+            np.array([getattr(x, k) for x in fs]) for k in ("obs_delay", "obs_jitter", "action_delay", "action_jitter"))
+        self._drop, self._encoder_noise = np.array([x.drop for x in fs]), np.array([x.encoder_noise for x in fs])
+        self.n = n
         config = config or load_config()
         if not f.transmission:  # each motor drives its own joint, as LockstepRobot
             config = dataclasses.replace(config, transmission=TransmissionConfig(coupling=((1, 0, 0), (0, 1, 0), (0, 0, 1))))
-        self.physics = ph = HoundPhysics(config, motor_region=f.motor_region, scene=scene, drivers="mujoco",
+        self.physics = ph = HoundPhysics(config, motor_region=self.motor_region, scene=scene, drivers="mujoco",
                                          stance=stance, params=f.params)
         m = self.model = ph.model
         self.transmission = ph.transmission
@@ -102,19 +149,18 @@ class RobotBatch:
         self._trunk = m.body(robot.TRUNK_BODY).id
         self.foot_geoms = np.array([m.geom(f"{leg}_foot_geom").id for leg in robot.LEG_NAMES])
         self._sensor = ph._sensor
-        seeds = [f.seed] * n if seeds is None else [int(x) for x in seeds]
+        seeds = [x.seed for x in fs] if seeds is None else [int(x) for x in seeds]
         if len(seeds) != n:
             raise HoundInputError(f"RobotBatch needs a seed per robot: {len(seeds)} for {n}")
         self._rng = RobotStreams(seeds)  # a robot's draws follow from its seed, whatever runs beside it
         self._quantiser = Quantiser(ph.ranges)
-        self._imu_noise = None if f.imu_noise is None else dataclasses.replace(f.imu_noise,
-                                                                               seeds=tuple(x + 3 for x in seeds))
+        self._imu_noise = None if noise is None else dataclasses.replace(noise, seeds=tuple(x + 3 for x in seeds))
         # a period's records (per step), and the newest ``obs_delay + 1`` of them per robot
         sd = b.bind("sensordata")
         self.motor_pos = np.tile(ph.motor_pos, (n, 1))
         self.motor_vel = np.tile(ph.motor_vel, (n, 1))
         self.motor_tau = np.zeros((n, 12))
-        window = f.obs_delay + 1
+        window = int(self._obs_delay.max()) + 1
         self._hist = {"pos": np.repeat(self.motor_pos[:, None], window, 1), "vel": np.repeat(self.motor_vel[:, None], window, 1),
                       "tau": np.zeros((n, window, 12)), "quat": np.repeat(sd[:, None, self._sensor["imu_quat"]], window, 1)}
         self._reading_held: dict | None = None
@@ -122,7 +168,7 @@ class RobotBatch:
         self._gyro_now, self._accel_now = sd[:, self._sensor["imu_gyro"]].copy(), sd[:, self._sensor["imu_acc"]].copy()
         self._writes = 0
         self._steps_done = 0
-        self._ring = f.action_delay // self.steps + 3  # writes the latency can still reach (drops aside)
+        self._ring = int(self._action_delay.max()) // self.steps + 3  # writes the latency can still reach (drops aside)
         self._held = np.zeros((self._ring, n, 12, 5))  # the last writes' motor setpoints
         self._version = np.ones(n, dtype=np.intp)  # the write each robot's drivers held at the last step
         self._rows = np.arange(n)
@@ -132,26 +178,26 @@ class RobotBatch:
     # --- the loop's side ------------------------------------------------------------------------
     def read(self) -> BatchReading:
         """Every robot's reading, as ``LockstepRobot.read`` makes one (its delay drawn per robot)."""
-        f, rng, n, h = self.fidelity, self._rng, self.n, self._hist
-        window = f.obs_delay + 1
-        d = rng.integers(f.obs_delay - f.obs_jitter, f.obs_delay + 1, (n,)) if f.obs_jitter else np.full(n, f.obs_delay)
-        at = window - 1 - d
+        rng, n, h = self._rng, self.n, self._hist
+        delay, jitter = self._obs_delay, self._obs_jitter
+        d = rng.integers(delay - jitter, delay + 1, (n,)) if jitter.any() else delay
+        at = h["pos"].shape[1] - 1 - d
         sample = {k: v[self._rows, at] for k, v in h.items()}
-        if self._reading_held is not None and f.drop:  # a lost sample: the last delivered one is held
-            lost = rng.random((n,)) < f.drop
+        if self._reading_held is not None and self._drop.any():  # a lost sample: the last delivered one is held
+            lost = rng.random((n,)) < self._drop
             for k, v in sample.items():
                 v[lost] = self._reading_held[k][lost]
         self._reading_held = sample
         gyro, accel = self._imu_mean if self._imu_mean is not None else (self._gyro_now, self._accel_now)
         if self._imu_noise is not None:
-            gyro, accel = self._imu_noise.apply(gyro, accel, self.period_s)
+            gyro, accel = _where(self._noisy, self._imu_noise.apply(gyro, accel, self.period_s), (gyro, accel))
         pos, vel, tau = sample["pos"], sample["vel"], sample["tau"]
-        if f.quantise:
-            pos, vel, tau = self._quantiser.reply(pos, vel, tau)
+        if self._quantised.any():
+            pos, vel, tau = _where(self._quantised, self._quantiser.reply(pos, vel, tau), (pos, vel, tau))
         tr = self.transmission
         q = tr.to_joint_position(pos)
-        if f.encoder_noise:
-            q = q + rng.normal(0, f.encoder_noise, q.shape)
+        if self._encoder_noise.any():
+            q = q + rng.normal(0, self._encoder_noise[:, None], q.shape)
         return BatchReading(q, tr.to_joint_velocity(vel), tr.to_joint_torque(tau), sample["quat"].copy(),
                             np.array(gyro), np.array(accel))
 
@@ -160,8 +206,8 @@ class RobotBatch:
         """Joint commands (n, 12) each; then one control period of physics for the ``live`` robots
         (indices; None: all): the others stand still where they are."""
         fields = self.transmission.command_to_motor(q, dq, kp, kd, tau)
-        if self.fidelity.quantise:
-            fields = self._quantiser.command(*fields)
+        if self._quantised.any():
+            fields = _where(self._quantised, self._quantiser.command(*fields), fields)
         self._writes += 1
         self._held[self._writes % self._ring] = np.stack(fields, axis=-1)
         version = self._versions()
@@ -174,15 +220,16 @@ class RobotBatch:
     def _versions(self) -> np.ndarray:
         """(n, nstep): the write each robot's drivers hold at each step of this period
         (``Delay``: the write of ``delay`` steps before, a lost sample holding the last one)."""
-        f, rng, n = self.fidelity, self._rng, self.n
+        rng, n = self._rng, self.n
         out = np.empty((n, self.steps), dtype=np.intp)
         oldest = self._writes - self._ring + 1
         shape = (n, self.steps)  # one draw per robot for the whole period
-        delays = rng.integers(f.action_delay - f.action_jitter, f.action_delay + 1, shape) if f.action_jitter else None
-        lost = rng.random(shape) < f.drop if f.drop else None
+        delay, jitter = self._action_delay[:, None], self._action_jitter[:, None]
+        delays = rng.integers(delay - jitter, delay + 1, shape) if jitter.any() else np.broadcast_to(delay, shape)
+        lost = rng.random(shape) < self._drop[:, None] if self._drop.any() else None
         for k in range(self.steps):
             s = self._steps_done + k
-            d = delays[:, k] if delays is not None else f.action_delay
+            d = delays[:, k]
             v = np.maximum(s - d, 0) // self.steps + 1
             if lost is not None:
                 v = np.where(lost[:, k], self._version, v)
@@ -224,7 +271,7 @@ class RobotBatch:
 
     def _period(self, ids: np.ndarray, setpoints: np.ndarray) -> None:
         """One control period for robots ``ids`` on their per-step setpoints (k, nstep, 12, 5)."""
-        ph, region, tr = self.physics, self.fidelity.motor_region, self.transmission
+        ph, region, tr = self.physics, self.motor_region, self.transmission
         saved = {name: v[ids].copy() for name, v in self._state.items()} if region is not None else None
         control = ph.driver_controls(setpoints)
         xfrc = self._pushes(ids)
@@ -239,7 +286,7 @@ class RobotBatch:
         sensors = rec["sensordata"]
         if region is not None:
             lo, hi = region.bounds(vel_before)
-            out = ~((tau >= lo - 1e-9) & (tau <= hi + 1e-9)).all(axis=(1, 2))
+            out = ~((tau >= lo - 1e-9) & (tau <= hi + 1e-9)).all(axis=(1, 2)) & self.bounded[ids]
             if out.any():  # those robots' periods again, from their start, on the per-step law
                 self.reruns += int(out.sum())
                 pos[out], vel[out], tau[out], sensors[out] = self._rerun(
@@ -260,7 +307,7 @@ class RobotBatch:
         """The per-step law (``HoundPhysics.step`` with the motor region) for robots ``ids`` from
         their ``saved`` states, under the period's pushes ``xfrc`` (``_pushes``): the period's records
         (motor pos, vel, tau (k, nstep, 12), sensors)."""
-        ph, region, tr, b = self.physics, self.fidelity.motor_region, self.transmission, self.batch
+        ph, region, tr, b = self.physics, self.motor_region, self.transmission, self.batch
         for name, v in saved.items():
             self._state[name][ids] = v
         ia, pd = robot.actuator_indices(self.model), ph._pd

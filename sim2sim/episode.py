@@ -127,14 +127,15 @@ def bundle_mode(b: Bundle) -> str:
     return b.manifest.training.mode if b.manifest.training is not None else "quadruped"
 
 
-def make_batch(policy: str | Path, n: int, fidelity: Fidelity = IDEAL, seeds: Sequence[int] | None = None, *,
-               scene: Scene | None = None, nthread: int = 0) -> BatchController:
-    """``make_episode``'s batched twin: n robots at ``fidelity`` (``episode_fidelity``; ``seeds``, one
-    per robot, seed each robot's own draws, as ``make_episode``'s seed its robot's; None: the
-    fidelity's seed for all) on ``scene``, the bundle's mode and stand-up, on the batched loop; the
-    controller holds its ``robots`` and ``bundle``. ``nthread``: MuJoCo's threads (0: every CPU)."""
+def make_batch(policy: str | Path, n: int, fidelity: Fidelity | Sequence[Fidelity] = IDEAL,
+               seeds: Sequence[int] | None = None, *, scene: Scene | None = None, nthread: int = 0) -> BatchController:
+    """``make_episode``'s batched twin: n robots at ``fidelity`` (one for all or one per robot, each
+    as ``episode_fidelity`` makes it; ``seeds``, one per robot, seed each robot's own draws, as
+    ``make_episode``'s seed its robot's; None: each robot's fidelity's seed) on ``scene``, the
+    bundle's mode and stand-up, on the batched loop; the controller holds its ``robots`` and
+    ``bundle``. ``nthread``: MuJoCo's threads (0: every CPU)."""
     b = load_bundle(policy)
-    f = episode_fidelity(b, fidelity)
+    f = episode_fidelity(b, fidelity) if isinstance(fidelity, Fidelity) else [episode_fidelity(b, x) for x in fidelity]
     mode = bundle_mode(b)
     robots = RobotBatch(n, b.manifest.control_period, f, seeds, scene=scene, stance=mode, nthread=nthread)
     return BatchController(robots, b, SimClock(), SupervisorConfig(stand_up_time=STAND_UP_S[mode]))

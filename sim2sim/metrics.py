@@ -102,6 +102,15 @@ def gait_analysis(tele: dict, gait: GaitSpec, mask: np.ndarray | None = None,
     }
 
 
+def _spans(t: np.ndarray, on: np.ndarray) -> list[tuple[float, float]]:
+    """(start, width) [s] of each run of ``on`` (n,) samples at times ``t`` (n,), a sample holding
+    until the next one's time (the last one's for the last)."""
+    edges = np.diff(np.concatenate(([0], on.astype(np.int8), [0])))
+    start, stop = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    end = np.append(t[1:], t[-1])[stop - 1] if len(t) else t
+    return list(zip(t[start].tolist(), (end - t[start]).tolist()))
+
+
 @drawn_alone
 def plot_contacts_and_pitch(tele: dict, gait: GaitSpec, path, title: str = "", nominal_orientation=LEVEL,
                             contact_source: str = "truth") -> None:
@@ -117,8 +126,8 @@ def plot_contacts_and_pitch(tele: dict, gait: GaitSpec, path, title: str = "", n
     for i, leg in enumerate(LEG_NAMES):
         y = 3 - i
         sched = enforced_phases(np.nan_to_num(g[:, i], nan=-2.0), gait.gait_bound)[0]
-        ax.fill_between(t, y - 0.4, y + 0.4, where=sched, color="0.85", step="post", lw=0)
-        ax.fill_between(t, y - 0.25, y + 0.25, where=c[:, i], color="tab:blue", step="post", lw=0)
+        ax.broken_barh(_spans(t, sched), (y - 0.4, 0.8), color="0.85", lw=0)
+        ax.broken_barh(_spans(t, c[:, i]), (y - 0.25, 0.5), color="tab:blue", lw=0)
     ax.set_yticks(range(4), LEG_NAMES[::-1])
     ax.set_title(title or "contacts (blue) over the enforced stance window (grey)")
     axp.plot(t, np.degrees(pitch(in_nominal_frame(tele["quat"], nominal_orientation))), color="tab:red", lw=1)

@@ -20,10 +20,10 @@ import numpy as np
 from hound_deploy import bundle as bundle_mod
 from hound_deploy.commands import CommandSchedule
 from sim2sim.actuator_params import ActuatorParams
-from sim2sim.batch_robot import unsupported
+from sim2sim.batch_robot import model_key, unsupported
 from sim2sim.episode import make_batch, make_episode, named_fidelity
 from sim2sim.plotting import drawn_alone, pyplot
-from sim2sim.sweep import Runner, run_all
+from sim2sim.sweep import Runner, run_all, run_batched, run_split
 
 PUSH_AT = 2.0  # s after start (stand-up 1 s + settling)
 DURATION = 0.08  # s
@@ -65,13 +65,15 @@ def run_cell(policy: str, impulse: float, direction_deg: float, phase: float, fi
             "faults": [f["reason"] for f in res.faults]}
 
 
-def run_cells(policy: str, cells: list[tuple[float, float, float]], fidelity: str = "ideal", after: float = 3.0,
+def run_cells(policy: str, cells: list[tuple[float, float, float]], fidelity: str | list[str] = "ideal", after: float = 3.0,
               command=(0.0, 0.0, 0.0), params: ActuatorParams | None = None, seed: int | None = None, nthread: int = 0) -> list[dict]:
     """``run_cell`` for every (impulse, direction, phase) at once, a robot each, on the batched loop
-    (``sim2sim.batch_loop``; every robot's draws seeded by ``seed``, None: the fidelity's, as every
-    lockstep cell's); ``nthread``: MuJoCo's threads (0: every CPU)."""
+    (``sim2sim.batch_loop``; ``fidelity`` one name for all or one per cell; every robot's draws
+    seeded by ``seed``, None: its fidelity's, as every lockstep cell's); ``nthread``: MuJoCo's
+    threads (0: every CPU)."""
     n = len(cells)
-    c = make_batch(policy, n, named_fidelity(fidelity, params), None if seed is None else [seed] * n, nthread=nthread)
+    f = named_fidelity(fidelity, params) if isinstance(fidelity, str) else [named_fidelity(x, params) for x in fidelity]
+    c = make_batch(policy, n, f, None if seed is None else [seed] * n, nthread=nthread)
     robots, period = c.robots, c.manifest.gait.period
     impulse, direction, phase = (np.array(x, float) for x in zip(*cells))
     at = PUSH_AT + phase * period
@@ -114,20 +116,19 @@ def run_cells(policy: str, cells: list[tuple[float, float, float]], fidelity: st
 def grids(policy: str, impulses, directions, phases, fidelities, runner: Runner = Runner(),
           params: ActuatorParams | None = None) -> list[list[dict]]:
     """Per fidelity of ``fidelities``, every cell of impulse × direction × phase, in that order, on
-    ``runner``: batched runs of ``runner.batch`` cells where the batch models them all (every run in
-    one ``run_all``: side by side on a pool), else each cell on the lockstep."""
-    cells = list(itertools.product(impulses, directions, phases))
-    if not (runner.batch and all(not unsupported(named_fidelity(f, params)) for f in fidelities)):
-        tasks = [{"policy": policy, "impulse": i, "direction_deg": d, "phase": p, "fidelity": f, "params": params}
-                 for f in fidelities for i, d, p in cells]
-        out = run_all(run_cell, tasks, runner, desc="push")
-        return [out[k * len(cells):(k + 1) * len(cells)] for k in range(len(fidelities))]
-    chunks = [cells[k:k + runner.batch] for k in range(0, len(cells), runner.batch)]
-    where, threads = runner.for_runs(len(chunks) * len(fidelities))
-    tasks = [{"policy": policy, "cells": ch, "fidelity": f, "params": params, "nthread": threads}
-             for f in fidelities for ch in chunks]
-    runs = run_all(run_cells, tasks, where, desc=f"push ({runner.batch} robots a run)")
-    return [[r for rs in runs[k * len(chunks):(k + 1) * len(chunks)] for r in rs] for k in range(len(fidelities))]
+    ``runner``: batched where ``runner.batch`` and the batch models the fidelity (runs of up to
+    ``runner.batch`` cells, the fidelities that share a model in the same runs, ``model_key``),
+    else each cell on the lockstep."""
+    tasks = [{"policy": policy, "impulse": i, "direction_deg": d, "phase": p, "fidelity": f, "params": params}
+             for f in fidelities for i, d, p in itertools.product(impulses, directions, phases)]
+    on = [bool(runner.batch) and not unsupported(named_fidelity(t["fidelity"], params)) for t in tasks]
+    out = run_split(tasks, on, lambda ts: run_batched(
+        run_cells, [dict(t, model=model_key(named_fidelity(t["fidelity"], params)),
+                         cell=(t["impulse"], t["direction_deg"], t["phase"])) for t in ts], runner,
+        keys=("policy", "params"), group=("model",), per_task={"cells": "cell", "fidelity": "fidelity"},
+        desc=f"push ({runner.batch} robots a run)"), lambda ts: run_all(run_cell, ts, runner, desc="push"))
+    k = len(tasks) // len(fidelities)
+    return [out[i * k:(i + 1) * k] for i in range(len(fidelities))]
 
 
 @drawn_alone

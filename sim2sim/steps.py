@@ -20,7 +20,7 @@ from hound_deploy.commands import CommandSchedule
 from hound_deploy.errors import HoundInputError
 from hound_deploy.robot import ROLL_BODIES
 from sim2sim.actuator_params import ActuatorParams
-from sim2sim.batch_robot import unsupported
+from sim2sim.batch_robot import model_key, unsupported
 from sim2sim.episode import FALL_HEIGHT, FIDELITIES, fall_reason, make_batch, make_episode, named_fidelity
 from sim2sim.lockstep import Fidelity
 from sim2sim.plotting import drawn_alone, pyplot
@@ -88,11 +88,12 @@ def trial_course(rise: float, seed: int) -> Staircase:
     return steps(rise, start=1.0 + float(np.random.default_rng(seed).uniform(-START_JITTER, START_JITTER)))
 
 
-def run_trials(policy: str, rises: list[float], speeds: list[float], fidelity: Fidelity, seeds: list[int],
-               time_limits: list[float], payload: float = 0.0, nthread: int = 0) -> list[dict]:
+def run_trials(policy: str, rises: list[float], speeds: list[float], fidelity: Fidelity | list[Fidelity],
+               seeds: list[int], time_limits: list[float], payload: float = 0.0, nthread: int = 0) -> list[dict]:
     """``run_trial`` for every (rise, speed, seed, time limit) at once, a robot each on its own
     course (``trial_course``; rises all > 0, or one rise for all), on the batched loop
-    (``sim2sim.batch_loop``; each robot's draws seeded by its trial's seed); ``nthread``: MuJoCo's threads (0: every CPU)."""
+    (``sim2sim.batch_loop``; ``fidelity`` one for all or one per trial, each robot's draws seeded
+    by its trial's seed); ``nthread``: MuJoCo's threads (0: every CPU)."""
     n = len(speeds)
     courses = [trial_course(r, s) for r, s in zip(rises, seeds)]
     c = make_batch(policy, n, fidelity, seeds, scene=Scene(courses[0], payload=payload), nthread=nthread)
@@ -144,11 +145,13 @@ def batched(task: dict, runner: Runner) -> bool:
 
 
 def _run(tasks: list[dict], runner: Runner) -> list:
-    """``run_trial``'s tasks, in order: batched per fidelity (the rises > 0 together, flat courses apart)
-    in runs of up to ``runner.batch`` robots where ``batched``, else each on the lockstep."""
+    """``run_trial``'s tasks, in order: batched (the fidelities that share a model together,
+    ``model_key``: the ideal and faithful trials side by side; the rises > 0 together, flat courses
+    apart) in runs of up to ``runner.batch`` robots where ``batched``, else each on the lockstep."""
     return run_split(tasks, [batched(t, runner) for t in tasks], lambda ts: run_batched(
-        run_trials, [dict(t, flat=t["rise"] == 0) for t in ts], runner, keys=("policy", "fidelity", "payload"),
-        group=("flat",), per_task={"rises": "rise", "speeds": "speed", "seeds": "seed", "time_limits": "time_limit"},
+        run_trials, [dict(t, flat=t["rise"] == 0, model=model_key(t["fidelity"])) for t in ts], runner,
+        keys=("policy", "payload"), group=("flat", "model"), longest="time_limit", per_task={
+            "rises": "rise", "speeds": "speed", "fidelity": "fidelity", "seeds": "seed", "time_limits": "time_limit"},
         desc=f"steps ({runner.batch} robots a run)"), lambda ts: run_all(run_trial, ts, runner, desc="steps"))
 
 

@@ -19,6 +19,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 from tqdm import tqdm
 
 from hound_deploy.errors import HoundInputError
@@ -75,9 +76,12 @@ class Runner:
             yield dataclasses.replace(self, pool=pool)
 
 
-def group_runs(tasks: Sequence[dict], keys: Sequence[str], size: int) -> list[list[int]]:
-    """Task indices in runs of up to ``size``: tasks equal in ``keys`` share runs (in task order;
-    values compared by ``==``, as a ``Fidelity`` is not hashable)."""
+def group_runs(tasks: Sequence[dict], keys: Sequence[str], size: int, runs: int = 1,
+               longest: str | None = None) -> list[list[int]]:
+    """Task indices in runs: tasks equal in ``keys`` share runs (values compared by ``==``, as a
+    ``Fidelity`` is not hashable), each group in at least ``runs`` runs (as it has tasks) of up to
+    ``size``, near equal; in task order, or by the field ``longest`` descending (a run lasts as long
+    as its longest episode: episodes of like length share runs)."""
     groups: list[tuple[list, list[int]]] = []
     for i, t in enumerate(tasks):
         key = [t[k] for k in keys]
@@ -85,16 +89,24 @@ def group_runs(tasks: Sequence[dict], keys: Sequence[str], size: int) -> list[li
         if group is None:
             groups.append((key, group := []))
         group.append(i)
-    return [ix[k:k + size] for _, ix in groups for k in range(0, len(ix), size)]
+    out = []
+    for _, ix in groups:
+        if longest is not None:
+            ix = sorted(ix, key=lambda i: -tasks[i][longest])
+        count = max(-(-len(ix) // size), min(runs, len(ix)))
+        out += [list(part) for part in np.array_split(ix, count)]
+    return out
 
 
 def run_batched(fn: Callable[..., list], tasks: Sequence[dict], runner: "Runner", keys: Sequence[str],
-                per_task: dict[str, str], group: Sequence[str] = (), desc: str = "episodes") -> list:
-    """``fn`` over runs of up to ``runner.batch`` tasks equal in ``keys`` and ``group``
-    (``group_runs``), each run given the shared ``keys`` (from its first task), every task's
-    ``per_task`` fields as lists (run argument: task field) and its ``nthread``; one result per task
-    (``fn`` returns a run's in its order), in task order."""
-    chunks = group_runs(tasks, [*keys, *group], runner.batch)
+                per_task: dict[str, str], group: Sequence[str] = (), longest: str | None = None,
+                desc: str = "episodes") -> list:
+    """``fn`` over runs of up to ``runner.batch`` tasks equal in ``keys`` and ``group``, each group
+    in as many runs as ``runner.workers`` at least (``group_runs``; ``longest``: its field), each run
+    given the shared ``keys`` (from its first task), every task's ``per_task`` fields as lists (run
+    argument: task field) and its ``nthread``; one result per task (``fn`` returns a run's in its
+    order), in task order."""
+    chunks = group_runs(tasks, [*keys, *group], runner.batch, runner.workers, longest)
     where, threads = runner.for_runs(len(chunks))
     runs = [{k: tasks[ix[0]][k] for k in keys} | {a: [tasks[i][f] for i in ix] for a, f in per_task.items()}
             | {"nthread": threads} for ix in chunks]

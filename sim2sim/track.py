@@ -25,7 +25,7 @@ from hound_deploy.errors import HoundInputError
 from hound_deploy.robot import TRUNK_BODY
 from hound_deploy.supervisor import Mode
 from sim2sim.actuator_params import ActuatorParams
-from sim2sim.batch_robot import unsupported
+from sim2sim.batch_robot import model_key, unsupported
 from sim2sim.episode import FALL_HEIGHT, FIDELITIES, NAMED_FIDELITIES, fall_reason, make_batch, make_episode, named_fidelity
 from sim2sim.lockstep import Fidelity
 from sim2sim.models import MotorRegion
@@ -158,17 +158,17 @@ def run_episode(policy: str, command: tuple[float, float, float], fidelity: Fide
                     _trunk_mass(ph.model))
 
 
-def run_batch(policy: str, commands: list[tuple[float, float, float]], fidelity: Fidelity, seeds: list[int],
-              duration: float, scene: Scene | None = None, nthread: int = 0) -> list[dict]:
+def run_batch(policy: str, commands: list[tuple[float, float, float]], fidelity: Fidelity | list[Fidelity],
+              seeds: list[int], duration: float, scene: Scene | None = None, nthread: int = 0) -> list[dict]:
     """``run_episode`` for every command at once, one robot each, on ``RobotBatch`` and the
-    ``BatchController`` (their docstrings: what they model and what not); each robot's draws seeded
-    by its episode's seed (the same episode whatever runs beside it), each result labelled with it;
-    ``nthread``: MuJoCo's threads (0: every CPU)."""
+    ``BatchController`` (their docstrings: what they model and what not); ``fidelity`` one for all
+    or one per episode, each robot's draws seeded by its episode's seed (the same episode whatever
+    runs beside it), each result labelled with it; ``nthread``: MuJoCo's threads (0: every CPU)."""
     n = len(commands)
     c = make_batch(policy, n, fidelity, seeds, scene=scene, nthread=nthread)
     robots = c.robots
     ph, period = robots.physics, c.period
-    region, t_range = robots.fidelity.motor_region or MotorRegion(), (ph.ranges.t_min, ph.ranges.t_max)
+    region, t_range = robots.motor_region or MotorRegion(), (ph.ranges.t_min, ph.ranges.t_max)
     command = np.asarray(commands, float).reshape(n, 3)
     rows: list[list[np.ndarray]] = [[] for _ in range(n)]
     fell: list[str | None] = [None] * n
@@ -242,9 +242,10 @@ def battery(conditions: list[Condition], config: TrackConfig, runner: Runner = R
                       "fidelity": named_fidelity(cond.fidelity, cond.params), "seed": seed, "duration": config.duration,
                       "scene": cond.scene, "estimator": config.estimator})
     batched = [bool(runner.batch) and not unsupported(t["fidelity"]) for t in tasks]
-    results = run_split(tasks, batched, lambda ts: run_batched(
-        run_batch, ts, runner, keys=("policy", "fidelity", "duration", "scene"),
-        per_task={"commands": "command", "seeds": "seed"}, desc=f"track ({runner.batch} robots a run)"),
+    results = run_split(tasks, batched, lambda ts: run_batched(  # the fidelities that share a model side by side
+        run_batch, [dict(t, model=model_key(t["fidelity"])) for t in ts], runner, keys=("policy", "duration", "scene"),
+        group=("model",), per_task={"commands": "command", "fidelity": "fidelity", "seeds": "seed"},
+        desc=f"track ({runner.batch} robots a run)"),
         lambda ts: run_all(run_episode, ts, runner, desc="track"))
     n = config.episodes
     return [{**cond.label(), "engine": runner.engine if batched[k * n] else "lockstep",

@@ -175,6 +175,29 @@ def test_scenarios_batch_what_the_batch_models_and_say_which_engine_ran(tmp_path
                                                                    "faithful": "lockstep"}
 
 
+def test_ideal_and_faithful_robots_in_one_batch_are_the_episodes_of_batches_of_one_fidelity():
+    """One batch of both fidelities (each robot its models: latency, jitter and drops, quantisation,
+    noise, the motor region's reruns) gives each episode its batch of one fidelity gives."""
+    a, b = (0.6, 0.0, 0.0), (0.2, 0.1, 0.3)
+    ideal = run_batch("policies/trot.pt", [a, b], IDEAL, [11, 12], 1.0, nthread=1)
+    faithful = run_batch("policies/trot.pt", [a, b], FAITHFUL, [11, 12], 1.0, nthread=1)
+    mixed = run_batch("policies/trot.pt", [a, a, b, b], [FAITHFUL, IDEAL, IDEAL, FAITHFUL], [11, 11, 12, 12], 1.0,
+                      nthread=1)
+    for alone, together in zip([faithful[0], ideal[0], ideal[1], faithful[1]], mixed):
+        _assert_same_episode(alone, together, 1e-12)
+    assert mixed[0]["error"]["vx"] != mixed[1]["error"]["vx"]  # the fidelities differ
+
+
+def test_a_batch_refuses_robots_whose_fidelities_need_other_models():
+    other = dataclasses.replace(FAITHFUL, motor_region=MotorRegion(tau_peak=(40.0, 40.0, 60.0)))
+    with pytest.raises(HoundInputError, match="motor operating region"):
+        RobotBatch(2, 0.01, [FAITHFUL, other])
+    with pytest.raises(HoundInputError, match="share one MuJoCo model"):
+        RobotBatch(2, 0.01, [IDEAL, dataclasses.replace(IDEAL, transmission=False)])
+    with pytest.raises(HoundInputError, match="a fidelity per robot"):
+        RobotBatch(3, 0.01, [IDEAL, FAITHFUL])
+
+
 def test_a_faithful_batched_episode_is_its_seeds_whatever_runs_beside_it():
     """Every model that draws (latency jitter, drops, IMU and encoder noise) draws from the robot's
     own stream: an episode alone, first of two or second of three is the same episode."""

@@ -59,13 +59,31 @@ def test_scorecard_writes_the_report(tmp_path):
     assert saved["gates"] == card["gates"] and set(saved["reports"]) == {"treadmill", "push", "track", "steps"}
 
 
+def _assert_close(a, b, path=""):
+    """Equal reports: numbers to 1e-9 (runs batched otherwise round otherwise), NaN equal to NaN."""
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), path
+        for k in a:
+            _assert_close(a[k], b[k], f"{path}/{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_close(x, y, f"{path}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-12, nan_ok=True), path
+    else:
+        assert a == b, path
+
+
 def test_the_scenarios_at_once_on_a_pool_give_the_reports_of_one_after_another(tmp_path):
     """Two workers: the scenarios run at once (threads submitting to one started pool, their figures
-    drawn one at a time); every report and figure is the one of the scenarios run in turn here."""
+    drawn one at a time); every report and figure is the one of the scenarios run in turn here (to
+    rounding: two workers split each batch in two runs, one worker's runs hold the ideal and the
+    faithful robots together)."""
     alone = run("policies/trot.pt", tmp_path / "alone", Gates.load(), TINY, Runner(workers=1, batch=8))
     pooled = run("policies/trot.pt", tmp_path / "pool", Gates.load(), TINY, Runner(workers=2, batch=8))
-    assert json.dumps(pooled["reports"]) == json.dumps(alone["reports"])  # as text: NaN (no footfall) equals NaN
-    assert pooled["gates"] == alone["gates"]
+    _assert_close(pooled["reports"], alone["reports"])
+    assert [g["passed"] for g in pooled["gates"]] == [g["passed"] for g in alone["gates"]]
     assert set(pooled["scenario_wall_s"]) == {"treadmill", "push", "track", "steps"}
     for png in sorted(p.name for p in (tmp_path / "alone").glob("*.png")):
         assert (tmp_path / "pool" / png).stat().st_size > 5_000
