@@ -220,22 +220,18 @@ class RobotBatch:
     def _versions(self) -> np.ndarray:
         """(n, nstep): the write each robot's drivers hold at each step of this period
         (``Delay``: the write of ``delay`` steps before, a lost sample holding the last one)."""
-        rng, n = self._rng, self.n
-        out = np.empty((n, self.steps), dtype=np.intp)
-        oldest = self._writes - self._ring + 1
-        shape = (n, self.steps)  # one draw per robot for the whole period
+        rng, n, steps = self._rng, self.n, self.steps
+        shape = (n, steps)  # one draw per robot for the whole period
         delay, jitter = self._action_delay[:, None], self._action_jitter[:, None]
-        delays = rng.integers(delay - jitter, delay + 1, shape) if jitter.any() else np.broadcast_to(delay, shape)
-        lost = rng.random(shape) < self._drop[:, None] if self._drop.any() else None
-        for k in range(self.steps):
-            s = self._steps_done + k
-            d = delays[:, k]
-            v = np.maximum(s - d, 0) // self.steps + 1
-            if lost is not None:
-                v = np.where(lost[:, k], self._version, v)
-            self._version = np.maximum(v, oldest)
-            out[:, k] = self._version
-        return out
+        delays = rng.integers(delay - jitter, delay + 1, shape) if jitter.any() else delay
+        version = np.maximum(self._steps_done + np.arange(steps) - delays, 0) // steps + 1
+        if self._drop.any():  # a lost sample holds the version before it (this period's, else the last one's)
+            kept = np.where(rng.random(shape) < self._drop[:, None], -1, np.arange(steps))
+            last = np.maximum.accumulate(kept, axis=1)
+            version = np.where(last >= 0, version[self._rows[:, None], last], self._version[:, None])
+        version = np.maximum(version, self._writes - self._ring + 1)
+        self._version = version[:, -1].copy()
+        return version
 
     def set_courses(self, courses: list[Staircase]) -> None:
         """Each robot its own staircase (n courses of the scene's step count, rises > 0): its
@@ -296,7 +292,8 @@ class RobotBatch:
         window = self._hist["pos"].shape[1]
         s = self._sensor
         for key, new in (("pos", pos), ("vel", vel), ("tau", tau), ("quat", sensors[..., s["imu_quat"]])):
-            self._hist[key][ids] = np.concatenate([self._hist[key][ids], new], axis=1)[:, -window:]
+            recent = new if new.shape[1] >= window else np.concatenate([self._hist[key][ids], new], axis=1)
+            self._hist[key][ids] = recent[:, -window:]
         gyro, accel = sensors[..., s["imu_gyro"]], sensors[..., s["imu_acc"]]
         if self._imu_mean is None:
             self._imu_mean = (self._gyro_now.copy(), self._accel_now.copy())

@@ -190,8 +190,8 @@ class _Ahead:
 
     def take(self, size) -> np.ndarray:
         """The next values of every robot, ``size`` (n, ...) with n the robots."""
-        size = tuple(np.atleast_1d(size))
-        k = int(np.prod(size[1:], dtype=np.int64))
+        size = (int(size),) if np.ndim(size) == 0 else tuple(int(x) for x in size)
+        k = math.prod(size[1:])
         if size[0] != len(self._draws):
             raise ValueError(f"draws for {size[0]} robots from the streams of {len(self._draws)}")
         if self._at + k > self._buf.shape[1]:
