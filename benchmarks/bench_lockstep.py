@@ -17,13 +17,13 @@ and batched evaluation throughput.
 2. Throughput: velocity-tracking batteries (``sim2sim.track``: faithful + estimator, faithful,
    ideal) of ``--episodes`` episodes × ``--episode-s`` s on the local process pool (2 workers), as
    episodes per minute and simulated seconds per wall second, with and without the pool's start-up
-   (spawn, imports, bundle; measured on its own), and the time a 1000-episode × 20 s battery would
+   (its processes started, imports, bundle; measured on its own), and the time a 1000-episode × 20 s battery would
    take, EXTRAPOLATED from the measured steady rate plus one start-up (said so).
 3. Batched (``sim2sim.batch_loop``: many robots per MuJoCo call, one policy call per tick): one
    run of ``--batch`` faithful robots walking at 0.5 m/s on one core, as robot-seconds per wall
    second and its ratio to the bare peer (the same core, the same process); then the tracking
    battery of ``--battery-episodes`` episodes × 20 s, faithful, on the 2-worker pool with batched
-   runs, MEASURED from start to end (spawn and start-up included), and the same battery's ideal
+   runs, MEASURED from start to end (start-up included), and the same battery's ideal
    half. ``--only batched`` runs the bare peer and this part; ``--only lockstep`` part 1 alone.
 
 Targets (issue 18): faithful + estimator ≥ 1.0× the bare peer and ≥ 25× real time on one core;
@@ -125,7 +125,7 @@ def _start(policy: str, estimator: bool) -> int:
 
 
 def pool_start_up(policy: str, workers: int, estimator: bool) -> float:
-    """Wall seconds for a fresh process pool to be ready to run episodes (spawn, imports, bundle)."""
+    """Wall seconds for a fresh process pool to be ready to run episodes (processes, imports, bundle)."""
     t0 = time.perf_counter()
     run_all(_start, [{"policy": policy, "estimator": estimator}] * workers, Runner(workers=workers))
     return time.perf_counter() - t0

@@ -2,8 +2,10 @@
 
 ``run_all(fn, tasks)`` returns ``[fn(**task) for task in tasks]`` in task order, whichever backend
 runs them, so a sweep gives the same numbers everywhere (each episode is seeded by its task).
-``fn`` must be a module-level function (it is pickled by reference). The pool uses ``spawn``:
-torch's thread pools do not survive ``fork``. Ray is optional (``pip install -e ".[ray]"``):
+``fn`` must be a module-level function (it is pickled by reference). The pool's processes are
+forked from a ``forkserver`` (``_processes``) that imported the evaluation stack once, without
+torch (whose thread pools do not survive ``fork``): a worker starts in milliseconds, not the
+second of imports a ``spawn``-ed one took. Ray is optional (``pip install -e ".[ray]"``):
 ``address`` as for ``ray.init`` ("local" starts a local instance, "auto" or "HOST:PORT" joins a
 cluster whose nodes have this package installed; policies go by absolute path, so each node needs
 the file there, e.g. on a shared filesystem).
@@ -65,15 +67,27 @@ class Runner:
 
     @contextmanager
     def started(self, extra: int = 0) -> Iterator["Runner"]:
-        """This runner with a spawn pool of ``workers + extra`` processes kept for the block
+        """This runner with a pool of ``workers + extra`` processes kept for the block
         (``pool``); itself unchanged when it runs in this process (``workers`` 1) or on Ray.
         ``extra``: processes for the caller's own submissions (the scorecard's lockstep treadmill
         beside the batched runs)."""
         if self.workers == 1 or self.ray_address is not None:
             yield self
             return
-        with ProcessPoolExecutor(self.workers + extra, mp_context=multiprocessing.get_context("spawn")) as pool:
+        with ProcessPoolExecutor(self.workers + extra, mp_context=_processes()) as pool:
             yield dataclasses.replace(self, pool=pool)
+
+
+PRELOAD = ["sim2sim.episode"]
+"""What the forkserver imports before it forks workers (MuJoCo, Pinocchio, ONNX Runtime, the deploy
+stack; no torch: ``episode`` loads a ``.pt`` through its ONNX twin)."""
+
+
+def _processes() -> multiprocessing.context.BaseContext:
+    """The pools' start method: ``forkserver`` with ``PRELOAD`` (module docstring)."""
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(PRELOAD)
+    return ctx
 
 
 def group_runs(tasks: Sequence[dict], keys: Sequence[str], size: int, runs: int = 1,
@@ -146,7 +160,7 @@ def run_all(fn: Callable[..., Any], tasks: Sequence[dict], runner: Runner = Runn
             return out
         if runner.pool is not None:
             return _gather(runner.pool, fn, tasks, bar)
-        with ProcessPoolExecutor(min(runner.workers, len(tasks)), mp_context=multiprocessing.get_context("spawn")) as pool:
+        with ProcessPoolExecutor(min(runner.workers, len(tasks)), mp_context=_processes()) as pool:
             return _gather(pool, fn, tasks, bar)
     finally:
         bar.close()
