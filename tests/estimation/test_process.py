@@ -82,8 +82,11 @@ def test_a_child_behind_runs_the_newest_reading(est, readings):
         time.sleep(0.001)
     e = est.latest(last.stamp)
     assert e.stamp == last.stamp  # the newest reading in full, the skipped ones propagated (IMU only)
-    # valid, or uncertain for the right reason: up to ~0.8 s of readings without a leg update
-    assert est.dropped == 0 and (e.valid or e.reason.startswith(("tick of", "horizontal velocity std"))), e.reason
+    # valid, or uncertain for the right reason: up to ~0.8 s of readings without a leg update (a
+    # loaded host's child may skip most of them: the height, IMU alone, drifts until the filter says
+    # it lost track and starts again from the legs)
+    assert est.dropped == 0
+    assert e.valid or e.reason.startswith(("tick of", "horizontal velocity std", "the filter lost track")), e.reason
 
 
 def test_a_dead_child_ages_out_into_invalid_estimates():
