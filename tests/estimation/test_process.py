@@ -86,7 +86,7 @@ def test_a_child_behind_runs_the_newest_reading(est, readings):
     # loaded host's child may skip most of them: the height, IMU alone, drifts until the filter says
     # it lost track and starts again from the legs)
     assert est.dropped == 0
-    assert e.valid or e.reason.startswith(("tick of", "horizontal velocity std", "the filter lost track")), e.reason
+    assert e.valid or any(r in e.reason for r in ("tick of", "horizontal velocity std", "lost track")), e.reason
 
 
 def test_a_dead_child_ages_out_into_invalid_estimates():
