@@ -108,7 +108,7 @@ def group_runs(tasks: Sequence[dict], keys: Sequence[str], size: int, runs: int 
         if longest is not None:
             ix = sorted(ix, key=lambda i: -tasks[i][longest])
         count = max(-(-len(ix) // size), min(runs, len(ix)))
-        out += [list(part) for part in np.array_split(ix, count)]
+        out += [part.tolist() for part in np.array_split(ix, count)]
     return out
 
 
