@@ -119,12 +119,13 @@ def grids(policy: str, impulses, directions, phases, fidelities, runner: Runner 
     ``runner``: batched where ``runner.batch`` and the batch models the fidelity (runs of up to
     ``runner.batch`` cells, the fidelities that share a model in the same runs, ``model_key``),
     else each cell on the lockstep."""
+    named = {f: named_fidelity(f, params) for f in fidelities}
     tasks = [{"policy": policy, "impulse": i, "direction_deg": d, "phase": p, "fidelity": f, "params": params}
              for f in fidelities for i, d, p in itertools.product(impulses, directions, phases)]
-    on = [bool(runner.batch) and not unsupported(named_fidelity(t["fidelity"], params)) for t in tasks]
+    on = [bool(runner.batch) and not unsupported(named[t["fidelity"]]) for t in tasks]
     out = run_split(tasks, on, lambda ts: run_batched(
-        run_cells, [dict(t, model=model_key(named_fidelity(t["fidelity"], params)),
-                         cell=(t["impulse"], t["direction_deg"], t["phase"])) for t in ts], runner,
+        run_cells, [dict(t, model=model_key(named[t["fidelity"]]), cell=(t["impulse"], t["direction_deg"], t["phase"]))
+                    for t in ts], runner,
         keys=("policy", "params"), group=("model",), per_task={"cells": "cell", "fidelity": "fidelity"},
         desc=f"push ({runner.batch} robots a run)"), lambda ts: run_all(run_cell, ts, runner, desc="push"))
     k = len(tasks) // len(fidelities)

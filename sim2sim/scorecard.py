@@ -67,12 +67,9 @@ def run(policy: str, out: Path, gates: Gates, config: ScorecardConfig = Scorecar
     load_bundle(policy)  # here first: its ONNX twin cached before the pool's processes load it (``onnx_cache``)
     bar = tqdm(total=1 + len(scenarios), desc="scorecard", unit="scenario", disable=None)
     with bar, runner.started(extra=1) as r, ThreadPoolExecutor(len(scenarios) if r.pool else 1) as threads:
-        jobs: dict[Future, str] = {}
-        if r.pool is not None:  # the lockstep treadmill beside the batched scenarios: one process more on the pool
-            jobs[r.pool.submit(_timed, treadmill.evaluate, **tread)] = "treadmill"
+        beside = r.pool if r.pool is not None else threads  # the lockstep treadmill: one process more on the pool
+        jobs: dict[Future, str] = {beside.submit(_timed, treadmill.evaluate, **tread): "treadmill"}
         jobs |= {threads.submit(_timed, scenario, r): name for name, scenario in scenarios.items()}
-        if r.pool is None:
-            jobs[threads.submit(_timed, treadmill.evaluate, **tread)] = "treadmill"
         done, wall = {}, {}
         for job in as_completed(jobs):
             name = jobs[job]
